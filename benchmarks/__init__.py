@@ -1,0 +1,1 @@
+"""Benchmarks of gpdmp: each area writes its own results file under benchmarks/results/."""

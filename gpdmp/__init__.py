@@ -1,0 +1,1 @@
+"""gpdmp numerical core."""

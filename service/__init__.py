@@ -1,0 +1,1 @@
+"""gpdmp primitive database service."""

@@ -1,0 +1,1 @@
+"""gpdmp learning worker."""
