@@ -1,0 +1,356 @@
+"""Discrete Dynamic Movement Primitives (paper eqs. 1-6): imitation, rollout, batched rollout.
+
+Notation (Hazara & Kyrki 2017, Ijspeert et al. 2013), with tau = 1 / T and T the duration (s):
+
+- canonical system (eq. 1):  dz/dt = -tau * alpha_z * z,  so  z(t) = exp(-alpha_z * t / T)
+- transform system (eq. 2):  T^2 * x'' = alpha_x * (beta_x * (g - x) - T * x') + f(z)
+- forcing term (eqs. 3-4):   f(z) = a * z * sum_n psi_n(z) w_n / sum_n psi_n(z),  a = g - x0
+- kernels (eq. 5):           psi_n(z) = exp(-h_n * (z - c_n)^2)
+
+Centres c_n are equally spaced in *time* (t_n = n T / (N - 1)) and mapped to phase; the widths
+give every kernel the same temporal width: sigma_n = width_factor * |c_n - c_{n-1}| in phase,
+h_n = 1 / (2 sigma_n^2). (The paper's "h_n = 2/3 |c_n - c_{n-1}|" is garbled by its text
+conversion; this is our reading, with width_factor = 2/3 by default.)
+
+Start == goal rule: the amplitude a = g - x0 multiplies the forcing term, so with start == goal
+the DMP could not move at all and imitation would divide by zero. When |g - x0| < min_amplitude
+(default 1 mm) we use a = 1 for that dimension instead (the unscaled forcing term of Pastor et
+al. 2009): weights are then in the forcing term's own units, nothing is NaN, and the rule is a
+pure function of the configuration, so imitation and rollout always agree.
+
+Integration is exact for a forcing term held constant over each step (zero-order hold of the
+linear spring-damper, computed once with a matrix exponential). For fixed start, goal and
+duration the trajectory is affine in the weights, x = x_free + M w; `rollout_batch` precomputes
+M once per configuration and integrates P weight sets with one matrix product.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+
+__all__ = [
+    "DMP",
+    "BatchTrajectory",
+    "DMPConfig",
+    "Trajectory",
+    "forcing_basis",
+    "imitate",
+    "rollout_batch",
+]
+
+
+@dataclass(frozen=True)
+class DMPConfig:
+    """Everything about a DMP except its weights.
+
+    Parameters
+    ----------
+    dims : names of the D dimensions, e.g. ("y", "z").
+    duration : T, seconds.
+    start, goal : x0 and g per dimension, metres; length D.
+    n_kernels : N, kernels per dimension.
+    dt : integration step, seconds (the worker uses the simulator's timestep).
+    alpha_x, beta_x : transform-system gains; alpha_x = 4 beta_x is critical damping.
+    alpha_z : canonical decay; the default ln(100) makes z(T) = 0.01.
+    width_factor : kernel width relative to the centre spacing (see module docstring).
+    min_amplitude : |g - x0| below this (metres) uses amplitude 1 (start == goal rule).
+    """
+
+    dims: tuple[str, ...]
+    duration: float
+    start: tuple[float, ...]
+    goal: tuple[float, ...]
+    n_kernels: int = 55
+    dt: float = 0.002
+    alpha_x: float = 25.0
+    beta_x: float = 6.25
+    alpha_z: float = field(default=math.log(100.0))
+    width_factor: float = 2.0 / 3.0
+    min_amplitude: float = 1e-3
+
+    def __post_init__(self) -> None:
+        # Normalise sequences to tuples so the config is hashable (it keys the basis cache).
+        object.__setattr__(self, "dims", tuple(str(d) for d in self.dims))
+        object.__setattr__(self, "start", tuple(float(v) for v in self.start))
+        object.__setattr__(self, "goal", tuple(float(v) for v in self.goal))
+        d = len(self.dims)
+        if d == 0 or len(set(self.dims)) != d:
+            raise ValueError(f"dims must be non-empty and unique, got {self.dims}")
+        if len(self.start) != d or len(self.goal) != d:
+            raise ValueError(f"start and goal need {d} values (one per dim), got "
+                             f"{len(self.start)} and {len(self.goal)}")
+        if not all(map(math.isfinite, self.start + self.goal)):
+            raise ValueError("start and goal must be finite")
+        if self.n_kernels < 2:
+            raise ValueError(f"n_kernels must be >= 2, got {self.n_kernels}")
+        for name in ("duration", "dt", "alpha_x", "beta_x", "alpha_z", "width_factor"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive finite number, got {value}")
+        if self.dt > self.duration:
+            raise ValueError(f"dt ({self.dt}) must not exceed duration ({self.duration})")
+
+    @property
+    def n_dims(self) -> int:
+        return len(self.dims)
+
+    @property
+    def n_steps(self) -> int:
+        """Time steps covering [0, duration] inclusive."""
+        return int(round(self.duration / self.dt)) + 1
+
+    @property
+    def amplitude(self) -> np.ndarray:
+        """Forcing-term factor a per dimension, shape [D]: g - x0, or 1 where |g - x0| is tiny."""
+        a = np.asarray(self.goal) - np.asarray(self.start)
+        return np.where(np.abs(a) < self.min_amplitude, 1.0, a)
+
+    def centres(self) -> np.ndarray:
+        """Kernel centres c_n in phase, shape [N]: equally spaced in time over [0, T]."""
+        return np.exp(-self.alpha_z * np.linspace(0.0, 1.0, self.n_kernels))
+
+    def widths(self) -> np.ndarray:
+        """Kernel widths h_n, shape [N] (module docstring)."""
+        c = self.centres()
+        spacing = np.abs(np.diff(c))
+        spacing = np.concatenate([spacing[:1], spacing])
+        return 1.0 / (2.0 * (self.width_factor * spacing) ** 2)
+
+    def with_(self, **changes: Any) -> DMPConfig:
+        """A copy with some fields changed (start, goal, duration...)."""
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["dims"], d["start"], d["goal"] = list(self.dims), list(self.start), list(self.goal)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> DMPConfig:
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"unknown DMP config field(s): {sorted(unknown)}")
+        return cls(**d)
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """One rollout: t [T] (s), pos/vel/acc [T, D] (m, m/s, m/s^2)."""
+
+    t: np.ndarray
+    pos: np.ndarray
+    vel: np.ndarray
+    acc: np.ndarray
+
+
+@dataclass(frozen=True)
+class BatchTrajectory:
+    """P rollouts: t [T], pos/vel/acc [P, T, D]."""
+
+    t: np.ndarray
+    pos: np.ndarray
+    vel: np.ndarray
+    acc: np.ndarray
+
+    def __getitem__(self, p: int) -> Trajectory:
+        return Trajectory(self.t, self.pos[p], self.vel[p], self.acc[p])
+
+
+def phase(config: DMPConfig, t: np.ndarray) -> np.ndarray:
+    """Canonical phase z(t) = exp(-alpha_z t / T) (eq. 1 solved), shape of t."""
+    return np.exp(-config.alpha_z * np.asarray(t) / config.duration)
+
+
+def forcing_basis(config: DMPConfig, t: np.ndarray) -> np.ndarray:
+    """Kernel vector without the amplitude: [G]_tn = psi_n(z_t) z_t / sum_i psi_i(z_t), [T, N]."""
+    z = phase(config, t)[:, None]
+    psi = np.exp(-config.widths() * (z - config.centres()) ** 2)
+    # Guard the normaliser far past T where every kernel underflows; z -> 0 there anyway.
+    return psi * z / np.maximum(psi.sum(axis=1, keepdims=True), 1e-300)
+
+
+@lru_cache(maxsize=32)
+def _zoh_matrices(duration: float, dt: float, alpha_x: float, beta_x: float):
+    """Exact discretisation of s' = A s + b u, s = [x, v], u held constant over dt.
+
+    Returns (Ad [2, 2], bd [2], arow [2], binv) with acceleration a = arow . s + binv * u.
+    """
+    k, c, m = alpha_x * beta_x / duration**2, alpha_x / duration, 1.0 / duration**2
+    a = np.array([[0.0, 1.0], [-k, -c]])
+    # Augmented-matrix trick: expm([[A, b], [0, 0]] dt) = [[Ad, bd], [0, 1]].
+    aug = np.zeros((3, 3))
+    aug[:2, :2], aug[1, 2] = a, m
+    e = scipy.linalg.expm(aug * dt)
+    return e[:2, :2], e[:2, 2], a[1], m
+
+
+@lru_cache(maxsize=32)
+def _linear_responses(config: DMPConfig, n_steps: int):
+    """Unit responses of the transform system on the time grid, each [3 (pos, vel, acc), T, .].
+
+    Returns (t [T], start_resp [3, T], goal_resp [3, T], kernel_resp [3, T, N]) such that for
+    dimension d: state = x0 * start_resp + g * goal_resp + a_d * kernel_resp @ w_d.
+    """
+    t = np.arange(n_steps) * config.dt
+    ad, bd, arow, m = _zoh_matrices(config.duration, config.dt, config.alpha_x, config.beta_x)
+    k = config.alpha_x * config.beta_x
+    # Inputs u per column: x0-unit (no input), g-unit (u = k), and one column per kernel.
+    n = config.n_kernels
+    u = np.zeros((n_steps, n + 2))
+    u[:, 1] = k
+    u[:, 2:] = forcing_basis(config, t)
+    s = np.zeros((2, n + 2))
+    s[0, 0] = 1.0  # the x0-unit column starts at x = 1
+    out = np.empty((3, n_steps, n + 2))
+    for i in range(n_steps):
+        out[0, i], out[1, i] = s
+        out[2, i] = arow @ s + m * u[i]
+        s = ad @ s + np.outer(bd, u[i])
+    for arr in (t, out):
+        arr.setflags(write=False)
+    return t, out[:, :, 0], out[:, :, 1], out[:, :, 2:]
+
+
+def rollout_batch(config: DMPConfig, weights: np.ndarray, n_steps: int | None = None
+                  ) -> BatchTrajectory:
+    """Open-loop rollout of P weight sets at once.
+
+    Parameters
+    ----------
+    weights : [P, D, N] (or [D, N], treated as P = 1).
+    n_steps : time steps T (default ``config.n_steps``); more keeps integrating past T.
+
+    Returns
+    -------
+    BatchTrajectory with pos, vel, acc of shape [P, T, D].
+    """
+    w = np.asarray(weights, dtype=float)
+    if w.ndim == 2:
+        w = w[None]
+    expected = (config.n_dims, config.n_kernels)
+    if w.ndim != 3 or w.shape[1:] != expected:
+        raise ValueError(f"weights must have shape [P, {expected[0]}, {expected[1]}], "
+                         f"got {list(np.shape(weights))}")
+    n_steps = config.n_steps if n_steps is None else int(n_steps)
+    if n_steps < 1:
+        raise ValueError(f"n_steps must be >= 1, got {n_steps}")
+    t, r_start, r_goal, r_kernel = _linear_responses(config, n_steps)
+    x0, g, amp = np.asarray(config.start), np.asarray(config.goal), config.amplitude
+    free = r_start[:, :, None] * x0 + r_goal[:, :, None] * g                   # [3, T, D]
+    forced = np.einsum("ktn,pdn->kptd", r_kernel, w * amp[None, :, None])      # [3, P, T, D]
+    states = forced + free[:, None]
+    return BatchTrajectory(t=t, pos=states[0], vel=states[1], acc=states[2])
+
+
+class DMP:
+    """A DMP: configuration plus weights [D, N]."""
+
+    def __init__(self, config: DMPConfig, weights: np.ndarray) -> None:
+        w = np.array(weights, dtype=float)
+        if w.shape != (config.n_dims, config.n_kernels):
+            raise ValueError(f"weights must have shape [{config.n_dims}, {config.n_kernels}], "
+                             f"got {list(w.shape)}")
+        if not np.all(np.isfinite(w)):
+            raise ValueError("weights must be finite")
+        self.config = config
+        self.weights = w
+
+    def rollout(self, n_steps: int | None = None) -> Trajectory:
+        """Open-loop integration: t [T], pos/vel/acc [T, D]."""
+        return rollout_batch(self.config, self.weights[None], n_steps)[0]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"config": self.config.to_dict(),
+                "weights": {d: self.weights[i].tolist() for i, d in enumerate(self.config.dims)}}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> DMP:
+        config = DMPConfig.from_dict(d["config"])
+        weights = d["weights"]
+        missing = [k for k in config.dims if k not in weights]
+        extra = [k for k in weights if k not in config.dims]
+        if missing or extra:
+            raise ValueError(f"weights must have exactly the dims {list(config.dims)}; "
+                             f"missing {missing}, extra {extra}")
+        return cls(config, np.array([weights[k] for k in config.dims], dtype=float))
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict())
+
+    @classmethod
+    def from_json(cls, s: str) -> DMP:
+        return cls.from_dict(json.loads(s))
+
+    def __repr__(self) -> str:
+        c = self.config
+        return f"DMP(dims={c.dims}, n_kernels={c.n_kernels}, duration={c.duration})"
+
+
+def forcing_target(config: DMPConfig, t: np.ndarray, pos: np.ndarray, vel: np.ndarray,
+                   acc: np.ndarray) -> np.ndarray:
+    """f_ref / a from a demonstration (eq. 2 solved for f), shape [T, D]."""
+    tt = config.duration
+    g = np.asarray(config.goal)
+    f = tt**2 * acc - config.alpha_x * (config.beta_x * (g - pos) - tt * vel)
+    return f / config.amplitude
+
+
+def imitate(t: np.ndarray, pos: np.ndarray, *, dims: tuple[str, ...] | list[str],
+            vel: np.ndarray | None = None, acc: np.ndarray | None = None,
+            method: str = "ridge", regularization: float = 1e-10, **config_kwargs: Any) -> DMP:
+    """Fit DMP weights to one demonstration.
+
+    Parameters
+    ----------
+    t : [T] time stamps, seconds, increasing (need not start at 0).
+    pos : [T, D] positions, metres. vel, acc : [T, D], derived with second-order finite
+        differences (``np.gradient``) when not given.
+    method : ``"ridge"`` (default) solves min_w ||G w - f_ref/a||^2 + lambda ||w||^2 jointly over
+        all kernels (lambda = regularization * trace(G^T G) / N); ``"locally_weighted"`` is eq. 6,
+        one weighted regression per kernel, w_n = (Z^T Psi_n Z)^-1 Z^T Psi_n f_ref.
+        Ridge is the default because it reproduces the demonstration ~20x more accurately
+        (benchmarks/results/core.md): eq. 6 ignores that neighbouring kernels overlap.
+    config_kwargs : other ``DMPConfig`` fields (n_kernels, dt, gains...); start, goal and duration
+        come from the demonstration; dt defaults to the demonstration's mean step.
+    """
+    t = np.asarray(t, dtype=float)
+    pos = np.asarray(pos, dtype=float)
+    if pos.ndim == 1:
+        pos = pos[:, None]
+    if t.ndim != 1 or pos.shape[0] != t.shape[0] or t.shape[0] < 3:
+        raise ValueError(f"need t [T] and pos [T, D] with T >= 3, got {t.shape} and {pos.shape}")
+    if np.any(np.diff(t) <= 0):
+        raise ValueError("time stamps must be strictly increasing")
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(pos))):
+        raise ValueError("demonstration must be finite")
+    t = t - t[0]
+    vel = np.gradient(pos, t, axis=0, edge_order=2) if vel is None else np.asarray(vel, float)
+    acc = np.gradient(vel, t, axis=0, edge_order=2) if acc is None else np.asarray(acc, float)
+    config_kwargs.setdefault("dt", float(np.mean(np.diff(t))))
+    config = DMPConfig(dims=tuple(dims), duration=float(t[-1]), start=tuple(pos[0]),
+                       goal=tuple(pos[-1]), **config_kwargs)
+    if pos.shape[1] != config.n_dims:
+        raise ValueError(f"pos has {pos.shape[1]} columns but dims has {config.n_dims}")
+    target = forcing_target(config, t, pos, vel, acc)              # [T, D]
+    basis = forcing_basis(config, t)                               # [T, N]
+    if method == "ridge":
+        gram = basis.T @ basis
+        lam = regularization * np.trace(gram) / config.n_kernels
+        weights = scipy.linalg.solve(gram + lam * np.eye(config.n_kernels), basis.T @ target,
+                                     assume_a="pos").T
+    elif method == "locally_weighted":
+        z = phase(config, t)[:, None]
+        psi = np.exp(-config.widths() * (z - config.centres()) ** 2)   # [T, N]
+        weights = ((psi * z).T @ target / (psi * z**2).sum(axis=0)[:, None]).T
+    else:
+        raise ValueError(f"unknown imitation method {method!r}; use 'ridge' or 'locally_weighted'")
+    return DMP(config, weights)

@@ -1,0 +1,153 @@
+"""The global parametric model w(l) = V^T phi(l) (paper eqs. 7-13), one polynomial order per dim.
+
+Shapes: K primitives, P task parameters, D dimensions, N kernels per dimension,
+J_d basis functions of dimension d (J = p + 1 for a scalar task parameter and order p; for P task
+parameters, every monomial of total degree <= p: J = C(p + P, P)).
+
+Task parameters are mapped affinely to [-1, 1] per coordinate before the polynomial basis is
+built (`Normalizer`): raw powers of l are ill-conditioned (l^4 spans 4 decades over 0.30-0.45 m
+in cm), and an affine change of variable leaves the fitted values and residuals of a polynomial
+model unchanged. V is found by least squares (eq. 13 via QR/lstsq, never an explicit inverse).
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+
+__all__ = ["Normalizer", "PolynomialModel", "as_tasks", "as_weights", "design_matrix",
+           "monomial_exponents"]
+
+
+def as_tasks(tasks: Any) -> np.ndarray:
+    """Task parameters as a float array [K, P]; a 1-D input is K scalar task parameters."""
+    x = np.asarray(tasks, dtype=float)
+    if x.ndim == 0:
+        x = x[None, None]
+    elif x.ndim == 1:
+        x = x[:, None]
+    if x.ndim != 2:
+        raise ValueError(f"tasks must have shape [K, P], got {list(np.shape(tasks))}")
+    if not np.all(np.isfinite(x)):
+        raise ValueError("tasks must be finite")
+    return x
+
+
+def as_weights(weights: Any, n_samples: int) -> np.ndarray:
+    """Weights as a float array [K, D, N], checked against K."""
+    w = np.asarray(weights, dtype=float)
+    if w.ndim != 3 or w.shape[0] != n_samples:
+        raise ValueError(f"weights must have shape [K={n_samples}, D, N], got {list(w.shape)}")
+    if not np.all(np.isfinite(w)):
+        raise ValueError("weights must be finite")
+    return w
+
+
+@lru_cache(maxsize=64)
+def monomial_exponents(n_params: int, order: int) -> np.ndarray:
+    """Exponents of every monomial of total degree <= order, [J, P], ordered by degree."""
+    rows = [e for deg in range(order + 1)
+            for e in itertools.product(range(deg + 1), repeat=n_params) if sum(e) == deg]
+    out = np.array(rows, dtype=int).reshape(-1, n_params)
+    out.setflags(write=False)
+    return out
+
+
+def design_matrix(x: np.ndarray, order: int) -> np.ndarray:
+    """Phi (eq. 11) for normalised task parameters x [K, P]: [K, J], Phi_kj = prod_i x_ki^e_ji."""
+    exps = monomial_exponents(x.shape[1], order)
+    return np.prod(x[:, None, :] ** exps[None, :, :], axis=2)
+
+
+@dataclass(frozen=True)
+class Normalizer:
+    """Affine map of task parameters to [-1, 1]: x = (l - offset) / scale, per coordinate [P]."""
+
+    offset: np.ndarray
+    scale: np.ndarray
+
+    @classmethod
+    def fit(cls, tasks: np.ndarray) -> Normalizer:
+        lo, hi = tasks.min(axis=0), tasks.max(axis=0)
+        half = (hi - lo) / 2.0
+        # A coordinate with a single value keeps unit scale: any scale would do, 1 is neutral.
+        return cls(offset=(hi + lo) / 2.0, scale=np.where(half > 0, half, 1.0))
+
+    def __call__(self, tasks: np.ndarray) -> np.ndarray:
+        return (tasks - self.offset) / self.scale
+
+    def to_dict(self) -> dict[str, list[float]]:
+        return {"offset": self.offset.tolist(), "scale": self.scale.tolist()}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Normalizer:
+        return cls(offset=np.asarray(d["offset"], float), scale=np.asarray(d["scale"], float))
+
+
+class PolynomialModel:
+    """Global polynomial model of DMP weights over task parameters, one order per dimension.
+
+    Parameters
+    ----------
+    orders : polynomial order p_d for each of the D dimensions (the paper's Y: 2, Z: 0).
+
+    Fitted attributes
+    -----------------
+    coef_ : list of D arrays [J_d, N] (V per dimension, in normalised task coordinates).
+    normalizer_ : `Normalizer` of the training task parameters.
+    n_params_ : P.
+    """
+
+    def __init__(self, orders: Sequence[int]) -> None:
+        self.orders = tuple(int(p) for p in orders)
+        if any(p < 0 for p in self.orders):
+            raise ValueError(f"orders must be >= 0, got {self.orders}")
+
+    def fit(self, tasks: Any, weights: Any) -> PolynomialModel:
+        """Least-squares fit of V per dimension (eq. 13). tasks [K, P], weights [K, D, N]."""
+        x = as_tasks(tasks)
+        w = as_weights(weights, x.shape[0])
+        if w.shape[1] != len(self.orders):
+            raise ValueError(f"weights have {w.shape[1]} dims but {len(self.orders)} orders given")
+        self.normalizer_ = Normalizer.fit(x)
+        self.n_params_ = x.shape[1]
+        xn = self.normalizer_(x)
+        self.coef_ = []
+        for d, p in enumerate(self.orders):
+            phi = design_matrix(xn, p)
+            # lstsq returns the minimum-norm solution if K < J (the caller's admissibility
+            # rule normally prevents that; see gpdmp.selection).
+            v, *_ = np.linalg.lstsq(phi, w[:, d, :], rcond=None)
+            self.coef_.append(v)
+        return self
+
+    def predict(self, tasks: Any) -> np.ndarray:
+        """Predicted weights w(l) = V^T phi(l) (eq. 8): tasks [M, P] -> [M, D, N]."""
+        x = as_tasks(tasks)
+        if x.shape[1] != self.n_params_:
+            raise ValueError(f"model was fitted on {self.n_params_} task parameter(s), "
+                             f"got {x.shape[1]}")
+        xn = self.normalizer_(x)
+        return np.stack([design_matrix(xn, p) @ v for p, v in zip(self.orders, self.coef_,
+                                                                   strict=True)], axis=1)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kind": "polynomial", "orders": list(self.orders),
+                "n_params": self.n_params_, "normalizer": self.normalizer_.to_dict(),
+                "coef": [v.tolist() for v in self.coef_]}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> PolynomialModel:
+        model = cls(d["orders"])
+        model.n_params_ = int(d["n_params"])
+        model.normalizer_ = Normalizer.from_dict(d["normalizer"])
+        model.coef_ = [np.asarray(v, float).reshape(-1, np.shape(v)[-1]) for v in d["coef"]]
+        return model
+
+    def __repr__(self) -> str:
+        return f"PolynomialModel(orders={self.orders})"

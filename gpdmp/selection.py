@@ -1,0 +1,219 @@
+"""Model-order selection for the global model (paper eqs. 14-24), one order per DMP dimension.
+
+For each dimension d with targets W_d [K, N] and each admissible order p (J basis functions),
+E = W_d - Phi V is the least-squares residual and RSS = tr(E^T E). Every criterion is a cost;
+the lowest wins, ties go to the lower order.
+
+- ``modified_bic`` (the paper's eq. 24, default): B_M = RSS / s + J log K, with the constant noise
+  covariance Sigma = s I. ``noise_scale`` chooses s: a float fixes it; ``"linear_mle"`` (the
+  paper's suggestion) re-estimates it from the data as the largest eigenvalue of the MLE residual
+  covariance (eq. 20) of the linear (order-1) fit. When that fit interpolates (K <= J_1, e.g.
+  K <= 2 for a scalar task parameter), or its residuals vanish, s falls back to the same
+  eigenvalue of the order-0 fit, and to 1 if that is zero too (all samples identical); with the
+  default admissibility only order 0 is admissible then, so s cannot change the choice.
+- ``aic`` (eq. 14 as a cost, -2 AI), ``bic`` (eq. 21), ``aicc`` (AIC + 2J(J+1)/(K-J-1)): the
+  paper's MLE covariance Sigma = E^T E / K (eq. 20) is N x N of rank <= K - J < N, so its
+  determinant is 0 and log det = -inf for every order (the paper notes this). We use the
+  isotropic MLE Sigma = sigma^2 I, sigma^2 = RSS / (K N), for which -2 log p = K N log sigma^2
+  + K N (+ const). sigma^2 is floored at `variance_floor` times the variance of W_d about its
+  mean (or 1 if that is 0): an interpolating fit then scores a large but finite negative value
+  instead of -inf. AICc is +inf where K - J - 1 <= 0.
+- ``loo`` exact leave-one-out cross-validation: mean over k of ||w_k - w_hat_{-k}(l_k)||^2,
+  computed exactly with the hat matrix (e_k / (1 - h_kk) is the residual of the refit without
+  sample k for least squares); +inf where some h_kk = 1 (a left-out sample can't be predicted).
+
+Admissibility (``admissible``): ``"j_below_k"`` (default) allows orders with J <= K - 1, and
+order 0 alone when K = 1. ``"j_at_most_k"`` allows J <= K (the paper's "K >= J"); with it the
+interpolating model (J = K) has RSS = 0 and wins modified BIC for small K (K log K beats the
+linear model for K <= 5, and order 0 at K = 3), so the paper's "order 0 with 3 primitives" could
+not happen. Both are capped by ``max_order``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from gpdmp.model import Normalizer, PolynomialModel, as_tasks, as_weights, design_matrix
+
+__all__ = ["CRITERIA", "Selection", "SelectionSettings", "admissible_orders",
+           "fit_global_model", "select_orders"]
+
+CRITERIA = ("modified_bic", "aic", "bic", "aicc", "loo")
+ADMISSIBILITY = ("j_below_k", "j_at_most_k")
+
+
+@dataclass(frozen=True)
+class SelectionSettings:
+    """How the order of each dimension is chosen.
+
+    criterion : one of CRITERIA; max_order : highest order considered;
+    admissible : "j_below_k" | "j_at_most_k"; noise_scale : "linear_mle" or a positive float s;
+    variance_floor : relative floor for the MLE variance in aic/bic/aicc.
+    """
+
+    criterion: str = "modified_bic"
+    max_order: int = 4
+    admissible: str = "j_below_k"
+    noise_scale: str | float = "linear_mle"
+    variance_floor: float = 1e-12
+
+    def __post_init__(self) -> None:
+        if self.criterion not in CRITERIA:
+            raise ValueError(f"criterion must be one of {CRITERIA}, got {self.criterion!r}")
+        if self.admissible not in ADMISSIBILITY:
+            raise ValueError(f"admissible must be one of {ADMISSIBILITY}, got {self.admissible!r}")
+        if not (isinstance(self.max_order, int) and 0 <= self.max_order <= 10):
+            raise ValueError(f"max_order must be an integer in 0..10, got {self.max_order!r}")
+        if isinstance(self.noise_scale, str):
+            if self.noise_scale != "linear_mle":
+                raise ValueError("noise_scale must be 'linear_mle' or a positive number")
+        elif not (math.isfinite(self.noise_scale) and self.noise_scale > 0):
+            raise ValueError(f"noise_scale must be positive, got {self.noise_scale}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> SelectionSettings:
+        return cls(**d)
+
+
+@dataclass(frozen=True)
+class Selection:
+    """Result of `select_orders`.
+
+    orders : chosen order per dimension; table[criterion][d][order] : cost of every admissible
+    order; noise_scale : s used by modified BIC per dimension; n_samples : K.
+    """
+
+    criterion: str
+    orders: tuple[int, ...]
+    table: dict[str, list[dict[int, float]]]
+    noise_scale: tuple[float, ...]
+    n_samples: int
+
+    def chosen(self, criterion: str) -> tuple[int, ...]:
+        """Orders another criterion of the table would pick (lowest cost; ties: lower order)."""
+        return tuple(min(col, key=lambda p: (col[p], p)) for col in self.table[criterion])
+
+    def to_dict(self) -> dict[str, Any]:
+        def num(v: float) -> float | str:
+            return v if math.isfinite(v) else ("inf" if v > 0 else "-inf")
+
+        return {"criterion": self.criterion, "orders": list(self.orders),
+                "noise_scale": list(self.noise_scale), "n_samples": self.n_samples,
+                "table": {c: [{str(p): num(v) for p, v in col.items()} for col in cols]
+                          for c, cols in self.table.items()}}
+
+
+def n_basis(n_params: int, order: int) -> int:
+    """J: monomials of total degree <= order in n_params variables."""
+    return math.comb(order + n_params, n_params)
+
+
+def admissible_orders(n_samples: int, n_params: int, settings: SelectionSettings) -> list[int]:
+    """Orders allowed for K samples (module docstring)."""
+    limit = max(1, n_samples - 1) if settings.admissible == "j_below_k" else n_samples
+    return [p for p in range(settings.max_order + 1) if n_basis(n_params, p) <= limit]
+
+
+def _largest_mle_eig(resid: np.ndarray) -> float:
+    """Largest eigenvalue of E^T E / K (eq. 20), via the K x K Gram matrix (same spectrum)."""
+    k = resid.shape[0]
+    return float(np.linalg.eigvalsh(resid @ resid.T / k)[-1])
+
+
+def _fits(xn: np.ndarray, w: np.ndarray, order: int):
+    """Residuals [K, D, N] and hat-matrix diagonal [K] of the order-p least-squares fit."""
+    phi = design_matrix(xn, order)
+    q, r = np.linalg.qr(phi)
+    rank = int(np.sum(np.abs(np.diag(r)) > 1e-10 * max(1.0, np.abs(r).max())))
+    if rank < phi.shape[1]:
+        # Rank-deficient design (repeated task parameters): fall back to an SVD-based fit.
+        u, sv, _ = np.linalg.svd(phi, full_matrices=False)
+        q = u[:, sv > 1e-10 * sv[0]]
+    flat = w.reshape(w.shape[0], -1)
+    resid = flat - q @ (q.T @ flat)
+    return resid.reshape(w.shape), np.sum(q**2, axis=1)
+
+
+def select_orders(tasks: Any, weights: Any, settings: SelectionSettings | None = None,
+                  criteria: tuple[str, ...] = CRITERIA) -> Selection:
+    """Score every admissible order of every dimension with every criterion in `criteria`.
+
+    Parameters
+    ----------
+    tasks : [K, P] task parameters (a 1-D array is K scalars).
+    weights : [K, D, N] DMP weights of the K primitives.
+    criteria : which criteria to compute (the settings' criterion is always added).
+
+    Returns
+    -------
+    Selection with the settings' criterion's choice per dimension and the full table.
+    """
+    settings = settings or SelectionSettings()
+    x = as_tasks(tasks)
+    w = as_weights(weights, x.shape[0])
+    k, n_dims, n_kernels = w.shape
+    criteria = tuple(dict.fromkeys((*criteria, settings.criterion)))
+    unknown = set(criteria) - set(CRITERIA)
+    if unknown:
+        raise ValueError(f"unknown criteria {sorted(unknown)}; choose from {CRITERIA}")
+    xn = Normalizer.fit(x)(x)
+    orders = admissible_orders(k, x.shape[1], settings)
+    fits = {p: _fits(xn, w, p) for p in orders}
+
+    # Noise scale s per dimension for the modified BIC.
+    if isinstance(settings.noise_scale, str):
+        scales = []
+        # The linear fit is needed even when order 1 itself is not admissible or not scored.
+        lin = fits.get(1) or (_fits(xn, w, 1) if n_basis(x.shape[1], 1) < k else None)
+        for d in range(n_dims):
+            s = _largest_mle_eig(lin[0][:, d]) if lin is not None else 0.0
+            if not s > 0:
+                s = _largest_mle_eig(fits[0][0][:, d])
+            scales.append(s if s > 0 else 1.0)
+    else:
+        scales = [float(settings.noise_scale)] * n_dims
+
+    table: dict[str, list[dict[int, float]]] = {c: [{} for _ in range(n_dims)] for c in criteria}
+    kn = k * n_kernels
+    for d in range(n_dims):
+        spread = float(np.sum((w[:, d] - w[:, d].mean(axis=0)) ** 2)) / kn
+        floor = settings.variance_floor * (spread if spread > 0 else 1.0)
+        for p in orders:
+            resid, hat = fits[p]
+            e = resid[:, d]
+            rss = float(np.sum(e**2))
+            j = n_basis(x.shape[1], p)
+            nll2 = kn * math.log(max(rss / kn, floor)) + kn   # -2 log p, isotropic MLE
+            for c in criteria:
+                if c == "modified_bic":
+                    v = rss / scales[d] + j * math.log(k)
+                elif c == "aic":
+                    v = nll2 + 2 * j
+                elif c == "bic":
+                    v = nll2 + j * math.log(k)
+                elif c == "aicc":
+                    v = nll2 + 2 * j + (2 * j * (j + 1) / (k - j - 1) if k - j - 1 > 0
+                                        else math.inf)
+                else:  # loo
+                    lev = 1.0 - hat
+                    v = (float(np.mean(np.sum((e / lev[:, None]) ** 2, axis=1)))
+                         if np.all(lev > 1e-9) else math.inf)
+                table[c][d][p] = v
+    chosen = tuple(min(col, key=lambda p: (col[p], p)) for col in table[settings.criterion])
+    return Selection(criterion=settings.criterion, orders=chosen, table=table,
+                     noise_scale=tuple(scales), n_samples=k)
+
+
+def fit_global_model(tasks: Any, weights: Any, settings: SelectionSettings | None = None,
+                     criteria: tuple[str, ...] = CRITERIA) -> tuple[PolynomialModel, Selection]:
+    """Select the order per dimension, then fit the global model at those orders."""
+    selection = select_orders(tasks, weights, settings, criteria)
+    return PolynomialModel(selection.orders).fit(tasks, weights), selection

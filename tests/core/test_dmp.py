@@ -1,0 +1,102 @@
+"""DMP imitation, rollout, batching, start == goal and JSON round trip."""
+
+import numpy as np
+import pytest
+
+from gpdmp import DMP, DMPConfig, imitate, rollout_batch
+
+
+def demo(n=1001, duration=2.0):
+    t = np.linspace(0.0, duration, n)
+    s = t / duration
+    mj = 10 * s**3 - 15 * s**4 + 6 * s**5
+    win = np.sin(np.pi * s) ** 2
+    pos = np.stack([0.3 * mj + 0.1 * win * np.sin(3 * np.pi * s),
+                    0.1 * mj + 0.15 * win * np.cos(2 * np.pi * s)], axis=1)
+    return t, pos
+
+
+def rmse(a, b):
+    return float(np.sqrt(np.mean((a - b) ** 2)))
+
+
+def test_ridge_reproduces_demonstration_within_half_a_millimetre():
+    t, pos = demo()
+    dmp = imitate(t, pos, dims=("y", "z"))
+    traj = dmp.rollout()
+    assert traj.pos.shape == (1001, 2)
+    assert rmse(traj.pos, pos) < 0.5e-3
+    np.testing.assert_allclose(traj.t, t, atol=1e-9)
+
+
+def test_eq6_is_worse_than_ridge_but_sensible():
+    t, pos = demo()
+    e6 = rmse(imitate(t, pos, dims=("y", "z"), method="locally_weighted").rollout().pos, pos)
+    ridge = rmse(imitate(t, pos, dims=("y", "z")).rollout().pos, pos)
+    assert ridge < e6 < 5e-3
+
+
+def test_zero_weights_is_the_spring_damper_from_start_to_goal():
+    cfg = DMPConfig(dims=("y",), duration=1.0, start=(0.2,), goal=(-0.1,), n_kernels=10)
+    traj = DMP(cfg, np.zeros((1, 10))).rollout(n_steps=2001)
+    assert traj.pos[0, 0] == pytest.approx(0.2)
+    assert traj.pos[-1, 0] == pytest.approx(-0.1, abs=1e-6)
+    # Critically damped: no overshoot below the goal.
+    assert traj.pos[:, 0].min() >= -0.1 - 1e-9
+
+
+def test_start_equal_goal_gives_finite_trajectory_following_demo():
+    t, pos = demo()
+    loop = pos.copy()
+    loop[:, 0] = 0.1 * np.sin(np.pi * t / 2) ** 2           # y starts and ends at 0
+    loop[:, 1] = 0.5 + 0.05 * np.sin(np.pi * t / 2) ** 2 * np.cos(np.pi * t)  # 0.5 -> 0.5
+    dmp = imitate(t, loop, dims=("y", "z"))
+    assert np.array_equal(dmp.config.amplitude, [1.0, 1.0])
+    traj = dmp.rollout()
+    assert np.all(np.isfinite(traj.pos))
+    assert rmse(traj.pos, loop) < 1e-3
+
+
+def test_batched_rollout_equals_single_rollouts():
+    t, pos = demo()
+    dmp = imitate(t, pos, dims=("y", "z"))
+    rng = np.random.default_rng(3)
+    w = dmp.weights[None] + rng.normal(0, 50, (5, 2, 55))
+    batch = rollout_batch(dmp.config, w)
+    assert batch.pos.shape == (5, 1001, 2)
+    for p in range(5):
+        single = DMP(dmp.config, w[p]).rollout()
+        np.testing.assert_allclose(batch.pos[p], single.pos, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(batch.acc[p], single.acc, rtol=0, atol=1e-9)
+
+
+def test_rollout_is_consistent_with_its_own_derivatives():
+    t, pos = demo()
+    traj = imitate(t, pos, dims=("y", "z")).rollout()
+    dt = traj.t[1] - traj.t[0]
+    np.testing.assert_allclose(np.gradient(traj.pos, dt, axis=0)[5:-5], traj.vel[5:-5],
+                               atol=2e-3)
+
+
+def test_json_round_trip_is_exact():
+    t, pos = demo()
+    dmp = imitate(t, pos, dims=("y", "z"))
+    back = DMP.from_json(dmp.to_json())
+    assert back.config == dmp.config
+    assert np.array_equal(back.weights, dmp.weights)
+
+
+@pytest.mark.parametrize("bad", [np.zeros((2, 54)), np.zeros((3, 55)), np.full((2, 55), np.nan)])
+def test_bad_weights_are_rejected(bad):
+    cfg = DMPConfig(dims=("y", "z"), duration=1.0, start=(0, 0), goal=(1, 1))
+    with pytest.raises(ValueError):
+        DMP(cfg, bad)
+
+
+def test_bad_config_is_rejected():
+    with pytest.raises(ValueError, match="start and goal"):
+        DMPConfig(dims=("y", "z"), duration=1.0, start=(0,), goal=(1, 1))
+    with pytest.raises(ValueError, match="duration"):
+        DMPConfig(dims=("y",), duration=-1.0, start=(0,), goal=(1,))
+    with pytest.raises(ValueError, match="unknown"):
+        DMPConfig.from_dict({"dims": ["y"], "duration": 1, "start": [0], "goal": [1], "x": 1})

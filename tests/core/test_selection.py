@@ -1,0 +1,151 @@
+"""Global model fitting and model selection: known answers and the documented edge cases."""
+
+import numpy as np
+import pytest
+
+from gpdmp import PolynomialModel, SelectionSettings, fit_global_model, select_orders
+from gpdmp.selection import admissible_orders
+
+
+def smooth_noise(rng, k, n, scale):
+    """Correlated noise along the kernel axis, like the errors of learned DMP weights."""
+    raw = rng.normal(0, 1, (k, n + 8))
+    return scale * np.stack([np.convolve(r, np.ones(9) / 9, "valid") for r in raw])
+
+
+def stack(*dims):
+    return np.stack(dims, axis=1)
+
+
+def test_fig1b_seven_samples_of_a_smooth_nonlinear_function_choose_order_2():
+    rng = np.random.default_rng(0)
+    l = np.linspace(5, 35, 7)
+    f = 10 + 0.9 * l - 0.018 * l**2           # a concave curve like Fig. 1b (10..25)
+    shape = np.sin(np.linspace(0, 3, 20))
+    w = np.outer(f, shape) + smooth_noise(rng, 7, 20, 0.05)
+    sel = select_orders(l, w[:, None, :])
+    assert sel.orders == (2,)
+
+
+@pytest.mark.parametrize("order", [0, 1, 2, 3])
+def test_noiseless_polynomial_of_order_p_is_recovered(order):
+    """A Chebyshev polynomial T_p over the sampled range (plus an offset).
+
+    With s re-estimated from the linear fit, the modified BIC keeps order p only when the
+    order-p term is a sizeable part of what the linear model misses (RSS_{p-1} / RSS_1 >
+    log K / K here): a tiny cubic term on top of a large quadratic one is dropped. T_p is
+    the clear case.
+    """
+    l = np.linspace(0.30, 0.45, 9)
+    x = (l - 0.375) / 0.075
+    truth = 2.0 + np.polynomial.chebyshev.chebval(x, [0] * order + [1])
+    shape = np.cos(np.linspace(0, 2, 55))
+    w = np.outer(truth, shape)
+    assert select_orders(l, w[:, None, :]).orders == (order,)
+
+
+def test_y_quadratic_z_constant_gives_2_0_and_model_predicts_exactly():
+    l = np.linspace(0.30, 0.45, 6)
+    y = np.outer((l - 0.3) ** 2 * 100 - l, np.linspace(1, 2, 55))
+    z = np.outer(np.ones_like(l), np.linspace(-1, 1, 55))
+    model, sel = fit_global_model(l, stack(y, z))
+    assert sel.orders == (2, 0)
+    q = np.array([0.33, 0.47])
+    expected_y = np.outer((q - 0.3) ** 2 * 100 - q, np.linspace(1, 2, 55))
+    np.testing.assert_allclose(model.predict(q)[:, 0], expected_y, atol=1e-9)
+    np.testing.assert_allclose(model.predict(q)[:, 1], np.outer([1, 1], np.linspace(-1, 1, 55)),
+                               atol=1e-9)
+
+
+def test_admissibility_rule():
+    s = SelectionSettings()
+    assert admissible_orders(1, 1, s) == [0]
+    assert admissible_orders(2, 1, s) == [0]
+    assert admissible_orders(3, 1, s) == [0, 1]
+    assert admissible_orders(10, 1, s) == [0, 1, 2, 3, 4]
+    loose = SelectionSettings(admissible="j_at_most_k")
+    assert admissible_orders(3, 1, loose) == [0, 1, 2]
+    assert admissible_orders(6, 2, s) == [0, 1]   # J(2 params, order 2) = 6 > 5
+
+
+def test_interpolating_model_wins_when_j_equals_k_is_admitted():
+    """The documented reason for the default rule: with J = K admissible, K = 3 picks order 2."""
+    rng = np.random.default_rng(1)
+    l = np.array([0.33, 0.34, 0.37])
+    w = (np.ones((3, 55)) + smooth_noise(rng, 3, 55, 0.1))[:, None, :]
+    assert select_orders(l, w, SelectionSettings(admissible="j_at_most_k")).orders == (2,)
+    assert select_orders(l, w).orders in {(0,), (1,)}
+
+
+def test_table_has_every_criterion_and_order_and_finite_values():
+    rng = np.random.default_rng(2)
+    l = np.linspace(0.3, 0.45, 8)
+    w = stack(np.outer(l, np.ones(55)), np.outer(l**2, np.ones(55))) + rng.normal(0, .01,
+                                                                                  (8, 2, 55))
+    sel = select_orders(l, w)
+    assert set(sel.table) == {"modified_bic", "aic", "bic", "aicc", "loo"}
+    for crit, cols in sel.table.items():
+        assert len(cols) == 2
+        for col in cols:
+            assert sorted(col) == [0, 1, 2, 3, 4]
+            if crit != "aicc":
+                assert all(np.isfinite(v) for v in col.values())
+    six = select_orders(l[:6], w[:6])
+    assert six.table["aicc"][0][4] == float("inf")     # K - J - 1 = 0
+    assert np.isfinite(six.table["aicc"][0][3])
+    d = sel.to_dict()
+    assert d["orders"] == list(sel.orders)
+
+
+def test_small_k_and_noise_scale_fallbacks():
+    w = np.ones((2, 2, 55))
+    for k in (1, 2):
+        sel = select_orders(np.array([0.37, 0.34])[:k], w[:k])
+        assert sel.orders == (0, 0)
+        assert all(np.isfinite(sel.noise_scale)) and all(s > 0 for s in sel.noise_scale)
+    fixed = select_orders(np.linspace(0.3, 0.4, 5), np.ones((5, 2, 55)),
+                          SelectionSettings(noise_scale=0.5))
+    assert fixed.noise_scale == (0.5, 0.5)
+
+
+def test_loo_matches_explicit_refits():
+    rng = np.random.default_rng(4)
+    l = np.linspace(0.3, 0.45, 6)
+    w = rng.normal(0, 1, (6, 1, 7))
+    sel = select_orders(l, w)
+    for p, value in sel.table["loo"][0].items():
+        errs = []
+        for k in range(6):
+            keep = np.arange(6) != k
+            m = PolynomialModel([p]).fit(l[keep], w[keep])
+            errs.append(np.sum((m.predict(l[k:k + 1])[0] - w[k]) ** 2))
+        assert value == pytest.approx(np.mean(errs), rel=1e-8)
+
+
+def test_vector_task_parameters_total_degree():
+    rng = np.random.default_rng(5)
+    x = rng.uniform(-1, 1, (12, 2))
+    truth = 1 + x[:, 0] - 2 * x[:, 1] + 0.5 * x[:, 0] * x[:, 1]
+    w = np.outer(truth, np.ones(4))[:, None, :]
+    model, sel = fit_global_model(x, w)
+    assert sel.orders == (2,)
+    np.testing.assert_allclose(model.predict(x)[:, 0, 0], truth, atol=1e-9)
+
+
+def test_model_dict_round_trip():
+    l = np.linspace(0.3, 0.45, 5)
+    w = np.random.default_rng(6).normal(0, 1, (5, 2, 55))
+    model = PolynomialModel([2, 0]).fit(l, w)
+    back = PolynomialModel.from_dict(model.to_dict())
+    np.testing.assert_array_equal(back.predict([0.41]), model.predict([0.41]))
+
+
+def test_bad_inputs():
+    with pytest.raises(ValueError):
+        select_orders([0.3, 0.4], np.ones((3, 2, 55)))
+    with pytest.raises(ValueError):
+        select_orders([0.3, np.nan], np.ones((2, 2, 55)))
+    with pytest.raises(ValueError):
+        SelectionSettings(criterion="xic")
+    with pytest.raises(ValueError):
+        SelectionSettings(noise_scale=-1.0)
