@@ -1,0 +1,76 @@
+"""Command line: ``gpdmp-service migrate`` and ``gpdmp-service serve [--host H] [--port P]``."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from service.config import Settings
+
+
+def _migrate(settings: Settings) -> None:
+    from service.db import make_engine, write_session
+    from service.migrate import upgrade
+    from service.skills import ensure_default_skills
+
+    url = settings.resolved_database_url
+    upgrade(url)
+    engine = make_engine(url)
+    try:
+        created = ensure_default_skills(lambda: write_session(engine))
+    finally:
+        engine.dispose()
+    print(f"database at head: {_safe(url)}" + (f"; created skills {created}" if created else ""))
+
+
+def _safe(url: str) -> str:
+    from sqlalchemy.engine import make_url
+
+    return make_url(url).render_as_string(hide_password=True)
+
+
+def _serve(settings: Settings, workers: int, log_level: str) -> int:
+    import uvicorn
+
+    from service.app import InsecureBind, check_bind
+
+    try:
+        check_bind(settings)
+    except InsecureBind as exc:
+        print(f"gpdmp-service: {exc}", file=sys.stderr)
+        return 2
+    if settings.is_default_sqlite:
+        # Embedded database: nothing else can run its migrations. With PostgreSQL migrating is a
+        # separate deployment step, so that several servers never race to migrate.
+        _migrate(settings)
+    # Worker processes read the settings from the environment again.
+    os.environ["GPDMP_HOST"], os.environ["GPDMP_PORT"] = settings.host, str(settings.port)
+    os.environ["GPDMP_DATABASE_URL"] = settings.resolved_database_url
+    uvicorn.run("service.app:create_app", factory=True, host=settings.host, port=settings.port,
+                workers=workers, log_level=log_level, access_log=False)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="gpdmp-service", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    sub.add_parser("migrate", help="run the Alembic migrations to head, create bundled skills")
+    serve = sub.add_parser("serve", help="start the HTTP API (uvicorn)")
+    serve.add_argument("--host", help="bind address (default GPDMP_HOST or 127.0.0.1)")
+    serve.add_argument("--port", type=int, help="port (default GPDMP_PORT or 8000)")
+    serve.add_argument("--workers", type=int, default=None, help="uvicorn worker processes")
+    serve.add_argument("--log-level", default="info")
+    args = parser.parse_args(argv)
+
+    settings = Settings()
+    if args.command == "migrate":
+        _migrate(settings)
+        return 0
+    overrides = {k: v for k, v in (("host", args.host), ("port", args.port)) if v is not None}
+    settings = settings.model_copy(update=overrides)
+    return _serve(settings, args.workers or settings.workers, args.log_level)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

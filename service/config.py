@@ -1,0 +1,67 @@
+"""Settings of the primitive database service, read from GPDMP_* environment variables."""
+
+from __future__ import annotations
+
+import ipaddress
+from functools import lru_cache
+from pathlib import Path
+
+from pydantic import Field, SecretStr
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    """Every setting of the service in one place (environment prefix ``GPDMP_``)."""
+
+    model_config = SettingsConfigDict(env_prefix="GPDMP_", extra="ignore")
+
+    data_dir: Path = Field(
+        default=Path("data"),
+        description="Directory of the default SQLite file (relative paths are taken from the cwd).",
+    )
+    database_url: str | None = Field(
+        default=None,
+        description="SQLAlchemy URL; default sqlite:///<data_dir>/gpdmp.sqlite3. "
+        "PostgreSQL: postgresql+psycopg://user@host:5432/db",
+    )
+    host: str = "127.0.0.1"
+    port: int = Field(default=8000, ge=0, le=65535)
+    api_token: SecretStr | None = Field(
+        default=None, description="When set, every endpoint but /health needs 'Bearer <token>'."
+    )
+    max_body_bytes: int = Field(
+        default=1_000_000, gt=0, description="Request bodies above this size are refused (422)."
+    )
+    sqlite_busy_timeout_ms: int = Field(default=10_000, ge=0)
+    workers: int = Field(default=1, ge=1, description="uvicorn worker processes for serve.")
+
+    @property
+    def resolved_database_url(self) -> str:
+        if self.database_url:
+            return self.database_url
+        return f"sqlite:///{(self.data_dir / 'gpdmp.sqlite3').resolve()}"
+
+    @property
+    def is_default_sqlite(self) -> bool:
+        """True for an embedded SQLite database, which ``serve`` migrates by itself."""
+        return self.resolved_database_url.startswith("sqlite")
+
+    @property
+    def token(self) -> str | None:
+        value = self.api_token.get_secret_value() if self.api_token else ""
+        return value or None
+
+
+def is_loopback(host: str) -> bool:
+    """True if ``host`` only accepts connections from this machine."""
+    if host in ("localhost", "localhost.localdomain"):
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+@lru_cache(maxsize=1)
+def get_settings() -> Settings:
+    return Settings()

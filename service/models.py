@@ -1,0 +1,135 @@
+"""ORM tables: skills, primitives (immutable; retracted, never deleted), model versions, keys."""
+
+from __future__ import annotations
+
+import datetime as dt
+from typing import Any
+
+from sqlalchemy import (
+    JSON,
+    DateTime,
+    Float,
+    ForeignKey,
+    Index,
+    Integer,
+    MetaData,
+    String,
+    Text,
+    UniqueConstraint,
+)
+from sqlalchemy.dialects.postgresql import JSONB
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+from sqlalchemy.types import TypeDecorator
+
+# JSONB on PostgreSQL (indexable, compact), JSON text elsewhere.
+JSONType = JSON().with_variant(JSONB(), "postgresql")
+
+# Stable constraint names so that Alembic batch mode on SQLite can find them again.
+NAMING = {
+    "ix": "ix_%(column_0_label)s",
+    "uq": "uq_%(table_name)s_%(column_0_name)s",
+    "ck": "ck_%(table_name)s_%(constraint_name)s",
+    "fk": "fk_%(table_name)s_%(column_0_name)s_%(referred_table_name)s",
+    "pk": "pk_%(table_name)s",
+}
+
+
+def utcnow() -> dt.datetime:
+    return dt.datetime.now(dt.UTC)
+
+
+class UTCDateTime(TypeDecorator):
+    """Timezone-aware UTC datetimes on every backend (SQLite stores them without an offset)."""
+
+    impl = DateTime(timezone=True)
+    cache_ok = True
+
+    def process_bind_param(self, value: dt.datetime | None, dialect) -> dt.datetime | None:
+        if value is not None and value.tzinfo is not None:
+            value = value.astimezone(dt.UTC)
+        return value
+
+    def process_result_value(self, value: dt.datetime | None, dialect) -> dt.datetime | None:
+        if value is not None and value.tzinfo is None:
+            value = value.replace(tzinfo=dt.UTC)
+        return value
+
+
+class Base(DeclarativeBase):
+    metadata = MetaData(naming_convention=NAMING)
+
+
+class Skill(Base):
+    """A skill: its task parameters, DMP configuration and model-selection settings."""
+
+    __tablename__ = "skills"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(64), unique=True)
+    description: Mapped[str] = mapped_column(Text, default="")
+    # [{"name": "length", "unit": "m", "size": 1, "valid": [lo, hi], "range": [lo, hi]}, ...]
+    task: Mapped[list[dict[str, Any]]] = mapped_column(JSONType)
+    dmp: Mapped[dict[str, Any]] = mapped_column(JSONType)  # gpdmp.dmp.DMPConfig.to_dict()
+    selection: Mapped[dict[str, Any]] = mapped_column(JSONType)  # SelectionSettings.to_dict()
+    # The newest model version; bumped inside the write transaction that creates it, so readers
+    # invalidate their caches with one cheap lookup.
+    current_version: Mapped[int] = mapped_column(Integer, default=0)
+    created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime(), default=utcnow)
+
+
+class Primitive(Base):
+    """A learned primitive: DMP weights for one task. Never updated except for its retraction."""
+
+    __tablename__ = "primitives"
+    __table_args__ = (Index("ix_primitives_skill_id_id", "skill_id", "id"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    skill_id: Mapped[int] = mapped_column(ForeignKey("skills.id", ondelete="RESTRICT"))
+    task: Mapped[dict[str, Any]] = mapped_column(JSONType)  # {"length": 0.37}
+    weights: Mapped[dict[str, list[float]]] = mapped_column(JSONType)  # {"y": [N], "z": [N]}
+    source: Mapped[str] = mapped_column(String(16))  # demonstration | learned | manual
+    reward: Mapped[float | None] = mapped_column(Float, nullable=True)
+    rollouts: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    job_id: Mapped[str | None] = mapped_column(String(128), nullable=True)
+    created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    retracted_at: Mapped[dt.datetime | None] = mapped_column(
+        UTCDateTime(), nullable=True
+    )
+    retracted_reason: Mapped[str | None] = mapped_column(Text, nullable=True)
+
+
+class ModelVersion(Base):
+    """One fitted global model of a skill; a new one on every insert or retraction."""
+
+    __tablename__ = "model_versions"
+    __table_args__ = (
+        UniqueConstraint("skill_id", "version", name="uq_model_versions_skill_version"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    skill_id: Mapped[int] = mapped_column(ForeignKey("skills.id", ondelete="RESTRICT"))
+    version: Mapped[int] = mapped_column(Integer)
+    cause: Mapped[str] = mapped_column(String(16))  # insert | retract
+    primitive_id: Mapped[int] = mapped_column(ForeignKey("primitives.id", ondelete="RESTRICT"))
+    primitive_ids: Mapped[list[int]] = mapped_column(JSONType)  # fitted on, ascending
+    n_primitives: Mapped[int] = mapped_column(Integer)
+    orders: Mapped[dict[str, int] | None] = mapped_column(JSONType, nullable=True)
+    model: Mapped[dict[str, Any] | None] = mapped_column(JSONType, nullable=True)
+    fit: Mapped[dict[str, Any] | None] = mapped_column(JSONType, nullable=True)  # Selection
+    settings: Mapped[dict[str, Any]] = mapped_column(JSONType)  # selection settings used
+    # Per task component [lo, hi] of the primitives fitted on: predictions outside extrapolate.
+    task_bounds: Mapped[list[list[float]] | None] = mapped_column(JSONType, nullable=True)
+    created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime(), default=utcnow)
+
+
+class IdempotencyKey(Base):
+    """The stored response of a request made with an Idempotency-Key header."""
+
+    __tablename__ = "idempotency_keys"
+
+    key: Mapped[str] = mapped_column(String(200), primary_key=True)
+    endpoint: Mapped[str] = mapped_column(String(64))
+    request_hash: Mapped[str] = mapped_column(String(64))
+    status_code: Mapped[int] = mapped_column(Integer)
+    response: Mapped[dict[str, Any]] = mapped_column(JSONType)
+    created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime(), default=utcnow)

@@ -1,0 +1,113 @@
+"""Predictions from stored model versions, cached per process and keyed by version."""
+
+from __future__ import annotations
+
+import threading
+from collections import OrderedDict
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from sqlalchemy.orm import Session
+
+from gpdmp.baselines import make_estimator
+from gpdmp.dmp import DMP, DMPConfig
+from gpdmp.model import PolynomialModel
+from service.errors import conflict
+from service.fitting import STACKS
+from service.models import ModelVersion, Skill
+from service.repository import get_version, spec_of
+from service.schemas import Prediction
+from service.skills import SkillSpec
+
+
+@dataclass(frozen=True)
+class Predictor:
+    """A fitted estimator of one model version and what a prediction reports beside it."""
+
+    estimator: Any  # PolynomialModel or a gpdmp.baselines estimator: predict([M, P]) -> [M, D, N]
+    version: int
+    orders: dict[str, int] | None
+    bounds: np.ndarray  # [P, 2]: range of the primitives fitted on
+
+
+class PredictorCache:
+    """LRU of predictors keyed by (skill id, model version, method).
+
+    A version never changes once written, so an entry never goes stale: a new version is a new
+    key. The current version is looked up per request (one indexed row), so every process serves
+    the newest model as soon as it is committed, whoever wrote it.
+    """
+
+    def __init__(self, size: int = 64) -> None:
+        self._size = size
+        self._lock = threading.Lock()
+        self._entries: OrderedDict[tuple[int, int, str], Predictor] = OrderedDict()
+
+    def get(self, session: Session, skill: Skill, version: int, method: str) -> Predictor:
+        key = (skill.id, version, method)
+        with self._lock:
+            hit = self._entries.get(key)
+            if hit is not None:
+                self._entries.move_to_end(key)
+                return hit
+        predictor = self._build(session, skill, version, method)
+        with self._lock:
+            self._entries[key] = predictor
+            while len(self._entries) > self._size:
+                self._entries.popitem(last=False)
+        return predictor
+
+    def clear(self) -> None:
+        with self._lock:
+            self._entries.clear()
+
+    @staticmethod
+    def _build(session: Session, skill: Skill, version: int, method: str) -> Predictor:
+        row: ModelVersion | None = get_version(session, skill, version)
+        if row is None or row.n_primitives == 0:
+            where = "" if row is None else f" in model version {version}"
+            raise conflict(f"skill '{skill.name}' has no primitives{where}: nothing to predict "
+                           "from yet; POST /primitives first")
+        if method == "model":
+            estimator = PolynomialModel.from_dict(row.model)
+        else:
+            spec = spec_of(skill)
+            stack = STACKS.stack(session, spec, list(row.primitive_ids))
+            estimator = make_estimator(method).fit(stack.tasks, stack.weights)
+        return Predictor(estimator=estimator, version=row.version, orders=row.orders,
+                         bounds=np.asarray(row.task_bounds, float))
+
+
+PREDICTORS = PredictorCache()
+_CONFIGS: dict[int, DMPConfig] = {}
+
+
+def predict(session: Session, skill: Skill, task: np.ndarray, *, method: str,
+            version: int | None, trajectory: bool) -> Prediction:
+    spec: SkillSpec = spec_of(skill)
+    number = skill.current_version if version is None else version
+    if number == 0:
+        raise conflict(f"skill '{skill.name}' has no primitives yet: nothing to predict from; "
+                       "POST /primitives first")
+    predictor = PREDICTORS.get(session, skill, number, method)
+    weights = predictor.estimator.predict(task[None])[0]  # [D, N]
+    lo, hi = predictor.bounds[:, 0], predictor.bounds[:, 1]
+    result = Prediction(
+        skill=skill.name,
+        task=spec.task_dict(task),
+        weights={d: weights[i].tolist() for i, d in enumerate(spec.dims)},
+        orders=predictor.orders if method == "model" else None,
+        model_version=predictor.version,
+        extrapolation=bool(np.any(task < lo) or np.any(task > hi)),
+        in_valid_range=spec.in_valid_range(task),
+        method=method,
+    )
+    if trajectory:
+        config = _CONFIGS.get(skill.id)
+        if config is None:
+            config = _CONFIGS[skill.id] = DMPConfig.from_dict(spec.dmp)
+        rollout = DMP(config, weights).rollout()
+        result.trajectory = {"t": rollout.t.tolist(),
+                             **{d: rollout.pos[:, i].tolist() for i, d in enumerate(spec.dims)}}
+    return result

@@ -1,0 +1,187 @@
+"""Reads and the transactional writes: insert or retract + refit + new model version, atomically."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from typing import Any
+
+import numpy as np
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from service.errors import invalid, not_found
+from service.fitting import STACKS, Stack, refit
+from service.models import IdempotencyKey, ModelVersion, Primitive, Skill, utcnow
+from service.schemas import ModelVersionSummary, PrimitiveCreate, PrimitiveOut, PrimitiveWrite
+from service.skills import DEFAULT_SKILL, SkillSpec
+
+_SPECS: dict[int, SkillSpec] = {}
+
+
+def spec_of(skill: Skill) -> SkillSpec:
+    """Skills never change after creation, so their parsed spec is cached per process."""
+    spec = _SPECS.get(skill.id)
+    if spec is None or spec.name != skill.name:
+        spec = _SPECS[skill.id] = SkillSpec.of(skill)
+    return spec
+
+
+def get_skill(session: Session, name: str | None, *, lock: bool = False) -> Skill:
+    """The skill by name (default skill if None); ``lock`` takes the per-skill write lock.
+
+    PostgreSQL: SELECT ... FOR UPDATE on the skill row serialises the writers of one skill.
+    SQLite: ignored; the session's BEGIN IMMEDIATE already holds the database write lock.
+    """
+    query = select(Skill).where(Skill.name == (name or DEFAULT_SKILL))
+    if lock:
+        query = query.with_for_update()
+    skill = session.scalar(query)
+    if skill is None:
+        raise not_found(f"skill '{name or DEFAULT_SKILL}'")
+    return skill
+
+
+def get_version(session: Session, skill: Skill, version: int | None) -> ModelVersion | None:
+    """The given (default: current) model version of the skill; None if the skill has none."""
+    number = skill.current_version if version is None else version
+    if number == 0:
+        return None
+    row = session.scalar(
+        select(ModelVersion).where(ModelVersion.skill_id == skill.id,
+                                   ModelVersion.version == number)
+    )
+    if row is None:
+        raise not_found(f"model version {number} of skill '{skill.name}'")
+    return row
+
+
+def primitive_out(primitive: Primitive, skill_name: str) -> PrimitiveOut:
+    return PrimitiveOut(
+        id=primitive.id, skill=skill_name, task=primitive.task, weights=primitive.weights,
+        source=primitive.source, reward=primitive.reward, rollouts=primitive.rollouts,
+        job_id=primitive.job_id, created_at=primitive.created_at,
+        retracted=primitive.retracted_at is not None, retracted_at=primitive.retracted_at,
+        retracted_reason=primitive.retracted_reason,
+    )
+
+
+def version_summary(row: ModelVersion, skill_name: str) -> ModelVersionSummary:
+    return ModelVersionSummary(
+        skill=skill_name, version=row.version, cause=row.cause, primitive_id=row.primitive_id,
+        n_primitives=row.n_primitives, orders=row.orders, created_at=row.created_at,
+    )
+
+
+def _current_ids(session: Session, skill: Skill) -> list[int]:
+    if skill.current_version == 0:
+        return []
+    return list(session.scalar(
+        select(ModelVersion.primitive_ids).where(ModelVersion.skill_id == skill.id,
+                                                 ModelVersion.version == skill.current_version)
+    ))
+
+
+def _new_version(session: Session, skill: Skill, stack: Stack, cause: str,
+                 primitive_id: int) -> ModelVersion:
+    spec = spec_of(skill)
+    fit = refit(spec, stack)
+    skill.current_version += 1
+    row = ModelVersion(
+        skill_id=skill.id, version=skill.current_version, cause=cause,
+        primitive_id=primitive_id, primitive_ids=list(stack.ids), n_primitives=len(stack.ids),
+        orders=fit.orders, model=fit.model, fit=fit.fit, settings=spec.selection,
+        task_bounds=fit.task_bounds,
+    )
+    session.add(row)
+    return row
+
+
+def _request_hash(payload: dict[str, Any]) -> str:
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
+
+
+def _replay(session: Session, key: str, endpoint: str, digest: str) -> IdempotencyKey | None:
+    stored = session.get(IdempotencyKey, key)
+    if stored is not None and (stored.endpoint != endpoint or stored.request_hash != digest):
+        raise invalid(("header", "Idempotency-Key"),
+                      "key was already used with a different request")
+    return stored
+
+
+def insert_primitive(session: Session, body: PrimitiveCreate,
+                     idempotency_key: str | None) -> tuple[dict[str, Any], bool]:
+    """Store a primitive, refit, record the new model version; commit. -> (answer, replayed).
+
+    ``session`` must be a write session (service.db.write_session); everything happens in its
+    single transaction, so a version is fitted on exactly the primitives committed before it.
+    """
+    skill = get_skill(session, body.skill, lock=True)
+    digest = _request_hash({**body.model_dump(mode="json"), "skill": skill.name})
+    if idempotency_key:
+        stored = _replay(session, idempotency_key, "POST /primitives", digest)
+        if stored is not None:
+            session.rollback()
+            return stored.response, True
+    spec = spec_of(skill)
+    task = spec.parse_task(body.task, ("body", "task"))
+    weights = spec.parse_weights(body.weights, ("body", "weights"))
+
+    primitive = Primitive(
+        skill_id=skill.id, task=spec.task_dict(task),
+        weights={d: weights[i].tolist() for i, d in enumerate(spec.dims)},
+        source=body.source, reward=body.reward, rollouts=body.rollouts, job_id=body.job_id,
+    )
+    session.add(primitive)
+    session.flush()
+    before = STACKS.stack(session, spec, _current_ids(session, skill))
+    stack = Stack(
+        ids=(*before.ids, primitive.id),
+        tasks=_append(before.tasks, task, (0, spec.n_task)),
+        weights=_append(before.weights, weights, (0, len(spec.dims), spec.n_kernels)),
+    )
+    version = _new_version(session, skill, stack, "insert", primitive.id)
+    session.flush()
+    answer = PrimitiveWrite(primitive=primitive_out(primitive, skill.name),
+                            model_version=version_summary(version, skill.name))
+    response = answer.model_dump(mode="json")
+    if idempotency_key:
+        session.add(IdempotencyKey(key=idempotency_key, endpoint="POST /primitives",
+                                   request_hash=digest, status_code=201, response=response))
+    session.commit()
+    STACKS.remember(spec, stack, {primitive.id: (task, weights)})
+    return response, False
+
+
+def _append(array: np.ndarray, row: np.ndarray, empty_shape: tuple[int, ...]) -> np.ndarray:
+    base = array if array.size else np.empty(empty_shape)
+    return np.concatenate([base, row[None]], axis=0)
+
+
+def retract_primitive(session: Session, primitive_id: int, reason: str | None) -> dict[str, Any]:
+    """Retract (never delete) a primitive and refit without it; commit. Idempotent."""
+    primitive = session.get(Primitive, primitive_id)
+    if primitive is None:
+        raise not_found(f"primitive {primitive_id}")
+    skill = session.scalar(select(Skill).where(Skill.id == primitive.skill_id).with_for_update())
+    session.refresh(primitive)  # re-read under the lock
+    if primitive.retracted_at is not None:
+        version = get_version(session, skill, None)
+        answer = PrimitiveWrite(
+            primitive=primitive_out(primitive, skill.name),
+            model_version=version_summary(version, skill.name) if version else None,
+        )
+        session.rollback()
+        return answer.model_dump(mode="json")
+    spec = spec_of(skill)
+    primitive.retracted_at = utcnow()
+    primitive.retracted_reason = reason
+    ids = [i for i in _current_ids(session, skill) if i != primitive_id]
+    stack = STACKS.stack(session, spec, ids)
+    version = _new_version(session, skill, stack, "retract", primitive_id)
+    session.flush()
+    answer = PrimitiveWrite(primitive=primitive_out(primitive, skill.name),
+                            model_version=version_summary(version, skill.name))
+    session.commit()
+    STACKS.remember(spec, stack)
+    return answer.model_dump(mode="json")

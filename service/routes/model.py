@@ -1,0 +1,68 @@
+"""GET /model (a model version in full) and GET /model/history (every version, oldest first)."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Query
+from sqlalchemy import select
+
+from service.db import ReadSession
+from service.errors import conflict
+from service.models import ModelVersion
+from service.repository import get_skill, get_version, spec_of, version_summary
+from service.schemas import ModelHistory, ModelOut
+
+router = APIRouter(prefix="/model", tags=["model"])
+
+
+@router.get("", response_model=ModelOut, responses={
+    404: {"description": "unknown skill or model version"},
+    409: {"description": "the skill has no model version yet"},
+})
+def read_model(
+    session: ReadSession,
+    skill: str | None = None,
+    version: Annotated[int | None, Query(ge=1, description="default: current version")] = None,
+) -> ModelOut:
+    """Per dimension the chosen order and every criterion's value for every admissible order,
+    K, the noise scale, and the primitives the version was fitted on."""
+    row_skill = get_skill(session, skill)
+    row = get_version(session, row_skill, version)
+    if row is None:
+        raise conflict(f"skill '{row_skill.name}' has no model version yet: POST /primitives first")
+    fit = row.fit or {}
+    bounds = None
+    if row.task_bounds:
+        # Per task parameter [lo, hi]; a vector parameter gets one [lo, hi] per component.
+        bounds, i = {}, 0
+        for p in spec_of(row_skill).params:
+            chunk = row.task_bounds[i:i + p.size]
+            bounds[p.name] = chunk[0] if p.size == 1 else chunk
+            i += p.size
+    return ModelOut(
+        **version_summary(row, row_skill.name).model_dump(),
+        primitive_ids=row.primitive_ids,
+        criterion=fit.get("criterion"),
+        table=fit.get("table"),
+        noise_scale=fit.get("noise_scale"),
+        task_bounds=bounds,
+        settings=row.settings,
+        model=row.model,
+    )
+
+
+@router.get("/history", response_model=ModelHistory)
+def model_history(
+    session: ReadSession,
+    skill: str | None = None,
+    after: Annotated[int | None, Query(ge=0, description="keyset cursor: a version number")] = None,
+    limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+) -> ModelHistory:
+    row_skill = get_skill(session, skill)
+    query = select(ModelVersion).where(ModelVersion.skill_id == row_skill.id)
+    if after is not None:
+        query = query.where(ModelVersion.version > after)
+    rows = list(session.scalars(query.order_by(ModelVersion.version).limit(limit + 1)))
+    items = [version_summary(r, row_skill.name) for r in rows[:limit]]
+    return ModelHistory(items=items, next_after=items[-1].version if len(rows) > limit else None)

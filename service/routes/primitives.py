@@ -1,0 +1,117 @@
+"""Primitives: POST /primitives, GET /primitives, GET and DELETE /primitives/{id}."""
+
+from __future__ import annotations
+
+import re
+from typing import Annotated
+
+from fastapi import APIRouter, Header, Query, Request
+from fastapi.responses import JSONResponse
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from service.db import ReadSession, WriteTransaction
+from service.errors import invalid, not_found
+from service.models import Primitive, Skill
+from service.repository import (
+    get_skill,
+    insert_primitive,
+    primitive_out,
+    retract_primitive,
+    spec_of,
+)
+from service.schemas import PrimitiveCreate, PrimitiveOut, PrimitivePage, PrimitiveWrite, Source
+
+router = APIRouter(prefix="/primitives", tags=["primitives"])
+_RANGE = re.compile(r"^([a-z][a-z0-9_]*)_(min|max)$")
+_LIST_PARAMS = {"skill", "source", "include_retracted", "after", "limit"}
+
+
+@router.post("", status_code=201, response_model=PrimitiveWrite,
+             responses={404: {"description": "unknown skill"}})
+def add_primitive(
+    body: PrimitiveCreate,
+    write: WriteTransaction,
+    idempotency_key: Annotated[str | None, Header(max_length=200)] = None,
+) -> JSONResponse:
+    """Store a primitive, refit and reselect the skill's model, answer with the new version.
+
+    A repeat with the same ``Idempotency-Key`` header returns the first answer and stores
+    nothing new; the same key with a different body is refused (422).
+    """
+    answer, replayed = write(lambda session: insert_primitive(session, body, idempotency_key))
+    headers = {"Idempotent-Replayed": "true"} if replayed else None
+    return JSONResponse(status_code=201, content=answer, headers=headers)
+
+
+@router.get("", response_model=PrimitivePage)
+def list_primitives(
+    request: Request,
+    session: ReadSession,
+    skill: str | None = None,
+    source: Source | None = None,
+    include_retracted: bool = False,
+    after: Annotated[int | None, Query(description="keyset cursor: next_after")] = None,
+    limit: Annotated[int, Query(ge=1, le=500)] = 100,
+) -> PrimitivePage:
+    """Primitives in id order, one page at a time (keyset: stable under concurrent inserts).
+
+    Task range filters: ``?<parameter>_min=..&<parameter>_max=..``, e.g. ``length_min=0.3``.
+    """
+    query = select(Primitive, Skill.name).join(Skill, Skill.id == Primitive.skill_id)
+    skills = [get_skill(session, skill)] if skill else list(session.scalars(select(Skill)))
+    if skill:
+        query = query.where(Primitive.skill_id == skills[0].id)
+    scalar_names = {p.name for s in skills for p in spec_of(s).params if p.size == 1}
+    for name, raw in request.query_params.items():
+        if name in _LIST_PARAMS:
+            continue
+        match = _RANGE.match(name)
+        if not match or match.group(1) not in scalar_names:
+            raise invalid(("query", name), "unknown parameter; task range filters are "
+                          f"<name>_min / <name>_max for {sorted(scalar_names)}")
+        try:
+            bound = float(raw)
+        except ValueError:
+            raise invalid(("query", name), "must be a number", raw) from None
+        column = Primitive.task[match.group(1)].as_float()
+        query = query.where(column >= bound if match.group(2) == "min" else column <= bound)
+    if source:
+        query = query.where(Primitive.source == source)
+    if not include_retracted:
+        query = query.where(Primitive.retracted_at.is_(None))
+    if after is not None:
+        query = query.where(Primitive.id > after)
+    rows = session.execute(query.order_by(Primitive.id).limit(limit + 1)).all()
+    items = [primitive_out(p, name) for p, name in rows[:limit]]
+    return PrimitivePage(items=items, next_after=items[-1].id if len(rows) > limit else None)
+
+
+def _get(session: Session, primitive_id: int) -> PrimitiveOut:
+    row = session.execute(
+        select(Primitive, Skill.name).join(Skill, Skill.id == Primitive.skill_id)
+        .where(Primitive.id == primitive_id)
+    ).first()
+    if row is None:
+        raise not_found(f"primitive {primitive_id}")
+    return primitive_out(*row)
+
+
+@router.get("/{primitive_id}", response_model=PrimitiveOut,
+            responses={404: {"description": "unknown primitive"}})
+def read_primitive(primitive_id: int, session: ReadSession) -> PrimitiveOut:
+    return _get(session, primitive_id)
+
+
+@router.delete("/{primitive_id}", response_model=PrimitiveWrite,
+               responses={404: {"description": "unknown primitive"}})
+def retract(
+    primitive_id: int,
+    write: WriteTransaction,
+    reason: Annotated[str | None, Query(max_length=500)] = None,
+) -> JSONResponse:
+    """Retract a primitive: it stays stored for audit but no model version uses it any more.
+
+    Repeating it changes nothing and answers with the current model version.
+    """
+    return JSONResponse(write(lambda session: retract_primitive(session, primitive_id, reason)))

@@ -1,0 +1,167 @@
+"""Request and response bodies of the API (pydantic); NaN and infinity are refused everywhere."""
+
+from __future__ import annotations
+
+import datetime as dt
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+Source = Literal["demonstration", "learned", "manual"]
+Method = Literal["model", "lwr", "gpr", "nearest"]
+SLUG = r"^[a-z0-9][a-z0-9_-]{0,63}$"
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Bounds = Annotated[list[Finite], Field(min_length=2, max_length=2)]
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+# ---- skills -------------------------------------------------------------------------------------
+
+class TaskParameter(Strict):
+    """One task parameter of a skill, e.g. the string length in metres."""
+
+    name: str = Field(pattern=r"^[a-z][a-z0-9_]{0,31}$")
+    unit: str = Field(default="", max_length=16)
+    size: int = Field(default=1, ge=1, le=16, description="1 = scalar, >1 = vector")
+    description: str = Field(default="", max_length=500)
+    valid: Bounds | None = Field(
+        default=None,
+        description="Range the skill is expected to work in (informational; predict reports it).",
+    )
+    range: Bounds | None = Field(
+        default=None, description="Hard input range: tasks outside it are refused (422)."
+    )
+
+    @field_validator("valid", "range")
+    @classmethod
+    def _ordered(cls, value: list[float] | None) -> list[float] | None:
+        if value is not None and not value[0] < value[1]:
+            raise ValueError("lower bound must be below upper bound")
+        return value
+
+    @model_validator(mode="after")
+    def _valid_inside_range(self) -> TaskParameter:
+        if self.valid and self.range and not (
+            self.range[0] <= self.valid[0] and self.valid[1] <= self.range[1]
+        ):
+            raise ValueError("valid range must lie inside the hard range")
+        return self
+
+
+class SkillCreate(Strict):
+    name: str = Field(pattern=SLUG)
+    description: str = Field(default="", max_length=2000)
+    task: list[TaskParameter] = Field(min_length=1, max_length=8)
+    dmp: dict[str, Any] = Field(description="gpdmp.dmp.DMPConfig as a dict (dims, n_kernels...)")
+    selection: dict[str, Any] = Field(
+        default_factory=dict, description="gpdmp.selection.SelectionSettings as a dict"
+    )
+
+    @field_validator("task")
+    @classmethod
+    def _unique_names(cls, value: list[TaskParameter]) -> list[TaskParameter]:
+        names = [p.name for p in value]
+        if len(set(names)) != len(names):
+            raise ValueError("task parameter names must be unique")
+        reserved = {"skill", "method", "version", "include"}
+        if reserved & set(names):
+            raise ValueError(f"task parameter names {sorted(reserved)} are reserved")
+        return value
+
+
+class SkillOut(BaseModel):
+    name: str
+    description: str
+    task: list[dict[str, Any]]
+    dmp: dict[str, Any]
+    selection: dict[str, Any]
+    current_version: int
+    created_at: dt.datetime
+
+
+# ---- primitives ---------------------------------------------------------------------------------
+
+class PrimitiveCreate(Strict):
+    skill: str | None = Field(default=None, description="default: the service's default skill")
+    task: dict[str, Finite | list[Finite]] = Field(examples=[{"length": 0.37}])
+    weights: dict[str, list[Finite]] = Field(description="per DMP dimension, n_kernels values")
+    source: Source = "manual"
+    reward: Finite | None = None
+    rollouts: int | None = Field(default=None, ge=0)
+    job_id: str | None = Field(default=None, max_length=128)
+
+
+class PrimitiveOut(BaseModel):
+    id: int
+    skill: str
+    task: dict[str, Any]
+    weights: dict[str, list[float]]
+    source: str
+    reward: float | None
+    rollouts: int | None
+    job_id: str | None
+    created_at: dt.datetime
+    retracted: bool
+    retracted_at: dt.datetime | None
+    retracted_reason: str | None
+
+
+class PrimitivePage(BaseModel):
+    items: list[PrimitiveOut]
+    next_after: int | None = Field(description="pass as ?after= for the next page; null at end")
+
+
+class ModelVersionSummary(BaseModel):
+    skill: str
+    version: int
+    cause: Literal["insert", "retract"]
+    primitive_id: int = Field(description="the primitive inserted or retracted")
+    n_primitives: int
+    orders: dict[str, int] | None
+    created_at: dt.datetime
+
+
+class PrimitiveWrite(BaseModel):
+    """Answer of an insert or a retraction: the primitive and the model version it produced."""
+
+    primitive: PrimitiveOut
+    model_version: ModelVersionSummary | None
+
+
+class ModelHistory(BaseModel):
+    items: list[ModelVersionSummary]
+    next_after: int | None
+
+
+class ModelOut(ModelVersionSummary):
+    primitive_ids: list[int]
+    criterion: str | None
+    table: dict[str, dict[str, dict[str, float | None]]] | None = Field(
+        description="criterion -> dimension -> order -> value (null: undefined, e.g. det 0)"
+    )
+    noise_scale: dict[str, float | None] | None
+    task_bounds: dict[str, list[float] | list[list[float]]] | None
+    settings: dict[str, Any]
+    model: dict[str, Any] | None = Field(description="PolynomialModel.to_dict(): V, normalisation")
+
+
+# ---- prediction ---------------------------------------------------------------------------------
+
+class Prediction(BaseModel):
+    skill: str
+    task: dict[str, float | list[float]]
+    weights: dict[str, list[float]]
+    orders: dict[str, int] | None
+    model_version: int
+    extrapolation: bool = Field(description="task outside the range of the fitted primitives")
+    in_valid_range: bool = Field(description="task inside the skill's declared valid range")
+    method: Method
+    trajectory: dict[str, list[float]] | None = None
+
+
+class Health(BaseModel):
+    status: Literal["ok", "error"]
+    database: str

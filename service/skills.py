@@ -1,0 +1,169 @@
+"""Skills: definitions from assets/skills/, validation of tasks and weights against a skill."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from sqlalchemy import select
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from service.errors import invalid
+from service.models import Skill
+from service.schemas import SkillCreate, TaskParameter
+
+SKILLS_DIR = Path(__file__).resolve().parent.parent / "assets" / "skills"
+DEFAULT_SKILL = "ball-in-cup"
+
+
+@dataclass(frozen=True)
+class SkillSpec:
+    """What the service needs to check and flatten input for one skill (immutable once created)."""
+
+    id: int
+    name: str
+    params: tuple[TaskParameter, ...]
+    dims: tuple[str, ...]
+    n_kernels: int
+    dmp: dict[str, Any]
+    selection: dict[str, Any]
+
+    @classmethod
+    def of(cls, skill: Skill) -> SkillSpec:
+        return cls(
+            id=skill.id,
+            name=skill.name,
+            params=tuple(TaskParameter.model_validate(p) for p in skill.task),
+            dims=tuple(skill.dmp["dims"]),
+            n_kernels=int(skill.dmp.get("n_kernels", 55)),
+            dmp=skill.dmp,
+            selection=skill.selection,
+        )
+
+    @property
+    def n_task(self) -> int:
+        """P: length of the flattened task vector."""
+        return sum(p.size for p in self.params)
+
+    def parse_task(self, task: dict[str, Any], loc: tuple[str, ...]) -> np.ndarray:
+        """Task dict -> flattened vector [P], or a 422 naming the parameter and the reason."""
+        extra = sorted(set(task) - {p.name for p in self.params})
+        if extra:
+            raise invalid((*loc, extra[0]), f"unknown task parameter of skill '{self.name}'")
+        values: list[float] = []
+        for p in self.params:
+            if p.name not in task:
+                raise invalid((*loc, p.name), "task parameter is required")
+            raw = task[p.name]
+            items = raw if isinstance(raw, list) else [raw]
+            if (p.size == 1 and isinstance(raw, list)) or len(items) != p.size:
+                expected = "a number" if p.size == 1 else f"a list of {p.size} numbers"
+                raise invalid((*loc, p.name), f"expected {expected}", raw)
+            for x in items:
+                if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
+                    raise invalid((*loc, p.name), "must be a finite number", raw)
+                if p.range and not p.range[0] <= x <= p.range[1]:
+                    where = f"[{p.range[0]}, {p.range[1]}] {p.unit}".rstrip()
+                    raise invalid((*loc, p.name), f"outside the admissible range {where}", raw)
+                values.append(float(x))
+        return np.asarray(values, dtype=float)
+
+    def task_dict(self, vector: np.ndarray) -> dict[str, float | list[float]]:
+        out: dict[str, float | list[float]] = {}
+        i = 0
+        for p in self.params:
+            chunk = [float(v) for v in vector[i:i + p.size]]
+            out[p.name] = chunk[0] if p.size == 1 else chunk
+            i += p.size
+        return out
+
+    def in_valid_range(self, vector: np.ndarray) -> bool:
+        i = 0
+        for p in self.params:
+            chunk = vector[i:i + p.size]
+            if p.valid and not np.all((chunk >= p.valid[0]) & (chunk <= p.valid[1])):
+                return False
+            i += p.size
+        return True
+
+    def parse_weights(self, weights: dict[str, list[float]], loc: tuple[str, ...]) -> np.ndarray:
+        """Weights dict -> [D, N] in the skill's dimension order, or a 422."""
+        extra = sorted(set(weights) - set(self.dims))
+        if extra:
+            raise invalid((*loc, extra[0]), f"unknown dimension; skill has {list(self.dims)}")
+        rows = []
+        for dim in self.dims:
+            if dim not in weights:
+                raise invalid((*loc, dim), "dimension is missing")
+            row = weights[dim]
+            if len(row) != self.n_kernels:
+                raise invalid((*loc, dim), f"expected {self.n_kernels} weights, got {len(row)}")
+            rows.append(row)
+        array = np.asarray(rows, dtype=float)
+        if not np.all(np.isfinite(array)):
+            raise invalid(loc, "weights must be finite numbers")
+        return array
+
+
+def validate_definition(body: SkillCreate) -> None:
+    """Check the DMP configuration and selection settings with the numerical core (422 if bad)."""
+    dims = body.dmp.get("dims")
+    if not isinstance(dims, list) or not dims or not all(isinstance(d, str) for d in dims):
+        raise invalid(("body", "dmp", "dims"), "must be a non-empty list of dimension names")
+    if len(set(dims)) != len(dims):
+        raise invalid(("body", "dmp", "dims"), "dimension names must be unique")
+    n_kernels = body.dmp.get("n_kernels", 55)
+    if not isinstance(n_kernels, int) or isinstance(n_kernels, bool) or not 1 <= n_kernels <= 1000:
+        raise invalid(("body", "dmp", "n_kernels"), "must be an integer in [1, 1000]")
+    from gpdmp.dmp import DMPConfig
+    from gpdmp.selection import SelectionSettings
+
+    for field, parse in (("dmp", DMPConfig.from_dict), ("selection", SelectionSettings.from_dict)):
+        try:
+            parse(getattr(body, field))
+        except (TypeError, ValueError, KeyError) as exc:
+            raise invalid(("body", field), f"rejected by gpdmp: {exc}") from exc
+
+
+def create_skill(session: Session, body: SkillCreate) -> Skill:
+    """Insert a skill; the caller commits. IntegrityError if the name exists."""
+    validate_definition(body)
+    skill = Skill(
+        name=body.name,
+        description=body.description,
+        task=[p.model_dump(exclude_none=True) for p in body.task],
+        dmp=body.dmp,
+        selection=body.selection,
+        current_version=0,
+    )
+    session.add(skill)
+    session.flush()
+    return skill
+
+
+def bundled_definitions() -> list[SkillCreate]:
+    return [
+        SkillCreate.model_validate(json.loads(path.read_text()))
+        for path in sorted(SKILLS_DIR.glob("*.json"))
+    ]
+
+
+def ensure_default_skills(session_factory) -> list[str]:
+    """Create the bundled skills that do not exist yet; safe when several processes race."""
+    created = []
+    for body in bundled_definitions():
+        with session_factory() as session:
+            if session.scalar(select(Skill.id).where(Skill.name == body.name)) is not None:
+                continue
+            try:
+                create_skill(session, body)
+                session.commit()
+                created.append(body.name)
+            except IntegrityError:
+                session.rollback()  # another process created it first
+    return created
