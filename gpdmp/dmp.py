@@ -43,6 +43,7 @@ __all__ = [
     "Trajectory",
     "forcing_basis",
     "imitate",
+    "integrate",
     "rollout_batch",
 ]
 
@@ -246,9 +247,36 @@ def rollout_batch(config: DMPConfig, weights: np.ndarray, n_steps: int | None = 
     t, r_start, r_goal, r_kernel = _linear_responses(config, n_steps)
     x0, g, amp = np.asarray(config.start), np.asarray(config.goal), config.amplitude
     free = r_start[:, :, None] * x0 + r_goal[:, :, None] * g                   # [3, T, D]
-    forced = np.einsum("ktn,pdn->kptd", r_kernel, w * amp[None, :, None])      # [3, P, T, D]
-    states = forced + free[:, None]
+    n_p, n_d, n_k = w.shape
+    # One BLAS product [3T, N] @ [N, P*D]: the whole batch's forced responses.
+    forced = r_kernel.reshape(-1, n_k) @ (w * amp[None, :, None]).reshape(-1, n_k).T
+    states = forced.reshape(3, n_steps, n_p, n_d).transpose(0, 2, 1, 3) + free[:, None]
     return BatchTrajectory(t=t, pos=states[0], vel=states[1], acc=states[2])
+
+
+def integrate(config: DMPConfig, weights: np.ndarray, n_steps: int | None = None) -> Trajectory:
+    """Step-by-step integration of one DMP, weights [D, N] -> Trajectory [T, D].
+
+    The reference the linear-map rollout is checked against (tests) and measured against
+    (benchmarks): it evaluates the canonical phase and the forcing term at every step and
+    advances the transform system with the same zero-order-hold step, without precomputation.
+    """
+    w = np.asarray(weights, dtype=float)
+    n_steps = config.n_steps if n_steps is None else int(n_steps)
+    ad, bd, arow, m = _zoh_matrices(config.duration, config.dt, config.alpha_x, config.beta_x)
+    c, h = config.centres(), config.widths()
+    x0, g, amp = np.asarray(config.start), np.asarray(config.goal), config.amplitude
+    k = config.alpha_x * config.beta_x
+    s = np.stack([x0, np.zeros_like(x0)])                                   # [2, D]
+    pos, vel, acc = (np.empty((n_steps, config.n_dims)) for _ in range(3))
+    for i in range(n_steps):
+        z = math.exp(-config.alpha_z * i * config.dt / config.duration)
+        psi = np.exp(-h * (z - c) ** 2)
+        u = k * g + amp * z * (w @ psi) / max(psi.sum(), 1e-300)            # [D]
+        pos[i], vel[i] = s
+        acc[i] = arow @ s + m * u
+        s = ad @ s + np.outer(bd, u)
+    return Trajectory(t=np.arange(n_steps) * config.dt, pos=pos, vel=vel, acc=acc)
 
 
 class DMP:

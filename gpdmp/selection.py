@@ -123,9 +123,11 @@ def admissible_orders(n_samples: int, n_params: int, settings: SelectionSettings
 
 
 def _largest_mle_eig(resid: np.ndarray) -> float:
-    """Largest eigenvalue of E^T E / K (eq. 20), via the K x K Gram matrix (same spectrum)."""
-    k = resid.shape[0]
-    return float(np.linalg.eigvalsh(resid @ resid.T / k)[-1])
+    """Largest eigenvalue of E^T E / K (eq. 20); E E^T has the same nonzero spectrum, so the
+    smaller of the two Gram matrices is decomposed."""
+    k, n = resid.shape
+    gram = resid @ resid.T if k <= n else resid.T @ resid
+    return float(np.linalg.eigvalsh(gram / k)[-1])
 
 
 def _fits(xn: np.ndarray, w: np.ndarray, order: int):

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from gpdmp import DMP, DMPConfig, imitate, rollout_batch
+from gpdmp.dmp import integrate
 
 
 def demo(n=1001, duration=2.0):
@@ -100,3 +101,13 @@ def test_bad_config_is_rejected():
         DMPConfig(dims=("y",), duration=-1.0, start=(0,), goal=(1,))
     with pytest.raises(ValueError, match="unknown"):
         DMPConfig.from_dict({"dims": ["y"], "duration": 1, "start": [0], "goal": [1], "x": 1})
+
+
+def test_linear_map_rollout_equals_step_by_step_integration():
+    t, pos = demo()
+    dmp = imitate(t, pos, dims=("y", "z"))
+    ref = integrate(dmp.config, dmp.weights, n_steps=1200)      # past the duration too
+    fast = dmp.rollout(n_steps=1200)
+    np.testing.assert_allclose(fast.pos, ref.pos, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(fast.vel, ref.vel, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(fast.acc, ref.acc, rtol=0, atol=1e-6)
