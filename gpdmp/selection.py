@@ -106,6 +106,7 @@ class Selection:
             return v if math.isfinite(v) else ("inf" if v > 0 else "-inf")
 
         return {"criterion": self.criterion, "orders": list(self.orders),
+                "chosen": {c: list(self.chosen(c)) for c in self.table},
                 "noise_scale": list(self.noise_scale), "n_samples": self.n_samples,
                 "table": {c: [{str(p): num(v) for p, v in col.items()} for col in cols]
                           for c, cols in self.table.items()}}
