@@ -1,0 +1,57 @@
+"""``gpdmp-worker learn`` / ``python -m worker learn``: bad input fails early and clearly."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from worker.cli import main
+from worker.learn import imitate_demonstration
+
+
+@pytest.mark.parametrize("length", ["0", "-0.37", "nan", "12"])
+def test_bad_length_exits_nonzero_with_message(length, capsys):
+    assert main(["learn", "--length", length, "--init", "demonstration"]) == 2
+    err = capsys.readouterr().err
+    assert "length" in err and "error" in err
+
+
+def test_unreadable_init_file(tmp_path, capsys):
+    assert main(["learn", "--length", "0.37", "--init", str(tmp_path / "missing.json")]) == 2
+    assert "cannot read init file" in capsys.readouterr().err
+    garbage = tmp_path / "garbage.json"
+    garbage.write_text("{not json")
+    assert main(["learn", "--length", "0.37", "--init", str(garbage)]) == 2
+    assert "not JSON" in capsys.readouterr().err
+
+
+def test_wrong_weight_shape(tmp_path, capsys):
+    d = imitate_demonstration().to_dict()
+    d["config"]["n_kernels"] = 40  # weights still have 55 entries per dim
+    path = tmp_path / "p.json"
+    path.write_text(json.dumps(d))
+    assert main(["learn", "--length", "0.37", "--init", str(path)]) == 2
+    assert "shape" in capsys.readouterr().err
+
+
+def test_python_m_worker_learns_and_writes_the_primitive(tmp_path):
+    out = tmp_path / "p.json"
+    proc = subprocess.run(
+        [sys.executable, "-m", "worker", "learn", "--length", "0.37", "--init", "demonstration",
+         "--seed", "3", "--max-rollouts", "30", "--out", str(out), "--plot", str(tmp_path),
+         "--quiet"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode in (0, 3), proc.stderr
+    d = json.loads(out.read_text())
+    assert d["task_parameter"] == {"length": 0.37}
+    assert d["rollouts"] == len(d["learning_curve"]) <= 30
+    assert (proc.returncode == 0) == d["converged"]
+    assert sorted(p.name for p in tmp_path.glob("*.png")) == [
+        "learning_curve_l37cm_seed3.png", "trajectories_l37cm_seed3.png"]
+
+
+def test_bad_input_in_a_subprocess_has_no_traceback():
+    proc = subprocess.run([sys.executable, "-m", "worker", "learn", "--length", "-1", "--init",
+                           "demonstration"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr and "length" in proc.stderr

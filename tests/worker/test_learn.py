@@ -1,0 +1,50 @@
+"""Learning one primitive with PoWER in the simulation, and the primitive JSON it writes."""
+
+import json
+
+import numpy as np
+import pytest
+
+from worker.learn import imitate_demonstration, learn, load_demonstration, load_primitive
+
+
+def test_demonstration_is_500_hz_and_its_imitation_needs_rl(task):
+    t, pos = load_demonstration()
+    assert np.allclose(np.diff(t), 0.002) and pos.shape == (t.size, 2)
+    dmp = imitate_demonstration()
+    assert dmp.weights.shape == (2, 55)
+    res = task.evaluate(dmp.config, dmp.weights[None], 0.37)
+    assert 0 < res.returns[0] < 0.9  # the ball gets above the rim ...
+    assert not res.successes[0]      # ... but does not land: RL is needed
+
+
+def test_short_learning_run_improves_the_return(task):
+    dmp = imitate_demonstration()
+    before = task.evaluate(dmp.config, dmp.weights[None], 0.37).returns[0]
+    learned = learn(task, dmp, 0.37, seed=0, max_rollouts=40)
+    assert learned.reward > before + 0.2
+    assert learned.rollouts <= 40
+    assert learned.curve[0][0] == 1 and len(learned.curve) == learned.rollouts
+    assert learned.success == (learned.converged or learned.success)
+
+
+def test_primitive_json_round_trip(task, tmp_path):
+    dmp = imitate_demonstration()
+    learned = learn(task, dmp, 0.37, seed=3, max_rollouts=12)
+    path = tmp_path / "p.json"
+    path.write_text(json.dumps(learned.to_dict()))
+    d = json.loads(path.read_text())
+    assert d["task_parameter"] == {"length": 0.37} and d["skill"] == "ball-in-cup"
+    assert {"reward", "rollouts", "learning_curve", "dmp"} <= set(d)
+    again = load_primitive(path)
+    np.testing.assert_array_equal(again.weights, learned.weights)
+    assert again.config == learned.config
+
+
+def test_load_primitive_rejects_wrong_shapes(tmp_path):
+    d = imitate_demonstration().to_dict()
+    d["weights"]["y"] = d["weights"]["y"][:-1]
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps({"dmp": d}))
+    with pytest.raises(ValueError, match="shape"):
+        load_primitive(path)

@@ -1,0 +1,146 @@
+"""Command line of the gpdmp worker: ``gpdmp-worker learn`` learns one ball-in-cup primitive.
+
+Exit codes: 0 learned (success and valid), 2 bad input (nothing simulated), 3 rollout cap
+reached before success and validity (the primitive is written anyway, marked not converged).
+
+Example::
+
+    gpdmp-worker learn --length 0.37 --init demonstration --seed 0 --out out/l037.json \\
+        --plot out/plots
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+MAX_ROLLOUTS_LIMIT = 100_000
+EXIT_BAD_INPUT = 2
+EXIT_NOT_CONVERGED = 3  # the primitive is still written, but it is not a success
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="gpdmp-worker", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    learn = sub.add_parser(
+        "learn", help="learn one primitive at one string length with PoWER in MuJoCo",
+        description="Run PoWER in the ball-in-cup simulation from initial weights until the "
+                    "policy succeeds and passes the validity test (10 consecutive perturbed "
+                    "successes), then write the learned primitive as JSON.")
+    learn.add_argument("--length", required=True, type=float, help="string length l (m)")
+    learn.add_argument("--init", required=True, metavar="demonstration|FILE",
+                       help="'demonstration' (imitate assets/demonstration.csv with 55 kernels) "
+                            "or a primitive JSON as --out writes it")
+    learn.add_argument("--seed", type=int, default=0,
+                       help="seed of exploration and perturbations (default 0)")
+    learn.add_argument("--max-rollouts", type=int, default=400,
+                       help="cap on PoWER exploration rollouts (default 400)")
+    learn.add_argument("--out", type=Path, default=None,
+                       help="write the learned primitive JSON here (default: stdout)")
+    learn.add_argument("--plot", type=Path, default=None, metavar="DIR",
+                       help="write learning-curve and trajectory PNGs into DIR")
+    learn.add_argument("--quiet", action="store_true", help="no progress bar")
+    return parser
+
+
+def _fail(message: str) -> int:
+    print(f"gpdmp-worker: error: {message}", file=sys.stderr)
+    return EXIT_BAD_INPUT
+
+
+def _learn(args: argparse.Namespace) -> int:
+    # Heavy imports here so that --help and argument errors stay instant.
+    from worker.learn import imitate_demonstration, load_primitive
+    from worker.sim.model import check_length
+    from worker.task import BallInCupTask
+
+    # Validate everything before any simulation starts.
+    try:
+        length = check_length(args.length)
+    except ValueError as exc:
+        return _fail(str(exc))
+    if not 1 <= args.max_rollouts <= MAX_ROLLOUTS_LIMIT:
+        return _fail(f"--max-rollouts must be in [1, {MAX_ROLLOUTS_LIMIT}], "
+                     f"got {args.max_rollouts}")
+    if args.out is not None and not args.out.parent.exists():
+        return _fail(f"directory of --out {args.out} does not exist")
+    try:
+        dmp = imitate_demonstration() if args.init == "demonstration" else load_primitive(
+            args.init)
+    except (ValueError, OSError) as exc:
+        return _fail(str(exc))
+    task = BallInCupTask()
+    try:
+        task.check_config(dmp.config)
+    except ValueError as exc:
+        task.close()
+        return _fail(f"init primitive does not fit the simulation: {exc}")
+
+    try:
+        learned = _run(task, dmp, length, args)
+        if args.plot is not None:
+            _plots(task, dmp, learned, args.plot)
+    finally:
+        task.close()
+    text = json.dumps(learned.to_dict(), indent=1)
+    if args.out is None:
+        print(text)
+    else:
+        args.out.write_text(text + "\n")
+    status = "converged" if learned.converged else "NOT converged (rollout cap reached)"
+    print(f"{status}: length {length} m, {learned.rollouts} rollouts "
+          f"(+{learned.check_rollouts} for the stopping test), reward {learned.reward:.3f}, "
+          f"success {learned.success}, valid {learned.valid}"
+          + (f", {learned.unstable} unstable rollouts" if learned.unstable else ""),
+          file=sys.stderr)
+    return 0 if learned.converged else EXIT_NOT_CONVERGED
+
+
+def _run(task, dmp, length: float, args: argparse.Namespace):
+    from tqdm import tqdm
+
+    from worker.learn import learn
+
+    bar = tqdm(total=args.max_rollouts, unit="rollout", disable=args.quiet, file=sys.stderr,
+               desc=f"PoWER l={length:.3f} m")
+
+    def progress(record: dict) -> None:
+        bar.n = record["rollouts"]
+        bar.set_postfix(current=f"{record['return']:.3f}", best=f"{record['best']:.3f}",
+                        refresh=False)
+        bar.refresh()
+
+    try:
+        return learn(task, dmp, length, seed=args.seed, max_rollouts=args.max_rollouts,
+                     progress=progress)
+    finally:
+        bar.close()
+
+
+def _plots(task, initial, learned, directory: Path) -> None:
+    import numpy as np
+
+    from worker import plots
+
+    directory.mkdir(parents=True, exist_ok=True)
+    tag = f"l{learned.length * 100:.0f}cm_seed{learned.seed}"
+    plots.learning_curves([learned.curve], directory / f"learning_curve_{tag}.png",
+                          title=f"PoWER at l = {learned.length} m")
+    weights = np.stack([initial.weights, learned.weights])
+    res = task.evaluate(learned.config, weights, learned.length, traces=True)
+    plots.trajectories(res, directory / f"trajectories_{tag}.png",
+                       labels=["initial", "learned"], title=f"l = {learned.length} m")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``gpdmp-worker`` and ``python -m worker``; returns the exit code."""
+    args = _parser().parse_args(argv)
+    if args.command == "learn":
+        return _learn(args)
+    return _fail(f"unknown command {args.command}")  # pragma: no cover (argparse rejects it)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,198 @@
+"""Learning one ball-in-cup primitive at one string length with PoWER in the simulation.
+
+The policy is the DMP's weights [2, 55] (dims "y", "z"); PoWER (``gpdmp.power``) proposes
+one rollout per iteration after 11 initial ones, each simulated with the perturbed robot
+(perturbation stream ``seed``, rollout number = index in the stream), the return being
+eq. 28. Learning stops when the mean policy succeeds without perturbation AND passes the
+paper's validity test (10 consecutive perturbed successes, fixed perturbations): the primitive
+then works on the imperfect robot, which is what the database should store.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from gpdmp.dmp import DMP, DMPConfig, imitate
+from gpdmp.power import PowerConfig, exploration_gamma, power
+from worker.sim.model import ASSETS, check_length
+from worker.task import DIMS, BallInCupTask
+
+SKILL = "ball-in-cup"
+DEMONSTRATION = ASSETS / "demonstration.csv"
+N_KERNELS = 55
+POSITION_STD = 0.025  # m: largest cup-position std of the exploration at beta = 1 (notes)
+MAX_ROLLOUTS = 400
+
+
+@dataclasses.dataclass
+class Learned:
+    """A learned primitive and how it was learned.
+
+    Attributes
+    ----------
+    config : DMPConfig
+    weights : ndarray [2, N]
+    length : float
+        Task parameter: string length (m).
+    reward : float
+        Return of the final policy on the nominal (unperturbed) robot.
+    success, valid : bool
+        Nominal success; the validity test at ``length``.
+    rollouts : int
+        PoWER exploration rollouts used (11 initial included).
+    check_rollouts : int
+        Extra rollouts spent on the stopping test (not exploration; not counted above).
+    converged : bool
+        Stopped by the success-and-validity test rather than by the rollout cap.
+    curve : list[tuple[int, float, float]]
+        (rollout, return, best return so far) per exploration rollout.
+    unstable : int
+        Rollouts MuJoCo could not simulate (scored 0, reported).
+    """
+
+    config: DMPConfig
+    weights: np.ndarray
+    length: float
+    reward: float
+    success: bool
+    valid: bool
+    rollouts: int
+    check_rollouts: int
+    converged: bool
+    curve: list[tuple[int, float, float]]
+    seed: int
+    unstable: int = 0
+
+    def to_dict(self) -> dict:
+        """The primitive JSON written by ``gpdmp-worker learn --out``."""
+        return {
+            "skill": SKILL,
+            "task_parameter": {"length": self.length},
+            "dmp": DMP(self.config, self.weights).to_dict(),
+            "reward": self.reward,
+            "success": self.success,
+            "valid": self.valid,
+            "rollouts": self.rollouts,
+            "check_rollouts": self.check_rollouts,
+            "converged": self.converged,
+            "seed": self.seed,
+            "unstable_rollouts": self.unstable,
+            "learning_curve": [{"rollout": i, "return": r, "best": b} for i, r, b in self.curve],
+        }
+
+
+def load_demonstration(path: Path = DEMONSTRATION) -> tuple[np.ndarray, np.ndarray]:
+    """Time stamps ``[T]`` (s) and cup positions ``[T, 2]`` (y, z in m) of a demonstration CSV."""
+    data = np.loadtxt(path, delimiter=",", skiprows=1)
+    return data[:, 0], data[:, 1:3]
+
+
+def imitate_demonstration(path: Path = DEMONSTRATION, dt: float = 0.002) -> DMP:
+    """The 55-kernel DMP imitating the demonstration (core default fit), one step per sim step."""
+    t, pos = load_demonstration(path)
+    return imitate(t, pos, dims=DIMS, n_kernels=N_KERNELS, dt=dt)
+
+
+def load_primitive(path: str | Path) -> DMP:
+    """Read a primitive JSON (as ``learn --out`` writes it, or a bare DMP dict).
+
+    Raises
+    ------
+    ValueError
+        Unreadable file, not JSON, or weights that do not fit the config.
+    """
+    try:
+        text = Path(path).read_text()
+    except OSError as exc:
+        raise ValueError(f"cannot read init file {path}: {exc.strerror or exc}") from None
+    try:
+        d = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"init file {path} is not JSON: {exc}") from None
+    if not isinstance(d, dict):
+        raise ValueError(f"init file {path} must hold a JSON object")
+    d = d.get("dmp", d)
+    try:
+        config = DMPConfig.from_dict(d["config"])
+        raw = d["weights"]
+        # The core writes weights per dimension name; a plain [D, N] list is accepted too.
+        rows = [raw[k] for k in config.dims] if isinstance(raw, dict) else raw
+        weights = np.asarray(rows, dtype=float)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"init file {path} is not a primitive (DMP config + weights): "
+                         f"{exc!r}") from None
+    if weights.shape != (config.n_dims, config.n_kernels):
+        raise ValueError(f"init file {path}: weights have shape {list(weights.shape)}, expected "
+                         f"[{config.n_dims}, {config.n_kernels}] from its DMP config")
+    if not np.all(np.isfinite(weights)):
+        raise ValueError(f"init file {path}: weights must be finite")
+    return DMP(config, weights)
+
+
+def learn(task: BallInCupTask, dmp: DMP, length: float, *, seed: int = 0,
+          max_rollouts: int = MAX_ROLLOUTS, position_std: float = POSITION_STD,
+          progress: Callable[[dict], None] | None = None) -> Learned:
+    """Run PoWER from ``dmp`` at string length ``length`` (m) until success and validity.
+
+    Parameters
+    ----------
+    task : BallInCupTask
+    dmp : DMP
+        Initial policy (config and weights [2, N]).
+    length : float
+        String length (m).
+    seed : int
+        Seeds PoWER's exploration and the perturbations of the exploration rollouts.
+    max_rollouts : int
+        Cap on exploration rollouts.
+    position_std : float
+        Exploration scale: largest cup-position std (m) at beta = 1 (sets PoWER's gamma).
+    progress : callable or None
+        Called with ``{"rollouts", "return", "best"}`` after every exploration rollout.
+
+    Returns
+    -------
+    Learned
+    """
+    length = check_length(length)
+    config = dmp.config
+    task.check_config(config)
+    counter = {"explore": 0, "check": 0}
+    unstable_before = task.evaluator.n_unstable
+
+    def evaluate(weights: np.ndarray) -> np.ndarray:
+        start = counter["explore"]
+        idx = np.arange(start, start + len(weights))
+        counter["explore"] += len(weights)
+        return task.evaluate(config, weights, length, seed=seed, indices=idx).returns
+
+    def stop(theta: np.ndarray) -> bool:
+        counter["check"] += 1
+        if not task.evaluate(config, theta[None], length).successes[0]:
+            return False
+        counter["check"] += 10
+        return task.validity(config, theta, length).valid
+
+    def callback(record: dict) -> None:
+        if progress is not None:
+            progress({"rollouts": record["rollouts"], "return": float(record["returns"][-1]),
+                      "best": float(record["best"])})
+
+    gamma = tuple(float(g) for g in exploration_gamma(config, position_std))
+    # patience=0: only success-and-validity (or the cap) ends learning, as the issue asks.
+    pcfg = PowerConfig(n_initial=11, n_best=10, batch_size=1, max_rollouts=max_rollouts,
+                       gamma=gamma, patience=0)
+    result = power(evaluate, dmp.weights, pcfg, seed=seed, callback=callback, stop=stop)
+    final = task.evaluate(config, result.theta[None], length)
+    valid = task.validity(config, result.theta, length).valid
+    reward = float(final.returns[0])
+    return Learned(config, result.theta, length, reward if math.isfinite(reward) else 0.0,
+                   bool(final.successes[0]), valid, result.n_rollouts, counter["check"],
+                   result.stopped_by == "stop", [tuple(c) for c in result.curve], seed,
+                   task.evaluator.n_unstable - unstable_before)

@@ -1,0 +1,136 @@
+"""The ball-in-cup skill as a learning task: DMP weights in, returns, successes, validity out.
+
+Glues the numerical core's DMP (``gpdmp.dmp.rollout_batch``) to the simulation
+(``worker.sim.evaluate.Evaluator``): the DMP's position and velocity at every sim step are the
+actuator controls, one DMP step per sim step, and after the DMP's duration the cup is held at
+the goal for ``hold`` seconds so the ball can settle before success is judged.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from gpdmp.dmp import DMPConfig, rollout_batch
+from worker.sim import perturb
+from worker.sim.evaluate import Evaluator, Result
+from worker.sim.model import CupSpec
+
+HOLD = 0.6            # s the cup is held still after the DMP (the last 10 % lie inside it)
+N_VALIDITY = 10       # the paper's validity test: this many consecutive perturbed successes
+VALIDITY_SEED = 1000  # perturbation stream of the validity test (fixed: comparable verdicts)
+DIMS = ("y", "z")
+
+
+@dataclasses.dataclass
+class Validity:
+    """Verdict of the validity test at one string length.
+
+    Attributes
+    ----------
+    length : float
+        String length (m).
+    valid : bool
+        All ``N_VALIDITY`` perturbed rollouts succeeded.
+    n_success : int
+        How many of them succeeded.
+    nominal_return, nominal_success : float, bool
+        The unperturbed rollout.
+    """
+
+    length: float
+    valid: bool
+    n_success: int
+    nominal_return: float
+    nominal_success: bool
+
+
+class BallInCupTask:
+    """Ball-in-a-cup at any string length, for primitives with dims ("y", "z").
+
+    Parameters
+    ----------
+    spec : CupSpec or None
+        Cup model parameters (default :class:`CupSpec` at 0.37 m; the length is per call).
+    perturbation : perturb.Perturbation
+        Magnitudes of perturbed rollouts (default: level S1 of the calibration notes).
+    nthread : int or None
+        Threads of the rollout pool.
+    hold : float
+        Seconds the cup is held at the DMP goal after the DMP's duration.
+    """
+
+    def __init__(self, spec: CupSpec | None = None,
+                 perturbation: perturb.Perturbation = perturb.S1,
+                 nthread: int | None = None, hold: float = HOLD) -> None:
+        self.evaluator = Evaluator(spec, perturbation, nthread)
+        self.hold = hold
+
+    def close(self) -> None:
+        """Stop the evaluator's thread pool."""
+        self.evaluator.close()
+
+    def check_config(self, config: DMPConfig) -> None:
+        """Raise ValueError unless ``config`` drives this simulation (dims, dt)."""
+        if tuple(config.dims) != DIMS:
+            raise ValueError(f"primitive dims must be {DIMS}, got {tuple(config.dims)}")
+        if not np.isclose(config.dt, self.evaluator.dt, rtol=0, atol=1e-9):
+            raise ValueError(f"primitive dt {config.dt} s must equal the sim timestep "
+                             f"{self.evaluator.dt} s (one DMP step per sim step)")
+
+    def n_steps(self, config: DMPConfig) -> int:
+        """Steps T of a rollout of ``config``: the DMP's steps plus the hold."""
+        return config.n_steps + int(round(self.hold / config.dt))
+
+    def controls(self, config: DMPConfig, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Commanded cup position (m) and velocity (m/s) ``[P, T, 2]`` for weights [P, 2, N]."""
+        traj = rollout_batch(config, weights, n_steps=self.n_steps(config))
+        return traj.pos, traj.vel
+
+    def evaluate(self, config: DMPConfig, weights: np.ndarray, length: float, *,
+                 seed: int | None = None, indices: np.ndarray | None = None,
+                 traces: bool = False) -> Result:
+        """Roll out P weight sets ``[P, 2, N]`` at string length ``length`` (m) in one call.
+
+        ``seed`` None = the nominal (unperturbed) robot; otherwise rollout i of the batch
+        gets perturbation ``indices[i]`` (default i) of stream ``seed``.
+        """
+        self.check_config(config)
+        pos, vel = self.controls(config, np.asarray(weights, dtype=float))
+        return self.evaluator.simulate(length, pos, vel, seed=seed, indices=indices,
+                                       traces=traces)
+
+    def validity(self, config: DMPConfig, weights: np.ndarray, length: float,
+                 seed: int = VALIDITY_SEED) -> Validity:
+        """The paper's test: is ``weights [2, N]`` valid at ``length``?
+
+        Valid = ``N_VALIDITY`` consecutive perturbed rollouts (fixed perturbations
+        0..N-1 of stream ``seed``) all succeed; the nominal rollout is reported alongside.
+        """
+        w = np.asarray(weights, dtype=float)[None]
+        batch = np.concatenate([w, np.repeat(w, N_VALIDITY, axis=0)])
+        nominal = self.evaluate(config, batch[:1], length)
+        perturbed = self.evaluate(config, batch[1:], length, seed=seed)
+        n_ok = int(perturbed.successes.sum())
+        return Validity(float(length), n_ok == N_VALIDITY, n_ok, float(nominal.returns[0]),
+                        bool(nominal.successes[0]))
+
+    def validity_range(self, config: DMPConfig, weights: np.ndarray,
+                       lengths: np.ndarray) -> list[Validity]:
+        """:meth:`validity` at every length of ``lengths`` (m)."""
+        return [self.validity(config, weights, float(length)) for length in lengths]
+
+
+def valid_interval(verdicts: list[Validity], at: float) -> tuple[float, float] | None:
+    """The contiguous valid interval (m) of a sweep that contains ``at``, or None."""
+    lengths = [v.length for v in verdicts]
+    i = int(np.argmin(np.abs(np.asarray(lengths) - at)))
+    if not verdicts[i].valid:
+        return None
+    lo = hi = i
+    while lo > 0 and verdicts[lo - 1].valid:
+        lo -= 1
+    while hi < len(verdicts) - 1 and verdicts[hi + 1].valid:
+        hi += 1
+    return lengths[lo], lengths[hi]
