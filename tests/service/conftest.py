@@ -1,0 +1,215 @@
+"""Fixtures of the service tests: databases (SQLite always, PostgreSQL when configured), clients."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+import uuid
+import warnings
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+from sqlalchemy import create_engine, text
+from sqlalchemy.engine import make_url
+
+from service.fitting import STACKS
+from service.prediction import PREDICTORS
+
+REPO = Path(__file__).resolve().parents[2]
+PG_URL = os.environ.get("GPDMP_TEST_POSTGRES_URL")
+PG_REQUIRED = os.environ.get("GPDMP_REQUIRE_POSTGRES") == "1"
+BACKENDS = ["sqlite", pytest.param("postgres", marks=pytest.mark.postgres)]
+
+
+def _postgres_reachable() -> str | None:
+    """None if the test server answers, else the reason."""
+    try:
+        engine = create_engine(PG_URL)
+        with engine.connect() as connection:
+            connection.execute(text("SELECT 1"))
+        engine.dispose()
+        return None
+    except Exception as exc:  # any driver error means "not usable"
+        return f"{type(exc).__name__}: {exc}"
+
+
+@pytest.fixture(scope="session")
+def postgres_server() -> str:
+    if not PG_URL:
+        pytest.skip("PostgreSQL tests skipped: GPDMP_TEST_POSTGRES_URL is not set")
+    reason = _postgres_reachable()
+    if reason:
+        if PG_REQUIRED:
+            pytest.fail(f"GPDMP_REQUIRE_POSTGRES=1 but {PG_URL} is unreachable: {reason}")
+        pytest.skip(f"PostgreSQL at {PG_URL} unreachable: {reason}")
+    return PG_URL
+
+
+@pytest.fixture(scope="session")
+def sqlite_dir(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("sqlite")
+
+
+def _schema_url(base: str, schema: str) -> str:
+    # Every connection of this URL (also in server subprocesses) works in its own schema.
+    url = make_url(base).update_query_dict({"options": f"-csearch_path={schema}"})
+    return url.render_as_string(hide_password=False)
+
+
+@pytest.fixture(params=BACKENDS)
+def database_url(request, tmp_path) -> Iterator[str]:
+    """An empty database: a fresh SQLite file, or a fresh PostgreSQL schema dropped afterwards."""
+    STACKS.clear()
+    PREDICTORS.clear()
+    if request.param == "sqlite":
+        yield f"sqlite:///{tmp_path / 'gpdmp.sqlite3'}"
+        return
+    base = request.getfixturevalue("postgres_server")
+    schema = f"gpdmp_test_{uuid.uuid4().hex[:12]}"
+    admin = create_engine(base, isolation_level="AUTOCOMMIT")
+    with admin.connect() as connection:
+        connection.execute(text(f'CREATE SCHEMA "{schema}"'))
+    try:
+        yield _schema_url(base, schema)
+    finally:
+        with admin.connect() as connection:
+            connection.execute(text(f'DROP SCHEMA "{schema}" CASCADE'))
+        admin.dispose()
+
+
+@pytest.fixture
+def migrated_url(database_url) -> str:
+    from service.migrate import upgrade
+
+    upgrade(database_url)
+    return database_url
+
+
+@pytest.fixture
+def make_client(migrated_url):
+    """Factory of in-process clients (lifespan run) on the migrated database."""
+    with warnings.catch_warnings():
+        # starlette's TestClient warns about httpx at import; the warning is not ours to fix.
+        warnings.simplefilter("ignore")
+        from fastapi.testclient import TestClient
+
+    from service.app import create_app
+    from service.config import Settings
+
+    clients = []
+
+    def make(**settings):
+        client = TestClient(create_app(Settings(database_url=migrated_url, **settings)))
+        client.__enter__()
+        clients.append(client)
+        return client
+
+    yield make
+    for client in clients:
+        client.__exit__(None, None, None)
+
+
+@pytest.fixture
+def client(make_client):
+    return make_client()
+
+
+def weights_for(length: float, rng: np.random.Generator | None = None,
+                n: int = 55) -> dict[str, list[float]]:
+    """Synthetic ball-in-cup weights: y quadratic in the length, z constant, plus small noise."""
+    s = np.linspace(0.0, 1.0, n)
+    y = 40.0 * np.sin(np.pi * s) * (1.0 + 8.0 * (length - 0.37) ** 2 + 2.0 * (length - 0.37))
+    z = 10.0 * np.cos(np.pi * s)
+    if rng is not None:
+        y = y + rng.normal(scale=0.01, size=n)
+        z = z + rng.normal(scale=0.01, size=n)
+    return {"y": y.tolist(), "z": z.tolist()}
+
+
+def primitive_body(length: float, rng=None, **extra) -> dict:
+    return {"task": {"length": length}, "weights": weights_for(length, rng), "source": "learned",
+            "reward": 0.9, "rollouts": 20, **extra}
+
+
+# ---- real servers -------------------------------------------------------------------------------
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Server:
+    """``python -m service serve`` in a subprocess, on a free loopback port."""
+
+    def __init__(self, env: dict[str, str], cwd: Path) -> None:
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.env = {**os.environ, **env, "PYTHONPATH": str(REPO)}
+        self.cwd = cwd
+        self.proc: subprocess.Popen | None = None
+
+    def start(self, timeout: float = 30.0) -> Server:
+        self.log = open(self.cwd / f"server-{self.port}.log", "ab")  # noqa: SIM115
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "service", "serve", "--port", str(self.port),
+             "--log-level", "warning"],
+            env=self.env, cwd=self.cwd, stdout=self.log, stderr=subprocess.STDOUT,
+        )
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"server exited with {self.proc.returncode}: {self.output()}")
+            try:
+                if httpx.get(self.url + "/health", timeout=1.0).status_code == 200:
+                    return self
+            except httpx.HTTPError:
+                pass
+            time.sleep(0.1)
+        self.stop()
+        raise RuntimeError(f"server did not start in {timeout} s: {self.output()}")
+
+    def output(self) -> str:
+        return (self.cwd / f"server-{self.port}.log").read_text(errors="replace")[-3000:]
+
+    def stop(self) -> None:
+        if self.proc and self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self.proc = None
+        if getattr(self, "log", None):
+            self.log.close()
+
+
+@pytest.fixture
+def start_server(tmp_path):
+    servers: list[Server] = []
+
+    def start(env: dict[str, str]) -> Server:
+        server = Server(env, tmp_path).start()
+        servers.append(server)
+        return server
+
+    yield start
+    for server in servers:
+        server.stop()
+
+
+@pytest.fixture(name="weights_for")
+def _weights_for_fixture():
+    return weights_for
+
+
+@pytest.fixture(name="primitive_body")
+def _primitive_body_fixture():
+    return primitive_body

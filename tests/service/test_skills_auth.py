@@ -1,0 +1,113 @@
+"""Skills (bundled default, new skills with vector task parameters), token auth, safe binding."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+from service.app import InsecureBind, check_bind
+from service.cli import main as cli_main
+from service.config import Settings, is_loopback
+from service.db import make_engine
+
+PLANAR = {
+    "name": "planar-reach",
+    "description": "reach a target on a table",
+    "task": [{"name": "target", "unit": "m", "size": 2, "range": [-1.0, 1.0]},
+             {"name": "speed", "unit": "m/s", "valid": [0.2, 0.8], "range": [0.1, 1.0]}],
+    "dmp": {"dims": ["x", "y", "z"], "n_kernels": 10, "duration": 1.0,
+            "start": [0.0, 0.0, 0.0], "goal": [0.1, 0.2, 0.0]},
+    "selection": {"criterion": "loo", "max_order": 2},
+}
+
+
+def test_default_skill_from_assets(client):
+    skills = client.get("/skills").json()
+    assert [s["name"] for s in skills] == ["ball-in-cup"]
+    skill = client.get("/skills/ball-in-cup").json()
+    (length,) = skill["task"]
+    assert length["name"] == "length" and length["unit"] == "m"
+    assert length["valid"] == [0.30, 0.45] and length["range"] == [0.20, 0.60]
+    assert skill["dmp"]["dims"] == ["y", "z"] and skill["dmp"]["n_kernels"] == 55
+    assert skill["selection"]["criterion"] == "modified_bic"
+    assert client.get("/skills/nope").status_code == 404
+
+
+def test_new_skill_with_vector_task_parameter(client):
+    response = client.post("/skills", json=PLANAR)
+    assert response.status_code == 201, response.text
+    assert response.json()["current_version"] == 0
+    assert client.post("/skills", json=PLANAR).status_code == 409
+    rng = np.random.default_rng(3)
+    for _ in range(6):
+        target, speed = rng.uniform(-0.5, 0.5, 2), rng.uniform(0.2, 0.8)
+        weights = {d: (rng.normal(size=10) + target[0]).tolist() for d in ("x", "y", "z")}
+        body = {"skill": "planar-reach", "task": {"target": target.tolist(), "speed": speed},
+                "weights": weights}
+        assert client.post("/primitives", json=body).status_code == 201
+    answer = client.get("/predict", params={"skill": "planar-reach", "target": "0.1,-0.2",
+                                            "speed": 0.5}).json()
+    assert answer["task"] == {"target": [0.1, -0.2], "speed": 0.5}
+    assert set(answer["weights"]) == {"x", "y", "z"} and len(answer["weights"]["x"]) == 10
+    model = client.get("/model", params={"skill": "planar-reach"}).json()
+    assert model["criterion"] == "loo" and len(model["task_bounds"]["target"]) == 2
+    wrong = client.get("/predict", params={"skill": "planar-reach", "target": 0.1, "speed": 0.5})
+    assert wrong.status_code == 422 and wrong.json()["detail"][0]["loc"] == ["query", "target"]
+    # The default skill's model is untouched by another skill's primitives.
+    assert client.get("/skills/ball-in-cup").json()["current_version"] == 0
+
+
+@pytest.mark.parametrize("change, loc", [
+    (lambda b: b.update(name="Bad Name"), ["body", "name"]),
+    (lambda b: b["dmp"].update(dims=[]), ["body", "dmp", "dims"]),
+    (lambda b: b["dmp"].update(wobble=1), ["body", "dmp"]),
+    (lambda b: b["selection"].update(criterion="vibes"), ["body", "selection"]),
+    (lambda b: b["task"][1].update(range=[1.0, 0.1]), ["body", "task", 1, "range"]),
+    (lambda b: b["task"][1].update(name="method"), ["body", "task"]),
+])
+def test_bad_skill_definitions_are_422(client, change, loc):
+    body = copy.deepcopy(PLANAR)
+    change(body)
+    response = client.post("/skills", json=body)
+    assert response.status_code == 422, response.text
+    assert response.json()["detail"][0]["loc"][:len(loc)] == loc
+    assert [s["name"] for s in client.get("/skills").json()] == ["ball-in-cup"]
+
+
+def test_bearer_token_everywhere_but_health(make_client, primitive_body):
+    client = make_client(api_token="s3cret")
+    assert client.get("/health").status_code == 200
+    for method, path in [("get", "/skills"), ("get", "/predict?length=0.4"), ("get", "/model"),
+                         ("get", "/primitives"), ("delete", "/primitives/1"),
+                         ("get", "/model/history")]:
+        response = getattr(client, method)(path)
+        assert response.status_code == 401, path
+        assert response.headers["www-authenticate"] == "Bearer"
+    assert client.post("/primitives", json=primitive_body(0.37)).status_code == 401
+    wrong = {"Authorization": "Bearer nope"}
+    assert client.get("/skills", headers=wrong).status_code == 401
+    good = {"Authorization": "Bearer s3cret"}
+    assert client.get("/skills", headers=good).status_code == 200
+    assert client.post("/primitives", json=primitive_body(0.37), headers=good).status_code == 201
+
+
+def test_refuses_non_loopback_without_token(monkeypatch, capsys):
+    assert is_loopback("127.0.0.1") and is_loopback("::1") and is_loopback("localhost")
+    assert not is_loopback("0.0.0.0") and not is_loopback("192.168.1.5")
+    with pytest.raises(InsecureBind):
+        check_bind(Settings(host="0.0.0.0", api_token=None))
+    check_bind(Settings(host="0.0.0.0", api_token="t"))
+    check_bind(Settings(host="127.0.0.1"))
+    monkeypatch.delenv("GPDMP_API_TOKEN", raising=False)
+    assert cli_main(["serve", "--host", "0.0.0.0", "--port", "8999"]) == 2
+    assert "GPDMP_API_TOKEN" in capsys.readouterr().err
+
+
+def test_health_reports_an_unreachable_database(make_client):
+    client = make_client()
+    client.app.state.engine.dispose()
+    client.app.state.engine = make_engine("postgresql+psycopg://nobody@127.0.0.1:1/none")
+    response = client.get("/health")
+    assert response.status_code == 503 and response.json()["status"] == "error"
