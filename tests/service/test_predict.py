@@ -65,8 +65,8 @@ def test_trajectory_included_on_request(filled):
     answer = filled.get("/predict", params={"length": 0.36, "include": "trajectory"}).json()
     trajectory = answer["trajectory"]
     assert set(trajectory) == {"t", "y", "z"}
-    assert len(trajectory["t"]) == len(trajectory["y"]) == len(trajectory["z"]) == 1001
-    assert trajectory["t"][0] == 0.0 and trajectory["t"][-1] == pytest.approx(2.0)
+    assert len(trajectory["t"]) == len(trajectory["y"]) == len(trajectory["z"]) == 1201
+    assert trajectory["t"][0] == 0.0 and trajectory["t"][-1] == pytest.approx(2.4)
     assert np.all(np.isfinite(trajectory["y"]))
 
 

@@ -1,0 +1,63 @@
+"""Concurrent inserts through several server processes: no lost primitive or version, no 5xx."""
+
+from __future__ import annotations
+
+import threading
+
+import httpx
+import numpy as np
+
+from service.migrate import upgrade
+
+N_SERVERS = 3
+N_CLIENTS = 6
+PER_CLIENT = 6
+
+
+def test_concurrent_inserts_from_several_processes(database_url, start_server, primitive_body):
+    if not database_url.startswith("sqlite"):
+        upgrade(database_url)  # PostgreSQL: migrating is a separate step before serving
+    servers = [start_server({"GPDMP_DATABASE_URL": database_url}) for _ in range(N_SERVERS)]
+    barrier = threading.Barrier(N_CLIENTS)
+    results: list[tuple[int, dict]] = []
+    lock = threading.Lock()
+
+    def client(index: int) -> None:
+        rng = np.random.default_rng(100 + index)
+        with httpx.Client(timeout=60) as http:
+            barrier.wait()
+            for i in range(PER_CLIENT):
+                url = servers[(index + i) % N_SERVERS].url
+                body = primitive_body(float(rng.uniform(0.30, 0.45)), rng,
+                                      job_id=f"client-{index}-{i}")
+                response = http.post(url + "/primitives", json=body)
+                with lock:
+                    results.append((response.status_code, response.json()))
+
+    threads = [threading.Thread(target=client, args=(i,)) for i in range(N_CLIENTS)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(timeout=120)
+
+    total = N_CLIENTS * PER_CLIENT
+    assert [status for status, _ in results] == [201] * total, [r for r in results if r[0] != 201]
+    ids = sorted(answer["primitive"]["id"] for _, answer in results)
+    versions = sorted(answer["model_version"]["version"] for _, answer in results)
+    assert versions == list(range(1, total + 1))  # every insert got its own version
+
+    with httpx.Client(base_url=servers[0].url, timeout=60) as http:
+        stored = http.get("/primitives", params={"limit": 500}).json()["items"]
+        assert sorted(p["id"] for p in stored) == ids
+        history = http.get("/model/history", params={"limit": 1000}).json()["items"]
+        assert [v["version"] for v in history] == list(range(1, total + 1))
+        previous: set[int] = set()
+        for version in range(1, total + 1):
+            fitted = set(http.get("/model", params={"version": version}).json()["primitive_ids"])
+            assert fitted > previous and len(fitted) == len(previous) + 1, version
+            previous = fitted
+        assert previous == set(ids)
+        # Every server process serves the newest version, whichever process wrote it.
+        for server in servers:
+            answer = http.get(server.url + "/predict", params={"length": 0.4}).json()
+            assert answer["model_version"] == total
