@@ -13,6 +13,7 @@ one by one see the same perturbations.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 
@@ -79,25 +80,26 @@ class Draw:
     length_delta: np.ndarray
 
 
-def _smooth_noise(rng: np.random.Generator, t: np.ndarray, std: float, width: float,
-                  ramp: float) -> tuple[np.ndarray, np.ndarray]:
-    """Sum of Gaussian bumps with random weights: noise ``[T, 2]`` and its derivative."""
-    if std == 0:
-        zero = np.zeros((t.size, 2))
-        return zero, zero.copy()
+@functools.lru_cache(maxsize=16)
+def _basis(n_steps: int, dt: float, width: float, ramp: float
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Gaussian bumps ``[T, C]``, their time derivatives, the fade-in window and its derivative.
+
+    The bumps are spaced half a width apart and reach two widths past both ends, so the noise
+    is stationary over the rollout; they are scaled so that the noise has unit std.
+    """
+    t = np.arange(n_steps) * dt
     spacing = width / 2
     centres = np.arange(t[0] - 2 * width, t[-1] + 2 * width + spacing, spacing)
-    weights = rng.standard_normal((centres.size, 2))
-    u = (t[:, None] - centres[None, :]) / width  # [T, C]
+    u = (t[:, None] - centres[None, :]) / width
     phi = np.exp(-0.5 * u**2)
     dphi = -u / width * phi
-    # Normalise so the stationary std of sum_c w_c phi_c equals `std`.
-    scale = std / np.sqrt((phi**2).sum(axis=1).mean())
-    noise, dnoise = scale * phi @ weights, scale * dphi @ weights
+    scale = 1.0 / np.sqrt((phi**2).sum(axis=1).mean())
     # Smoothstep fade-in: the noise and its derivative start at zero.
     s = np.clip(t / ramp, 0.0, 1.0) if ramp > 0 else np.ones_like(t)
-    win, dwin = s * s * (3 - 2 * s), (6 * s * (1 - s) / ramp if ramp > 0 else 0 * s)
-    return noise * win[:, None], dnoise * win[:, None] + noise * dwin[:, None]
+    win = s * s * (3 - 2 * s)
+    dwin = 6 * s * (1 - s) / ramp if ramp > 0 else np.zeros_like(t)
+    return scale * phi, scale * dphi, win, dwin
 
 
 def draw(p: Perturbation, seed: int, indices: np.ndarray, n_steps: int, dt: float) -> Draw:
@@ -120,15 +122,20 @@ def draw(p: Perturbation, seed: int, indices: np.ndarray, n_steps: int, dt: floa
     -------
     Draw
     """
-    t = np.arange(n_steps) * dt
     n = len(indices)
+    phi, dphi, win, dwin = _basis(int(n_steps), float(dt), p.tracking_width, p.ramp)
+    weights = np.zeros((n, phi.shape[1], 2))
     out = Draw(np.zeros((n, n_steps, 2)), np.zeros((n, n_steps, 2)), np.zeros((n, 2)),
                np.zeros((n, 2)), np.zeros(n))
     for row, index in enumerate(indices):
         rng = np.random.default_rng([int(seed), int(index)])
-        out.pos[row], out.vel[row] = _smooth_noise(rng, t, p.tracking_std, p.tracking_width,
-                                                   p.ramp)
+        weights[row] = p.tracking_std * rng.standard_normal((phi.shape[1], 2))
         out.ball_offset[row, 0] = p.ball_offset_std * rng.standard_normal()
         out.ball_vel[row] = p.ball_velocity_std * rng.standard_normal(2)
         out.length_delta[row] = rng.uniform(-p.length_jitter, p.length_jitter)
+    if p.tracking_std > 0:
+        noise = np.einsum("tc,pcd->ptd", phi, weights)
+        dnoise = np.einsum("tc,pcd->ptd", dphi, weights)
+        out.pos = noise * win[None, :, None]
+        out.vel = dnoise * win[None, :, None] + noise * dwin[None, :, None]
     return out
