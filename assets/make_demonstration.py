@@ -17,7 +17,8 @@ There is no robot and no person here, so the demonstration is synthetic, made in
 3. Recording: physiological tremor (9 Hz, 0.3 mm) and encoder noise (0.05 mm) on both axes,
    sampled at 500 Hz.
 
-Run: ``python assets/make_demonstration.py`` (about a minute on 2 cores; deterministic).
+Run: ``python assets/make_demonstration.py`` (a few seconds; deterministic: reruns rewrite
+the same files).
 """
 
 from __future__ import annotations

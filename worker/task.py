@@ -2,8 +2,12 @@
 
 Glues the numerical core's DMP (``gpdmp.dmp.rollout_batch``) to the simulation
 (``worker.sim.evaluate.Evaluator``): the DMP's position and velocity at every sim step are the
-actuator controls, one DMP step per sim step, and after the DMP's duration the cup is held at
-the goal for ``hold`` seconds so the ball can settle before success is judged.
+actuator controls, one DMP step per sim step. After the DMP's duration the cup is brought to
+rest (velocity decaying with time constant ``STOP_TIME``) and held for ``hold`` seconds in all,
+so the ball can settle before success is judged. The hold is not the DMP integrated past its
+duration: with imitated weights its forcing term does not vanish after T (the last kernels'
+weights are large), and the cup would keep travelling, up to 0.8 m/s and 0.19 m, while
+success is being judged.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ from worker.sim.evaluate import Evaluator, Result
 from worker.sim.model import CupSpec
 
 HOLD = 0.6            # s the cup is held still after the DMP (the last 10 % lie inside it)
+STOP_TIME = 0.05      # s time constant of the cup's stop at the start of the hold
 N_VALIDITY = 10       # the paper's validity test: this many consecutive perturbed successes
 VALIDITY_SEED = 1000  # perturbation stream of the validity test (fixed: comparable verdicts)
 DIMS = ("y", "z")
@@ -84,9 +89,20 @@ class BallInCupTask:
         return config.n_steps + int(round(self.hold / config.dt))
 
     def controls(self, config: DMPConfig, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Commanded cup position (m) and velocity (m/s) ``[P, T, 2]`` for weights [P, 2, N]."""
-        traj = rollout_batch(config, weights, n_steps=self.n_steps(config))
-        return traj.pos, traj.vel
+        """Commanded cup position (m) and velocity (m/s) ``[P, T, 2]`` for weights [P, 2, N].
+
+        Rows ``0..config.n_steps-1`` are the DMP; the rest is the hold: from the DMP's final
+        position x_T and velocity v_T the cup stops smoothly, v(s) = v_T exp(-s / STOP_TIME),
+        x(s) = x_T + v_T STOP_TIME (1 - exp(-s / STOP_TIME)).
+        """
+        traj = rollout_batch(config, weights)
+        n_hold = self.n_steps(config) - config.n_steps
+        s = np.arange(1, n_hold + 1) * config.dt
+        decay = np.exp(-s / STOP_TIME)[None, :, None]
+        x_end, v_end = traj.pos[:, -1:], traj.vel[:, -1:]
+        pos = np.concatenate([traj.pos, x_end + v_end * STOP_TIME * (1 - decay)], axis=1)
+        vel = np.concatenate([traj.vel, v_end * decay], axis=1)
+        return pos, vel
 
     def evaluate(self, config: DMPConfig, weights: np.ndarray, length: float, *,
                  seed: int | None = None, indices: np.ndarray | None = None,

@@ -48,3 +48,18 @@ def test_load_primitive_rejects_wrong_shapes(tmp_path):
     path.write_text(json.dumps({"dmp": d}))
     with pytest.raises(ValueError, match="shape"):
         load_primitive(path)
+
+
+def test_cup_is_brought_to_rest_for_the_success_window(task):
+    """After the DMP's duration the cup stops smoothly and is still during the last 10 %."""
+    dmp = imitate_demonstration()
+    pos, vel = task.controls(dmp.config, dmp.weights[None])
+    n_dmp = dmp.config.n_steps
+    assert pos.shape[1] == task.n_steps(dmp.config) == n_dmp + 300
+    traj = dmp.rollout()
+    np.testing.assert_array_equal(pos[0, :n_dmp], traj.pos)
+    # continuous at the junction: the first hold step moves as the DMP was moving
+    assert np.abs(pos[0, n_dmp] - pos[0, n_dmp - 1]).max() < np.abs(traj.vel[-1]).max() * 0.0021
+    n_end = pos.shape[1] // 10
+    assert np.abs(vel[0, -n_end:]).max() < 1e-3
+    assert np.abs(np.diff(pos[0, -n_end:], axis=0)).max() < 1e-5
