@@ -7,7 +7,8 @@ import secrets
 from fastapi import HTTPException, Request
 
 
-def require_token(request: Request) -> None:
+async def require_token(request: Request) -> None:
+    # async: no I/O here, and a sync dependency would cost a thread-pool hop per request.
     token: str | None = request.app.state.settings.token
     if token is None:
         return

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import AsyncIterator, Callable
 from pathlib import Path
 from typing import Annotated, TypeVar
 
@@ -31,7 +31,10 @@ def make_engine(url: str, *, busy_timeout_ms: int = 10_000) -> Engine:
     pysqlite's own implicit BEGIN is switched off so that we can emit the right BEGIN ourselves.
     """
     if not is_sqlite(url):
-        return create_engine(url, pool_pre_ping=True, pool_size=10, max_overflow=20)
+        # connect_timeout bounds how long /health and /predict (which run on the event loop)
+        # can stall when the server is unreachable.
+        return create_engine(url, pool_pre_ping=True, pool_size=10, max_overflow=20,
+                             connect_args={"connect_timeout": 5})
 
     database = make_url(url).database
     if database and database != ":memory:":
@@ -76,7 +79,9 @@ def write_session(engine: Engine) -> Session:
     return Session(engine.execution_options(**{WRITE_OPTION: True}), expire_on_commit=False)
 
 
-def _get_read_session(request: Request) -> Iterator[Session]:
+async def _get_read_session(request: Request) -> AsyncIterator[Session]:
+    # async generator: opening and closing a Session does no I/O until the first query (which
+    # runs in the endpoint's worker thread); a sync generator would cost two thread-pool hops.
     with read_session(request.app.state.engine) as session:
         yield session
 
@@ -105,7 +110,7 @@ class Writer:
         raise AssertionError("unreachable")
 
 
-def _get_writer(request: Request) -> Writer:
+async def _get_writer(request: Request) -> Writer:
     return Writer(request.app.state.engine)
 
 

@@ -15,8 +15,8 @@ from gpdmp.dmp import DMP, DMPConfig
 from gpdmp.model import PolynomialModel
 from service.errors import conflict
 from service.fitting import STACKS
-from service.models import ModelVersion, Skill
-from service.repository import get_version, spec_of
+from service.models import ModelVersion
+from service.repository import get_version
 from service.schemas import Prediction
 from service.skills import SkillSpec
 
@@ -44,7 +44,7 @@ class PredictorCache:
         self._lock = threading.Lock()
         self._entries: OrderedDict[tuple[int, int, str], Predictor] = OrderedDict()
 
-    def get(self, session: Session, skill: Skill, version: int, method: str) -> Predictor:
+    def get(self, session: Session, skill: SkillSpec, version: int, method: str) -> Predictor:
         key = (skill.id, version, method)
         with self._lock:
             hit = self._entries.get(key)
@@ -58,12 +58,15 @@ class PredictorCache:
                 self._entries.popitem(last=False)
         return predictor
 
+    def has(self, skill_id: int, version: int, method: str) -> bool:
+        return (skill_id, version, method) in self._entries
+
     def clear(self) -> None:
         with self._lock:
             self._entries.clear()
 
     @staticmethod
-    def _build(session: Session, skill: Skill, version: int, method: str) -> Predictor:
+    def _build(session: Session, skill: SkillSpec, version: int, method: str) -> Predictor:
         row: ModelVersion | None = get_version(session, skill, version)
         if row is None or row.n_primitives == 0:
             where = "" if row is None else f" in model version {version}"
@@ -72,8 +75,7 @@ class PredictorCache:
         if method == "model":
             estimator = PolynomialModel.from_dict(row.model)
         else:
-            spec = spec_of(skill)
-            stack = STACKS.stack(session, spec, list(row.primitive_ids))
+            stack = STACKS.stack(session, skill, list(row.primitive_ids))
             estimator = make_estimator(method).fit(stack.tasks, stack.weights)
         return Predictor(estimator=estimator, version=row.version, orders=row.orders,
                          bounds=np.asarray(row.task_bounds, float))
@@ -83,18 +85,20 @@ PREDICTORS = PredictorCache()
 _CONFIGS: dict[int, DMPConfig] = {}
 
 
-def predict(session: Session, skill: Skill, task: np.ndarray, *, method: str,
+def predict(session: Session, spec: SkillSpec, current: int, task: np.ndarray, *, method: str,
             version: int | None, trajectory: bool) -> Prediction:
-    spec: SkillSpec = spec_of(skill)
-    number = skill.current_version if version is None else version
+    """Weights [D, N] for ``task`` [P] from model version ``version`` (default ``current``)."""
+    number = current if version is None else version
     if number == 0:
-        raise conflict(f"skill '{skill.name}' has no primitives yet: nothing to predict from; "
+        raise conflict(f"skill '{spec.name}' has no primitives yet: nothing to predict from; "
                        "POST /primitives first")
-    predictor = PREDICTORS.get(session, skill, number, method)
+    predictor = PREDICTORS.get(session, spec, number, method)
     weights = predictor.estimator.predict(task[None])[0]  # [D, N]
     lo, hi = predictor.bounds[:, 0], predictor.bounds[:, 1]
-    result = Prediction(
-        skill=skill.name,
+    # model_construct: every field is built here from validated data; skipping validation of
+    # 110 floats per request is a measurable share of /predict's cost.
+    result = Prediction.model_construct(
+        skill=spec.name,
         task=spec.task_dict(task),
         weights={d: weights[i].tolist() for i, d in enumerate(spec.dims)},
         orders=predictor.orders if method == "model" else None,
@@ -104,9 +108,9 @@ def predict(session: Session, skill: Skill, task: np.ndarray, *, method: str,
         method=method,
     )
     if trajectory:
-        config = _CONFIGS.get(skill.id)
+        config = _CONFIGS.get(spec.id)
         if config is None:
-            config = _CONFIGS[skill.id] = DMPConfig.from_dict(spec.dmp)
+            config = _CONFIGS[spec.id] = DMPConfig.from_dict(spec.dmp)
         rollout = DMP(config, weights).rollout()
         result.trajectory = {"t": rollout.t.tolist(),
                              **{d: rollout.pos[:, i].tolist() for i, d in enumerate(spec.dims)}}

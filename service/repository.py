@@ -7,7 +7,7 @@ import json
 from typing import Any
 
 import numpy as np
-from sqlalchemy import select
+from sqlalchemy import select, text
 from sqlalchemy.orm import Session
 
 from service.errors import invalid, not_found
@@ -17,6 +17,7 @@ from service.schemas import ModelVersionSummary, PrimitiveCreate, PrimitiveOut, 
 from service.skills import DEFAULT_SKILL, SkillSpec
 
 _SPECS: dict[int, SkillSpec] = {}
+_CURRENT = text("SELECT id, current_version FROM skills WHERE name = :name")
 
 
 def spec_of(skill: Skill) -> SkillSpec:
@@ -42,9 +43,21 @@ def get_skill(session: Session, name: str | None, *, lock: bool = False) -> Skil
     return skill
 
 
-def get_version(session: Session, skill: Skill, version: int | None) -> ModelVersion | None:
-    """The given (default: current) model version of the skill; None if the skill has none."""
-    number = skill.current_version if version is None else version
+def current_skill(session: Session, name: str | None) -> tuple[SkillSpec, int]:
+    """The skill's spec and current model version with one narrow indexed read (hot path)."""
+    name = name or DEFAULT_SKILL
+    # Plain SQL: building and cache-keying an ORM select costs more than the indexed read.
+    row = session.execute(_CURRENT, {"name": name}).first()
+    if row is None:
+        raise not_found(f"skill '{name}'")
+    spec = _SPECS.get(row.id)
+    if spec is None or spec.name != name:
+        spec = spec_of(session.get(Skill, row.id))
+    return spec, row.current_version
+
+
+def get_version(session: Session, skill: Skill | SkillSpec, number: int) -> ModelVersion | None:
+    """Model version ``number`` of the skill (404 if there is none); None for version 0."""
     if number == 0:
         return None
     row = session.scalar(
@@ -166,7 +179,7 @@ def retract_primitive(session: Session, primitive_id: int, reason: str | None) -
     skill = session.scalar(select(Skill).where(Skill.id == primitive.skill_id).with_for_update())
     session.refresh(primitive)  # re-read under the lock
     if primitive.retracted_at is not None:
-        version = get_version(session, skill, None)
+        version = get_version(session, skill, skill.current_version)
         answer = PrimitiveWrite(
             primitive=primitive_out(primitive, skill.name),
             model_version=version_summary(version, skill.name) if version else None,

@@ -14,7 +14,8 @@ router = APIRouter(tags=["health"])
 
 
 @router.get("/health", response_model=Health, responses={503: {"model": Health}})
-def health(request: Request):
+async def health(request: Request):
+    # On the event loop like a cached /predict, so the benchmark compares like with like.
     try:
         with read_session(request.app.state.engine) as session:
             session.execute(text("SELECT 1"))

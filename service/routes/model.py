@@ -28,7 +28,8 @@ def read_model(
     """Per dimension the chosen order and every criterion's value for every admissible order,
     K, the noise scale, and the primitives the version was fitted on."""
     row_skill = get_skill(session, skill)
-    row = get_version(session, row_skill, version)
+    row = get_version(session, row_skill,
+                      row_skill.current_version if version is None else version)
     if row is None:
         raise conflict(f"skill '{row_skill.name}' has no model version yet: POST /primitives first")
     fit = row.fit or {}

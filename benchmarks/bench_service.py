@@ -1,0 +1,294 @@
+"""Service benchmark: /predict vs /health under load, insert+refit latency at K = 10, 100, 1000.
+
+Run: ``python -m benchmarks service`` (about 3-5 minutes). A real uvicorn server (one process,
+``gpdmp-service serve``) on a temporary SQLite file; load from ``wrk`` (installed with apt-get
+if missing and possible) or else from the asyncio load generator below, 32 connections.
+Results: benchmarks/results/service.md.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import re
+import shutil
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+from benchmarks._env import write_results
+
+REPO = Path(__file__).resolve().parents[1]
+CONNECTIONS = 32
+LOAD_SECONDS = 8
+K_LEVELS = (10, 100, 1000)
+INSERTS_PER_LEVEL = 40
+TARGET_RATIO = 0.5
+TARGET_INSERT_P50_MS = 50.0
+
+
+# ---- load generators ----------------------------------------------------------------------------
+
+def _ensure_wrk() -> str | None:
+    path = shutil.which("wrk")
+    if path or os.geteuid() != 0 or not shutil.which("apt-get"):
+        return path
+    print("installing wrk with apt-get ...", flush=True)
+    subprocess.run(["apt-get", "install", "-y", "-qq", "wrk"], capture_output=True, check=False,
+                   env={**os.environ, "DEBIAN_FRONTEND": "noninteractive"})
+    return shutil.which("wrk")
+
+
+_UNITS = {"us": 1e-3, "ms": 1.0, "s": 1e3}
+
+
+def _ms(text: str) -> float:
+    number, unit = re.fullmatch(r"([\d.]+)(us|ms|s)", text).groups()
+    return float(number) * _UNITS[unit]
+
+
+def run_wrk(wrk: str, url: str, seconds: int) -> dict[str, float]:
+    out = subprocess.run(
+        [wrk, "-t1", f"-c{CONNECTIONS}", f"-d{seconds}s", "--latency", url],
+        capture_output=True, text=True, check=True,
+    ).stdout
+    non_2xx = re.search(r"Non-2xx or 3xx responses: (\d+)", out)
+    errors = re.search(r"Socket errors: .*", out)
+    return {
+        "rps": float(re.search(r"Requests/sec:\s+([\d.]+)", out).group(1)),
+        "p50": _ms(re.search(r"\s50%\s+(\S+)", out).group(1)),
+        "p99": _ms(re.search(r"\s99%\s+(\S+)", out).group(1)),
+        "bad": float(non_2xx.group(1)) if non_2xx else 0.0,
+        "socket_errors": errors.group(0) if errors else "",
+    }
+
+
+async def _load_async(host: str, port: int, path: str, seconds: float) -> dict[str, float]:
+    """Minimal HTTP/1.1 keep-alive load: CONNECTIONS connections, one request in flight each."""
+    request = f"GET {path} HTTP/1.1\r\nHost: {host}:{port}\r\n\r\n".encode()
+    latencies: list[float] = []
+    bad = 0
+    deadline = time.perf_counter() + seconds
+
+    async def connection() -> None:
+        nonlocal bad
+        reader, writer = await asyncio.open_connection(host, port)
+        while time.perf_counter() < deadline:
+            start = time.perf_counter()
+            writer.write(request)
+            head = await reader.readuntil(b"\r\n\r\n")
+            length = int(re.search(rb"(?i)content-length:\s*(\d+)", head).group(1))
+            await reader.readexactly(length)
+            latencies.append((time.perf_counter() - start) * 1e3)
+            bad += not head.startswith(b"HTTP/1.1 2")
+        writer.close()
+
+    began = time.perf_counter()
+    await asyncio.gather(*(connection() for _ in range(CONNECTIONS)))
+    elapsed = time.perf_counter() - began
+    q = np.percentile(latencies, [50, 99])
+    return {"rps": len(latencies) / elapsed, "p50": float(q[0]), "p99": float(q[1]),
+            "bad": float(bad), "socket_errors": ""}
+
+
+def run_load(wrk: str | None, base: str, path: str, seconds: int) -> dict[str, float]:
+    if wrk:
+        return run_wrk(wrk, base + path, seconds)
+    host, port = base.removeprefix("http://").split(":")
+    return asyncio.run(_load_async(host, int(port), path, seconds))
+
+
+# ---- server and data ----------------------------------------------------------------------------
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def start_server(data_dir: Path) -> tuple[subprocess.Popen, str]:
+    port = _free_port()
+    env = {**os.environ, "GPDMP_DATA_DIR": str(data_dir), "PYTHONPATH": str(REPO)}
+    env.pop("GPDMP_DATABASE_URL", None)
+    env.pop("GPDMP_API_TOKEN", None)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "service", "serve", "--port", str(port), "--log-level", "warning"],
+        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )
+    base = f"http://127.0.0.1:{port}"
+    for _ in range(300):
+        try:
+            if httpx.get(base + "/health", timeout=1).status_code == 200:
+                return proc, base
+        except httpx.HTTPError:
+            time.sleep(0.1)
+    proc.kill()
+    raise RuntimeError("server did not start")
+
+
+def body(rng: np.random.Generator) -> dict:
+    """A primitive at a random length whose weights follow a smooth quadratic trend plus noise."""
+    length = float(rng.uniform(0.30, 0.45))
+    s = np.linspace(0, 1, 55)
+    y = 40 * np.sin(np.pi * s) * (1 + 8 * (length - 0.37) ** 2) + rng.normal(0, 0.5, 55)
+    z = 10 * np.cos(np.pi * s) + rng.normal(0, 0.5, 55)
+    return {"task": {"length": length}, "weights": {"y": y.tolist(), "z": z.tolist()},
+            "source": "learned", "reward": 0.9, "rollouts": 30}
+
+
+def insert(http: httpx.Client, rng: np.random.Generator) -> float:
+    start = time.perf_counter()
+    response = http.post("/primitives", json=body(rng))
+    elapsed = (time.perf_counter() - start) * 1e3
+    response.raise_for_status()
+    return elapsed
+
+
+def core_fit_ms(k: int, rng: np.random.Generator, repeats: int = 5) -> float:
+    """The numerical core alone (select orders + fit) on K primitives, in this process."""
+    from gpdmp.selection import SelectionSettings, fit_global_model
+
+    bodies = [body(rng) for _ in range(k)]
+    tasks = np.array([[b["task"]["length"]] for b in bodies])
+    weights = np.array([[b["weights"]["y"], b["weights"]["z"]] for b in bodies])
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fit_global_model(tasks, weights, SelectionSettings())
+        times.append((time.perf_counter() - start) * 1e3)
+    return statistics.median(times)
+
+
+def single_connection_ms(http: httpx.Client, path: str, n: int = 200) -> float:
+    times = []
+    for _ in range(n):
+        start = time.perf_counter()
+        http.get(path).raise_for_status()
+        times.append((time.perf_counter() - start) * 1e3)
+    return statistics.median(times)
+
+
+# ---- the benchmark ------------------------------------------------------------------------------
+
+def main() -> None:
+    wrk = _ensure_wrk()
+    generator = "wrk 4.1 (-t1)" if wrk else "the asyncio raw-socket generator of bench_service.py"
+    rng = np.random.default_rng(0)
+    inserts: dict[int, list[float]] = {}
+    loads: dict[int, dict[str, dict[str, float]]] = {}
+    unloaded: dict[int, dict[str, float]] = {}
+    fits: dict[int, float] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        proc, base = start_server(Path(tmp) / "data")
+        try:
+            with httpx.Client(base_url=base, timeout=60) as http:
+                k = 0
+                for level in K_LEVELS:
+                    while k < level:
+                        insert(http, rng)
+                        k += 1
+                    print(f"K = {k}: measuring inserts ...", flush=True)
+                    inserts[level] = [insert(http, rng) for _ in range(INSERTS_PER_LEVEL)]
+                    k += INSERTS_PER_LEVEL
+                    fits[level] = core_fit_ms(level, rng)
+                    http.get("/predict", params={"length": 0.4}).raise_for_status()  # warm cache
+                    unloaded[level] = {p: single_connection_ms(http, p)
+                                       for p in ("/health", "/predict?length=0.4")}
+                    print(f"K = {k}: load test ...", flush=True)
+                    runs: dict[str, list[dict[str, float]]] = {"/health": [],
+                                                               "/predict?length=0.4": []}
+                    # Interleaved, two runs each: the machine is shared and drifts between runs.
+                    for _ in range(2):
+                        for path in runs:
+                            runs[path].append(run_load(wrk, base, path, LOAD_SECONDS // 2))
+                    loads[level] = {p: _merge(r) for p, r in runs.items()}
+        finally:
+            proc.terminate()
+            proc.wait(timeout=30)
+    path = write_results("service.md", "Service benchmark",
+                         report(generator, inserts, loads, unloaded, fits))
+    print(f"wrote {path}")
+
+
+def _merge(runs: list[dict[str, float]]) -> dict[str, float]:
+    return {"rps": statistics.mean(r["rps"] for r in runs),
+            "p50": statistics.mean(r["p50"] for r in runs),
+            "p99": max(r["p99"] for r in runs),
+            "bad": sum(r["bad"] for r in runs)}
+
+
+def report(generator, inserts, loads, unloaded, fits) -> str:
+    lines = [
+        "One uvicorn process (`gpdmp-service serve`, default SQLite file in WAL mode) on the same "
+        f"2-core machine as the load generator ({generator}, {CONNECTIONS} connections, "
+        f"2 x {LOAD_SECONDS // 2} s per endpoint, interleaved). `/predict` serves the cached "
+        "current model version (one indexed read of the skill's current version per request) "
+        "and returns 2 x 55 weights; `/health` runs `SELECT 1`.",
+        "",
+        "## /predict vs /health under load",
+        "",
+        "| K | endpoint | req/s | p50 ms | p99 ms | non-2xx | ratio predict/health "
+        f"(target >= {TARGET_RATIO}) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for level, by_path in loads.items():
+        health, predict = by_path["/health"], by_path["/predict?length=0.4"]
+        ratio = predict["rps"] / health["rps"]
+        verdict = "met" if ratio >= TARGET_RATIO else "MISSED"
+        for name, r in (("/health", health), ("/predict", predict)):
+            cell = f"{ratio:.2f} ({verdict})" if name == "/predict" else ""
+            lines.append(f"| {level} | {name} | {r['rps']:.0f} | {r['p50']:.1f} | "
+                         f"{r['p99']:.1f} | {r['bad']:.0f} | {cell} |")
+    lines += [
+        "",
+        "Single connection, unloaded (median of 200 sequential requests, httpx client):",
+        "",
+        "| K | /health ms | /predict ms |",
+        "|---|---|---|",
+    ]
+    for level, r in unloaded.items():
+        lines.append(f"| {level} | {r['/health']:.2f} | {r['/predict?length=0.4']:.2f} |")
+    lines += [
+        "",
+        "## Insert + refit latency",
+        "",
+        f"{INSERTS_PER_LEVEL} sequential `POST /primitives` starting at K primitives "
+        "(client-measured: HTTP, validation, the write transaction with BEGIN IMMEDIATE, "
+        "reselecting and refitting every order with every criterion, storing the new model "
+        "version, commit). `core fit` is `fit_global_model` alone on K primitives.",
+        "",
+        f"| K | p50 ms | p99 ms | max ms | core fit ms | p50 <= {TARGET_INSERT_P50_MS:.0f} ms |",
+        "|---|---|---|---|---|---|",
+    ]
+    for level, times in inserts.items():
+        p50, p99 = np.percentile(times, [50, 99])
+        verdict = "met" if p50 <= TARGET_INSERT_P50_MS else "MISSED"
+        lines.append(f"| {level} | {p50:.1f} | {p99:.1f} | {max(times):.1f} | "
+                     f"{fits[level]:.1f} | {verdict if level == 1000 else ''} |")
+    first, last = K_LEVELS[0], K_LEVELS[-1]
+    grow_insert = np.median(inserts[last]) / np.median(inserts[first])
+    rps = {level: loads[level]["/predict?length=0.4"]["rps"] for level in (first, last)}
+    grow_predict = rps[last] / rps[first]
+    lines += [
+        "",
+        "## Growth with K",
+        "",
+        f"- insert + refit p50 grows {grow_insert:.1f}x from K = {first} to K = {last}: the fit "
+        "is linear in K (QR of a K x J design per order, hat-matrix LOO), the stored model "
+        "version holds the K primitive ids, and the process keeps the stacked weights of the "
+        "current version in memory so an insert does not reload K rows.",
+        f"- /predict throughput at K = {last} is {grow_predict:.2f}x that at K = {first}: a "
+        "prediction evaluates the stored polynomial (J x N coefficients), independent of K.",
+    ]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    main()
