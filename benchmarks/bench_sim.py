@@ -17,7 +17,7 @@ import numpy as np
 
 from benchmarks._env import write_results
 from worker import plots
-from worker.learn import imitate_demonstration, learn
+from worker.learn import imitate_demonstration, learn, load_demonstration
 from worker.sim import perturb
 from worker.sim.evaluate import STATE
 from worker.sim.model import BALL, RIM
@@ -32,14 +32,16 @@ NTHREAD = 2
 REPEATS = 5
 
 
-def _best_rate(fn, n_rollouts: int, repeats: int = REPEATS) -> float:
-    """Rollouts per second of ``fn`` (best of ``repeats`` timings: least disturbed by load)."""
-    times = []
+def _best_rates(fns: dict, n_rollouts: int, repeats: int = REPEATS) -> dict[str, float]:
+    """Rollouts per second of each callable: best of ``repeats`` timings, taken interleaved
+    (round-robin) so that load from other processes on the machine hits all of them alike."""
+    best = {name: float("inf") for name in fns}
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return n_rollouts / min(times)
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            best[name] = min(best[name], time.perf_counter() - t0)
+    return {name: n_rollouts / t for name, t in best.items()}
 
 
 def _python_loop(model, state0, ctrl) -> np.ndarray:
@@ -71,15 +73,18 @@ def speed(task: BallInCupTask, config, weights: np.ndarray) -> tuple[str, dict]:
                            np.concatenate([vel[:, 1:], vel[:, -1:]], 1)], axis=2)
     datas = [mujoco.MjData(model) for _ in range(NTHREAD)]
     nocontact = _no_contact_copy(model)
-    with mujoco.rollout.Rollout(nthread=NTHREAD) as pool:
-        bare = _best_rate(lambda: pool.rollout(model, datas, state0, ctrl), n_roll)
+    with mujoco.rollout.Rollout(nthread=NTHREAD) as pool, \
+            mujoco.rollout.Rollout(nthread=0) as one_thread:
+        rates = _best_rates({
+            "bare": lambda: pool.rollout(model, datas, state0, ctrl),
+            "evaluator": lambda: task.evaluate(config, weights, LENGTH),
+            "perturbed": lambda: task.evaluate(config, weights, LENGTH, seed=0),
+            "free": lambda: pool.rollout(nocontact, datas, state0, ctrl),
+            "bare_1": lambda: one_thread.rollout(model, datas[:1], state0, ctrl),
+        }, n_roll)
         _, sens_bare = pool.rollout(model, datas, state0, ctrl)
-        free = _best_rate(lambda: pool.rollout(nocontact, datas, state0, ctrl), n_roll)
-        one_thread = mujoco.rollout.Rollout(nthread=0)
-        bare_1 = _best_rate(lambda: one_thread.rollout(model, datas[:1], state0, ctrl), n_roll)
-        one_thread.close()
-    evaluator = _best_rate(lambda: task.evaluate(config, weights, LENGTH), n_roll)
-    perturbed = _best_rate(lambda: task.evaluate(config, weights, LENGTH, seed=0), n_roll)
+    bare, evaluator, perturbed = rates["bare"], rates["evaluator"], rates["perturbed"]
+    free, bare_1 = rates["free"], rates["bare_1"]
     res = task.evaluate(config, weights, LENGTH, traces=True)
     identical = bool(np.array_equal(res.ball, sens_bare[:, :, BALL])
                      and np.array_equal(res.rim, sens_bare[:, :, RIM]))
@@ -94,7 +99,8 @@ def speed(task: BallInCupTask, config, weights: np.ndarray) -> tuple[str, dict]:
         f"Batch of {n_roll} rollouts of {steps} steps ({steps * ev.dt:.1f} s simulated, "
         f"dt = {ev.dt} s) at l = {LENGTH} m: the learned policy plus PoWER-sized exploration "
         f"noise, so the ball flies, hits the rim and lands (contacts happen). "
-        f"{NTHREAD} threads unless noted; best of {REPEATS} timings.",
+        f"{NTHREAD} threads unless noted; best of {REPEATS} interleaved timings (the 2 cores "
+        f"are shared with other work, so single figures vary by ~20 % between runs).",
         "",
         "| what | rollouts/s | steps/s | vs bare rollout |",
         "|---|---|---|---|",
@@ -108,7 +114,8 @@ def speed(task: BallInCupTask, config, weights: np.ndarray) -> tuple[str, dict]:
         f"{bare_1 / bare:.2f} |",
         f"| plain Python `mj_step` loop (1 thread, {n_loop} rollouts) | {loop:.0f} | "
         f"{loop * steps:,.0f} | {loop / bare:.2f} |",
-        f"| contacts off (`mjDSBL_CONTACT`), bare rollout: upper bound | {free:.0f} | "
+        f"| contacts off (`mjDSBL_CONTACT`), bare rollout (the ball falls through the cup) | "
+        f"{free:.0f} | "
         f"{free * steps:,.0f} | {free / bare:.2f} |",
         "",
         f"Evaluator traces are bit-identical to the bare call: {identical}; the Python loop's "
@@ -201,6 +208,23 @@ def s0_control(dmp) -> str:
     return "\n".join(lines)
 
 
+def restarts(task: BallInCupTask, start) -> str:
+    """PoWER at other lengths started from the learned 0.37 m policy (nearest-neighbour start)."""
+    from gpdmp.dmp import DMP
+
+    init = DMP(start.config, start.weights)
+    lines = []
+    for length in (0.34, 0.40):
+        counts = []
+        for seed in range(3):
+            out = learn(task, init, length, seed=seed, max_rollouts=400)
+            counts.append(str(out.rollouts) if out.converged else "400+")
+        r0 = task.evaluate(init.config, init.weights[None], length).returns[0]
+        lines.append(f"- l = {length:.2f} m (initial return {r0:.3f}): rollouts to success "
+                     f"{', '.join(counts)} (seeds 0-2, cap 400)")
+    return "\n".join(lines)
+
+
 def main() -> None:
     """Run the simulation benchmark and write results/sim.md and the figures."""
     t_start = time.perf_counter()
@@ -213,6 +237,7 @@ def main() -> None:
     speed_md, _ = speed(task, best.config, explore)
     valid_md, sweeps = validity(task, runs)
     s0_md = s0_control(dmp)
+    restart_md = restarts(task, best)
     # Figures
     plots.learning_curves([r.curve for r in runs], RESULTS / "sim_learning_curves.png",
                           labels=[f"seed {r.seed}" for r in runs],
@@ -225,18 +250,24 @@ def main() -> None:
     plots.validity_range([x.length for x in v0], [x.n_success for x in v0], N_VALIDITY,
                          RESULTS / "sim_validity_range.png", trained_at=LENGTH,
                          title=f"policy learned at {LENGTH} m (seed {best.seed})")
+    t_demo, demo = load_demonstration()
+    traj = dmp.rollout(task.n_steps(dmp.config))
+    plots.demonstration(t_demo, demo, traj.t, traj.pos, RESULTS / "sim_demonstration.png")
     physics = _physics_facts(task, dmp, runs)
     task.close()
     body = "\n\n".join([
         "## Speed", speed_md,
         "## Learning one primitive from the demonstration", learn_md,
         "## Validity range of the learned 0.37 m policy", valid_md,
+        "## Restarting from the 0.37 m policy at other lengths",
+        "Learning at a new length from the policy learned at 0.37 m (seed "
+        f"{best.seed}), as the non-incremental baseline of the paper does:", restart_md,
         "## Control: no perturbations (S0)",
         "Same learning and validity protocol with every perturbation switched off:", s0_md,
         "## Physical sanity of the learned rollouts", physics,
         "## Figures",
-        "![learning curves](sim_learning_curves.png)\n\n![trajectories](sim_trajectories.png)"
-        "\n\n![validity range](sim_validity_range.png)",
+        "\n\n".join(f"![{name}](sim_{name}.png)" for name in (
+            "demonstration", "learning_curves", "trajectories", "validity_range")),
         f"Total benchmark time: {time.perf_counter() - t_start:.0f} s.",
     ])
     path = write_results("sim.md", "Ball-in-a-cup simulation benchmark", body)
@@ -257,6 +288,8 @@ def _physics_facts(task: BallInCupTask, dmp, runs: list) -> str:
     sink = float(np.max(np.where(in_cup, resting - h, 0.0)))
     acc = np.gradient(vel, task.evaluator.dt, axis=1)
     force = spec.cup_mass * np.abs(acc).max()
+    n_end = int(round(0.1 * pos.shape[1]))
+    hold_speed = np.abs(np.diff(res.rim[:, -n_end:, 1:], axis=1)).max() / task.evaluator.dt
     return "\n".join([
         f"Over the imitated demonstration and the {len(runs)} learned policies (nominal robot):",
         f"- cup tracking error (rim vs commanded position): max {err * 1e3:.2f} mm",
@@ -266,6 +299,8 @@ def _physics_facts(task: BallInCupTask, dmp, runs: list) -> str:
         f"- string stretch beyond l when it snaps taut: max {res.max_stretch.max() * 1e3:.1f} mm "
         f"(tendon limit time constant {spec.string_timeconst} s = 2 dt, MuJoCo's minimum)",
         f"- ball sinking into the cup floor on landing: max {sink * 1e3:.1f} mm",
+        f"- cup speed during the last 10 % (the hold after the DMP): max "
+        f"{hold_speed * 1e3:.1f} mm/s",
         f"- unstable rollouts flagged: {int(res.unstable.sum())}",
     ])
 
