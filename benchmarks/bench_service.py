@@ -9,6 +9,7 @@ Results: benchmarks/results/service.md.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import os
 import re
 import shutil
@@ -18,6 +19,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import httpx
@@ -32,6 +34,10 @@ K_LEVELS = (10, 100, 1000)
 INSERTS_PER_LEVEL = 40
 TARGET_RATIO = 0.5
 TARGET_INSERT_P50_MS = 50.0
+PATHS = ("/health", "/predict?length=0.4")
+LOCKS = {"SQLite": "BEGIN IMMEDIATE", "PostgreSQL": "SELECT ... FOR UPDATE on the skill row"}
+DATABASES = {"SQLite": "default SQLite file in WAL mode",
+             "PostgreSQL": "PostgreSQL 15 on this machine, per-skill row lock"}
 
 
 # ---- load generators ----------------------------------------------------------------------------
@@ -113,11 +119,12 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def start_server(data_dir: Path) -> tuple[subprocess.Popen, str]:
+def start_server(env_extra: dict[str, str]) -> tuple[subprocess.Popen, str]:
     port = _free_port()
-    env = {**os.environ, "GPDMP_DATA_DIR": str(data_dir), "PYTHONPATH": str(REPO)}
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
     env.pop("GPDMP_DATABASE_URL", None)
     env.pop("GPDMP_API_TOKEN", None)
+    env.update(env_extra)
     proc = subprocess.Popen(
         [sys.executable, "-m", "service", "serve", "--port", str(port), "--log-level", "warning"],
         env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
@@ -131,6 +138,32 @@ def start_server(data_dir: Path) -> tuple[subprocess.Popen, str]:
             time.sleep(0.1)
     proc.kill()
     raise RuntimeError("server did not start")
+
+
+def postgres_schema() -> tuple[str, Callable[[], None]] | None:
+    """A fresh schema on GPDMP_BENCH_POSTGRES_URL (or the tests' URL) and its cleanup, or None."""
+    base = os.environ.get("GPDMP_BENCH_POSTGRES_URL") or os.environ.get("GPDMP_TEST_POSTGRES_URL")
+    if not base:
+        return None
+    from sqlalchemy import create_engine, text
+    from sqlalchemy.engine import make_url
+
+    schema = f"gpdmp_bench_{os.getpid()}"
+    admin = create_engine(base, isolation_level="AUTOCOMMIT")
+    try:
+        with admin.connect() as connection:
+            connection.execute(text(f'CREATE SCHEMA "{schema}"'))
+    except Exception as exc:  # unreachable: the SQLite figures still stand
+        print(f"PostgreSQL part skipped: {exc}", flush=True)
+        return None
+
+    def drop() -> None:
+        with admin.connect() as connection:
+            connection.execute(text(f'DROP SCHEMA "{schema}" CASCADE'))
+        admin.dispose()
+
+    url = make_url(base).update_query_dict({"options": f"-csearch_path={schema}"})
+    return url.render_as_string(hide_password=False), drop
 
 
 def body(rng: np.random.Generator) -> dict:
@@ -155,14 +188,19 @@ def core_fit_ms(k: int, rng: np.random.Generator, repeats: int = 5) -> float:
     """The numerical core alone (select orders + fit) on K primitives, in this process."""
     from gpdmp.selection import SelectionSettings, fit_global_model
 
+    try:  # the server runs BLAS single-threaded (service.cli); measure the core the same way
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        threadpool_limits = None
     bodies = [body(rng) for _ in range(k)]
     tasks = np.array([[b["task"]["length"]] for b in bodies])
     weights = np.array([[b["weights"]["y"], b["weights"]["z"]] for b in bodies])
     times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fit_global_model(tasks, weights, SelectionSettings())
-        times.append((time.perf_counter() - start) * 1e3)
+    with threadpool_limits(1) if threadpool_limits else contextlib.nullcontext():
+        for _ in range(repeats):
+            start = time.perf_counter()
+            fit_global_model(tasks, weights, SelectionSettings())
+            times.append((time.perf_counter() - start) * 1e3)
     return statistics.median(times)
 
 
@@ -177,43 +215,57 @@ def single_connection_ms(http: httpx.Client, path: str, n: int = 200) -> float:
 
 # ---- the benchmark ------------------------------------------------------------------------------
 
+def measure(env: dict[str, str], wrk: str | None, rng: np.random.Generator) -> dict:
+    """Fill one server's database up to each K, time inserts there, then load-test."""
+    result: dict = {"inserts": {}, "loads": {}, "unloaded": {}, "fits": {}}
+    proc, base = start_server(env)
+    try:
+        with httpx.Client(base_url=base, timeout=60) as http:
+            k = 0
+            for level in K_LEVELS:
+                while k < level:
+                    insert(http, rng)
+                    k += 1
+                print(f"  K = {k}: inserts ...", flush=True)
+                result["inserts"][level] = [insert(http, rng) for _ in range(INSERTS_PER_LEVEL)]
+                k += INSERTS_PER_LEVEL
+                result["fits"][level] = core_fit_ms(level, rng)
+                http.get("/predict", params={"length": 0.4}).raise_for_status()  # warm cache
+                result["unloaded"][level] = {p: single_connection_ms(http, p) for p in PATHS}
+                print(f"  K = {k}: load ...", flush=True)
+                runs: dict[str, list[dict[str, float]]] = {p: [] for p in PATHS}
+                # Interleaved, two runs each: the machine is shared and drifts between runs.
+                for _ in range(2):
+                    for path in PATHS:
+                        runs[path].append(run_load(wrk, base, path, LOAD_SECONDS // 2))
+                result["loads"][level] = {p: _merge(r) for p, r in runs.items()}
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
+    return result
+
+
 def main() -> None:
     wrk = _ensure_wrk()
     generator = "wrk 4.1 (-t1)" if wrk else "the asyncio raw-socket generator of bench_service.py"
     rng = np.random.default_rng(0)
-    inserts: dict[int, list[float]] = {}
-    loads: dict[int, dict[str, dict[str, float]]] = {}
-    unloaded: dict[int, dict[str, float]] = {}
-    fits: dict[int, float] = {}
+    results = {}
     with tempfile.TemporaryDirectory() as tmp:
-        proc, base = start_server(Path(tmp) / "data")
+        print("SQLite (default, embedded):", flush=True)
+        results["SQLite"] = measure({"GPDMP_DATA_DIR": str(Path(tmp) / "data")}, wrk, rng)
+    schema = postgres_schema()
+    if schema:
+        url, drop = schema
         try:
-            with httpx.Client(base_url=base, timeout=60) as http:
-                k = 0
-                for level in K_LEVELS:
-                    while k < level:
-                        insert(http, rng)
-                        k += 1
-                    print(f"K = {k}: measuring inserts ...", flush=True)
-                    inserts[level] = [insert(http, rng) for _ in range(INSERTS_PER_LEVEL)]
-                    k += INSERTS_PER_LEVEL
-                    fits[level] = core_fit_ms(level, rng)
-                    http.get("/predict", params={"length": 0.4}).raise_for_status()  # warm cache
-                    unloaded[level] = {p: single_connection_ms(http, p)
-                                       for p in ("/health", "/predict?length=0.4")}
-                    print(f"K = {k}: load test ...", flush=True)
-                    runs: dict[str, list[dict[str, float]]] = {"/health": [],
-                                                               "/predict?length=0.4": []}
-                    # Interleaved, two runs each: the machine is shared and drifts between runs.
-                    for _ in range(2):
-                        for path in runs:
-                            runs[path].append(run_load(wrk, base, path, LOAD_SECONDS // 2))
-                    loads[level] = {p: _merge(r) for p, r in runs.items()}
+            from service.migrate import upgrade
+
+            upgrade(url)  # PostgreSQL: migrations are a separate step
+            print("PostgreSQL:", flush=True)
+            results["PostgreSQL"] = measure({"GPDMP_DATABASE_URL": url}, wrk, rng)
         finally:
-            proc.terminate()
-            proc.wait(timeout=30)
-    path = write_results("service.md", "Service benchmark",
-                         report(generator, inserts, loads, unloaded, fits))
+            drop()
+    body_md = "\n\n".join(report(name, generator, **r) for name, r in results.items())
+    path = write_results("service.md", "Service benchmark", body_md)
     print(f"wrote {path}")
 
 
@@ -224,15 +276,17 @@ def _merge(runs: list[dict[str, float]]) -> dict[str, float]:
             "bad": sum(r["bad"] for r in runs)}
 
 
-def report(generator, inserts, loads, unloaded, fits) -> str:
+def report(database, generator, inserts, loads, unloaded, fits) -> str:
     lines = [
-        "One uvicorn process (`gpdmp-service serve`, default SQLite file in WAL mode) on the same "
+        f"## {database}",
+        "",
+        f"One uvicorn process (`gpdmp-service serve`, {DATABASES[database]}) on the same "
         f"2-core machine as the load generator ({generator}, {CONNECTIONS} connections, "
         f"2 x {LOAD_SECONDS // 2} s per endpoint, interleaved). `/predict` serves the cached "
         "current model version (one indexed read of the skill's current version per request) "
         "and returns 2 x 55 weights; `/health` runs `SELECT 1`.",
         "",
-        "## /predict vs /health under load",
+        "### /predict vs /health under load",
         "",
         "| K | endpoint | req/s | p50 ms | p99 ms | non-2xx | ratio predict/health "
         f"(target >= {TARGET_RATIO}) |",
@@ -257,10 +311,10 @@ def report(generator, inserts, loads, unloaded, fits) -> str:
         lines.append(f"| {level} | {r['/health']:.2f} | {r['/predict?length=0.4']:.2f} |")
     lines += [
         "",
-        "## Insert + refit latency",
+        "### insert + refit latency",
         "",
         f"{INSERTS_PER_LEVEL} sequential `POST /primitives` starting at K primitives "
-        "(client-measured: HTTP, validation, the write transaction with BEGIN IMMEDIATE, "
+        f"(client-measured: HTTP, validation, the write transaction ({LOCKS[database]}), "
         "reselecting and refitting every order with every criterion, storing the new model "
         "version, commit). `core fit` is `fit_global_model` alone on K primitives.",
         "",
@@ -278,14 +332,15 @@ def report(generator, inserts, loads, unloaded, fits) -> str:
     grow_predict = rps[last] / rps[first]
     lines += [
         "",
-        "## Growth with K",
+        "### growth with K",
         "",
-        f"- insert + refit p50 grows {grow_insert:.1f}x from K = {first} to K = {last}: the fit "
-        "is linear in K (QR of a K x J design per order, hat-matrix LOO), the stored model "
-        "version holds the K primitive ids, and the process keeps the stacked weights of the "
-        "current version in memory so an insert does not reload K rows.",
+        f"- insert + refit p50 grows {grow_insert:.1f}x from K = {first} to K = {last}; the "
+        f"core's fit alone grows from {fits[first]:.1f} to {fits[last]:.1f} ms (selection over "
+        "every admissible order and criterion, linear in K). The rest is HTTP, JSON and the "
+        "model-version row, which stores the K primitive ids; the server keeps the current "
+        "version's stacked weights in memory, so an insert does not reload K rows.",
         f"- /predict throughput at K = {last} is {grow_predict:.2f}x that at K = {first}: a "
-        "prediction evaluates the stored polynomial (J x N coefficients), independent of K.",
+        "prediction evaluates the stored polynomial (J x N coefficients), whatever K is.",
     ]
     return "\n".join(lines)
 

@@ -52,7 +52,14 @@ def _serve(settings: Settings, workers: int, log_level: str) -> int:
     return 0
 
 
+# One BLAS thread per process: requests already run concurrently, and on a loaded 2-core machine
+# OpenBLAS's spinning threads made a K = 1000 refit 96 ms instead of 7.5 ms (measured).
+BLAS_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
 def main(argv: list[str] | None = None) -> int:
+    for name in BLAS_ENV:  # before numpy is imported, here and in uvicorn's workers
+        os.environ.setdefault(name, "1")
     parser = argparse.ArgumentParser(prog="gpdmp-service", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     sub.add_parser("migrate", help="run the Alembic migrations to head, create bundled skills")
