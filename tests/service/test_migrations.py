@@ -5,11 +5,15 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import warnings
 
+import pytest
 import sqlalchemy as sa
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
 
+from service.app import create_app
+from service.config import Settings
 from service.db import make_engine
 from service.migrate import current_revision, downgrade, head_revision, upgrade
 from service.models import Base
@@ -59,3 +63,13 @@ def test_migrate_command_from_any_cwd_creates_default_skill(tmp_path):
         assert journal == "wal" and foreign_keys == 1
     finally:
         engine.dispose()
+
+
+def test_service_refuses_an_unmigrated_database(database_url):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # starlette's TestClient warns about httpx at import
+        from fastapi.testclient import TestClient
+
+    with pytest.raises(RuntimeError, match="gpdmp-service migrate"):
+        with TestClient(create_app(Settings(database_url=database_url))):
+            pass
