@@ -228,7 +228,9 @@ def rollout_batch(config: DMPConfig, weights: np.ndarray, n_steps: int | None = 
     Parameters
     ----------
     weights : [P, D, N] (or [D, N], treated as P = 1).
-    n_steps : time steps T (default ``config.n_steps``); more keeps integrating past T.
+    n_steps : time steps T (default ``config.n_steps``); more keeps integrating past the
+        duration, where the forcing term decays with z only (docs/core-api.md: large tail
+        weights keep pushing for a while; hold the final state if the robot must stop at T).
 
     Returns
     -------
