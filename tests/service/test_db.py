@@ -1,0 +1,62 @@
+"""SQLite connection setup: pragmas on every connection, write sessions begin IMMEDIATE."""
+
+from __future__ import annotations
+
+import sqlite3
+
+import pytest
+from sqlalchemy import text
+
+from service.db import make_engine, read_session, write_session
+from service.migrate import upgrade
+
+
+@pytest.fixture
+def sqlite_file(tmp_path):
+    path = tmp_path / "db.sqlite3"
+    upgrade(f"sqlite:///{path}")
+    return path
+
+
+def test_every_connection_gets_wal_busy_timeout_and_foreign_keys(sqlite_file):
+    engine = make_engine(f"sqlite:///{sqlite_file}", busy_timeout_ms=1234)
+    try:
+        connections = [engine.connect() for _ in range(3)]  # three distinct pooled connections
+        for connection in connections:
+            assert connection.exec_driver_sql("PRAGMA journal_mode").scalar() == "wal"
+            assert connection.exec_driver_sql("PRAGMA busy_timeout").scalar() == 1234
+            assert connection.exec_driver_sql("PRAGMA foreign_keys").scalar() == 1
+        for connection in connections:
+            connection.close()
+    finally:
+        engine.dispose()
+
+
+def test_write_sessions_hold_the_write_lock_from_begin(sqlite_file):
+    engine = make_engine(f"sqlite:///{sqlite_file}")
+    other = sqlite3.connect(sqlite_file, timeout=0.05, isolation_level=None)
+    try:
+        with write_session(engine) as session:
+            session.execute(text("SELECT 1"))  # a read, yet the transaction began IMMEDIATE
+            with pytest.raises(sqlite3.OperationalError, match="locked"):
+                other.execute("BEGIN IMMEDIATE")
+            assert other.execute("SELECT count(*) FROM skills").fetchone() == (0,)  # WAL reads
+        with read_session(engine) as session:
+            session.execute(text("SELECT 1"))  # deferred: no write lock taken
+            other.execute("BEGIN IMMEDIATE")
+            other.execute("ROLLBACK")
+    finally:
+        other.close()
+        engine.dispose()
+
+
+def test_foreign_keys_are_enforced(sqlite_file):
+    engine = make_engine(f"sqlite:///{sqlite_file}")
+    try:
+        with write_session(engine) as session, pytest.raises(Exception, match="FOREIGN KEY"):
+            session.execute(text(
+                "INSERT INTO primitives (skill_id, task, weights, source, created_at) "
+                "VALUES (999, '{}', '{}', 'manual', '2026-01-01')"))
+            session.commit()
+    finally:
+        engine.dispose()
