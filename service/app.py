@@ -15,10 +15,9 @@ from service.auth import require_token
 from service.config import Settings, is_loopback
 from service.db import make_engine, write_session
 from service.errors import validation_details
-from service.fitting import STACKS
 from service.limits import BodySizeLimit
 from service.migrate import check_schema
-from service.prediction import PREDICTORS
+from service.prediction import clear_caches
 from service.routes import health, model, predict, primitives, skills
 from service.skills import ensure_default_skills
 
@@ -48,8 +47,7 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
         app.state.engine = engine or make_engine(
             settings.resolved_database_url, busy_timeout_ms=settings.sqlite_busy_timeout_ms)
         # The per-process caches are keyed by database ids: start from empty for this database.
-        STACKS.clear()
-        PREDICTORS.clear()
+        clear_caches()
         try:
             check_schema(app.state.engine)
             created = ensure_default_skills(lambda: write_session(app.state.engine))

@@ -16,7 +16,7 @@ from gpdmp.model import PolynomialModel
 from service.errors import conflict
 from service.fitting import STACKS
 from service.models import ModelVersion
-from service.repository import get_version
+from service.repository import clear_specs, get_version
 from service.schemas import Prediction
 from service.skills import SkillSpec
 
@@ -83,6 +83,14 @@ class PredictorCache:
 
 PREDICTORS = PredictorCache()
 _CONFIGS: dict[int, DMPConfig] = {}
+
+
+def clear_caches() -> None:
+    """Forget every per-process cache; they are keyed by database ids (one database/process)."""
+    STACKS.clear()
+    PREDICTORS.clear()
+    _CONFIGS.clear()
+    clear_specs()
 
 
 def predict(session: Session, spec: SkillSpec, current: int, task: np.ndarray, *, method: str,

@@ -20,6 +20,10 @@ _SPECS: dict[int, SkillSpec] = {}
 _CURRENT = text("SELECT id, current_version FROM skills WHERE name = :name")
 
 
+def clear_specs() -> None:
+    _SPECS.clear()
+
+
 def spec_of(skill: Skill) -> SkillSpec:
     """Skills never change after creation, so their parsed spec is cached per process."""
     spec = _SPECS.get(skill.id)

@@ -18,8 +18,7 @@ import pytest
 from sqlalchemy import create_engine, text
 from sqlalchemy.engine import make_url
 
-from service.fitting import STACKS
-from service.prediction import PREDICTORS
+from service.prediction import clear_caches
 
 REPO = Path(__file__).resolve().parents[2]
 PG_URL = os.environ.get("GPDMP_TEST_POSTGRES_URL")
@@ -65,8 +64,7 @@ def _schema_url(base: str, schema: str) -> str:
 @pytest.fixture(params=BACKENDS)
 def database_url(request, tmp_path) -> Iterator[str]:
     """An empty database: a fresh SQLite file, or a fresh PostgreSQL schema dropped afterwards."""
-    STACKS.clear()
-    PREDICTORS.clear()
+    clear_caches()
     if request.param == "sqlite":
         yield f"sqlite:///{tmp_path / 'gpdmp.sqlite3'}"
         return
