@@ -10,7 +10,8 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 Source = Literal["demonstration", "learned", "manual"]
 Method = Literal["model", "lwr", "gpr", "nearest"]
 SLUG = r"^[a-z0-9][a-z0-9_-]{0,63}$"
-Finite = Annotated[float, Field(allow_inf_nan=False)]
+# strict: "0.37" or true are not numbers here (lax mode would convert them).
+Finite = Annotated[float, Field(allow_inf_nan=False, strict=True)]
 Bounds = Annotated[list[Finite], Field(min_length=2, max_length=2)]
 
 
@@ -90,7 +91,7 @@ class PrimitiveCreate(Strict):
     weights: dict[str, list[Finite]] = Field(description="per DMP dimension, n_kernels values")
     source: Source = "manual"
     reward: Finite | None = None
-    rollouts: int | None = Field(default=None, ge=0)
+    rollouts: int | None = Field(default=None, ge=0, strict=True)
     job_id: str | None = Field(default=None, max_length=128)
 
 

@@ -19,6 +19,7 @@ from service.schemas import SkillCreate, TaskParameter
 
 SKILLS_DIR = Path(__file__).resolve().parent.parent / "assets" / "skills"
 DEFAULT_SKILL = "ball-in-cup"
+MAX_STEPS = 100_000
 
 
 @dataclass(frozen=True)
@@ -123,11 +124,15 @@ def validate_definition(body: SkillCreate) -> None:
     from gpdmp.dmp import DMPConfig
     from gpdmp.selection import SelectionSettings
 
+    parsed = {}
     for field, parse in (("dmp", DMPConfig.from_dict), ("selection", SelectionSettings.from_dict)):
         try:
-            parse(getattr(body, field))
+            parsed[field] = parse(getattr(body, field))
         except (TypeError, ValueError, KeyError) as exc:
             raise invalid(("body", field), f"rejected by gpdmp: {exc}") from exc
+    # include=trajectory integrates every step: bound the work one request can ask for.
+    if parsed["dmp"].n_steps > MAX_STEPS:
+        raise invalid(("body", "dmp"), f"duration / dt gives more than {MAX_STEPS} steps")
 
 
 def create_skill(session: Session, body: SkillCreate) -> Skill:

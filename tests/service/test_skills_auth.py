@@ -63,6 +63,8 @@ def test_new_skill_with_vector_task_parameter(client):
     (lambda b: b.update(name="Bad Name"), ["body", "name"]),
     (lambda b: b["dmp"].update(dims=[]), ["body", "dmp", "dims"]),
     (lambda b: b["dmp"].update(wobble=1), ["body", "dmp"]),
+    (lambda b: b["dmp"].update(duration="long"), ["body", "dmp"]),
+    (lambda b: b["dmp"].update(duration=1e4, dt=0.001), ["body", "dmp"]),
     (lambda b: b["selection"].update(criterion="vibes"), ["body", "selection"]),
     (lambda b: b["task"][1].update(range=[1.0, 0.1]), ["body", "task", 1, "range"]),
     (lambda b: b["task"][1].update(name="method"), ["body", "task"]),

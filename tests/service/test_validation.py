@@ -28,6 +28,12 @@ def _mutate(body: dict, change: str) -> dict:
         body["task"]["length"] = 0.19
     elif change == "length_text":
         body["task"]["length"] = "long"
+    elif change == "length_string_number":
+        body["task"]["length"] = "0.37"
+    elif change == "length_bool":
+        body["task"]["length"] = True
+    elif change == "weights_integers":  # integers are numbers: accepted (see the test below)
+        body["weights"]["y"] = [1] * 55
     elif change == "length_missing":
         body["task"] = {}
     elif change == "extra_task":
@@ -51,6 +57,8 @@ CASES = [
     ("length_high", ["body", "task", "length"], "outside the admissible range"),
     ("length_low", ["body", "task", "length"], "outside the admissible range"),
     ("length_text", ["body", "task", "length"], ""),
+    ("length_string_number", ["body", "task", "length"], ""),
+    ("length_bool", ["body", "task", "length"], ""),
     ("length_missing", ["body", "task", "length"], "required"),
     ("extra_task", ["body", "task", "mass"], "unknown task parameter"),
     ("extra_field", ["body", "colour"], "Extra inputs"),
@@ -114,6 +122,16 @@ def test_oversized_body_is_422(make_client, primitive_body):
                            headers={"content-type": "application/json"})
     assert response.status_code == 422
     assert _state(client) == (1, 1)
+
+
+def test_integer_weights_and_task_are_numbers(client, primitive_body):
+    body = _mutate(primitive_body(0.37), "weights_integers")
+    body["task"]["length"] = 0  # an int, but outside the range: refused for the range only
+    response = client.post("/primitives", json=body)
+    assert response.status_code == 422
+    assert "admissible range" in response.json()["detail"][0]["msg"]
+    body["task"]["length"] = 0.4
+    assert client.post("/primitives", json=body).status_code == 201
 
 
 def test_malformed_json_is_422(client):
