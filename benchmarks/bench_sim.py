@@ -7,6 +7,7 @@ Run with ``python -m benchmarks sim``; writes ``benchmarks/results/sim.md`` and 
 from __future__ import annotations
 
 import copy
+import os
 import statistics
 import time
 from pathlib import Path
@@ -29,19 +30,26 @@ SEEDS = range(10)
 SWEEP = np.round(np.arange(0.30, 0.4501, 0.01), 2)
 BATCH = 64
 NTHREAD = 2
-REPEATS = 5
+REPEATS = 9
 
 
-def _best_rates(fns: dict, n_rollouts: int, repeats: int = REPEATS) -> dict[str, float]:
-    """Rollouts per second of each callable: best of ``repeats`` timings, taken interleaved
-    (round-robin) so that load from other processes on the machine hits all of them alike."""
-    best = {name: float("inf") for name in fns}
+def _best_rates(fns: dict, n_rollouts: int, repeats: int = REPEATS
+                ) -> dict[str, tuple[float, float]]:
+    """(wall-clock, CPU-time) rollouts per second of each callable.
+
+    Best of ``repeats`` timings, taken round-robin so that load from other processes hits all
+    callables alike. CPU time (all threads of this process) is far less sensitive to that
+    load than wall time, so the overhead ratios are computed on it as well.
+    """
+    wall = {name: float("inf") for name in fns}
+    cpu = dict(wall)
     for _ in range(repeats):
         for name, fn in fns.items():
-            t0 = time.perf_counter()
+            w0, c0 = time.perf_counter(), time.process_time()
             fn()
-            best[name] = min(best[name], time.perf_counter() - t0)
-    return {name: n_rollouts / t for name, t in best.items()}
+            wall[name] = min(wall[name], time.perf_counter() - w0)
+            cpu[name] = min(cpu[name], time.process_time() - c0)
+    return {name: (n_rollouts / wall[name], n_rollouts / cpu[name]) for name in fns}
 
 
 def _python_loop(model, state0, ctrl) -> np.ndarray:
@@ -73,6 +81,7 @@ def speed(task: BallInCupTask, config, weights: np.ndarray) -> tuple[str, dict]:
                            np.concatenate([vel[:, 1:], vel[:, -1:]], 1)], axis=2)
     datas = [mujoco.MjData(model) for _ in range(NTHREAD)]
     nocontact = _no_contact_copy(model)
+    n_loop = 8
     with mujoco.rollout.Rollout(nthread=NTHREAD) as pool, \
             mujoco.rollout.Rollout(nthread=0) as one_thread:
         rates = _best_rates({
@@ -82,41 +91,45 @@ def speed(task: BallInCupTask, config, weights: np.ndarray) -> tuple[str, dict]:
             "free": lambda: pool.rollout(nocontact, datas, state0, ctrl),
             "bare_1": lambda: one_thread.rollout(model, datas[:1], state0, ctrl),
         }, n_roll)
+        loop = _best_rates({"loop": lambda: _python_loop(model, state0[:n_loop], ctrl[:n_loop])},
+                           n_loop, repeats=2)["loop"]
         _, sens_bare = pool.rollout(model, datas, state0, ctrl)
-    bare, evaluator, perturbed = rates["bare"], rates["evaluator"], rates["perturbed"]
-    free, bare_1 = rates["free"], rates["bare_1"]
     res = task.evaluate(config, weights, LENGTH, traces=True)
     identical = bool(np.array_equal(res.ball, sens_bare[:, :, BALL])
                      and np.array_equal(res.rim, sens_bare[:, :, RIM]))
-    n_loop = 8
-    t0 = time.perf_counter()
-    sens_loop = _python_loop(model, state0[:n_loop], ctrl[:n_loop])
-    loop = n_loop / (time.perf_counter() - t0)
-    loop_identical = bool(np.array_equal(sens_loop, sens_bare[:n_loop]))
-    steps = n_steps
-    figures = {"evaluator": evaluator, "bare": bare, "ratio": evaluator / bare}
+    loop_identical = bool(np.array_equal(_python_loop(model, state0[:n_loop], ctrl[:n_loop]),
+                                         sens_bare[:n_loop]))
+    bare_wall, bare_cpu = rates["bare"]
+
+    def row(label: str, rate: tuple[float, float]) -> str:
+        wall, cpu = rate
+        return (f"| {label} | {wall:.0f} | {wall * n_steps:,.0f} | {wall / bare_wall:.2f} | "
+                f"{cpu:.0f} | {cpu / bare_cpu:.2f} |")
+
+    figures = {"ratio_wall": rates["evaluator"][0] / bare_wall,
+               "ratio_cpu": rates["evaluator"][1] / bare_cpu}
     md = "\n".join([
-        f"Batch of {n_roll} rollouts of {steps} steps ({steps * ev.dt:.1f} s simulated, "
+        f"Batch of {n_roll} rollouts of {n_steps} steps ({n_steps * ev.dt:.1f} s simulated, "
         f"dt = {ev.dt} s) at l = {LENGTH} m: the learned policy plus PoWER-sized exploration "
         f"noise, so the ball flies, hits the rim and lands (contacts happen). "
-        f"{NTHREAD} threads unless noted; best of {REPEATS} interleaved timings (the 2 cores "
-        f"are shared with other work, so single figures vary by ~20 % between runs).",
+        f"{NTHREAD} threads unless noted; best of {REPEATS} round-robin timings. The 2 cores "
+        f"are shared with other work (load average {os.getloadavg()[0]:.1f} at the end of "
+        f"this section), so wall-clock figures vary by 20-40 % between runs; the CPU-time "
+        f"columns (rollouts per CPU-second of this process, all threads) are steadier and "
+        f"measure the evaluator's own overhead (DMP integration, reward, checks).",
         "",
-        "| what | rollouts/s | steps/s | vs bare rollout |",
-        "|---|---|---|---|",
-        f"| evaluator (DMP batch + mujoco.rollout + reward/success/instability checks) | "
-        f"{evaluator:.0f} | {evaluator * steps:,.0f} | {evaluator / bare:.2f} |",
-        f"| evaluator with S1 perturbations (noise draws, per-rollout model copies) | "
-        f"{perturbed:.0f} | {perturbed * steps:,.0f} | {perturbed / bare:.2f} |",
-        f"| bare `mujoco.rollout`, precomputed controls | {bare:.0f} | {bare * steps:,.0f} "
-        "| 1.00 |",
-        f"| bare `mujoco.rollout`, 1 thread | {bare_1:.0f} | {bare_1 * steps:,.0f} | "
-        f"{bare_1 / bare:.2f} |",
-        f"| plain Python `mj_step` loop (1 thread, {n_loop} rollouts) | {loop:.0f} | "
-        f"{loop * steps:,.0f} | {loop / bare:.2f} |",
-        f"| contacts off (`mjDSBL_CONTACT`), bare rollout (the ball falls through the cup) | "
-        f"{free:.0f} | "
-        f"{free * steps:,.0f} | {free / bare:.2f} |",
+        "| what | rollouts/s (wall) | steps/s (wall) | vs bare (wall) | rollouts per CPU-s "
+        "| vs bare (CPU) |",
+        "|---|---|---|---|---|---|",
+        row("evaluator (DMP batch + mujoco.rollout + reward/success/instability checks)",
+            rates["evaluator"]),
+        row("evaluator with S1 perturbations (noise draws, per-rollout model copies)",
+            rates["perturbed"]),
+        row("bare `mujoco.rollout`, precomputed controls", rates["bare"]),
+        row("bare `mujoco.rollout`, 1 thread", rates["bare_1"]),
+        row(f"plain Python `mj_step` loop (1 thread, {n_loop} rollouts)", loop),
+        row("contacts off (`mjDSBL_CONTACT`), bare rollout (the ball falls through the cup)",
+            rates["free"]),
         "",
         f"Evaluator traces are bit-identical to the bare call: {identical}; the Python loop's "
         f"sensor data too: {loop_identical}.",
@@ -251,8 +264,9 @@ def main() -> None:
                          RESULTS / "sim_validity_range.png", trained_at=LENGTH,
                          title=f"policy learned at {LENGTH} m (seed {best.seed})")
     t_demo, demo = load_demonstration()
-    traj = dmp.rollout(task.n_steps(dmp.config))
-    plots.demonstration(t_demo, demo, traj.t, traj.pos, RESULTS / "sim_demonstration.png")
+    commanded, _ = task.controls(dmp.config, dmp.weights[None])  # the DMP, then the hold
+    plots.demonstration(t_demo, demo, np.arange(commanded.shape[1]) * task.evaluator.dt,
+                        commanded[0], RESULTS / "sim_demonstration.png")
     physics = _physics_facts(task, dmp, runs)
     task.close()
     body = "\n\n".join([

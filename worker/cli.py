@@ -61,6 +61,8 @@ def _learn(args: argparse.Namespace) -> int:
         length = check_length(args.length)
     except ValueError as exc:
         return _fail(str(exc))
+    if not 0 <= args.seed < 2**32:
+        return _fail(f"--seed must be in [0, 2**32), got {args.seed}")
     if not 1 <= args.max_rollouts <= MAX_ROLLOUTS_LIMIT:
         return _fail(f"--max-rollouts must be in [1, {MAX_ROLLOUTS_LIMIT}], "
                      f"got {args.max_rollouts}")

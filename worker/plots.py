@@ -90,12 +90,13 @@ def validity_range(lengths: Sequence[float], n_success: Sequence[int], n_total: 
 
 def demonstration(t: np.ndarray, demo: np.ndarray, t_dmp: np.ndarray, dmp_pos: np.ndarray,
                   path: str | Path) -> Path:
-    """Plot the demonstration ``demo [T, 2]`` (y, z in m) and its DMP imitation over time."""
+    """Plot the demonstration ``demo [T, 2]`` (y, z in m) and the commanded path of its DMP
+    imitation ``dmp_pos [T', 2]`` (the DMP, then the hold) over time."""
     fig, ax = plt.subplots(figsize=(7, 3.5))
     for d, name in enumerate(("y", "z")):
         line, = ax.plot(t, demo[:, d], lw=2.5, alpha=0.5, label=f"demonstration {name}")
         ax.plot(t_dmp, dmp_pos[:, d], "--", color=line.get_color(),
-                label=f"55-kernel DMP {name}")
+                label=f"55-kernel DMP {name}, then hold")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("cup rim position (m)")
     ax.set_title("synthetic demonstration at l = 0.37 m and its imitation")

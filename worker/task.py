@@ -24,7 +24,10 @@ from worker.sim.model import CupSpec
 HOLD = 0.6            # s the cup is held still after the DMP (the last 10 % lie inside it)
 STOP_TIME = 0.05      # s time constant of the cup's stop at the start of the hold
 N_VALIDITY = 10       # the paper's validity test: this many consecutive perturbed successes
-VALIDITY_SEED = 1000  # perturbation stream of the validity test (fixed: comparable verdicts)
+# Perturbation stream of the validity test: fixed, so verdicts are comparable across policies,
+# and outside [0, 2**32), the range of learning seeds, so exploration never reuses its draws.
+VALIDITY_SEED = 2**40 + 1000
+MAX_SEED = 2**32
 DIMS = ("y", "z")
 
 
@@ -96,12 +99,15 @@ class BallInCupTask:
         x(s) = x_T + v_T STOP_TIME (1 - exp(-s / STOP_TIME)).
         """
         traj = rollout_batch(config, weights)
-        n_hold = self.n_steps(config) - config.n_steps
-        s = np.arange(1, n_hold + 1) * config.dt
+        n_dmp, n_all = config.n_steps, self.n_steps(config)
+        s = np.arange(1, n_all - n_dmp + 1) * config.dt
         decay = np.exp(-s / STOP_TIME)[None, :, None]
+        pos = np.empty((traj.pos.shape[0], n_all, traj.pos.shape[2]))
+        vel = np.empty_like(pos)
+        pos[:, :n_dmp], vel[:, :n_dmp] = traj.pos, traj.vel
         x_end, v_end = traj.pos[:, -1:], traj.vel[:, -1:]
-        pos = np.concatenate([traj.pos, x_end + v_end * STOP_TIME * (1 - decay)], axis=1)
-        vel = np.concatenate([traj.vel, v_end * decay], axis=1)
+        pos[:, n_dmp:] = x_end + v_end * STOP_TIME * (1 - decay)
+        vel[:, n_dmp:] = v_end * decay
         return pos, vel
 
     def evaluate(self, config: DMPConfig, weights: np.ndarray, length: float, *,

@@ -17,6 +17,12 @@ def test_bad_length_exits_nonzero_with_message(length, capsys):
     assert "length" in err and "error" in err
 
 
+@pytest.mark.parametrize("flag, value", [("--seed", "-1"), ("--max-rollouts", "0")])
+def test_bad_seed_or_budget_exits_nonzero(flag, value, capsys):
+    assert main(["learn", "--length", "0.37", "--init", "demonstration", flag, value]) == 2
+    assert flag in capsys.readouterr().err
+
+
 def test_unreadable_init_file(tmp_path, capsys):
     assert main(["learn", "--length", "0.37", "--init", str(tmp_path / "missing.json")]) == 2
     assert "cannot read init file" in capsys.readouterr().err
@@ -55,3 +61,17 @@ def test_bad_input_in_a_subprocess_has_no_traceback():
                            "demonstration"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr and "length" in proc.stderr
+
+
+def test_init_from_a_primitive_file_written_by_out(tmp_path, capsys):
+    """--out output is a valid --init: restarting at the same length is already a success."""
+    first = tmp_path / "first.json"
+    assert main(["learn", "--length", "0.37", "--init", "demonstration", "--seed", "3",
+                 "--out", str(first), "--quiet"]) == 0
+    second = tmp_path / "second.json"
+    assert main(["learn", "--length", "0.37", "--init", str(first), "--seed", "1",
+                 "--max-rollouts", "50", "--out", str(second), "--quiet"]) == 0
+    d1, d2 = json.loads(first.read_text()), json.loads(second.read_text())
+    assert d2["converged"] and d2["rollouts"] <= 50
+    assert d2["dmp"]["config"] == d1["dmp"]["config"]
+    assert "converged" in capsys.readouterr().err

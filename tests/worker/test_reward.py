@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from worker.sim.reward import crossing, inside, reward, success
+from worker.sim.reward import crossing, inside, reward, score, success
 
 T = 1000
 HALF_WIDTH, DEPTH = 0.045, 0.08
@@ -94,6 +94,16 @@ def test_ball_outside_after_a_miss_fails():
     assert 0 < reward(ball, rim)[0] < 0.7
     assert not success(ball, rim, HALF_WIDTH, DEPTH)[0]
     assert not inside(ball, rim, HALF_WIDTH, DEPTH)[0, -1]
+
+
+def test_score_is_reward_and_success_together():
+    rows = [flight(d) for d in (0.0, 0.03, 0.07, 0.2)]
+    ball = np.concatenate([b for b, _ in rows])
+    rim = np.concatenate([r for _, r in rows])
+    returns, successes = score(ball, rim, HALF_WIDTH, DEPTH)
+    np.testing.assert_array_equal(returns, reward(ball, rim))
+    np.testing.assert_array_equal(successes, success(ball, rim, HALF_WIDTH, DEPTH))
+    assert successes.tolist() == [True, True, False, False]
 
 
 def test_batch_rows_are_independent():

@@ -194,8 +194,7 @@ class Evaluator:
         # framepos sensors are evaluated before each step's integration: row k is time k dt.
         ball, rim = sens[:, :, BALL], sens[:, :, RIM]
         unstable, reasons = self._check(state, sens, lengths)
-        returns = reward.reward(ball, rim)
-        successes = reward.success(ball, rim, self.spec.half_width, self.spec.depth)
+        returns, successes = reward.score(ball, rim, self.spec.half_width, self.spec.depth)
         returns[unstable] = 0.0
         successes[unstable] = False
         self.n_rollouts += n_roll

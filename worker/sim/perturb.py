@@ -134,8 +134,9 @@ def draw(p: Perturbation, seed: int, indices: np.ndarray, n_steps: int, dt: floa
         out.ball_vel[row] = p.ball_velocity_std * rng.standard_normal(2)
         out.length_delta[row] = rng.uniform(-p.length_jitter, p.length_jitter)
     if p.tracking_std > 0:
-        noise = np.einsum("tc,pcd->ptd", phi, weights)
-        dnoise = np.einsum("tc,pcd->ptd", dphi, weights)
+        # [T, C] @ [P, C, 2] as one BLAS product (einsum here was 30x slower)
+        noise = np.matmul(phi[None], weights)
+        dnoise = np.matmul(dphi[None], weights)
         out.pos = noise * win[None, :, None]
         out.vel = dnoise * win[None, :, None] + noise * dwin[None, :, None]
     return out

@@ -66,6 +66,22 @@ def reward(ball: np.ndarray, rim: np.ndarray, alpha: float = ALPHA) -> np.ndarra
     return np.where(crossed, np.exp(-alpha * np.nan_to_num(d) ** 2), 0.0)
 
 
+def score(ball: np.ndarray, rim: np.ndarray, half_width: float, depth: float,
+          alpha: float = ALPHA) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`reward` and :func:`success` together, finding the rim crossing once.
+
+    Returns
+    -------
+    returns : ndarray [P]
+    successes : ndarray [P] bool
+    """
+    crossed, _, d = crossing(ball, rim)
+    returns = np.where(crossed, np.exp(-alpha * np.nan_to_num(d) ** 2), 0.0)
+    n_end = max(1, int(round(SETTLE_FRACTION * ball.shape[1])))
+    settled = inside(ball[:, -n_end:], rim[:, -n_end:], half_width, depth).all(axis=1)
+    return returns, settled & crossed
+
+
 def inside(ball: np.ndarray, rim: np.ndarray, half_width: float, depth: float) -> np.ndarray:
     """Whether the ball centre is inside the cup: ``|dy| < half_width`` and ``-depth < h < 0``.
 
