@@ -103,6 +103,7 @@ def main() -> None:
     for amplitude in np.arange(0.01, 0.201, 0.005):
         demo = teacher_pos + tremor + noise
         demo[:, 0] += amplitude * bump
+        demo = np.round(demo, 6)  # check exactly what the CSV will hold (1 um resolution)
         dmp = imitate(t, demo, dims=("y", "z"), n_kernels=55, dt=DT)
         nominal = task.evaluate(dmp.config, dmp.weights[None], LENGTH)
         perturbed = task.evaluate(dmp.config, np.repeat(dmp.weights[None], 10, 0), LENGTH,
