@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from worker.learn import imitate_demonstration, learn, load_demonstration, load_primitive
+from worker.task import Validity, valid_interval
 
 
 def test_demonstration_is_500_hz_and_its_imitation_needs_rl(task):
@@ -63,3 +64,22 @@ def test_cup_is_brought_to_rest_for_the_success_window(task):
     n_end = pos.shape[1] // 10
     assert np.abs(vel[0, -n_end:]).max() < 1e-3
     assert np.abs(np.diff(pos[0, -n_end:], axis=0)).max() < 1e-5
+
+
+def test_learned_policy_is_valid_only_near_its_length(task):
+    """The issue's difficulty requirement, on one seed: valid at 0.37, not at 0.33 / 0.41."""
+    learned = learn(task, imitate_demonstration(), 0.37, seed=4)
+    assert learned.converged and learned.valid
+    verdicts = task.validity_range(learned.config, learned.weights, [0.33, 0.37, 0.41])
+    assert [v.valid for v in verdicts] == [False, True, False]
+    assert valid_interval(verdicts, 0.37) == (0.37, 0.37)
+    assert valid_interval(verdicts, 0.33) is None
+
+
+def test_valid_interval_extends_over_neighbours():
+    verdicts = [Validity(x, ok, 10 if ok else 3, 0.9, ok)
+                for x, ok in [(0.35, False), (0.36, True), (0.37, True), (0.38, True),
+                              (0.39, False), (0.40, True)]]
+    assert valid_interval(verdicts, 0.37) == (0.36, 0.38)
+    assert valid_interval(verdicts, 0.40) == (0.40, 0.40)
+    assert valid_interval(verdicts, 0.39) is None
