@@ -32,6 +32,10 @@ class Settings(BaseSettings):
     max_body_bytes: int = Field(
         default=1_000_000, gt=0, description="Request bodies above this size are refused (422)."
     )
+    max_gpr_primitives: int = Field(
+        default=300, ge=1, description="method=gpr refuses model versions with more primitives "
+        "(409): its fit is O(K^3) with restarts (141 s at K = 1000 here)."
+    )
     sqlite_busy_timeout_ms: int = Field(default=10_000, ge=0)
     workers: int = Field(default=1, ge=1, description="uvicorn worker processes for serve.")
 

@@ -43,19 +43,38 @@ class PredictorCache:
         self._size = size
         self._lock = threading.Lock()
         self._entries: OrderedDict[tuple[int, int, str], Predictor] = OrderedDict()
+        self._building: dict[tuple[int, int, str], threading.Lock] = {}
 
-    def get(self, session: Session, skill: SkillSpec, version: int, method: str) -> Predictor:
-        key = (skill.id, version, method)
+    def _lookup(self, key: tuple[int, int, str]) -> Predictor | None:
         with self._lock:
             hit = self._entries.get(key)
             if hit is not None:
                 self._entries.move_to_end(key)
-                return hit
-        predictor = self._build(session, skill, version, method)
+            return hit
+
+    def get(self, session: Session, skill: SkillSpec, version: int, method: str, *,
+            max_gpr: int = 300) -> Predictor:
+        key = (skill.id, version, method)
+        hit = self._lookup(key)
+        if hit is not None:
+            return hit
+        # One build per key: concurrent first requests for a baseline wait for it instead of
+        # each fitting it again (a GPR fit takes seconds).
         with self._lock:
-            self._entries[key] = predictor
-            while len(self._entries) > self._size:
-                self._entries.popitem(last=False)
+            building = self._building.setdefault(key, threading.Lock())
+        with building:
+            hit = self._lookup(key)
+            if hit is not None:
+                return hit
+            try:
+                predictor = self._build(session, skill, version, method, max_gpr)
+            finally:
+                with self._lock:
+                    self._building.pop(key, None)
+            with self._lock:
+                self._entries[key] = predictor
+                while len(self._entries) > self._size:
+                    self._entries.popitem(last=False)
         return predictor
 
     def has(self, skill_id: int, version: int, method: str) -> bool:
@@ -66,12 +85,19 @@ class PredictorCache:
             self._entries.clear()
 
     @staticmethod
-    def _build(session: Session, skill: SkillSpec, version: int, method: str) -> Predictor:
+    def _build(session: Session, skill: SkillSpec, version: int, method: str,
+               max_gpr: int) -> Predictor:
         row: ModelVersion | None = get_version(session, skill, version)
         if row is None or row.n_primitives == 0:
             where = "" if row is None else f" in model version {version}"
             raise conflict(f"skill '{skill.name}' has no primitives{where}: nothing to predict "
                            "from yet; POST /primitives first")
+        if method == "gpr" and row.n_primitives > max_gpr:
+            # Measured: the GPR baseline's fit (marginal-likelihood restarts, O(K^3)) took 0.5 s
+            # at K = 100 and 141 s at K = 1000.
+            raise conflict(f"the gpr baseline is limited to {max_gpr} primitives "
+                           f"(GPDMP_MAX_GPR_PRIMITIVES); model version {version} has "
+                           f"{row.n_primitives}")
         if method == "model":
             estimator = PolynomialModel.from_dict(row.model)
         else:
@@ -94,13 +120,13 @@ def clear_caches() -> None:
 
 
 def predict(session: Session, spec: SkillSpec, current: int, task: np.ndarray, *, method: str,
-            version: int | None, trajectory: bool) -> Prediction:
+            version: int | None, trajectory: bool, max_gpr: int = 300) -> Prediction:
     """Weights [D, N] for ``task`` [P] from model version ``version`` (default ``current``)."""
     number = current if version is None else version
     if number == 0:
         raise conflict(f"skill '{spec.name}' has no primitives yet: nothing to predict from; "
                        "POST /primitives first")
-    predictor = PREDICTORS.get(session, spec, number, method)
+    predictor = PREDICTORS.get(session, spec, number, method, max_gpr=max_gpr)
     weights = predictor.estimator.predict(task[None])[0]  # [D, N]
     lo, hi = predictor.bounds[:, 0], predictor.bounds[:, 1]
     # model_construct: every field is built here from validated data; skipping validation of

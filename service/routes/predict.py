@@ -85,7 +85,8 @@ async def predict_weights(request: Request) -> Response:
         vector = spec.parse_task(_task(query), ("query",))
         number = current if version is None else version
         args = (session, spec, current, vector)
-        options = {"method": method, "version": version, "trajectory": trajectory}
+        options = {"method": method, "version": version, "trajectory": trajectory,
+                   "max_gpr": request.app.state.settings.max_gpr_primitives}
         if not trajectory and PREDICTORS.has(spec.id, number, method):
             result = predict(*args, **options)
         else:  # building a predictor (a GPR fit) or a rollout would stall the event loop

@@ -53,6 +53,16 @@ def test_baselines_on_the_same_primitives(filled, method, weights_for):
         assert np.allclose(answer["weights"]["y"], stored.json()["items"][0]["weights"]["y"])
 
 
+def test_gpr_baseline_is_capped(make_client, primitive_body):
+    client = make_client(max_gpr_primitives=2)
+    for length in (0.33, 0.37, 0.40):
+        client.post("/primitives", json=primitive_body(length))
+    response = client.get("/predict", params={"length": 0.35, "method": "gpr"})
+    assert response.status_code == 409 and "GPDMP_MAX_GPR_PRIMITIVES" in response.json()["detail"]
+    ok = client.get("/predict", params={"length": 0.35, "method": "gpr", "version": 2})
+    assert ok.status_code == 200
+
+
 def test_old_versions_stay_readable(filled):
     v2 = filled.get("/predict", params={"length": 0.36, "version": 2}).json()
     assert v2["model_version"] == 2 and v2["orders"] == {"y": 0, "z": 0}
