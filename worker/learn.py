@@ -73,7 +73,7 @@ class Learned:
         """The primitive JSON written by ``gpdmp-worker learn --out``."""
         return {
             "skill": SKILL,
-            "task_parameter": {"length": self.length},
+            "task": {"length": self.length},
             "dmp": DMP(self.config, self.weights).to_dict(),
             "reward": self.reward,
             "success": self.success,

@@ -49,7 +49,7 @@ def test_python_m_worker_learns_and_writes_the_primitive(tmp_path):
          "--quiet"], capture_output=True, text=True, timeout=120)
     assert proc.returncode in (0, 3), proc.stderr
     d = json.loads(out.read_text())
-    assert d["task_parameter"] == {"length": 0.37}
+    assert d["task"] == {"length": 0.37}
     assert d["rollouts"] == len(d["learning_curve"]) <= 30
     assert (proc.returncode == 0) == d["converged"]
     assert sorted(p.name for p in tmp_path.glob("*.png")) == [

@@ -35,7 +35,7 @@ def test_primitive_json_round_trip(task, tmp_path):
     path = tmp_path / "p.json"
     path.write_text(json.dumps(learned.to_dict()))
     d = json.loads(path.read_text())
-    assert d["task_parameter"] == {"length": 0.37} and d["skill"] == "ball-in-cup"
+    assert d["task"] == {"length": 0.37} and d["skill"] == "ball-in-cup"
     assert {"reward", "rollouts", "learning_curve", "dmp"} <= set(d)
     again = load_primitive(path)
     np.testing.assert_array_equal(again.weights, learned.weights)
