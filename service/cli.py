@@ -30,7 +30,7 @@ def _safe(url: str) -> str:
     return make_url(url).render_as_string(hide_password=True)
 
 
-def _serve(settings: Settings, workers: int, log_level: str) -> int:
+def _serve(settings: Settings, workers: int, log_level: str, access_log: bool) -> int:
     import uvicorn
 
     from service.app import InsecureBind, check_bind
@@ -48,7 +48,7 @@ def _serve(settings: Settings, workers: int, log_level: str) -> int:
     os.environ["GPDMP_HOST"], os.environ["GPDMP_PORT"] = settings.host, str(settings.port)
     os.environ["GPDMP_DATABASE_URL"] = settings.resolved_database_url
     uvicorn.run("service.app:create_app", factory=True, host=settings.host, port=settings.port,
-                workers=workers, log_level=log_level, access_log=False)
+                workers=workers, log_level=log_level, access_log=access_log)
     return 0
 
 
@@ -68,6 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     serve.add_argument("--port", type=int, help="port (default GPDMP_PORT or 8000)")
     serve.add_argument("--workers", type=int, default=None, help="uvicorn worker processes")
     serve.add_argument("--log-level", default="info")
+    serve.add_argument("--access-log", action="store_true", help="log every request")
     args = parser.parse_args(argv)
 
     settings = Settings()
@@ -76,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     overrides = {k: v for k, v in (("host", args.host), ("port", args.port)) if v is not None}
     settings = settings.model_copy(update=overrides)
-    return _serve(settings, args.workers or settings.workers, args.log_level)
+    return _serve(settings, args.workers or settings.workers, args.log_level, args.access_log)
 
 
 if __name__ == "__main__":

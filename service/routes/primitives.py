@@ -40,7 +40,9 @@ def add_primitive(
     nothing new; the same key with a different body is refused (422).
     """
     answer, replayed = write(lambda session: insert_primitive(session, body, idempotency_key))
-    headers = {"Idempotent-Replayed": "true"} if replayed else None
+    headers = {"Location": f"/primitives/{answer['primitive']['id']}"}
+    if replayed:
+        headers["Idempotent-Replayed"] = "true"
     return JSONResponse(status_code=201, content=answer, headers=headers)
 
 

@@ -26,6 +26,7 @@ def test_insert_refits_and_versions_increment(client, primitive_body):
     assert versions[0]["orders"] == {"y": 0, "z": 0}  # one primitive: only order 0
     assert set(versions[-1]["orders"]) == {"y", "z"}
 
+    assert response.headers["location"] == f"/primitives/{answer['primitive']['id']}"
     stored = client.get(f"/primitives/{versions[0]['primitive_id']}").json()
     assert stored["source"] == "learned" and stored["reward"] == 0.9 and stored["rollouts"] == 20
     assert stored["created_at"].endswith("Z")
