@@ -336,7 +336,7 @@ def report(database, generator, inserts, loads, unloaded, fits) -> str:
         "",
         f"- insert + refit p50 grows {grow_insert:.1f}x from K = {first} to K = {last}; the "
         f"core's fit alone grows from {fits[first]:.1f} to {fits[last]:.1f} ms (selection over "
-        "every admissible order and criterion, linear in K). The rest is HTTP, JSON and the "
+        "every admissible order and criterion). The rest is HTTP, JSON and the "
         "model-version row, which stores the K primitive ids; the server keeps the current "
         "version's stacked weights in memory, so an insert does not reload K rows.",
         f"- /predict throughput at K = {last} is {grow_predict:.2f}x that at K = {first}: a "
