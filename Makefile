@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/python -m gpdmp.demo
+	$(BIN)/python -m worker.demo
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

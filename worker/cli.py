@@ -81,7 +81,8 @@ def _learn(args: argparse.Namespace) -> int:
         return _fail(f"init primitive does not fit the simulation: {exc}")
 
     try:
-        learned = _run(task, dmp, length, args)
+        learned = learn_with_progress(task, dmp, length, seed=args.seed,
+                                      max_rollouts=args.max_rollouts, quiet=args.quiet)
         if args.plot is not None:
             _plots(task, dmp, learned, args.plot)
     finally:
@@ -100,12 +101,14 @@ def _learn(args: argparse.Namespace) -> int:
     return 0 if learned.converged else EXIT_NOT_CONVERGED
 
 
-def _run(task, dmp, length: float, args: argparse.Namespace):
+def learn_with_progress(task, dmp, length: float, *, seed: int, max_rollouts: int,
+                        quiet: bool = False):
+    """`worker.learn.learn` with a progress bar on stderr (rollouts, current and best return)."""
     from tqdm import tqdm
 
     from worker.learn import learn
 
-    bar = tqdm(total=args.max_rollouts, unit="rollout", disable=args.quiet, file=sys.stderr,
+    bar = tqdm(total=max_rollouts, unit="rollout", disable=quiet, file=sys.stderr,
                desc=f"PoWER l={length:.3f} m")
 
     def progress(record: dict) -> None:
@@ -115,8 +118,7 @@ def _run(task, dmp, length: float, args: argparse.Namespace):
         bar.refresh()
 
     try:
-        return learn(task, dmp, length, seed=args.seed, max_rollouts=args.max_rollouts,
-                     progress=progress)
+        return learn(task, dmp, length, seed=seed, max_rollouts=max_rollouts, progress=progress)
     finally:
         bar.close()
 
