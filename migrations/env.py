@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 from alembic import context
-from sqlalchemy import Connection
+from sqlalchemy import Connection, text
 
-from service.db import is_sqlite, make_engine
+from service.db import WRITE_OPTION, is_sqlite, make_engine
 from service.models import Base
 
 config = context.config
@@ -30,6 +30,9 @@ def _run(connection: Connection) -> None:
         compare_type=True,
     )
     with context.begin_transaction():
+        if connection.dialect.name == "postgresql":
+            # Two `migrate` runs at once: the second waits here, then finds the schema at head.
+            connection.execute(text("SELECT pg_advisory_xact_lock(hashtext('gpdmp-migrations'))"))
         context.run_migrations()
 
 
@@ -52,7 +55,8 @@ def run_migrations_online() -> None:
         return
     engine = make_engine(_database_url())
     try:
-        with engine.connect() as connection:
+        # SQLite: BEGIN IMMEDIATE, so concurrent `migrate` runs queue instead of failing.
+        with engine.execution_options(**{WRITE_OPTION: True}).connect() as connection:
             _run(connection)
             connection.commit()
     finally:
