@@ -61,3 +61,33 @@ def test_concurrent_inserts_from_several_processes(database_url, start_server, p
         for server in servers:
             answer = http.get(server.url + "/predict", params={"length": 0.4}).json()
             assert answer["model_version"] == total
+
+
+def test_concurrent_retractions_of_one_primitive_make_one_version(database_url, start_server,
+                                                                 primitive_body):
+    if not database_url.startswith("sqlite"):
+        upgrade(database_url)
+    servers = [start_server({"GPDMP_DATABASE_URL": database_url}) for _ in range(2)]
+    with httpx.Client(timeout=60) as http:
+        ids = [http.post(servers[0].url + "/primitives", json=primitive_body(x)).json()
+               ["primitive"]["id"] for x in (0.33, 0.37, 0.40)]
+    barrier = threading.Barrier(6)
+    statuses: list[int] = []
+
+    def retract(index: int) -> None:
+        with httpx.Client(timeout=60) as http:
+            barrier.wait()
+            response = http.delete(f"{servers[index % 2].url}/primitives/{ids[1]}")
+            statuses.append(response.status_code)
+
+    threads = [threading.Thread(target=retract, args=(i,)) for i in range(6)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(timeout=60)
+    assert statuses == [200] * 6
+    with httpx.Client(base_url=servers[1].url, timeout=60) as http:
+        history = http.get("/model/history").json()["items"]
+        assert [(v["version"], v["cause"]) for v in history] == [
+            (1, "insert"), (2, "insert"), (3, "insert"), (4, "retract")]
+        assert http.get("/model").json()["primitive_ids"] == [ids[0], ids[2]]
