@@ -60,3 +60,20 @@ def test_foreign_keys_are_enforced(sqlite_file):
             session.commit()
     finally:
         engine.dispose()
+
+
+def test_a_held_write_lock_gives_503_not_500(make_client, migrated_url, primitive_body):
+    if not migrated_url.startswith("sqlite"):
+        pytest.skip("SQLite lock timeout")
+    client = make_client(sqlite_busy_timeout_ms=100)
+    blocker = sqlite3.connect(migrated_url.removeprefix("sqlite:///"), isolation_level=None)
+    try:
+        blocker.execute("BEGIN IMMEDIATE")  # e.g. a long transaction of another process
+        response = client.post("/primitives", json=primitive_body(0.37))
+        assert response.status_code == 503
+        assert response.headers["retry-after"] == "1"
+        blocker.execute("ROLLBACK")
+        assert client.post("/primitives", json=primitive_body(0.37)).status_code == 201
+        assert client.get("/skills/ball-in-cup").json()["current_version"] == 1
+    finally:
+        blocker.close()
