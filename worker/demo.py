@@ -100,6 +100,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with local_service(args.data_dir.resolve()) as url, ServiceClient(url) as client:
             print(f"service on {url}, database {args.data_dir.resolve() / 'gpdmp.sqlite3'}")
+            skill_config = client.dmp_config(SKILL)
+            if skill_config != imitate_demonstration().config:
+                # Weights only mean something with the DMP config they were learned with.
+                raise RuntimeError(f"the service's {SKILL} DMP config differs from the "
+                                   f"imitated demonstration's: {skill_config}")
             for i, length in enumerate(SEQUENCE):
                 task_param = {"length": length}
                 known = client.primitives_at(SKILL, task_param)
