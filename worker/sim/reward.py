@@ -63,6 +63,11 @@ def reward(ball: np.ndarray, rim: np.ndarray, alpha: float = ALPHA) -> np.ndarra
         Returns in [0, 1].
     """
     crossed, _, d = crossing(ball, rim)
+    return _reward(crossed, d, alpha)
+
+
+def _reward(crossed: np.ndarray, d: np.ndarray, alpha: float) -> np.ndarray:
+    """Eq. 28 from the crossing flags [P] and horizontal distances d [P] (m)."""
     return np.where(crossed, np.exp(-alpha * np.nan_to_num(d) ** 2), 0.0)
 
 
@@ -76,10 +81,15 @@ def score(ball: np.ndarray, rim: np.ndarray, half_width: float, depth: float,
     successes : ndarray [P] bool
     """
     crossed, _, d = crossing(ball, rim)
-    returns = np.where(crossed, np.exp(-alpha * np.nan_to_num(d) ** 2), 0.0)
-    n_end = max(1, int(round(SETTLE_FRACTION * ball.shape[1])))
-    settled = inside(ball[:, -n_end:], rim[:, -n_end:], half_width, depth).all(axis=1)
-    return returns, settled & crossed
+    settled = _settled(ball, rim, half_width, depth, SETTLE_FRACTION)
+    return _reward(crossed, d, alpha), settled & crossed
+
+
+def _settled(ball: np.ndarray, rim: np.ndarray, half_width: float, depth: float,
+             fraction: float) -> np.ndarray:
+    """[P] bool: the ball is inside the cup at every step of the last ``fraction``."""
+    n_end = max(1, int(round(fraction * ball.shape[1])))
+    return inside(ball[:, -n_end:], rim[:, -n_end:], half_width, depth).all(axis=1)
 
 
 def inside(ball: np.ndarray, rim: np.ndarray, half_width: float, depth: float) -> np.ndarray:
@@ -120,6 +130,4 @@ def success(ball: np.ndarray, rim: np.ndarray, half_width: float, depth: float,
     -------
     ndarray [P] bool
     """
-    n_end = max(1, int(round(fraction * ball.shape[1])))
-    settled = inside(ball[:, -n_end:], rim[:, -n_end:], half_width, depth).all(axis=1)
-    return settled & crossing(ball, rim)[0]
+    return _settled(ball, rim, half_width, depth, fraction) & crossing(ball, rim)[0]
