@@ -4,17 +4,13 @@ import numpy as np
 import pytest
 
 from gpdmp import DMP, DMPConfig, imitate, rollout_batch
+from gpdmp.demo import synthetic_demonstration
 from gpdmp.dmp import integrate
 
 
-def demo(n=1001, duration=2.0):
-    t = np.linspace(0.0, duration, n)
-    s = t / duration
-    mj = 10 * s**3 - 15 * s**4 + 6 * s**5
-    win = np.sin(np.pi * s) ** 2
-    pos = np.stack([0.3 * mj + 0.1 * win * np.sin(3 * np.pi * s),
-                    0.1 * mj + 0.15 * win * np.cos(2 * np.pi * s)], axis=1)
-    return t, pos
+def demo():
+    """The smooth 2 s, 500 Hz demonstration the core benchmark uses too."""
+    return synthetic_demonstration(duration=2.0, rate=500.0)
 
 
 def rmse(a, b):
