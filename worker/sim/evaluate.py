@@ -16,6 +16,7 @@ import os
 import mujoco
 import mujoco.rollout
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from worker.sim import perturb, reward
 from worker.sim.model import BALL, RIM, STRING, CupSpec, load_model
@@ -84,6 +85,10 @@ class Evaluator:
     def __init__(self, spec: CupSpec | None = None,
                  perturbation: perturb.Perturbation = perturb.S1,
                  nthread: int | None = None) -> None:
+        # MuJoCo's rollout threads own the cores. OpenBLAS threads left spinning after the DMP's
+        # matrix product steal them (measured: evaluator / bare rollout 0.78 -> 0.90 on 2
+        # cores), so this process's BLAS runs on one thread; its products here are small.
+        threadpool_limits(1, user_api="blas")
         self.spec = spec if spec is not None else CupSpec(0.37)
         self.perturbation = perturbation
         self.nthread = nthread if nthread is not None else min(4, os.cpu_count() or 1)
