@@ -148,7 +148,10 @@ def selection_study(draws: int = 300) -> tuple[str, dict]:
              "Truth: w(l) = sum_j x^j v_j over normalised string length x in [-1, 1] (l uniform "
              "in 0.30-0.45 m), N = 55, one dimension, max order 4, admissible J <= K - 1, "
              "modified BIC with s re-estimated from the linear fit (defaults). Signal: v_0 peak "
-             "200, v_1 peak 80, v_2 peak 60.", ""]
+             "200, v_1 peak 80, v_2 peak 60. AIC, BIC and AICc use the paper's penalty (J, "
+             "the number of basis functions) against a likelihood over K x N weights "
+             "(isotropic MLE variance, gpdmp.selection), so they pick the highest admissible "
+             "order unless its cost is infinite (AICc where K - J - 1 <= 0).", ""]
     for noise_name in noises:
         lines += [f"### noise: {noise_name}", "",
                   "| truth | K | " + " | ".join(CRITERIA) + " |",
