@@ -125,10 +125,6 @@ class DMPConfig:
         spacing = np.concatenate([spacing[:1], spacing])
         return 1.0 / (2.0 * (self.width_factor * spacing) ** 2)
 
-    def with_(self, **changes: Any) -> DMPConfig:
-        """A copy with some fields changed (start, goal, duration...)."""
-        return dataclasses.replace(self, **changes)
-
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["dims"], d["start"], d["goal"] = list(self.dims), list(self.start), list(self.goal)
@@ -171,10 +167,15 @@ def phase(config: DMPConfig, t: np.ndarray) -> np.ndarray:
     return np.exp(-config.alpha_z * np.asarray(t) / config.duration)
 
 
+def kernels(config: DMPConfig, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Phase z [T, 1] and kernel activations psi_n(z_t) [T, N] (eq. 5) on the time grid t [T]."""
+    z = phase(config, t)[:, None]
+    return z, np.exp(-config.widths() * (z - config.centres()) ** 2)
+
+
 def forcing_basis(config: DMPConfig, t: np.ndarray) -> np.ndarray:
     """Kernel vector without the amplitude: [G]_tn = psi_n(z_t) z_t / sum_i psi_i(z_t), [T, N]."""
-    z = phase(config, t)[:, None]
-    psi = np.exp(-config.widths() * (z - config.centres()) ** 2)
+    z, psi = kernels(config, t)
     # Guard the normaliser far past T where every kernel underflows; z -> 0 there anyway.
     return psi * z / np.maximum(psi.sum(axis=1, keepdims=True), 1e-300)
 
@@ -325,7 +326,7 @@ class DMP:
         return f"DMP(dims={c.dims}, n_kernels={c.n_kernels}, duration={c.duration})"
 
 
-def forcing_target(config: DMPConfig, t: np.ndarray, pos: np.ndarray, vel: np.ndarray,
+def forcing_target(config: DMPConfig, pos: np.ndarray, vel: np.ndarray,
                    acc: np.ndarray) -> np.ndarray:
     """f_ref / a from a demonstration (eq. 2 solved for f), shape [T, D]."""
     tt = config.duration
@@ -370,7 +371,7 @@ def imitate(t: np.ndarray, pos: np.ndarray, *, dims: tuple[str, ...] | list[str]
                        goal=tuple(pos[-1]), **config_kwargs)
     if pos.shape[1] != config.n_dims:
         raise ValueError(f"pos has {pos.shape[1]} columns but dims has {config.n_dims}")
-    target = forcing_target(config, t, pos, vel, acc)              # [T, D]
+    target = forcing_target(config, pos, vel, acc)                 # [T, D]
     basis = forcing_basis(config, t)                               # [T, N]
     if method == "ridge":
         gram = basis.T @ basis
@@ -378,8 +379,7 @@ def imitate(t: np.ndarray, pos: np.ndarray, *, dims: tuple[str, ...] | list[str]
         weights = scipy.linalg.solve(gram + lam * np.eye(config.n_kernels), basis.T @ target,
                                      assume_a="pos").T
     elif method == "locally_weighted":
-        z = phase(config, t)[:, None]
-        psi = np.exp(-config.widths() * (z - config.centres()) ** 2)   # [T, N]
+        z, psi = kernels(config, t)                                    # [T, 1], [T, N]
         weights = ((psi * z).T @ target / (psi * z**2).sum(axis=0)[:, None]).T
     else:
         raise ValueError(f"unknown imitation method {method!r}; use 'ridge' or 'locally_weighted'")
