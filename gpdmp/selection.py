@@ -99,7 +99,7 @@ class Selection:
 
     def chosen(self, criterion: str) -> tuple[int, ...]:
         """Orders another criterion of the table would pick (lowest cost; ties: lower order)."""
-        return tuple(min(col, key=lambda p: (col[p], p)) for col in self.table[criterion])
+        return _lowest(self.table[criterion])
 
     def to_dict(self) -> dict[str, Any]:
         def num(v: float) -> float | str:
@@ -110,6 +110,11 @@ class Selection:
                 "noise_scale": list(self.noise_scale), "n_samples": self.n_samples,
                 "table": {c: [{str(p): num(v) for p, v in col.items()} for col in cols]
                           for c, cols in self.table.items()}}
+
+
+def _lowest(columns: list[dict[int, float]]) -> tuple[int, ...]:
+    """Per dimension, the order of lowest cost (ties: the lower order)."""
+    return tuple(min(col, key=lambda p: (col[p], p)) for col in columns)
 
 
 def n_basis(n_params: int, order: int) -> int:
@@ -210,8 +215,8 @@ def select_orders(tasks: Any, weights: Any, settings: SelectionSettings | None =
                     v = (float(np.mean(np.sum((e / lev[:, None]) ** 2, axis=1)))
                          if np.all(lev > 1e-9) else math.inf)
                 table[c][d][p] = v
-    chosen = tuple(min(col, key=lambda p: (col[p], p)) for col in table[settings.criterion])
-    return Selection(criterion=settings.criterion, orders=chosen, table=table,
+    return Selection(criterion=settings.criterion, orders=_lowest(table[settings.criterion]),
+                     table=table,
                      noise_scale=tuple(scales), n_samples=k)
 
 
