@@ -134,8 +134,9 @@ def insert_primitive(session: Session, body: PrimitiveCreate,
     single transaction, so a version is fitted on exactly the primitives committed before it.
     """
     skill = get_skill(session, body.skill, lock=True)
-    digest = _request_hash({**body.model_dump(mode="json"), "skill": skill.name})
-    if idempotency_key:
+    digest = None
+    if idempotency_key:  # hashing 110 floats is only needed to recognise a repeat
+        digest = _request_hash({**body.model_dump(mode="json"), "skill": skill.name})
         stored = _replay(session, idempotency_key, "POST /primitives", digest)
         if stored is not None:
             session.rollback()
