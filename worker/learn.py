@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 from collections.abc import Callable
 from pathlib import Path
 
@@ -21,7 +20,7 @@ import numpy as np
 from gpdmp.dmp import DMP, DMPConfig, imitate
 from gpdmp.power import PowerConfig, exploration_gamma, power
 from worker.sim.model import ASSETS, check_length
-from worker.task import DIMS, MAX_SEED, BallInCupTask
+from worker.task import DIMS, MAX_SEED, N_VALIDITY, BallInCupTask
 
 SKILL = "ball-in-cup"
 DEMONSTRATION = ASSETS / "demonstration.csv"
@@ -47,7 +46,8 @@ class Learned:
     rollouts : int
         PoWER exploration rollouts used (11 initial included).
     check_rollouts : int
-        Extra rollouts spent on the stopping test (not exploration; not counted above).
+        Rollouts spent on the stopping test and the final verdict (nominal rollouts and
+        validity tests, each policy's at most once; not exploration, not counted above).
     converged : bool
         Stopped by the success-and-validity test rather than by the rollout cap.
     curve : list[tuple[int, float, float]]
@@ -165,7 +165,8 @@ def learn(task: BallInCupTask, dmp: DMP, length: float, *, seed: int = 0,
         raise ValueError(f"seed must be in [0, 2**32), got {seed}")
     config = dmp.config
     task.check_config(config)
-    counter = {"explore": 0, "check": 0}
+    verdict = _Verdict(task, config, length)
+    counter = {"explore": 0}
     unstable_before = task.evaluator.n_unstable
 
     def evaluate(weights: np.ndarray) -> np.ndarray:
@@ -175,11 +176,7 @@ def learn(task: BallInCupTask, dmp: DMP, length: float, *, seed: int = 0,
         return task.evaluate(config, weights, length, seed=seed, indices=idx).returns
 
     def stop(theta: np.ndarray) -> bool:
-        counter["check"] += 1
-        if not task.evaluate(config, theta[None], length).successes[0]:
-            return False
-        counter["check"] += 10
-        return task.validity(config, theta, length).valid
+        return verdict.nominal(theta)[1] and verdict.valid(theta)
 
     def callback(record: dict) -> None:
         if progress is not None:
@@ -191,10 +188,43 @@ def learn(task: BallInCupTask, dmp: DMP, length: float, *, seed: int = 0,
     pcfg = PowerConfig(n_initial=11, n_best=10, batch_size=1, max_rollouts=max_rollouts,
                        gamma=gamma, patience=0)
     result = power(evaluate, dmp.weights, pcfg, seed=seed, callback=callback, stop=stop)
-    final = task.evaluate(config, result.theta[None], length)
-    valid = task.validity(config, result.theta, length).valid
-    reward = float(final.returns[0])
-    return Learned(config, result.theta, length, reward if math.isfinite(reward) else 0.0,
-                   bool(final.successes[0]), valid, result.n_rollouts, counter["check"],
-                   result.stopped_by == "stop", [tuple(c) for c in result.curve], seed,
+    # The final policy is the mean the last stop test judged: its verdicts are reused.
+    reward, success = verdict.nominal(result.theta)
+    return Learned(config, result.theta, length, reward, success, verdict.valid(result.theta),
+                   result.n_rollouts, verdict.rollouts, result.stopped_by == "stop",
+                   [tuple(c) for c in result.curve], seed,
                    task.evaluator.n_unstable - unstable_before)
+
+
+class _Verdict:
+    """Nominal rollout and validity test of the latest mean policy, each simulated at most
+    once per policy: the stop test and the final verdict share them."""
+
+    def __init__(self, task: BallInCupTask, config: DMPConfig, length: float) -> None:
+        self.task, self.config, self.length = task, config, length
+        self.rollouts = 0  # simulated here, apart from exploration
+        self._theta: np.ndarray | None = None
+        self._nominal: tuple[float, bool] | None = None
+        self._valid: bool | None = None
+
+    def _judge(self, theta: np.ndarray) -> None:
+        if self._theta is None or not np.array_equal(theta, self._theta):
+            self._theta, self._nominal, self._valid = theta.copy(), None, None
+
+    def nominal(self, theta: np.ndarray) -> tuple[float, bool]:
+        """(return, success) of ``theta [2, N]`` on the unperturbed robot."""
+        self._judge(theta)
+        if self._nominal is None:
+            res = self.task.evaluate(self.config, theta[None], self.length)
+            self.rollouts += 1
+            self._nominal = float(res.returns[0]), bool(res.successes[0])
+        return self._nominal
+
+    def valid(self, theta: np.ndarray) -> bool:
+        """The validity test of ``theta [2, N]`` (``N_VALIDITY`` perturbed successes)."""
+        self._judge(theta)
+        if self._valid is None:
+            n_ok = self.task.perturbed_successes(self.config, theta, self.length)
+            self.rollouts += N_VALIDITY
+            self._valid = n_ok == N_VALIDITY
+        return self._valid

@@ -123,18 +123,22 @@ class BallInCupTask:
         return self.evaluator.simulate(length, pos, vel, seed=seed, indices=indices,
                                        traces=traces)
 
+    def perturbed_successes(self, config: DMPConfig, weights: np.ndarray, length: float,
+                            seed: int = VALIDITY_SEED) -> int:
+        """Successes among the validity test's ``N_VALIDITY`` perturbed rollouts of ``weights
+        [2, N]`` at ``length`` (fixed perturbations 0..N-1 of stream ``seed``)."""
+        w = np.repeat(np.asarray(weights, dtype=float)[None], N_VALIDITY, axis=0)
+        return int(self.evaluate(config, w, length, seed=seed).successes.sum())
+
     def validity(self, config: DMPConfig, weights: np.ndarray, length: float,
                  seed: int = VALIDITY_SEED) -> Validity:
         """The paper's test: is ``weights [2, N]`` valid at ``length``?
 
-        Valid = ``N_VALIDITY`` consecutive perturbed rollouts (fixed perturbations
-        0..N-1 of stream ``seed``) all succeed; the nominal rollout is reported alongside.
+        Valid = ``N_VALIDITY`` consecutive perturbed rollouts (:meth:`perturbed_successes`)
+        all succeed; the nominal rollout is reported alongside.
         """
-        w = np.asarray(weights, dtype=float)[None]
-        batch = np.concatenate([w, np.repeat(w, N_VALIDITY, axis=0)])
-        nominal = self.evaluate(config, batch[:1], length)
-        perturbed = self.evaluate(config, batch[1:], length, seed=seed)
-        n_ok = int(perturbed.successes.sum())
+        nominal = self.evaluate(config, np.asarray(weights, dtype=float)[None], length)
+        n_ok = self.perturbed_successes(config, weights, length, seed)
         return Validity(float(length), n_ok == N_VALIDITY, n_ok, float(nominal.returns[0]),
                         bool(nominal.successes[0]))
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from worker.learn import imitate_demonstration, learn, load_demonstration, load_primitive
-from worker.task import Validity, valid_interval
+from worker.task import VALIDITY_SEED, Validity, valid_interval
 
 
 def test_demonstration_is_500_hz_and_its_imitation_needs_rl(task):
@@ -27,6 +27,26 @@ def test_short_learning_run_improves_the_return(task):
     assert learned.rollouts <= 40
     assert learned.curve[0][0] == 1 and len(learned.curve) == learned.rollouts
     assert learned.success == (learned.converged or learned.success)
+
+
+def test_stop_test_and_final_verdict_simulate_each_policy_once(task, monkeypatch):
+    """Outside exploration (stream ``seed``) no policy is simulated twice, and
+    ``check_rollouts`` counts exactly the rollouts spent there."""
+    evaluate = task.evaluate
+    checks = []
+
+    def recording(config, weights, length, *, seed=None, **kwargs):
+        if seed != 3:
+            checks.append((seed, np.asarray(weights)[0].tobytes(), len(weights)))
+        return evaluate(config, weights, length, seed=seed, **kwargs)
+
+    monkeypatch.setattr(task, "evaluate", recording)
+    learned = learn(task, imitate_demonstration(), 0.37, seed=3, max_rollouts=60)
+    assert learned.converged
+    keys = [(seed, w) for seed, w, _ in checks]
+    assert len(keys) == len(set(keys))
+    assert learned.check_rollouts == sum(n for _, _, n in checks)
+    assert {seed for seed, _, _ in checks} == {None, VALIDITY_SEED}
 
 
 def test_primitive_json_round_trip(task, tmp_path):
