@@ -62,7 +62,8 @@ class StackCache:
                     .where(Primitive.id.in_(missing[chunk:chunk + 500]))
                 )
                 for pid, task, weights in rows:
-                    loaded[pid] = self.arrays(spec, task, weights)
+                    loaded[pid] = (np.asarray(spec.flatten(task), float),
+                                   np.asarray([weights[d] for d in spec.dims], float))
             with self._lock:
                 self._rows.update(loaded)
         with self._lock:
@@ -74,14 +75,6 @@ class StackCache:
             weights=np.array([p[1] for p in pairs]).reshape(len(ids), n_dims, n_kernels),
         )
         return result
-
-    @staticmethod
-    def arrays(spec: SkillSpec, task: dict, weights: dict) -> tuple[np.ndarray, np.ndarray]:
-        vector = []
-        for p in spec.params:
-            value = task[p.name]
-            vector.extend(value if isinstance(value, list) else [value])
-        return np.asarray(vector, float), np.asarray([weights[d] for d in spec.dims], float)
 
     def remember(self, spec: SkillSpec, stack: Stack, new_rows: dict | None = None) -> None:
         """Call after the transaction that produced ``stack`` has committed."""

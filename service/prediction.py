@@ -11,7 +11,7 @@ import numpy as np
 from sqlalchemy.orm import Session
 
 from gpdmp.baselines import make_estimator
-from gpdmp.dmp import DMP, DMPConfig
+from gpdmp.dmp import DMP
 from gpdmp.model import PolynomialModel
 from service.errors import conflict
 from service.fitting import STACKS
@@ -108,14 +108,12 @@ class PredictorCache:
 
 
 PREDICTORS = PredictorCache()
-_CONFIGS: dict[int, DMPConfig] = {}
 
 
 def clear_caches() -> None:
     """Forget every per-process cache; they are keyed by database ids (one database/process)."""
     STACKS.clear()
     PREDICTORS.clear()
-    _CONFIGS.clear()
     clear_specs()
 
 
@@ -134,7 +132,7 @@ def predict(session: Session, spec: SkillSpec, current: int, task: np.ndarray, *
     result = Prediction.model_construct(
         skill=spec.name,
         task=spec.task_dict(task),
-        weights={d: weights[i].tolist() for i, d in enumerate(spec.dims)},
+        weights=spec.by_dim(weights),
         orders=predictor.orders if method == "model" else None,
         model_version=predictor.version,
         extrapolation=bool(np.any(task < lo) or np.any(task > hi)),
@@ -142,10 +140,6 @@ def predict(session: Session, spec: SkillSpec, current: int, task: np.ndarray, *
         method=method,
     )
     if trajectory:
-        config = _CONFIGS.get(spec.id)
-        if config is None:
-            config = _CONFIGS[spec.id] = DMPConfig.from_dict(spec.dmp)
-        rollout = DMP(config, weights).rollout()
-        result.trajectory = {"t": rollout.t.tolist(),
-                             **{d: rollout.pos[:, i].tolist() for i, d in enumerate(spec.dims)}}
+        rollout = DMP(spec.config, weights).rollout()
+        result.trajectory = {"t": rollout.t.tolist(), **spec.by_dim(rollout.pos.T)}
     return result

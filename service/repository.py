@@ -147,7 +147,7 @@ def insert_primitive(session: Session, body: PrimitiveCreate,
 
     primitive = Primitive(
         skill_id=skill.id, task=spec.task_dict(task),
-        weights={d: weights[i].tolist() for i, d in enumerate(spec.dims)},
+        weights=spec.by_dim(weights),
         source=body.source, reward=body.reward, rollouts=body.rollouts, job_id=body.job_id,
     )
     session.add(primitive)

@@ -4,15 +4,19 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
+from gpdmp.dmp import DMPConfig
+from gpdmp.selection import SelectionSettings
 from service.errors import invalid
 from service.models import Skill
 from service.schemas import SkillCreate, TaskParameter
@@ -20,6 +24,7 @@ from service.schemas import SkillCreate, TaskParameter
 SKILLS_DIR = Path(__file__).resolve().parent.parent / "assets" / "skills"
 DEFAULT_SKILL = "ball-in-cup"
 MAX_STEPS = 100_000
+T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -29,9 +34,7 @@ class SkillSpec:
     id: int
     name: str
     params: tuple[TaskParameter, ...]
-    dims: tuple[str, ...]
-    n_kernels: int
-    dmp: dict[str, Any]
+    config: DMPConfig
     selection: dict[str, Any]
 
     @classmethod
@@ -40,23 +43,57 @@ class SkillSpec:
             id=skill.id,
             name=skill.name,
             params=tuple(TaskParameter.model_validate(p) for p in skill.task),
-            dims=tuple(skill.dmp["dims"]),
-            n_kernels=int(skill.dmp.get("n_kernels", 55)),
-            dmp=skill.dmp,
+            config=DMPConfig.from_dict(skill.dmp),
             selection=skill.selection,
         )
+
+    @property
+    def dims(self) -> tuple[str, ...]:
+        return self.config.dims
+
+    @property
+    def n_kernels(self) -> int:
+        return self.config.n_kernels
 
     @property
     def n_task(self) -> int:
         """P: length of the flattened task vector."""
         return sum(p.size for p in self.params)
 
+    @cached_property
+    def _valid_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per component of the task vector [P] the declared valid range (unbounded if none)."""
+        lo, hi = [], []
+        for p in self.params:
+            low, high = p.valid or (-np.inf, np.inf)
+            lo += [low] * p.size
+            hi += [high] * p.size
+        return np.asarray(lo, float), np.asarray(hi, float)
+
+    def flatten(self, task: dict[str, Any]) -> list[float]:
+        """Task dict (already checked) -> the task vector [P] in parameter order."""
+        vector: list[float] = []
+        for p in self.params:
+            value = task[p.name]
+            vector.extend(float(x) for x in (value if isinstance(value, list) else [value]))
+        return vector
+
+    def unflatten(self, flat: Sequence[T]) -> dict[str, T | list[T]]:
+        """The inverse of flatten for anything with one entry per task component (values,
+        bounds): a scalar parameter gets its entry, a vector parameter the list of its entries."""
+        out: dict[str, T | list[T]] = {}
+        i = 0
+        for p in self.params:
+            chunk = list(flat[i:i + p.size])
+            out[p.name] = chunk[0] if p.size == 1 else chunk
+            i += p.size
+        return out
+
     def parse_task(self, task: dict[str, Any], loc: tuple[str, ...]) -> np.ndarray:
         """Task dict -> flattened vector [P], or a 422 naming the parameter and the reason."""
         extra = sorted(set(task) - {p.name for p in self.params})
         if extra:
             raise invalid((*loc, extra[0]), f"unknown task parameter of skill '{self.name}'")
-        values: list[float] = []
         for p in self.params:
             if p.name not in task:
                 raise invalid((*loc, p.name), "task parameter is required")
@@ -71,26 +108,19 @@ class SkillSpec:
                 if p.range and not p.range[0] <= x <= p.range[1]:
                     where = f"[{p.range[0]}, {p.range[1]}] {p.unit}".rstrip()
                     raise invalid((*loc, p.name), f"outside the admissible range {where}", raw)
-                values.append(float(x))
-        return np.asarray(values, dtype=float)
+        return np.asarray(self.flatten(task), dtype=float)
 
     def task_dict(self, vector: np.ndarray) -> dict[str, float | list[float]]:
-        out: dict[str, float | list[float]] = {}
-        i = 0
-        for p in self.params:
-            chunk = [float(v) for v in vector[i:i + p.size]]
-            out[p.name] = chunk[0] if p.size == 1 else chunk
-            i += p.size
-        return out
+        return self.unflatten(vector.tolist())
 
     def in_valid_range(self, vector: np.ndarray) -> bool:
-        i = 0
-        for p in self.params:
-            chunk = vector[i:i + p.size]
-            if p.valid and not np.all((chunk >= p.valid[0]) & (chunk <= p.valid[1])):
-                return False
-            i += p.size
-        return True
+        lo, hi = self._valid_bounds
+        return bool(np.all((vector >= lo) & (vector <= hi)))
+
+    def by_dim(self, rows: np.ndarray) -> dict[str, list[float]]:
+        """[D, ...] -> {dimension: its row as a list}, e.g. weights [D, N] (parse_weights'
+        inverse) or a trajectory's positions transposed."""
+        return {d: row.tolist() for d, row in zip(self.dims, rows, strict=True)}
 
     def parse_weights(self, weights: dict[str, list[float]], loc: tuple[str, ...]) -> np.ndarray:
         """Weights dict -> [D, N] in the skill's dimension order, or a 422."""
@@ -121,9 +151,6 @@ def validate_definition(body: SkillCreate) -> None:
     n_kernels = body.dmp.get("n_kernels", 55)
     if not isinstance(n_kernels, int) or isinstance(n_kernels, bool) or not 1 <= n_kernels <= 1000:
         raise invalid(("body", "dmp", "n_kernels"), "must be an integer in [1, 1000]")
-    from gpdmp.dmp import DMPConfig
-    from gpdmp.selection import SelectionSettings
-
     parsed = {}
     for field, parse in (("dmp", DMPConfig.from_dict), ("selection", SelectionSettings.from_dict)):
         try:

@@ -33,14 +33,8 @@ def read_model(
     if row is None:
         raise conflict(f"skill '{row_skill.name}' has no model version yet: POST /primitives first")
     fit = row.fit or {}
-    bounds = None
-    if row.task_bounds:
-        # Per task parameter [lo, hi]; a vector parameter gets one [lo, hi] per component.
-        bounds, i = {}, 0
-        for p in spec_of(row_skill).params:
-            chunk = row.task_bounds[i:i + p.size]
-            bounds[p.name] = chunk[0] if p.size == 1 else chunk
-            i += p.size
+    # Per task parameter [lo, hi]; a vector parameter gets one [lo, hi] per component.
+    bounds = spec_of(row_skill).unflatten(row.task_bounds) if row.task_bounds else None
     return ModelOut(
         **version_summary(row, row_skill.name).model_dump(),
         primitive_ids=row.primitive_ids,
