@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -54,20 +55,33 @@ def _learn(args: argparse.Namespace) -> int:
     # Heavy imports here so that --help and argument errors stay instant.
     from worker.learn import imitate_demonstration, load_primitive
     from worker.sim.model import check_length
-    from worker.task import BallInCupTask
+    from worker.task import BallInCupTask, check_seed
 
-    # Validate everything before any simulation starts.
+    # Validate everything before any simulation starts, the output places included: an
+    # unwritable --out or --plot would otherwise fail only after the whole learning run.
     try:
         length = check_length(args.length)
     except ValueError as exc:
         return _fail(str(exc))
-    if not 0 <= args.seed < 2**32:
-        return _fail(f"--seed must be in [0, 2**32), got {args.seed}")
+    try:
+        check_seed(args.seed)
+    except ValueError as exc:
+        return _fail(f"--seed: {exc}")
     if not 1 <= args.max_rollouts <= MAX_ROLLOUTS_LIMIT:
         return _fail(f"--max-rollouts must be in [1, {MAX_ROLLOUTS_LIMIT}], "
                      f"got {args.max_rollouts}")
-    if args.out is not None and not args.out.parent.exists():
-        return _fail(f"directory of --out {args.out} does not exist")
+    if args.out is not None:
+        if args.out.is_dir():
+            return _fail(f"--out {args.out} is a directory, not a file")
+        if not args.out.parent.is_dir():
+            return _fail(f"directory of --out {args.out} does not exist")
+        if not os.access(args.out.parent, os.W_OK):
+            return _fail(f"directory of --out {args.out} is not writable")
+    if args.plot is not None:
+        try:
+            args.plot.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            return _fail(f"cannot create --plot directory {args.plot}: {exc.strerror or exc}")
     try:
         dmp = imitate_demonstration() if args.init == "demonstration" else load_primitive(
             args.init)

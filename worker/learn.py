@@ -20,7 +20,7 @@ import numpy as np
 from gpdmp.dmp import DMP, DMPConfig, imitate
 from gpdmp.power import PowerConfig, exploration_gamma, power
 from worker.sim.model import ASSETS, check_length
-from worker.task import DIMS, MAX_SEED, N_VALIDITY, BallInCupTask
+from worker.task import DIMS, N_VALIDITY, BallInCupTask, check_seed
 
 SKILL = "ball-in-cup"
 DEMONSTRATION = ASSETS / "demonstration.csv"
@@ -161,8 +161,7 @@ def learn(task: BallInCupTask, dmp: DMP, length: float, *, seed: int = 0,
     Learned
     """
     length = check_length(length)
-    if not 0 <= int(seed) < MAX_SEED:
-        raise ValueError(f"seed must be in [0, 2**32), got {seed}")
+    seed = check_seed(seed)
     config = dmp.config
     task.check_config(config)
     verdict = _Verdict(task, config, length)

@@ -29,6 +29,16 @@ N_VALIDITY = 10       # the paper's validity test: this many consecutive perturb
 VALIDITY_SEED = 2**40 + 1000
 MAX_SEED = 2**32
 DIMS = ("y", "z")
+# A swing is 2-3 s; a primitive far longer is a wrong file, and its rollouts (traces held in
+# memory, a DMP map of T x N per config) would exhaust the machine before failing.
+MAX_DURATION = 10.0   # s
+
+
+def check_seed(seed: int) -> int:
+    """Validate a learning seed (the range of the exploration streams); return it as int."""
+    if not 0 <= int(seed) < MAX_SEED:
+        raise ValueError(f"seed must be in [0, 2**32), got {seed}")
+    return int(seed)
 
 
 @dataclasses.dataclass
@@ -80,12 +90,14 @@ class BallInCupTask:
         self.evaluator.close()
 
     def check_config(self, config: DMPConfig) -> None:
-        """Raise ValueError unless ``config`` drives this simulation (dims, dt)."""
+        """Raise ValueError unless ``config`` drives this simulation (dims, dt, duration)."""
         if tuple(config.dims) != DIMS:
             raise ValueError(f"primitive dims must be {DIMS}, got {tuple(config.dims)}")
         if not np.isclose(config.dt, self.evaluator.dt, rtol=0, atol=1e-9):
             raise ValueError(f"primitive dt {config.dt} s must equal the sim timestep "
                              f"{self.evaluator.dt} s (one DMP step per sim step)")
+        if config.duration > MAX_DURATION:
+            raise ValueError(f"primitive duration {config.duration} s exceeds {MAX_DURATION} s")
 
     def n_steps(self, config: DMPConfig) -> int:
         """Steps T of a rollout of ``config``: the DMP's steps plus the hold."""

@@ -8,6 +8,7 @@ import pytest
 
 from worker.cli import main
 from worker.learn import imitate_demonstration
+from worker.sim.evaluate import Evaluator
 
 
 @pytest.mark.parametrize("length", ["0", "-0.37", "nan", "12"])
@@ -39,6 +40,46 @@ def test_wrong_weight_shape(tmp_path, capsys):
     path.write_text(json.dumps(d))
     assert main(["learn", "--length", "0.37", "--init", str(path)]) == 2
     assert "shape" in capsys.readouterr().err
+
+
+def _primitive_file(tmp_path, **config):
+    d = imitate_demonstration().to_dict()
+    d["config"].update(config)
+    if "dims" in config:
+        d["weights"] = dict(zip(config["dims"], d["weights"].values(), strict=True))
+    path = tmp_path / "init.json"
+    path.write_text(json.dumps(d))
+    return str(path)
+
+
+@pytest.mark.parametrize("case, message", [
+    ("out_is_a_directory", "is a directory"),
+    ("out_in_a_missing_directory", "does not exist"),
+    ("plot_is_a_file", "--plot"),
+    ("dims", "dims must be"),
+    ("dt", "must equal the sim timestep"),
+    ("duration", "duration"),
+])
+def test_bad_input_is_rejected_before_any_simulation(case, message, tmp_path, monkeypatch,
+                                                     capsys):
+    def no_simulation(*args, **kwargs):
+        raise AssertionError("simulated despite bad input")
+
+    monkeypatch.setattr(Evaluator, "simulate", no_simulation)
+    (tmp_path / "file").write_text("")
+    demo = ["--init", "demonstration"]
+    argv = {
+        "out_is_a_directory": lambda: [*demo, "--out", str(tmp_path)],
+        "out_in_a_missing_directory": lambda: [*demo, "--out",
+                                               str(tmp_path / "missing" / "p.json")],
+        "plot_is_a_file": lambda: [*demo, "--plot", str(tmp_path / "file")],
+        "dims": lambda: ["--init", _primitive_file(tmp_path, dims=["x", "z"])],
+        "dt": lambda: ["--init", _primitive_file(tmp_path, dt=0.001)],
+        "duration": lambda: ["--init", _primitive_file(tmp_path, duration=1e6)],
+    }[case]()
+    assert main(["learn", "--length", "0.37", *argv]) == 2
+    err = capsys.readouterr().err
+    assert "error" in err and message in err
 
 
 def test_python_m_worker_learns_and_writes_the_primitive(tmp_path):
