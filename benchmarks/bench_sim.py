@@ -20,8 +20,7 @@ from benchmarks._env import write_results
 from worker import plots
 from worker.learn import imitate_demonstration, learn, load_demonstration
 from worker.sim import perturb
-from worker.sim.evaluate import STATE
-from worker.sim.model import BALL, RIM
+from worker.sim.model import BALL, RIM, STATE
 from worker.task import N_VALIDITY, BallInCupTask, valid_interval
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -74,11 +73,8 @@ def speed(task: BallInCupTask, config, weights: np.ndarray) -> tuple[str, dict]:
     pos, vel = task.controls(config, weights)
     n_roll, n_steps, _ = pos.shape
     # The exact inputs the evaluator builds, precomputed for the bare call.
-    state0 = np.zeros((n_roll, mujoco.mj_stateSize(model, STATE)))
-    state0[:, 1:3] = state0[:, 3:5] = pos[:, 0]
-    state0[:, 5:7] = state0[:, 7:9] = vel[:, 0]
-    ctrl = np.concatenate([np.concatenate([pos[:, 1:], pos[:, -1:]], 1),
-                           np.concatenate([vel[:, 1:], vel[:, -1:]], 1)], axis=2)
+    inputs = ev.inputs(LENGTH, pos, vel)
+    state0, ctrl = inputs.state0, inputs.ctrl
     datas = [mujoco.MjData(model) for _ in range(NTHREAD)]
     nocontact = _no_contact_copy(model)
     n_loop = 8

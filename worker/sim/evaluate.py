@@ -19,11 +19,21 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from worker.sim import perturb, reward
-from worker.sim.model import BALL, RIM, STRING, CupSpec, load_model
+from worker.sim.model import (
+    BALL,
+    BALL_QPOS,
+    BALL_QVEL,
+    CUP_QPOS,
+    CUP_QVEL,
+    N_STATE,
+    RIM,
+    STRING,
+    CupSpec,
+    load_model,
+)
 
 log = logging.getLogger(__name__)
 
-STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 # An instability shows as the string stretching or the ball sinking into a wall by this much (m).
 STRETCH_TOLERANCE = 0.03
 PENETRATION_TOLERANCE = 0.01
@@ -63,10 +73,35 @@ class Result:
     reasons: list[str]
     warnings: dict[str, int]
     t: np.ndarray
-    max_stretch: np.ndarray | None = None
+    max_stretch: np.ndarray
     ball: np.ndarray | None = None
     rim: np.ndarray | None = None
     cup_cmd: np.ndarray | None = None
+
+
+@dataclasses.dataclass
+class Inputs:
+    """The arguments of one ``mujoco.rollout`` call for P rollouts of T steps.
+
+    Attributes
+    ----------
+    models : MjModel or list[MjModel]
+        The model, or one copy per rollout with its jittered string length.
+    state0 : ndarray [P, nstate]
+        Initial full-physics states.
+    ctrl : ndarray [P, T, 4]
+        Controls: commanded position y, z, then velocity y, z.
+    lengths : ndarray [P]
+        String length of each rollout (m).
+    cup_cmd : ndarray [P, T, 2]
+        Commanded cup position (m), perturbations included.
+    """
+
+    models: mujoco.MjModel | list[mujoco.MjModel]
+    state0: np.ndarray
+    ctrl: np.ndarray
+    lengths: np.ndarray
+    cup_cmd: np.ndarray
 
 
 class Evaluator:
@@ -93,7 +128,7 @@ class Evaluator:
         self.perturbation = perturbation
         self.nthread = nthread if nthread is not None else min(4, os.cpu_count() or 1)
         self._pool = mujoco.rollout.Rollout(nthread=self.nthread)
-        self._datas: dict[float, list[mujoco.MjData]] = {}
+        self._datas: list[mujoco.MjData] | None = None
         self._copies: dict[float, list[mujoco.MjModel]] = {}
         self.n_rollouts = 0
         self.n_unstable = 0
@@ -119,12 +154,11 @@ class Evaluator:
         """The compiled model at string length ``length`` (m), cached."""
         return load_model(self.spec.with_length(length))
 
-    def _data(self, length: float) -> list[mujoco.MjData]:
-        key = float(length)
-        if key not in self._datas:
-            self._datas[key] = [mujoco.MjData(self.model(key))
-                                for _ in range(max(1, self.nthread))]
-        return self._datas[key]
+    def _data(self, model: mujoco.MjModel) -> list[mujoco.MjData]:
+        """One MjData per pool thread; the models of all lengths have the same sizes."""
+        if self._datas is None:
+            self._datas = [mujoco.MjData(model) for _ in range(max(1, self.nthread))]
+        return self._datas
 
     def _jittered(self, length: float, deltas: np.ndarray) -> list[mujoco.MjModel]:
         """One model copy per rollout with the string range set to ``length + delta``."""
@@ -135,6 +169,42 @@ class Evaluator:
         for m, delta in zip(pool, deltas, strict=False):
             m.tendon_range[0, 1] = key + delta
         return pool[:len(deltas)]
+
+    def inputs(self, length: float, pos: np.ndarray, vel: np.ndarray, *,
+               seed: int | None = None, indices: np.ndarray | None = None) -> Inputs:
+        """What :meth:`simulate` hands to ``mujoco.rollout``: perturbed controls, initial
+        states and (jittered) models. Parameters as :meth:`simulate`."""
+        pos = np.asarray(pos, dtype=float)
+        vel = np.asarray(vel, dtype=float)
+        if pos.ndim != 3 or pos.shape[2] != 2 or vel.shape != pos.shape:
+            raise ValueError(f"pos and vel must be [P, T, 2], got {pos.shape} and {vel.shape}")
+        n_roll, n_steps, _ = pos.shape
+        length = float(length)
+        models: mujoco.MjModel | list[mujoco.MjModel] = self.model(length)
+        lengths = np.full(n_roll, length)
+        ball0 = np.zeros((n_roll, 2))
+        ballv0 = np.zeros((n_roll, 2))
+        if seed is not None:
+            idx = np.arange(n_roll) if indices is None else np.asarray(indices)
+            d = perturb.draw(self.perturbation, seed, idx, n_steps, self.dt)
+            pos, vel = pos + d.pos, vel + d.vel
+            lengths = lengths + d.length_delta
+            # Keep the ball on its (jittered) string: offset along y, hanging height adjusted.
+            dy = d.ball_offset[:, 0]
+            ball0[:, 0] = dy
+            ball0[:, 1] = -d.length_delta + (lengths - np.sqrt(lengths**2 - dy**2))
+            ballv0 = d.ball_vel
+            if self.perturbation.length_jitter > 0:
+                models = self._jittered(length, d.length_delta)
+        state0 = np.zeros((n_roll, N_STATE))
+        state0[:, CUP_QPOS] = pos[:, 0]
+        state0[:, BALL_QPOS] = pos[:, 0] + ball0
+        state0[:, CUP_QVEL] = vel[:, 0]
+        state0[:, BALL_QVEL] = vel[:, 0] + ballv0
+        ctrl = np.empty((n_roll, n_steps, 4))
+        ctrl[:, :-1, :2], ctrl[:, :-1, 2:] = pos[:, 1:], vel[:, 1:]
+        ctrl[:, -1, :2], ctrl[:, -1, 2:] = pos[:, -1], vel[:, -1]
+        return Inputs(models, state0, ctrl, lengths, pos)
 
     def simulate(self, length: float, pos: np.ndarray, vel: np.ndarray, *,
                  seed: int | None = None, indices: np.ndarray | None = None,
@@ -160,45 +230,17 @@ class Evaluator:
         -------
         Result
         """
-        pos = np.asarray(pos, dtype=float)
-        vel = np.asarray(vel, dtype=float)
-        if pos.ndim != 3 or pos.shape[2] != 2 or vel.shape != pos.shape:
-            raise ValueError(f"pos and vel must be [P, T, 2], got {pos.shape} and {vel.shape}")
-        n_roll, n_steps, _ = pos.shape
-        length = float(length)
-        model = self.model(length)
-        ball0 = np.zeros((n_roll, 2))
-        ballv0 = np.zeros((n_roll, 2))
-        models: mujoco.MjModel | list[mujoco.MjModel] = model
-        lengths = np.full(n_roll, length)
-        if seed is not None:
-            idx = np.arange(n_roll) if indices is None else np.asarray(indices)
-            d = perturb.draw(self.perturbation, seed, idx, n_steps, self.dt)
-            pos, vel = pos + d.pos, vel + d.vel
-            lengths = lengths + d.length_delta
-            # Keep the ball on its (jittered) string: offset along y, hanging height adjusted.
-            dy = d.ball_offset[:, 0]
-            ball0[:, 0] = dy
-            ball0[:, 1] = -d.length_delta + (lengths - np.sqrt(lengths**2 - dy**2))
-            ballv0 = d.ball_vel
-            if self.perturbation.length_jitter > 0:
-                models = self._jittered(length, d.length_delta)
-        state0 = np.zeros((n_roll, mujoco.mj_stateSize(model, STATE)))
-        state0[:, 1:3] = pos[:, 0]
-        state0[:, 3:5] = pos[:, 0] + ball0
-        state0[:, 5:7] = vel[:, 0]
-        state0[:, 7:9] = vel[:, 0] + ballv0
-        ctrl = np.empty((n_roll, n_steps, 4))
-        ctrl[:, :-1, :2], ctrl[:, :-1, 2:] = pos[:, 1:], vel[:, 1:]
-        ctrl[:, -1, :2], ctrl[:, -1, 2:] = pos[:, -1], vel[:, -1]
-        datas = self._data(length)
+        inp = self.inputs(length, pos, vel, seed=seed, indices=indices)
+        n_roll, n_steps, _ = inp.ctrl.shape
+        datas = self._data(self.model(length))
         for data in datas:
             data.warning.number[:] = 0
-        state, sens = self._pool.rollout(models, datas, state0, ctrl)
+        state, sens = self._pool.rollout(inp.models, datas, inp.state0, inp.ctrl)
         raised = _warning_counts(datas)
         # framepos sensors are evaluated before each step's integration: row k is time k dt.
         ball, rim = sens[:, :, BALL], sens[:, :, RIM]
-        unstable, reasons = self._check(state, sens, lengths)
+        stretch = np.max(sens[:, :, STRING], axis=1) - inp.lengths
+        unstable, reasons = self._check(state, sens, stretch)
         returns, successes = reward.score(ball, rim, self.spec.half_width, self.spec.depth)
         returns[unstable] = 0.0
         successes[unstable] = False
@@ -207,23 +249,22 @@ class Evaluator:
         if raised or reasons:
             log.warning("MuJoCo instability at l=%.3f m: %s %s", length, raised, reasons)
         res = Result(returns, successes, unstable, reasons, raised, np.arange(n_steps) * self.dt,
-                     np.max(sens[:, :, STRING], axis=1) - lengths)
+                     stretch)
         if traces:
-            res.ball, res.rim, res.cup_cmd = ball, rim, pos
+            res.ball, res.rim, res.cup_cmd = ball, rim, inp.cup_cmd
         return res
 
     def _check(self, state: np.ndarray, sens: np.ndarray,
-               lengths: np.ndarray) -> tuple[np.ndarray, list[str]]:
+               stretch: np.ndarray) -> tuple[np.ndarray, list[str]]:
         """Flag rollouts that are not physics (reset, NaN, stretched string, sunk ball)."""
         n_roll, n_steps = state.shape[:2]
         # state row k holds time (k+1) dt; MuJoCo's auto-reset on divergence sets it back to 0.
         expected = (np.arange(n_steps) + 1) * self.dt
         reset = ~np.isclose(state[:, :, 0], expected[None, :], rtol=0, atol=self.dt / 4).all(1)
         nonfinite = ~np.isfinite(state).all(axis=(1, 2)) | ~np.isfinite(sens).all(axis=(1, 2))
-        stretch = np.max(sens[:, :, STRING], axis=1) - lengths
         stretched = stretch > STRETCH_TOLERANCE
-        h = sens[:, :, RIM][..., 2] * -1 + sens[:, :, BALL][..., 2]
-        dy = sens[:, :, BALL][..., 1] - sens[:, :, RIM][..., 1]
+        rel = sens[:, :, BALL] - sens[:, :, RIM]
+        dy, h = rel[..., 1], rel[..., 2]
         s = self.spec
         lo = -s.depth - s.wall - s.ball_radius + PENETRATION_TOLERANCE
         hi = -s.depth + s.ball_radius - PENETRATION_TOLERANCE

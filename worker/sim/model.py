@@ -14,7 +14,6 @@ import string
 from pathlib import Path
 
 import mujoco
-import numpy as np
 
 ASSETS = Path(__file__).resolve().parents[2] / "assets"
 TEMPLATE = ASSETS / "ball_in_cup.xml"
@@ -30,6 +29,11 @@ STRING = 6
 N_SENSORDATA = 7
 # Actuator layout (ctrl columns): DMP position y, z then DMP velocity y, z.
 N_CTRL = 4
+# State layout (mjSTATE_FULLPHYSICS: time, qpos, qvel; joints cup_y, cup_z, ball_y, ball_z).
+STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
+CUP_QPOS, BALL_QPOS = slice(1, 3), slice(3, 5)
+CUP_QVEL, BALL_QVEL = slice(5, 7), slice(7, 9)
+N_STATE = 9
 
 
 @dataclasses.dataclass(frozen=True)
@@ -165,37 +169,7 @@ def build_mjcf(spec: CupSpec) -> str:
 def load_model(spec: CupSpec) -> mujoco.MjModel:
     """Compile (and cache per spec) the MuJoCo model; treat the result as read-only."""
     model = mujoco.MjModel.from_xml_string(build_mjcf(spec))
-    if model.nsensordata != N_SENSORDATA or model.nu != N_CTRL:
+    if (model.nsensordata != N_SENSORDATA or model.nu != N_CTRL
+            or mujoco.mj_stateSize(model, STATE) != N_STATE):
         raise RuntimeError("assets/ball_in_cup.xml does not match worker.sim.model's layout")
     return model
-
-
-def initial_state(model: mujoco.MjModel, cup_pos: np.ndarray, cup_vel: np.ndarray,
-                  ball_offset: np.ndarray | None = None,
-                  ball_vel: np.ndarray | None = None) -> np.ndarray:
-    """Full physics state with the cup at ``cup_pos`` and the ball hanging below it.
-
-    Parameters
-    ----------
-    model : mujoco.MjModel
-        A model from :func:`load_model`.
-    cup_pos, cup_vel : ndarray [2]
-        Initial rim position (m) and velocity (m/s) in (y, z).
-    ball_offset, ball_vel : ndarray [2] or None
-        Ball displacement (m) from its hanging rest point relative to the cup, and velocity
-        (m/s) relative to the cup's; None = at rest.
-
-    Returns
-    -------
-    ndarray [nstate]
-        ``mjSTATE_FULLPHYSICS`` vector for :func:`mujoco.rollout`.
-    """
-    data = mujoco.MjData(model)
-    data.qpos[:2] = cup_pos
-    data.qvel[:2] = cup_vel
-    data.qpos[2:4] = cup_pos + (0.0 if ball_offset is None else ball_offset)
-    data.qvel[2:4] = cup_vel + (0.0 if ball_vel is None else ball_vel)
-    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-    state = np.empty(mujoco.mj_stateSize(model, spec))
-    mujoco.mj_getState(model, data, state, spec)
-    return state
