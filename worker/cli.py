@@ -98,7 +98,9 @@ def _learn(args: argparse.Namespace) -> int:
         learned = learn_with_progress(task, dmp, length, seed=args.seed,
                                       max_rollouts=args.max_rollouts, quiet=args.quiet)
         if args.plot is not None:
-            _plots(task, dmp, learned, args.plot)
+            from worker import plots
+
+            plots.primitive_figures(task, dmp, learned, args.plot)
     finally:
         task.close()
     text = json.dumps(learned.to_dict(), indent=1)
@@ -135,21 +137,6 @@ def learn_with_progress(task, dmp, length: float, *, seed: int, max_rollouts: in
         return learn(task, dmp, length, seed=seed, max_rollouts=max_rollouts, progress=progress)
     finally:
         bar.close()
-
-
-def _plots(task, initial, learned, directory: Path) -> None:
-    import numpy as np
-
-    from worker import plots
-
-    directory.mkdir(parents=True, exist_ok=True)
-    tag = f"l{learned.length * 100:.0f}cm_seed{learned.seed}"
-    plots.learning_curves([learned.curve], directory / f"learning_curve_{tag}.png",
-                          title=f"PoWER at l = {learned.length} m")
-    weights = np.stack([initial.weights, learned.weights])
-    res = task.evaluate(learned.config, weights, learned.length, traces=True)
-    plots.trajectories(res, directory / f"trajectories_{tag}.png",
-                       labels=["initial", "learned"], title=f"l = {learned.length} m")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -90,7 +90,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     from gpdmp.dmp import DMP
-    from worker.cli import _plots, learn_with_progress
+    from worker import plots
+    from worker.cli import learn_with_progress
     from worker.learn import imitate_demonstration
     from worker.task import BallInCupTask
 
@@ -122,10 +123,9 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"\nl = {length} m: PoWER from {origin}")
                 learned = learn_with_progress(task, start, length, seed=args.seed,
                                               max_rollouts=args.max_rollouts)
-                tag = f"l{round(length * 100)}cm_seed{args.seed}"
-                (args.out / f"primitive_{tag}.json").write_text(
+                (args.out / f"primitive_{learned.tag}.json").write_text(
                     json.dumps(learned.to_dict(), indent=1) + "\n")
-                _plots(task, start, learned, args.out)
+                plots.primitive_figures(task, start, learned, args.out)
                 if not learned.converged:
                     print(f"  not converged within {args.max_rollouts} rollouts: not stored")
                     continue

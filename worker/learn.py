@@ -69,6 +69,11 @@ class Learned:
     seed: int
     unstable: int = 0
 
+    @property
+    def tag(self) -> str:
+        """File name stem of this primitive's JSON and figures, e.g. ``l37cm_seed0``."""
+        return f"l{self.length * 100:.0f}cm_seed{self.seed}"
+
     def to_dict(self) -> dict:
         """The primitive JSON written by ``gpdmp-worker learn --out``."""
         return {

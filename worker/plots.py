@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import matplotlib
 
@@ -13,6 +14,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from worker.sim.evaluate import Result  # noqa: E402
+
+if TYPE_CHECKING:
+    from gpdmp.dmp import DMP
+    from worker.learn import Learned
+    from worker.task import BallInCupTask
 
 
 def learning_curves(curves: Sequence[Sequence[tuple[int, float, float]]], path: str | Path,
@@ -67,6 +73,21 @@ def trajectories(res: Result, path: str | Path, labels: Sequence[str] | None = N
     for ax in (ax_yz, ax_t):
         ax.grid(alpha=0.3)
     return _save(fig, path)
+
+
+def primitive_figures(task: BallInCupTask, initial: DMP, learned: Learned,
+                      directory: str | Path) -> list[Path]:
+    """The figures of one learned primitive (``learn --plot``): its learning curve, and the
+    nominal cup and ball paths of the initial and the learned policy, named by
+    ``learned.tag``."""
+    directory = Path(directory)
+    curve = learning_curves([learned.curve], directory / f"learning_curve_{learned.tag}.png",
+                            title=f"PoWER at l = {learned.length} m")
+    weights = np.stack([initial.weights, learned.weights])
+    res = task.evaluate(learned.config, weights, learned.length, traces=True)
+    paths = trajectories(res, directory / f"trajectories_{learned.tag}.png",
+                         labels=["initial", "learned"], title=f"l = {learned.length} m")
+    return [curve, paths]
 
 
 def validity_range(lengths: Sequence[float], n_success: Sequence[int], n_total: int,
