@@ -24,10 +24,15 @@ def clear_specs() -> None:
     _SPECS.clear()
 
 
+def _cached_spec(skill_id: int, name: str) -> SkillSpec | None:
+    spec = _SPECS.get(skill_id)
+    return spec if spec is not None and spec.name == name else None
+
+
 def spec_of(skill: Skill) -> SkillSpec:
     """Skills never change after creation, so their parsed spec is cached per process."""
-    spec = _SPECS.get(skill.id)
-    if spec is None or spec.name != skill.name:
+    spec = _cached_spec(skill.id, skill.name)
+    if spec is None:
         spec = _SPECS[skill.id] = SkillSpec.of(skill)
     return spec
 
@@ -54,9 +59,7 @@ def current_skill(session: Session, name: str | None) -> tuple[SkillSpec, int]:
     row = session.execute(_CURRENT, {"name": name}).first()
     if row is None:
         raise not_found(f"skill '{name}'")
-    spec = _SPECS.get(row.id)
-    if spec is None or spec.name != name:
-        spec = spec_of(session.get(Skill, row.id))
+    spec = _cached_spec(row.id, name) or spec_of(session.get(Skill, row.id))
     return spec, row.current_version
 
 
@@ -88,6 +91,14 @@ def version_summary(row: ModelVersion, skill_name: str) -> ModelVersionSummary:
         skill=skill_name, version=row.version, cause=row.cause, primitive_id=row.primitive_id,
         n_primitives=row.n_primitives, orders=row.orders, created_at=row.created_at,
     )
+
+
+def _answer(primitive: Primitive, version: ModelVersion | None, skill_name: str) -> dict[str, Any]:
+    """The JSON answer of an insert or a retraction: the primitive and the version it made."""
+    return PrimitiveWrite(
+        primitive=primitive_out(primitive, skill_name),
+        model_version=version_summary(version, skill_name) if version else None,
+    ).model_dump(mode="json")
 
 
 def _current_ids(session: Session, skill: Skill) -> list[int]:
@@ -152,28 +163,19 @@ def insert_primitive(session: Session, body: PrimitiveCreate,
     )
     session.add(primitive)
     session.flush()
-    before = STACKS.stack(session, spec, _current_ids(session, skill))
-    stack = Stack(
-        ids=(*before.ids, primitive.id),
-        tasks=_append(before.tasks, task, (0, spec.n_task)),
-        weights=_append(before.weights, weights, (0, len(spec.dims), spec.n_kernels)),
-    )
+    before = STACKS.stack(session, spec, _current_ids(session, skill))  # [K, P], [K, D, N]
+    stack = Stack(ids=(*before.ids, primitive.id),
+                  tasks=np.concatenate([before.tasks, task[None]]),
+                  weights=np.concatenate([before.weights, weights[None]]))
     version = _new_version(session, skill, stack, "insert", primitive.id)
     session.flush()
-    answer = PrimitiveWrite(primitive=primitive_out(primitive, skill.name),
-                            model_version=version_summary(version, skill.name))
-    response = answer.model_dump(mode="json")
+    response = _answer(primitive, version, skill.name)
     if idempotency_key:
         session.add(IdempotencyKey(key=idempotency_key, endpoint="POST /primitives",
                                    request_hash=digest, status_code=201, response=response))
     session.commit()
     STACKS.remember(spec, stack, {primitive.id: (task, weights)})
     return response, False
-
-
-def _append(array: np.ndarray, row: np.ndarray, empty_shape: tuple[int, ...]) -> np.ndarray:
-    base = array if array.size else np.empty(empty_shape)
-    return np.concatenate([base, row[None]], axis=0)
 
 
 def retract_primitive(session: Session, primitive_id: int, reason: str | None) -> dict[str, Any]:
@@ -184,13 +186,10 @@ def retract_primitive(session: Session, primitive_id: int, reason: str | None) -
     skill = session.scalar(select(Skill).where(Skill.id == primitive.skill_id).with_for_update())
     session.refresh(primitive)  # re-read under the lock
     if primitive.retracted_at is not None:
-        version = get_version(session, skill, skill.current_version)
-        answer = PrimitiveWrite(
-            primitive=primitive_out(primitive, skill.name),
-            model_version=version_summary(version, skill.name) if version else None,
-        )
+        answer = _answer(primitive, get_version(session, skill, skill.current_version),
+                         skill.name)
         session.rollback()
-        return answer.model_dump(mode="json")
+        return answer
     spec = spec_of(skill)
     primitive.retracted_at = utcnow()
     primitive.retracted_reason = reason
@@ -198,8 +197,7 @@ def retract_primitive(session: Session, primitive_id: int, reason: str | None) -
     stack = STACKS.stack(session, spec, ids)
     version = _new_version(session, skill, stack, "retract", primitive_id)
     session.flush()
-    answer = PrimitiveWrite(primitive=primitive_out(primitive, skill.name),
-                            model_version=version_summary(version, skill.name))
+    answer = _answer(primitive, version, skill.name)
     session.commit()
     STACKS.remember(spec, stack)
-    return answer.model_dump(mode="json")
+    return answer
