@@ -45,22 +45,11 @@ def crossing(ball: np.ndarray, rim: np.ndarray) -> tuple[np.ndarray, np.ndarray,
 
 
 def reward(ball: np.ndarray, rim: np.ndarray, alpha: float = ALPHA) -> np.ndarray:
-    """Paper eq. 28: ``exp(-alpha d^2)`` at the first downward rim crossing, else 0.
+    """Paper eq. 28: ``exp(-alpha d^2)`` at the first downward rim crossing, else 0 [P].
 
     A ball that never rises above the rim gets 0; so does one that rises and never comes
-    back down through the rim plane within the rollout (no t_c exists).
-
-    Parameters
-    ----------
-    ball, rim : ndarray [P, T, 3]
-        Ball and rim positions (m).
-    alpha : float
-        Scaling (1/m^2).
-
-    Returns
-    -------
-    ndarray [P]
-        Returns in [0, 1].
+    back down through the rim plane within the rollout (no t_c exists). Arguments as
+    :func:`score`.
     """
     crossed, _, d = crossing(ball, rim)
     return _reward(crossed, d, alpha)
@@ -72,28 +61,9 @@ def _reward(crossed: np.ndarray, d: np.ndarray, alpha: float) -> np.ndarray:
 
 
 def score(ball: np.ndarray, rim: np.ndarray, half_width: float, depth: float,
-          alpha: float = ALPHA) -> tuple[np.ndarray, np.ndarray]:
+          alpha: float = ALPHA, fraction: float = SETTLE_FRACTION
+          ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`reward` and :func:`success` together, finding the rim crossing once.
-
-    Returns
-    -------
-    returns : ndarray [P]
-    successes : ndarray [P] bool
-    """
-    crossed, _, d = crossing(ball, rim)
-    settled = _settled(ball, rim, half_width, depth, SETTLE_FRACTION)
-    return _reward(crossed, d, alpha), settled & crossed
-
-
-def _settled(ball: np.ndarray, rim: np.ndarray, half_width: float, depth: float,
-             fraction: float) -> np.ndarray:
-    """[P] bool: the ball is inside the cup at every step of the last ``fraction``."""
-    n_end = max(1, int(round(fraction * ball.shape[1])))
-    return inside(ball[:, -n_end:], rim[:, -n_end:], half_width, depth).all(axis=1)
-
-
-def inside(ball: np.ndarray, rim: np.ndarray, half_width: float, depth: float) -> np.ndarray:
-    """Whether the ball centre is inside the cup: ``|dy| < half_width`` and ``-depth < h < 0``.
 
     Parameters
     ----------
@@ -101,11 +71,26 @@ def inside(ball: np.ndarray, rim: np.ndarray, half_width: float, depth: float) -
         Ball and rim positions (m).
     half_width, depth : float
         Inner half-width and depth of the cup (m).
+    alpha : float
+        Eq. 28 scaling (1/m^2).
+    fraction : float
+        Fraction of the steps at the end that must all be inside for a success.
 
     Returns
     -------
-    ndarray [P, T] bool
+    returns : ndarray [P]
+        Eq. 28 returns in [0, 1].
+    successes : ndarray [P] bool
     """
+    crossed, _, d = crossing(ball, rim)
+    n_end = max(1, int(round(fraction * ball.shape[1])))
+    settled = inside(ball[:, -n_end:], rim[:, -n_end:], half_width, depth).all(axis=1)
+    return _reward(crossed, d, alpha), settled & crossed
+
+
+def inside(ball: np.ndarray, rim: np.ndarray, half_width: float, depth: float) -> np.ndarray:
+    """Whether the ball centre is inside the cup [P, T]: ``|dy| < half_width`` and
+    ``-depth < h < 0``. Arguments as :func:`score`."""
     h = ball[..., 2] - rim[..., 2]
     dy = ball[..., 1] - rim[..., 1]
     return (np.abs(dy) < half_width) & (h < 0) & (h > -depth)
@@ -115,19 +100,6 @@ def success(ball: np.ndarray, rim: np.ndarray, half_width: float, depth: float,
             fraction: float = SETTLE_FRACTION) -> np.ndarray:
     """Ball inside the cup for the whole last ``fraction`` of the rollout, having got there
     over the rim (a downward rim crossing happened: a ball cannot be in the cup otherwise, so
-    this only rules out simulation artefacts such as tunnelling through the floor).
-
-    Parameters
-    ----------
-    ball, rim : ndarray [P, T, 3]
-        Ball and rim positions (m).
-    half_width, depth : float
-        Inner half-width and depth of the cup (m).
-    fraction : float
-        Fraction of the steps at the end that must all be inside.
-
-    Returns
-    -------
-    ndarray [P] bool
-    """
-    return _settled(ball, rim, half_width, depth, fraction) & crossing(ball, rim)[0]
+    this only rules out simulation artefacts such as tunnelling through the floor) [P] bool.
+    Arguments as :func:`score`."""
+    return score(ball, rim, half_width, depth, fraction=fraction)[1]
