@@ -26,8 +26,7 @@ class Predictor:
     """A fitted estimator of one model version and what a prediction reports beside it."""
 
     estimator: Any  # PolynomialModel or a gpdmp.baselines estimator: predict([M, P]) -> [M, D, N]
-    version: int
-    orders: dict[str, int] | None
+    orders: dict[str, int] | None  # the global model's orders; None for a baseline
     bounds: np.ndarray  # [P, 2]: range of the primitives fitted on
 
 
@@ -53,7 +52,7 @@ class PredictorCache:
             return hit
 
     def get(self, session: Session, skill: SkillSpec, version: int, method: str, *,
-            max_gpr: int = 300) -> Predictor:
+            max_gpr: int) -> Predictor:
         key = (skill.id, version, method)
         hit = self._lookup(key)
         if hit is not None:
@@ -103,7 +102,7 @@ class PredictorCache:
         else:
             stack = STACKS.stack(session, skill, list(row.primitive_ids))
             estimator = make_estimator(method).fit(stack.tasks, stack.weights)
-        return Predictor(estimator=estimator, version=row.version, orders=row.orders,
+        return Predictor(estimator=estimator, orders=row.orders if method == "model" else None,
                          bounds=np.asarray(row.task_bounds, float))
 
 
@@ -117,14 +116,10 @@ def clear_caches() -> None:
     clear_specs()
 
 
-def predict(session: Session, spec: SkillSpec, current: int, task: np.ndarray, *, method: str,
-            version: int | None, trajectory: bool, max_gpr: int = 300) -> Prediction:
-    """Weights [D, N] for ``task`` [P] from model version ``version`` (default ``current``)."""
-    number = current if version is None else version
-    if number == 0:
-        raise conflict(f"skill '{spec.name}' has no primitives yet: nothing to predict from; "
-                       "POST /primitives first")
-    predictor = PREDICTORS.get(session, spec, number, method, max_gpr=max_gpr)
+def predict(session: Session, spec: SkillSpec, version: int, task: np.ndarray, *, method: str,
+            trajectory: bool, max_gpr: int) -> Prediction:
+    """Weights [D, N] for ``task`` [P] from model version ``version`` (409 while it is 0)."""
+    predictor = PREDICTORS.get(session, spec, version, method, max_gpr=max_gpr)
     weights = predictor.estimator.predict(task[None])[0]  # [D, N]
     lo, hi = predictor.bounds[:, 0], predictor.bounds[:, 1]
     # model_construct: every field is built here from validated data; skipping validation of
@@ -133,8 +128,8 @@ def predict(session: Session, spec: SkillSpec, current: int, task: np.ndarray, *
         skill=spec.name,
         task=spec.task_dict(task),
         weights=spec.by_dim(weights),
-        orders=predictor.orders if method == "model" else None,
-        model_version=predictor.version,
+        orders=predictor.orders,
+        model_version=version,
         extrapolation=bool(np.any(task < lo) or np.any(task > hi)),
         in_valid_range=spec.in_valid_range(task),
         method=method,

@@ -84,8 +84,8 @@ async def predict_weights(request: Request) -> Response:
         spec, current = current_skill(session, query.get("skill"))
         vector = spec.parse_task(_task(query), ("query",))
         number = current if version is None else version
-        args = (session, spec, current, vector)
-        options = {"method": method, "version": version, "trajectory": trajectory,
+        args = (session, spec, number, vector)
+        options = {"method": method, "trajectory": trajectory,
                    "max_gpr": request.app.state.settings.max_gpr_primitives}
         if not trajectory and PREDICTORS.has(spec.id, number, method):
             result = predict(*args, **options)
