@@ -1,6 +1,7 @@
 """``gpdmp-worker learn`` / ``python -m worker learn``: bad input fails early and clearly."""
 
 import json
+import re
 import subprocess
 import sys
 
@@ -95,6 +96,14 @@ def test_python_m_worker_learns_and_writes_the_primitive(tmp_path):
     assert (proc.returncode == 0) == d["converged"]
     assert sorted(p.name for p in tmp_path.glob("*.png")) == [
         "learning_curve_l37cm_seed3.png", "trajectories_l37cm_seed3.png"]
+
+
+def test_progress_shows_rollouts_current_and_best_return(capsys):
+    assert main(["learn", "--length", "0.37", "--init", "demonstration", "--seed", "3",
+                 "--max-rollouts", "12"]) in (0, 3)
+    captured = capsys.readouterr()
+    assert re.search(r"1[12]/12 .*best=[01]\.\d{3}, current=[01]\.\d{3}", captured.err)
+    assert '"learning_curve"' in captured.out  # no --out: the primitive JSON goes to stdout
 
 
 def test_bad_input_in_a_subprocess_has_no_traceback():

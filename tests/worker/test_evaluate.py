@@ -37,10 +37,11 @@ def test_single_thread_pool_gives_the_same_numbers(task, batch):
     config, weights = batch
     ev = Evaluator(nthread=1)
     try:
-        one = ev.simulate(0.37, *task.controls(config, weights), seed=3)
+        one = ev.simulate(0.37, *task.controls(config, weights), seed=3, traces=True)
     finally:
         ev.close()
-    two = task.evaluate(config, weights, 0.37, seed=3)
+    two = task.evaluate(config, weights, 0.37, seed=3, traces=True)
+    np.testing.assert_array_equal(one.ball, two.ball)
     np.testing.assert_array_equal(one.returns, two.returns)
 
 
@@ -70,7 +71,10 @@ def test_perturbation_magnitudes_match_their_spec():
     ok = np.r_[2:45, 56:1499]
     np.testing.assert_allclose(fd[ok], d.vel[0, ok, 0], atol=2e-3 * np.abs(fd).max())
     assert np.std(d.ball_offset[:, 0]) == pytest.approx(p.ball_offset_std, rel=0.2)
+    assert np.all(d.ball_offset[:, 1] == 0)  # along y only; the height follows the string
+    assert np.std(d.ball_vel) == pytest.approx(p.ball_velocity_std, rel=0.2)
     assert np.abs(d.length_delta).max() <= p.length_jitter
+    assert np.std(d.length_delta) == pytest.approx(p.length_jitter / np.sqrt(3), rel=0.2)
     again = perturb.draw(p, seed=0, indices=np.array([7]), n_steps=1501, dt=0.002)
     np.testing.assert_array_equal(again.pos[0], d.pos[7])
 

@@ -26,7 +26,7 @@ def test_short_learning_run_improves_the_return(task):
     assert learned.reward > before + 0.2
     assert learned.rollouts <= 40
     assert learned.curve[0][0] == 1 and len(learned.curve) == learned.rollouts
-    assert learned.success == (learned.converged or learned.success)
+    assert learned.success or not learned.converged  # converged implies a nominal success
 
 
 def test_stop_test_and_final_verdict_simulate_each_policy_once(task, monkeypatch):
