@@ -34,13 +34,14 @@ def _serve(settings: Settings, workers: int, log_level: str, access_log: bool) -
     import uvicorn
 
     from service.app import InsecureBind, check_bind
+    from service.db import is_sqlite
 
     try:
         check_bind(settings)
     except InsecureBind as exc:
         print(f"gpdmp-service: {exc}", file=sys.stderr)
         return 2
-    if settings.is_default_sqlite:
+    if is_sqlite(settings.resolved_database_url):
         # Embedded database: nothing else can run its migrations. With PostgreSQL migrating is a
         # separate deployment step, so that several servers never race to migrate.
         _migrate(settings)

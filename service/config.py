@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import ipaddress
-from functools import lru_cache
 from pathlib import Path
 
 from pydantic import Field, SecretStr
@@ -46,11 +45,6 @@ class Settings(BaseSettings):
         return f"sqlite:///{(self.data_dir / 'gpdmp.sqlite3').resolve()}"
 
     @property
-    def is_default_sqlite(self) -> bool:
-        """True for an embedded SQLite database, which ``serve`` migrates by itself."""
-        return self.resolved_database_url.startswith("sqlite")
-
-    @property
     def token(self) -> str | None:
         value = self.api_token.get_secret_value() if self.api_token else ""
         return value or None
@@ -64,8 +58,3 @@ def is_loopback(host: str) -> bool:
         return ipaddress.ip_address(host).is_loopback
     except ValueError:
         return False
-
-
-@lru_cache(maxsize=1)
-def get_settings() -> Settings:
-    return Settings()

@@ -10,6 +10,8 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 Source = Literal["demonstration", "learned", "manual"]
 Method = Literal["model", "lwr", "gpr", "nearest"]
 SLUG = r"^[a-z0-9][a-z0-9_-]{0,63}$"
+# Query parameters of GET /predict beside the task's own: no task parameter may take these names.
+PREDICT_OPTIONS = frozenset({"skill", "method", "version", "include"})
 # strict: "0.37" or true are not numbers here (lax mode would convert them).
 Finite = Annotated[float, Field(allow_inf_nan=False, strict=True)]
 Bounds = Annotated[list[Finite], Field(min_length=2, max_length=2)]
@@ -67,9 +69,8 @@ class SkillCreate(Strict):
         names = [p.name for p in value]
         if len(set(names)) != len(names):
             raise ValueError("task parameter names must be unique")
-        reserved = {"skill", "method", "version", "include"}
-        if reserved & set(names):
-            raise ValueError(f"task parameter names {sorted(reserved)} are reserved")
+        if PREDICT_OPTIONS & set(names):
+            raise ValueError(f"task parameter names {sorted(PREDICT_OPTIONS)} are reserved")
         return value
 
 

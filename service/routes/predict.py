@@ -11,11 +11,10 @@ from service.db import read_session
 from service.errors import invalid
 from service.prediction import PREDICTORS, predict
 from service.repository import current_skill
-from service.schemas import Method, Prediction
+from service.schemas import PREDICT_OPTIONS, Method, Prediction
 
 router = APIRouter(tags=["predict"])
 METHODS = get_args(Method)
-_RESERVED = {"skill", "method", "version", "include"}
 
 
 def _query(name: str, description: str, schema: dict) -> dict:
@@ -42,7 +41,7 @@ def _task(query) -> dict[str, float | list[float]]:
     """Task parameters from the query string; a comma makes a vector."""
     task: dict[str, float | list[float]] = {}
     for name, raw in query.items():
-        if name in _RESERVED:
+        if name in PREDICT_OPTIONS:
             continue
         try:
             values = [float(x) for x in raw.split(",")]
