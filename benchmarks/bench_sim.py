@@ -18,7 +18,7 @@ import numpy as np
 
 from benchmarks._env import write_results
 from worker import plots
-from worker.learn import imitate_demonstration, learn, load_demonstration
+from worker.learn import MAX_ROLLOUTS, imitate_demonstration, learn, load_demonstration
 from worker.sim import perturb
 from worker.sim.model import BALL, RIM, STATE
 from worker.task import N_VALIDITY, BallInCupTask, valid_interval
@@ -145,16 +145,16 @@ def learning(task: BallInCupTask, dmp) -> tuple[str, list]:
     rows, runs = [], []
     for seed in SEEDS:
         t0 = time.perf_counter()
-        out = learn(task, dmp, LENGTH, seed=seed, max_rollouts=400)
+        out = learn(task, dmp, LENGTH, seed=seed, max_rollouts=MAX_ROLLOUTS)
         wall = time.perf_counter() - t0
         runs.append(out)
-        rows.append(f"| {seed} | {out.rollouts if out.converged else '400+ (cap)'} | "
+        rows.append(f"| {seed} | {out.rollouts if out.converged else f'{MAX_ROLLOUTS}+ (cap)'} | "
                     f"{out.check_rollouts} | {out.reward:.3f} | {out.success} | {out.valid} | "
                     f"{out.unstable} | {wall:.1f} |")
     counts = [r.rollouts for r in runs if r.converged]
     n_conv = len(counts)
     med = statistics.median([r.rollouts if r.converged else 10**9 for r in runs])
-    med_text = f"{med:.0f}" if med < 10**9 else "> 400"
+    med_text = f"{med:.0f}" if med < 10**9 else f"> {MAX_ROLLOUTS}"
     md = "\n".join([
         f"From the imitated demonstration (55 kernels, return "
         f"{task.evaluate(dmp.config, dmp.weights[None], LENGTH).returns[0]:.3f}, no success) at "
@@ -208,7 +208,7 @@ def s0_control(dmp) -> str:
     lines = []
     try:
         for seed in range(3):
-            out = learn(task0, dmp, LENGTH, seed=seed, max_rollouts=400)
+            out = learn(task0, dmp, LENGTH, seed=seed, max_rollouts=MAX_ROLLOUTS)
             v = task0.validity_range(out.config, out.weights, SWEEP)
             ok = [f"{x.length:.2f}" for x in v if x.valid]
             lines.append(f"- seed {seed}: {out.rollouts} rollouts; valid at {', '.join(ok)} m")
@@ -226,11 +226,11 @@ def restarts(task: BallInCupTask, start) -> str:
     for length in (0.34, 0.40):
         counts = []
         for seed in range(3):
-            out = learn(task, init, length, seed=seed, max_rollouts=400)
-            counts.append(str(out.rollouts) if out.converged else "400+")
+            out = learn(task, init, length, seed=seed, max_rollouts=MAX_ROLLOUTS)
+            counts.append(str(out.rollouts) if out.converged else f"{MAX_ROLLOUTS}+")
         r0 = task.evaluate(init.config, init.weights[None], length).returns[0]
         lines.append(f"- l = {length:.2f} m (initial return {r0:.3f}): rollouts to success "
-                     f"{', '.join(counts)} (seeds 0-2, cap 400)")
+                     f"{', '.join(counts)} (seeds 0-2, cap {MAX_ROLLOUTS})")
     return "\n".join(lines)
 
 

@@ -35,9 +35,9 @@ def _parser() -> argparse.ArgumentParser:
                        help="'demonstration' (imitate assets/demonstration.csv with 55 kernels) "
                             "or a primitive JSON as --out writes it")
     learn.add_argument("--seed", type=int, default=0,
-                       help="seed of exploration and perturbations (default 0)")
+                       help="seed of exploration and perturbations (default %(default)s)")
     learn.add_argument("--max-rollouts", type=int, default=400,
-                       help="cap on PoWER exploration rollouts (default 400)")
+                       help="cap on PoWER exploration rollouts (default %(default)s)")
     learn.add_argument("--out", type=Path, default=None,
                        help="write the learned primitive JSON here (default: stdout)")
     learn.add_argument("--plot", type=Path, default=None, metavar="DIR",

@@ -7,8 +7,8 @@ import sys
 
 import pytest
 
-from worker.cli import main
-from worker.learn import imitate_demonstration
+from worker.cli import _parser, main
+from worker.learn import MAX_ROLLOUTS, imitate_demonstration
 from worker.sim.evaluate import Evaluator
 
 
@@ -23,6 +23,12 @@ def test_bad_length_exits_nonzero_with_message(length, capsys):
 def test_bad_seed_or_budget_exits_nonzero(flag, value, capsys):
     assert main(["learn", "--length", "0.37", "--init", "demonstration", flag, value]) == 2
     assert flag in capsys.readouterr().err
+
+
+def test_cli_defaults_are_learns():
+    """The CLI keeps its own copy of the cap (importing worker.learn would slow --help)."""
+    args = _parser().parse_args(["learn", "--length", "0.37", "--init", "demonstration"])
+    assert args.max_rollouts == MAX_ROLLOUTS and args.seed == 0
 
 
 def test_unreadable_init_file(tmp_path, capsys):

@@ -51,7 +51,8 @@ class Perturbation:
         return dataclasses.asdict(self)
 
 
-NONE = Perturbation(0.0, 0.15, 0.1, 0.0, 0.0, 0.0)
+NONE = Perturbation(tracking_std=0.0, ball_offset_std=0.0, ball_velocity_std=0.0,
+                    length_jitter=0.0)
 S1 = Perturbation()
 
 
