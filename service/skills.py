@@ -149,8 +149,9 @@ def validate_definition(body: SkillCreate) -> None:
     if len(set(dims)) != len(dims):
         raise invalid(("body", "dmp", "dims"), "dimension names must be unique")
     n_kernels = body.dmp.get("n_kernels", 55)
-    if not isinstance(n_kernels, int) or isinstance(n_kernels, bool) or not 1 <= n_kernels <= 1000:
-        raise invalid(("body", "dmp", "n_kernels"), "must be an integer in [1, 1000]")
+    # gpdmp.dmp.DMPConfig needs at least 2 kernels (their spacing sets the width).
+    if not isinstance(n_kernels, int) or isinstance(n_kernels, bool) or not 2 <= n_kernels <= 1000:
+        raise invalid(("body", "dmp", "n_kernels"), "must be an integer in [2, 1000]")
     parsed = {}
     for field, parse in (("dmp", DMPConfig.from_dict), ("selection", SelectionSettings.from_dict)):
         try:

@@ -62,6 +62,8 @@ def test_new_skill_with_vector_task_parameter(client):
 @pytest.mark.parametrize("change, loc", [
     (lambda b: b.update(name="Bad Name"), ["body", "name"]),
     (lambda b: b["dmp"].update(dims=[]), ["body", "dmp", "dims"]),
+    (lambda b: b["dmp"].update(n_kernels=1), ["body", "dmp", "n_kernels"]),
+    (lambda b: b["dmp"].update(n_kernels=True), ["body", "dmp", "n_kernels"]),
     (lambda b: b["dmp"].update(wobble=1), ["body", "dmp"]),
     (lambda b: b["dmp"].update(duration="long"), ["body", "dmp"]),
     (lambda b: b["dmp"].update(duration=1e4, dt=0.001), ["body", "dmp"]),
