@@ -128,6 +128,10 @@ def load_primitive(path: str | Path) -> DMP:
         raw = d["weights"]
         # The core writes weights per dimension name; a plain [D, N] list is accepted too.
         rows = [raw[k] for k in config.dims] if isinstance(raw, dict) else raw
+        # Strict numbers, as the service takes them: numpy would read "1.5" and true as floats.
+        if not all(isinstance(v, int | float) and not isinstance(v, bool)
+                   for row in rows for v in row):
+            raise ValueError("weights must be JSON numbers")
         weights = np.asarray(rows, dtype=float)
     except (KeyError, TypeError, ValueError) as exc:
         raise ValueError(f"init file {path} is not a primitive (DMP config + weights): "

@@ -71,6 +71,16 @@ def test_load_primitive_rejects_wrong_shapes(tmp_path):
         load_primitive(path)
 
 
+@pytest.mark.parametrize("value", ["1.5", True, None, [1.0]])
+def test_load_primitive_rejects_weights_that_are_not_numbers(value, tmp_path):
+    d = imitate_demonstration().to_dict()
+    d["weights"]["z"][7] = value
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(d))
+    with pytest.raises(ValueError, match="not a primitive"):
+        load_primitive(path)
+
+
 def test_cup_is_brought_to_rest_for_the_success_window(task):
     """After the DMP's duration the cup stops smoothly and is still during the last 10 %."""
     dmp = imitate_demonstration()
