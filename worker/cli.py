@@ -15,7 +15,12 @@ import argparse
 import json
 import os
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from gpdmp.dmp import DMP, DMPConfig
 
 MAX_ROLLOUTS_LIMIT = 100_000
 EXIT_BAD_INPUT = 2
@@ -51,50 +56,56 @@ def _fail(message: str) -> int:
     return EXIT_BAD_INPUT
 
 
-def _learn(args: argparse.Namespace) -> int:
-    # Heavy imports here so that --help and argument errors stay instant.
+def _validated(args: argparse.Namespace, check_config: Callable[[DMPConfig], None]
+               ) -> tuple[float, DMP]:
+    """(length, initial DMP) from ``args``; ValueError with the message for any bad input.
+
+    Everything is checked before any simulation starts, the output places included: an
+    unwritable --out or --plot would otherwise fail only after the whole learning run.
+    """
     from worker.learn import imitate_demonstration, load_primitive
     from worker.sim.model import check_length
-    from worker.task import BallInCupTask, check_seed
+    from worker.task import check_seed
 
-    # Validate everything before any simulation starts, the output places included: an
-    # unwritable --out or --plot would otherwise fail only after the whole learning run.
-    try:
-        length = check_length(args.length)
-    except ValueError as exc:
-        return _fail(str(exc))
+    length = check_length(args.length)
     try:
         check_seed(args.seed)
     except ValueError as exc:
-        return _fail(f"--seed: {exc}")
+        raise ValueError(f"--seed: {exc}") from None
     if not 1 <= args.max_rollouts <= MAX_ROLLOUTS_LIMIT:
-        return _fail(f"--max-rollouts must be in [1, {MAX_ROLLOUTS_LIMIT}], "
-                     f"got {args.max_rollouts}")
+        raise ValueError(f"--max-rollouts must be in [1, {MAX_ROLLOUTS_LIMIT}], "
+                         f"got {args.max_rollouts}")
     if args.out is not None:
         if args.out.is_dir():
-            return _fail(f"--out {args.out} is a directory, not a file")
+            raise ValueError(f"--out {args.out} is a directory, not a file")
         if not args.out.parent.is_dir():
-            return _fail(f"directory of --out {args.out} does not exist")
+            raise ValueError(f"directory of --out {args.out} does not exist")
         if not os.access(args.out.parent, os.W_OK):
-            return _fail(f"directory of --out {args.out} is not writable")
+            raise ValueError(f"directory of --out {args.out} is not writable")
     if args.plot is not None:
         try:
             args.plot.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            return _fail(f"cannot create --plot directory {args.plot}: {exc.strerror or exc}")
+            raise ValueError(f"cannot create --plot directory {args.plot}: "
+                             f"{exc.strerror or exc}") from None
+    dmp = imitate_demonstration() if args.init == "demonstration" else load_primitive(args.init)
     try:
-        dmp = imitate_demonstration() if args.init == "demonstration" else load_primitive(
-            args.init)
-    except (ValueError, OSError) as exc:
-        return _fail(str(exc))
-    task = BallInCupTask()
-    try:
-        task.check_config(dmp.config)
+        check_config(dmp.config)
     except ValueError as exc:
-        task.close()
-        return _fail(f"init primitive does not fit the simulation: {exc}")
+        raise ValueError(f"init primitive does not fit the simulation: {exc}") from None
+    return length, dmp
 
+
+def _learn(args: argparse.Namespace) -> int:
+    # Heavy imports here so that --help and argument errors stay instant.
+    from worker.task import BallInCupTask
+
+    task = BallInCupTask()  # a thread pool, nothing simulated: validation needs its timestep
     try:
+        try:
+            length, dmp = _validated(args, task.check_config)
+        except (ValueError, OSError) as exc:
+            return _fail(str(exc))
         learned = learn_with_progress(task, dmp, length, seed=args.seed,
                                       max_rollouts=args.max_rollouts, quiet=args.quiet)
         if args.plot is not None:
