@@ -112,6 +112,15 @@ def test_progress_shows_rollouts_current_and_best_return(capsys):
     assert '"learning_curve"' in captured.out  # no --out: the primitive JSON goes to stdout
 
 
+def test_rollout_cap_exits_3_and_still_writes_the_primitive(tmp_path, capsys):
+    out = tmp_path / "p.json"
+    assert main(["learn", "--length", "0.37", "--init", "demonstration", "--max-rollouts", "1",
+                 "--out", str(out), "--quiet"]) == 3
+    d = json.loads(out.read_text())
+    assert not d["converged"] and d["rollouts"] == 1
+    assert "NOT converged" in capsys.readouterr().err
+
+
 def test_bad_input_in_a_subprocess_has_no_traceback():
     proc = subprocess.run([sys.executable, "-m", "worker", "learn", "--length", "-1", "--init",
                            "demonstration"], capture_output=True, text=True, timeout=60)
