@@ -93,8 +93,14 @@ def main(argv: list[str] | None = None) -> int:
     from worker import plots
     from worker.cli import learn_with_progress
     from worker.learn import imitate_demonstration
-    from worker.task import BallInCupTask
+    from worker.task import BallInCupTask, check_seed
 
+    try:
+        check_seed(args.seed)
+    except ValueError as exc:
+        parser.error(f"--seed: {exc}")
+    if args.max_rollouts < 1:
+        parser.error(f"--max-rollouts must be >= 1, got {args.max_rollouts}")
     args.data_dir.mkdir(parents=True, exist_ok=True)
     args.out.mkdir(parents=True, exist_ok=True)
     task = BallInCupTask()

@@ -6,6 +6,8 @@ import sqlite3
 import subprocess
 import sys
 
+import pytest
+
 
 def run_demo(tmp_path):
     return subprocess.run(
@@ -37,3 +39,14 @@ def test_main_job_learns_stores_and_is_idempotent(tmp_path):
     again = run_demo(tmp_path)
     assert again.returncode == 0, again.stderr[-2000:]
     assert stored(tmp_path) == (prims, versions)
+
+
+def test_bad_arguments_fail_before_the_service_starts(tmp_path, capsys):
+    from worker.demo import main
+
+    for argv in (["--seed", "-1"], ["--max-rollouts", "0"]):
+        with pytest.raises(SystemExit) as exit_info:
+            main([*argv, "--data-dir", str(tmp_path / "data"), "--out", str(tmp_path / "out")])
+        assert exit_info.value.code == 2
+        assert argv[0] in capsys.readouterr().err
+    assert not (tmp_path / "data").exists()
