@@ -135,6 +135,12 @@ def primitive_body(length: float, rng=None, **extra) -> dict:
             "reward": 0.9, "rollouts": 20, **extra}
 
 
+def stored_state(client) -> tuple[int, int]:
+    """(primitives stored, retracted ones included; the default skill's current model version)."""
+    page = client.get("/primitives", params={"include_retracted": True, "limit": 500}).json()
+    return len(page["items"]), client.get("/skills/ball-in-cup").json()["current_version"]
+
+
 # ---- real servers -------------------------------------------------------------------------------
 
 def free_port() -> int:
@@ -211,3 +217,8 @@ def _weights_for_fixture():
 @pytest.fixture(name="primitive_body")
 def _primitive_body_fixture():
     return primitive_body
+
+
+@pytest.fixture(name="stored_state")
+def _stored_state_fixture():
+    return stored_state

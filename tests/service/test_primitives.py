@@ -5,11 +5,6 @@ from __future__ import annotations
 import numpy as np
 
 
-def _count_and_version(client) -> tuple[int, int]:
-    page = client.get("/primitives", params={"include_retracted": True, "limit": 500}).json()
-    return len(page["items"]), client.get("/skills/ball-in-cup").json()["current_version"]
-
-
 def test_insert_refits_and_versions_increment(client, primitive_body):
     rng = np.random.default_rng(0)
     versions = []
@@ -87,7 +82,7 @@ def test_retracting_everything_leaves_an_empty_version(client, primitive_body):
     assert client.get("/predict", params={"length": 0.37, "version": 1}).status_code == 200
 
 
-def test_idempotency_key_replays_and_stores_nothing_new(client, primitive_body):
+def test_idempotency_key_replays_and_stores_nothing_new(client, primitive_body, stored_state):
     body = primitive_body(0.37)
     headers = {"Idempotency-Key": "job-17-attempt-1"}
     first = client.post("/primitives", json=body, headers=headers)
@@ -95,11 +90,11 @@ def test_idempotency_key_replays_and_stores_nothing_new(client, primitive_body):
     assert first.status_code == second.status_code == 201
     assert first.json() == second.json()
     assert second.headers.get("idempotent-replayed") == "true"
-    assert _count_and_version(client) == (1, 1)
+    assert stored_state(client) == (1, 1)
     changed = client.post("/primitives", json=primitive_body(0.38), headers=headers)
     assert changed.status_code == 422
     assert changed.json()["detail"][0]["loc"] == ["header", "Idempotency-Key"]
-    assert _count_and_version(client) == (1, 1)
+    assert stored_state(client) == (1, 1)
 
 
 def test_model_reports_every_criterion_and_history(client, primitive_body):

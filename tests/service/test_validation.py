@@ -3,13 +3,9 @@
 from __future__ import annotations
 
 import json
+import math
 
 import pytest
-
-
-def _state(client) -> tuple[int, int]:
-    page = client.get("/primitives", params={"include_retracted": True}).json()
-    return len(page["items"]), client.get("/skills/ball-in-cup").json()["current_version"]
 
 
 def _mutate(body: dict, change: str) -> dict:
@@ -52,57 +48,66 @@ def _mutate(body: dict, change: str) -> dict:
 CASES = [
     ("short", ["body", "weights", "y"], "expected 55 weights, got 54"),
     ("long", ["body", "weights", "z"], "expected 55 weights, got 56"),
-    ("missing_dim", ["body", "weights", "z"], "missing"),
+    ("missing_dim", ["body", "weights", "z"], "dimension is missing"),
     ("extra_dim", ["body", "weights", "x"], "unknown dimension"),
     ("length_high", ["body", "task", "length"], "outside the admissible range"),
     ("length_low", ["body", "task", "length"], "outside the admissible range"),
-    ("length_text", ["body", "task", "length"], ""),
-    ("length_string_number", ["body", "task", "length"], ""),
-    ("length_bool", ["body", "task", "length"], ""),
+    ("length_text", ["body", "task", "length"], "valid number"),
+    ("length_string_number", ["body", "task", "length"], "valid number"),
+    ("length_bool", ["body", "task", "length"], "valid number"),
     ("length_missing", ["body", "task", "length"], "required"),
     ("extra_task", ["body", "task", "mass"], "unknown task parameter"),
     ("extra_field", ["body", "colour"], "Extra inputs"),
-    ("bad_source", ["body", "source"], ""),
-    ("negative_rollouts", ["body", "rollouts"], ""),
-    ("weights_text", ["body", "weights", "y", 3], ""),
+    ("bad_source", ["body", "source"], "'demonstration', 'learned' or 'manual'"),
+    ("negative_rollouts", ["body", "rollouts"], "greater than or equal to 0"),
+    ("weights_text", ["body", "weights", "y", 3], "valid number"),
 ]
 
 
 @pytest.mark.parametrize("change, loc, reason", CASES, ids=[c[0] for c in CASES])
-def test_bad_primitive_is_422_and_nothing_is_stored(client, primitive_body, change, loc, reason):
+def test_bad_primitive_is_422_and_nothing_is_stored(client, primitive_body, stored_state, change,
+                                                    loc, reason):
+    assert reason, "every case names the reason it expects"
     assert client.post("/primitives", json=primitive_body(0.37)).status_code == 201
-    before = _state(client)
+    before = stored_state(client)
     response = client.post("/primitives", json=_mutate(primitive_body(0.35), change))
     assert response.status_code == 422, response.text
     details = response.json()["detail"]
     assert any(d["loc"][:len(loc)] == loc and reason in d["msg"] for d in details), details
-    assert _state(client) == before
+    assert stored_state(client) == before
 
 
-@pytest.mark.parametrize("token", ["NaN", "Infinity", "-Infinity"])
-def test_non_finite_numbers_are_refused(client, primitive_body, token):
-    body = json.dumps(primitive_body(0.37)).replace("0.9", token, 1)  # the reward
-    assert token in body
-    response = client.post("/primitives", content=body,
-                           headers={"content-type": "application/json"})
-    assert response.status_code == 422, response.text
-    assert response.json()["detail"][0]["loc"] == ["body", "reward"]
-    weights = primitive_body(0.37)
-    text = json.dumps(weights).replace('"y": [', f'"y": [{token}, ', 1)
+@pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf], ids=["nan", "inf", "-inf"])
+@pytest.mark.parametrize("where, loc", [
+    (("reward",), ["body", "reward"]),
+    (("weights", "y", 0), ["body", "weights", "y", 0]),
+    (("task", "length"), ["body", "task", "length"]),
+], ids=["reward", "weight", "length"])
+def test_non_finite_numbers_are_refused(client, primitive_body, stored_state, value, where, loc):
+    body = primitive_body(0.37)
+    *path, last = where
+    target = body
+    for key in path:
+        target = target[key]
+    target[last] = value
+    text = json.dumps(body)  # NaN, Infinity, -Infinity: JSON extensions Python's parser accepts
+    assert sum(token in text for token in ("NaN", "Infinity")) == 1
     response = client.post("/primitives", content=text,
                            headers={"content-type": "application/json"})
-    assert response.status_code == 422
-    assert _state(client) == (0, 0)
+    assert response.status_code == 422, response.text
+    details = response.json()["detail"]
+    assert any(d["loc"][:len(loc)] == loc and "finite number" in d["msg"] for d in details), details
+    assert stored_state(client) == (0, 0)
 
 
-def test_unknown_skill_is_404_and_nothing_stored(client, primitive_body):
+def test_unknown_skill_is_404_and_nothing_stored(client, primitive_body, stored_state):
     response = client.post("/primitives", json=primitive_body(0.37, skill="juggling"))
     assert response.status_code == 404
     assert "juggling" in response.json()["detail"]
-    assert _state(client) == (0, 0)
+    assert stored_state(client) == (0, 0)
 
 
-def test_oversized_body_is_422(make_client, primitive_body):
+def test_oversized_body_is_422(make_client, primitive_body, stored_state):
     client = make_client(max_body_bytes=5000)
     response = client.post("/primitives", json=primitive_body(0.37))  # ~2.5 kB: fine
     assert response.status_code == 201
@@ -121,7 +126,8 @@ def test_oversized_body_is_422(make_client, primitive_body):
     response = client.post("/primitives", content=chunks(),
                            headers={"content-type": "application/json"})
     assert response.status_code == 422
-    assert _state(client) == (1, 1)
+    assert response.json()["detail"][0]["loc"] == ["body"]
+    assert stored_state(client) == (1, 1)
 
 
 def test_integer_weights_and_task_are_numbers(client, primitive_body):
@@ -134,7 +140,9 @@ def test_integer_weights_and_task_are_numbers(client, primitive_body):
     assert client.post("/primitives", json=body).status_code == 201
 
 
-def test_malformed_json_is_422(client):
+def test_malformed_json_is_422(client, stored_state):
     response = client.post("/primitives", content=b"{not json",
                            headers={"content-type": "application/json"})
     assert response.status_code == 422
+    assert response.json()["detail"][0]["loc"][0] == "body"
+    assert stored_state(client) == (0, 0)
