@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from service.prediction import PREDICTORS
+from service.prediction import PREDICTORS, PredictorCache
 
 
 @pytest.fixture
@@ -80,29 +80,44 @@ def test_trajectory_included_on_request(filled):
     assert np.all(np.isfinite(trajectory["y"]))
 
 
-def test_cache_is_invalidated_by_a_new_version(filled, primitive_body):
-    before = filled.get("/predict", params={"length": 0.36}).json()
-    assert any(key[1] == 5 for key in PREDICTORS._entries)
-    filled.post("/primitives", json=primitive_body(0.43))
+def test_predictors_are_built_once_per_version(filled, primitive_body, monkeypatch):
+    builds = []
+    build = PredictorCache._build
+
+    def counting(session, skill, version, method, max_gpr):
+        builds.append((version, method))
+        return build(session, skill, version, method, max_gpr)
+
+    monkeypatch.setattr(PredictorCache, "_build", staticmethod(counting))
+    PREDICTORS.clear()
+    before = [filled.get("/predict", params={"length": x}).json() for x in (0.36, 0.38, 0.36)]
+    assert builds == [(5, "model")]  # not recomputed per request
+    assert before[0] == before[2] and before[0]["model_version"] == 5
+    assert filled.post("/primitives", json=primitive_body(0.43)).status_code == 201
     after = filled.get("/predict", params={"length": 0.36}).json()
-    assert (before["model_version"], after["model_version"]) == (5, 6)
+    assert builds == [(5, "model"), (6, "model")]  # a new version is a new entry
+    assert after["model_version"] == 6 and after["weights"] != before[0]["weights"]
+    old = filled.get("/predict", params={"length": 0.36, "version": 5}).json()
+    assert old == before[0] and len(builds) == 2  # the old version's entry still serves
 
 
-@pytest.mark.parametrize("params, field", [
-    ({}, "length"),
-    ({"length": "long"}, "length"),
-    ({"length": "nan"}, "length"),
-    ({"length": "inf"}, "length"),
-    ({"length": 0.9}, "length"),
-    ({"length": 0.1}, "length"),
-    ({"length": "0.3,0.4"}, "length"),
-    ({"length": 0.4, "lenght": 0.4}, "lenght"),
+@pytest.mark.parametrize("params, field, reason", [
+    ({}, "length", "required"),
+    ({"length": "long"}, "length", "must be a number"),
+    ({"length": "nan"}, "length", "finite"),
+    ({"length": "inf"}, "length", "finite"),
+    ({"length": 0.9}, "length", "outside the admissible range [0.2, 0.6] m"),
+    ({"length": 0.1}, "length", "outside the admissible range [0.2, 0.6] m"),
+    ({"length": "0.3,0.4"}, "length", "expected a number"),
+    ({"length": 0.4, "lenght": 0.4}, "lenght", "unknown task parameter"),
+    ({"length": 0.4, "version": "two"}, "version", "integer >= 1"),
+    ({"length": 0.4, "include": "video"}, "include", "trajectory"),
 ])
-def test_bad_task_is_422_naming_the_field(filled, params, field):
+def test_bad_query_is_422_naming_the_field_and_reason(filled, params, field, reason):
     response = filled.get("/predict", params=params)
     assert response.status_code == 422, response.text
     detail = response.json()["detail"][0]
-    assert detail["loc"] == ["query", field] and detail["msg"]
+    assert detail["loc"] == ["query", field] and reason in detail["msg"], detail
 
 
 def test_unknown_skill_and_method(filled):
