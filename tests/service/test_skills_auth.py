@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import copy
+import warnings
 
 import numpy as np
 import pytest
 
-from service.app import InsecureBind, check_bind
+from service.app import InsecureBind, check_bind, create_app
 from service.cli import main as cli_main
 from service.config import Settings, is_loopback
 from service.db import make_engine
@@ -80,14 +81,18 @@ def test_bad_skill_definitions_are_422(client, change, loc):
     assert [s["name"] for s in client.get("/skills").json()] == ["ball-in-cup"]
 
 
-def test_bearer_token_everywhere_but_health(make_client, primitive_body):
+def test_bearer_token_everywhere_but_health(make_client, primitive_body, stored_state):
     client = make_client(api_token="s3cret")
     assert client.get("/health").status_code == 200
-    for method, path in [("get", "/skills"), ("get", "/predict?length=0.4"), ("get", "/model"),
-                         ("get", "/primitives"), ("delete", "/primitives/1"),
-                         ("get", "/model/history")]:
-        response = getattr(client, method)(path)
-        assert response.status_code == 401, path
+    # Every endpoint of the OpenAPI document, so that a new router without the dependency
+    # fails here.
+    endpoints = sorted((method, path) for path, methods in client.app.openapi()["paths"].items()
+                       if path != "/health" for method in methods)
+    assert len(endpoints) == 10, endpoints
+    for method, path in endpoints:
+        url = path.replace("{primitive_id}", "1").replace("{name}", "ball-in-cup")
+        response = client.request(method, url, params={"length": 0.4})
+        assert response.status_code == 401, (method, path)
         assert response.headers["www-authenticate"] == "Bearer"
     assert client.post("/primitives", json=primitive_body(0.37)).status_code == 401
     wrong = {"Authorization": "Bearer nope"}
@@ -95,6 +100,10 @@ def test_bearer_token_everywhere_but_health(make_client, primitive_body):
     good = {"Authorization": "Bearer s3cret"}
     assert client.get("/skills", headers=good).status_code == 200
     assert client.post("/primitives", json=primitive_body(0.37), headers=good).status_code == 201
+    basic = {"Authorization": "Basic s3cret"}
+    assert client.post("/primitives", json=primitive_body(0.38), headers=basic).status_code == 401
+    assert client.get("/skills/ball-in-cup", headers=good).json()["current_version"] == 1
+    assert len(client.get("/primitives", headers=good).json()["items"]) == 1
 
 
 def test_refuses_non_loopback_without_token(monkeypatch, capsys):
@@ -107,6 +116,17 @@ def test_refuses_non_loopback_without_token(monkeypatch, capsys):
     monkeypatch.delenv("GPDMP_API_TOKEN", raising=False)
     assert cli_main(["serve", "--host", "0.0.0.0", "--port", "8999"]) == 2
     assert "GPDMP_API_TOKEN" in capsys.readouterr().err
+
+
+def test_app_refuses_non_loopback_without_token(migrated_url):
+    # The application checks it too, for `uvicorn --factory service.app:create_app` without serve.
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # starlette's TestClient warns about httpx at import
+        from fastapi.testclient import TestClient
+
+    app = create_app(Settings(database_url=migrated_url, host="0.0.0.0"))
+    with pytest.raises(InsecureBind), TestClient(app):
+        pass
 
 
 def test_health_reports_an_unreachable_database(make_client):
