@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 
 import httpx
 import numpy as np
@@ -14,31 +15,46 @@ N_CLIENTS = 6
 PER_CLIENT = 6
 
 
-def test_concurrent_inserts_from_several_processes(database_url, start_server, primitive_body):
+def _servers(database_url: str, start_server, n: int) -> list:
     if not database_url.startswith("sqlite"):
         upgrade(database_url)  # PostgreSQL: migrating is a separate step before serving
-    servers = [start_server({"GPDMP_DATABASE_URL": database_url}) for _ in range(N_SERVERS)]
-    barrier = threading.Barrier(N_CLIENTS)
+    return [start_server({"GPDMP_DATABASE_URL": database_url}) for _ in range(n)]
+
+
+def _at_once(n_clients: int, requests: Callable[[httpx.Client, int], list[httpx.Response]]
+             ) -> list[tuple[int, dict]]:
+    """Run ``requests(http, index)`` in n_clients threads released together; every answer."""
+    barrier = threading.Barrier(n_clients)
     results: list[tuple[int, dict]] = []
     lock = threading.Lock()
 
     def client(index: int) -> None:
-        rng = np.random.default_rng(100 + index)
         with httpx.Client(timeout=60) as http:
             barrier.wait()
-            for i in range(PER_CLIENT):
-                url = servers[(index + i) % N_SERVERS].url
-                body = primitive_body(float(rng.uniform(0.30, 0.45)), rng,
-                                      job_id=f"client-{index}-{i}")
-                response = http.post(url + "/primitives", json=body)
+            for response in requests(http, index):
                 with lock:
                     results.append((response.status_code, response.json()))
 
-    threads = [threading.Thread(target=client, args=(i,)) for i in range(N_CLIENTS)]
+    threads = [threading.Thread(target=client, args=(i,)) for i in range(n_clients)]
     for thread in threads:
         thread.start()
     for thread in threads:
         thread.join(timeout=120)
+    return results
+
+
+def test_concurrent_inserts_from_several_processes(database_url, start_server, primitive_body):
+    servers = _servers(database_url, start_server, N_SERVERS)
+
+    def inserts(http: httpx.Client, index: int):
+        rng = np.random.default_rng(100 + index)
+        for i in range(PER_CLIENT):
+            url = servers[(index + i) % N_SERVERS].url
+            body = primitive_body(float(rng.uniform(0.30, 0.45)), rng,
+                                  job_id=f"client-{index}-{i}")
+            yield http.post(url + "/primitives", json=body)
+
+    results = _at_once(N_CLIENTS, inserts)
 
     total = N_CLIENTS * PER_CLIENT
     assert [status for status, _ in results] == [201] * total, [r for r in results if r[0] != 201]
@@ -65,29 +81,30 @@ def test_concurrent_inserts_from_several_processes(database_url, start_server, p
 
 def test_concurrent_retractions_of_one_primitive_make_one_version(database_url, start_server,
                                                                  primitive_body):
-    if not database_url.startswith("sqlite"):
-        upgrade(database_url)
-    servers = [start_server({"GPDMP_DATABASE_URL": database_url}) for _ in range(2)]
+    servers = _servers(database_url, start_server, 2)
     with httpx.Client(timeout=60) as http:
         ids = [http.post(servers[0].url + "/primitives", json=primitive_body(x)).json()
                ["primitive"]["id"] for x in (0.33, 0.37, 0.40)]
-    barrier = threading.Barrier(6)
-    statuses: list[int] = []
-
-    def retract(index: int) -> None:
-        with httpx.Client(timeout=60) as http:
-            barrier.wait()
-            response = http.delete(f"{servers[index % 2].url}/primitives/{ids[1]}")
-            statuses.append(response.status_code)
-
-    threads = [threading.Thread(target=retract, args=(i,)) for i in range(6)]
-    for thread in threads:
-        thread.start()
-    for thread in threads:
-        thread.join(timeout=60)
-    assert statuses == [200] * 6
+    results = _at_once(6, lambda http, index: [
+        http.delete(f"{servers[index % 2].url}/primitives/{ids[1]}")])
+    assert [status for status, _ in results] == [200] * 6
+    assert {answer["model_version"]["version"] for _, answer in results} == {4}
     with httpx.Client(base_url=servers[1].url, timeout=60) as http:
         history = http.get("/model/history").json()["items"]
         assert [(v["version"], v["cause"]) for v in history] == [
             (1, "insert"), (2, "insert"), (3, "insert"), (4, "retract")]
         assert http.get("/model").json()["primitive_ids"] == [ids[0], ids[2]]
+
+
+def test_concurrent_repeats_of_one_idempotency_key_store_one_primitive(database_url, start_server,
+                                                                      primitive_body):
+    servers = _servers(database_url, start_server, 2)
+    body = primitive_body(0.37, job_id="job-17")
+    results = _at_once(6, lambda http, index: [http.post(
+        f"{servers[index % 2].url}/primitives", json=body, headers={"Idempotency-Key": "job-17"})])
+    assert [status for status, _ in results] == [201] * 6, results
+    assert all(answer == results[0][1] for _, answer in results)  # one answer, replayed
+    with httpx.Client(base_url=servers[1].url, timeout=60) as http:
+        stored = http.get("/primitives", params={"include_retracted": True}).json()["items"]
+        assert [p["id"] for p in stored] == [results[0][1]["primitive"]["id"]]
+        assert [v["version"] for v in http.get("/model/history").json()["items"]] == [1]
