@@ -1,5 +1,6 @@
 """Batched evaluation with mujoco.rollout: exactness, perturbations, instability reports."""
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -104,3 +105,23 @@ def test_normal_rollouts_are_not_flagged(task, batch):
 def test_bad_control_shapes_are_rejected(task):
     with pytest.raises(ValueError, match=r"\[P, T, 2\]"):
         task.evaluator.simulate(0.37, np.zeros((1, 10, 3)), np.zeros((1, 10, 3)))
+
+
+def test_indices_must_match_the_batch(task):
+    pos = np.zeros((1, 10, 2))
+    with pytest.raises(ValueError, match="indices"):
+        task.evaluator.simulate(0.37, pos, pos, seed=0, indices=[0, 1, 2])
+
+
+def test_no_model_is_compiled_on_the_hot_path(task, batch, monkeypatch):
+    """Once a length has been simulated, further batches there (perturbed or not) reuse
+    the compiled model and its jittered copies."""
+    config, weights = batch
+    task.evaluate(config, weights, 0.38, seed=0)
+
+    def compile_(*args, **kwargs):
+        raise AssertionError("model compiled again")
+
+    monkeypatch.setattr(mujoco.MjModel, "from_xml_string", compile_)
+    task.evaluate(config, weights, 0.38)
+    task.evaluate(config, weights[:2], 0.38, seed=1)

@@ -186,6 +186,8 @@ class Evaluator:
         ballv0 = np.zeros((n_roll, 2))
         if seed is not None:
             idx = np.arange(n_roll) if indices is None else np.asarray(indices)
+            if idx.shape != (n_roll,):
+                raise ValueError(f"indices must be [P] = [{n_roll}], got {list(idx.shape)}")
             d = perturb.draw(self.perturbation, seed, idx, n_steps, self.dt)
             pos, vel = pos + d.pos, vel + d.vel
             lengths = lengths + d.length_delta
