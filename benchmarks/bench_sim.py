@@ -21,6 +21,7 @@ from worker import plots
 from worker.learn import MAX_ROLLOUTS, imitate_demonstration, learn, load_demonstration
 from worker.sim import perturb
 from worker.sim.model import BALL, RIM, STATE
+from worker.sim.reward import SETTLE_FRACTION
 from worker.task import N_VALIDITY, BallInCupTask, valid_interval
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -66,7 +67,7 @@ def _python_loop(model, state0, ctrl) -> np.ndarray:
     return sens
 
 
-def speed(task: BallInCupTask, config, weights: np.ndarray) -> tuple[str, dict]:
+def speed(task: BallInCupTask, config, weights: np.ndarray) -> str:
     """Evaluator vs bare mujoco.rollout vs Python loop vs contacts off (nominal rollouts)."""
     ev = task.evaluator
     model = ev.model(LENGTH)
@@ -102,8 +103,6 @@ def speed(task: BallInCupTask, config, weights: np.ndarray) -> tuple[str, dict]:
         return (f"| {label} | {wall:.0f} | {wall * n_steps:,.0f} | {wall / bare_wall:.2f} | "
                 f"{cpu:.0f} | {cpu / bare_cpu:.2f} |")
 
-    figures = {"ratio_wall": rates["evaluator"][0] / bare_wall,
-               "ratio_cpu": rates["evaluator"][1] / bare_cpu}
     md = "\n".join([
         f"Batch of {n_roll} rollouts of {n_steps} steps ({n_steps * ev.dt:.1f} s simulated, "
         f"dt = {ev.dt} s) at l = {LENGTH} m: the learned policy plus PoWER-sized exploration "
@@ -130,7 +129,7 @@ def speed(task: BallInCupTask, config, weights: np.ndarray) -> tuple[str, dict]:
         f"Evaluator traces are bit-identical to the bare call: {identical}; the Python loop's "
         f"sensor data too: {loop_identical}.",
     ])
-    return md, figures
+    return md
 
 
 def _no_contact_copy(model: mujoco.MjModel) -> mujoco.MjModel:
@@ -243,7 +242,7 @@ def main() -> None:
     best = next((r for r in runs if r.converged), runs[0])
     rng = np.random.default_rng(0)
     explore = best.weights[None] + rng.normal(0, 20.0, (BATCH, *best.weights.shape))
-    speed_md, _ = speed(task, best.config, explore)
+    speed_md = speed(task, best.config, explore)
     valid_md, sweeps = validity(task, runs)
     s0_md = s0_control(dmp)
     restart_md = restarts(task, best)
@@ -298,7 +297,7 @@ def _physics_facts(task: BallInCupTask, dmp, runs: list) -> str:
     sink = float(np.max(np.where(in_cup, resting - h, 0.0)))
     acc = np.gradient(vel, task.evaluator.dt, axis=1)
     force = spec.cup_mass * np.abs(acc).max()
-    n_end = int(round(0.1 * pos.shape[1]))
+    n_end = int(round(SETTLE_FRACTION * pos.shape[1]))
     hold_speed = np.abs(np.diff(res.rim[:, -n_end:, 1:], axis=1)).max() / task.evaluator.dt
     return "\n".join([
         f"Over the imitated demonstration and the {len(runs)} learned policies (nominal robot):",
