@@ -5,13 +5,13 @@ from __future__ import annotations
 import logging
 from contextlib import asynccontextmanager
 
-from fastapi import Depends, FastAPI, Request
+from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from sqlalchemy import Engine
 from sqlalchemy.exc import OperationalError
 
-from service.auth import require_token
+from service.auth import BearerToken
 from service.config import Settings, is_loopback
 from service.db import make_engine, write_session
 from service.errors import validation_details
@@ -67,6 +67,12 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
     )
     app.state.settings = settings
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
+    if settings.token is not None:
+        # Added last, so it runs first: no body of an unauthenticated request is read. The docs
+        # stay readable (a browser cannot send the header for them); they hold no data.
+        open_paths = {health.PATH, app.openapi_url, app.docs_url, app.redoc_url,
+                      app.swagger_ui_oauth2_redirect_url}
+        app.add_middleware(BearerToken, token=settings.token, open_paths=open_paths - {None})
 
     @app.exception_handler(RequestValidationError)
     async def _invalid(_request: Request, exc: RequestValidationError) -> JSONResponse:
@@ -78,8 +84,6 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
         return JSONResponse(status_code=503, headers={"Retry-After": "1"},
                             content={"detail": "database busy or unreachable; retry"})
 
-    app.include_router(health.router)
-    protected = [Depends(require_token)]
-    for module in (primitives, predict, model, skills):
-        app.include_router(module.router, dependencies=protected)
+    for module in (health, primitives, predict, model, skills):
+        app.include_router(module.router)
     return app

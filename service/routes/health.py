@@ -11,9 +11,10 @@ from service.db import read_session
 from service.schemas import Health
 
 router = APIRouter(tags=["health"])
+PATH = "/health"  # the one endpoint a token never guards
 
 
-@router.get("/health", response_model=Health, responses={503: {"model": Health}})
+@router.get(PATH, response_model=Health, responses={503: {"model": Health}})
 async def health(request: Request):
     # On the event loop like a cached /predict, so the benchmark compares like with like.
     try:

@@ -100,6 +100,13 @@ def test_bearer_token_everywhere_but_health(make_client, primitive_body, stored_
     good = {"Authorization": "Bearer s3cret"}
     assert client.get("/skills", headers=good).status_code == 200
     assert client.post("/primitives", json=primitive_body(0.37), headers=good).status_code == 201
+    # Checked before the body is read: a malformed or oversized body is refused as unauthorised.
+    for content in (b"{not json", b"[" + b"1.0," * 400_000 + b"1.0]"):
+        response = client.post("/primitives", content=content,
+                               headers={"content-type": "application/json"})
+        assert response.status_code == 401, response.text
+    assert client.get("/nowhere").status_code == 401
+    assert client.get("/openapi.json").status_code == 200  # the docs hold no data
     basic = {"Authorization": "Basic s3cret"}
     assert client.post("/primitives", json=primitive_body(0.38), headers=basic).status_code == 401
     assert client.get("/skills/ball-in-cup", headers=good).json()["current_version"] == 1
