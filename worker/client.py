@@ -78,10 +78,12 @@ class ServiceClient:
     def predict(self, skill: str, task: dict, method: str = "model") -> dict:
         return self._call("GET", "/predict", params={"skill": skill, "method": method, **task})
 
-    def predicted_dmp(self, skill: str, task: dict, method: str = "model") -> tuple[DMP, dict]:
-        """The predicted starting policy as a DMP, and the raw prediction."""
+    def predicted_dmp(self, skill: str, task: dict, method: str = "model",
+                      config: DMPConfig | None = None) -> tuple[DMP, dict]:
+        """The predicted starting policy as a DMP, and the raw prediction; ``config`` is the
+        skill's DMP config if the caller has it already (else it is fetched)."""
         pred = self.predict(skill, task, method)
-        config = self.dmp_config(skill)
+        config = config if config is not None else self.dmp_config(skill)
         weights = np.array([pred["weights"][d] for d in config.dims], dtype=float)
         return DMP(config, weights), pred
 

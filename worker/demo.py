@@ -123,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
                 if i == 0:
                     start, origin = imitate_demonstration(), "the imitated demonstration"
                 else:
-                    start, pred = client.predicted_dmp(SKILL, task_param)
+                    start, pred = client.predicted_dmp(SKILL, task_param, config=skill_config)
                     origin = (f"the global model v{pred['model_version']} (orders "
                               f"{pred['orders']}, extrapolation {pred['extrapolation']})")
                 print(f"\nl = {length} m: PoWER from {origin}")

@@ -52,6 +52,8 @@ class Learned:
         Stopped by the success-and-validity test rather than by the rollout cap.
     curve : list[tuple[int, float, float]]
         (rollout, return, best return so far) per exploration rollout.
+    seed : int
+        Seed of PoWER's exploration and of the exploration rollouts' perturbations.
     unstable : int
         Rollouts MuJoCo could not simulate (scored 0, reported).
     """
