@@ -125,3 +125,17 @@ def test_no_model_is_compiled_on_the_hot_path(task, batch, monkeypatch):
     monkeypatch.setattr(mujoco.MjModel, "from_xml_string", compile_)
     task.evaluate(config, weights, 0.38)
     task.evaluate(config, weights[:2], 0.38, seed=1)
+
+
+def test_results_do_not_depend_on_earlier_batches(task, batch):
+    """The per-thread MjData serve every length: what they simulated before leaves no trace."""
+    config, weights = batch
+    task.evaluate(config, weights, 0.45, seed=2)
+    task.evaluate(config, weights, 0.31)
+    used = task.evaluate(config, weights, 0.37, seed=1, traces=True)
+    fresh = Evaluator(nthread=2)
+    try:
+        new = fresh.simulate(0.37, *task.controls(config, weights), seed=1, traces=True)
+    finally:
+        fresh.close()
+    np.testing.assert_array_equal(used.ball, new.ball)
