@@ -163,8 +163,11 @@ def validate_definition(body: SkillCreate) -> None:
         raise invalid(("body", "dmp"), f"duration / dt gives more than {MAX_STEPS} steps")
 
 
-def create_skill(session: Session, body: SkillCreate) -> Skill:
-    """Insert a skill; the caller commits. IntegrityError if the name exists."""
+def create_skill(session: Session, body: SkillCreate) -> Skill | None:
+    """Insert a skill and commit; None if a skill of that name exists, also when another
+    writer created it concurrently (the unique name then refuses the insert)."""
+    if session.scalar(select(Skill.id).where(Skill.name == body.name)) is not None:
+        return None
     validate_definition(body)
     skill = Skill(
         name=body.name,
@@ -175,7 +178,11 @@ def create_skill(session: Session, body: SkillCreate) -> Skill:
         current_version=0,
     )
     session.add(skill)
-    session.flush()
+    try:
+        session.commit()
+    except IntegrityError:
+        session.rollback()
+        return None
     return skill
 
 
@@ -191,12 +198,6 @@ def ensure_default_skills(session_factory) -> list[str]:
     created = []
     for body in bundled_definitions():
         with session_factory() as session:
-            if session.scalar(select(Skill.id).where(Skill.name == body.name)) is not None:
-                continue
-            try:
-                create_skill(session, body)
-                session.commit()
+            if create_skill(session, body) is not None:
                 created.append(body.name)
-            except IntegrityError:
-                session.rollback()  # another process created it first
     return created

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 from sqlalchemy import select
-from sqlalchemy.exc import IntegrityError
-from sqlalchemy.orm import Session
 
 from service.db import ReadSession, WriteTransaction
 from service.errors import conflict
@@ -36,14 +34,7 @@ def read_skill(name: str, session: ReadSession) -> SkillOut:
 @router.post("", status_code=201, response_model=SkillOut,
              responses={409: {"description": "a skill of that name exists"}})
 def add_skill(body: SkillCreate, write: WriteTransaction) -> SkillOut:
-    def transaction(session: Session) -> SkillOut:
-        if session.scalar(select(Skill.id).where(Skill.name == body.name)) is not None:
-            raise conflict(f"skill '{body.name}' already exists")
-        skill = create_skill(session, body)
-        session.commit()
-        return skill_out(skill)
-
-    try:
-        return write(transaction)
-    except IntegrityError as exc:  # created concurrently by another request
-        raise conflict(f"skill '{body.name}' already exists") from exc
+    skill = write(lambda session: create_skill(session, body))
+    if skill is None:
+        raise conflict(f"skill '{body.name}' already exists")
+    return skill_out(skill)

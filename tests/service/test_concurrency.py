@@ -108,3 +108,15 @@ def test_concurrent_repeats_of_one_idempotency_key_store_one_primitive(database_
         stored = http.get("/primitives", params={"include_retracted": True}).json()["items"]
         assert [p["id"] for p in stored] == [results[0][1]["primitive"]["id"]]
         assert [v["version"] for v in http.get("/model/history").json()["items"]] == [1]
+
+
+def test_concurrent_creations_of_one_skill_make_one(database_url, start_server):
+    servers = _servers(database_url, start_server, 2)
+    skill = {"name": "reach", "task": [{"name": "distance", "range": [0.0, 1.0]}],
+             "dmp": {"dims": ["x"], "n_kernels": 5, "duration": 1.0, "start": [0.0],
+                     "goal": [1.0]}}
+    results = _at_once(6, lambda http, index: [
+        http.post(f"{servers[index % 2].url}/skills", json=skill)])
+    assert sorted(status for status, _ in results) == [201] + [409] * 5, results
+    with httpx.Client(base_url=servers[0].url, timeout=60) as http:
+        assert [s["name"] for s in http.get("/skills").json()] == ["ball-in-cup", "reach"]
