@@ -123,6 +123,9 @@ class PowerConfig:
     tol, patience : converged when for ``patience`` consecutive updates the mean moved by less
     than ``tol`` times its exploration std (sqrt(gamma beta max diag R^-1)), i.e. exploration
     no longer finds anything better; 0 patience disables it.
+    final_evaluation : evaluate the final mean once more with `evaluate` (no exploration
+    noise); a caller whose `evaluate` is noisy for other reasons (a perturbed robot) and who
+    judges the final policy itself turns it off, and `final_return` is then NaN.
     """
 
     n_initial: int = 11
@@ -134,6 +137,7 @@ class PowerConfig:
     h: tuple[float, ...] = (0.0, 1.0)
     tol: float = 1e-3
     patience: int = 20
+    final_evaluation: bool = True
 
     def __post_init__(self) -> None:
         for name in ("n_initial", "n_best", "batch_size", "max_rollouts"):
@@ -145,8 +149,9 @@ class PowerConfig:
 
 @dataclass
 class PowerResult:
-    """theta [D, N]; final_return of the noiseless theta; n_rollouts exploration rollouts used
-    (the final noiseless evaluation not included); curve rows (rollout index, return, best so
+    """theta [D, N]; final_return of theta without exploration noise (NaN if
+    ``final_evaluation`` is off); n_rollouts exploration rollouts used (the final evaluation
+    not included); curve rows (rollout index, return, best so
     far); converged: stopped by the convergence test or by `stop`, not by max_rollouts."""
 
     theta: np.ndarray
@@ -224,6 +229,7 @@ def power(evaluate: Callable[[np.ndarray], np.ndarray], theta0: np.ndarray,
         if len(returns) >= config.max_rollouts:
             break
         explore(min(config.batch_size, config.max_rollouts - len(returns)))
-    final = float(np.asarray(evaluate(theta[None]), dtype=float).reshape(-1)[0])
+    final = (float(np.asarray(evaluate(theta[None]), dtype=float).reshape(-1)[0])
+             if config.final_evaluation else math.nan)
     return PowerResult(theta=theta, final_return=final, n_rollouts=len(returns), curve=curve,
                        converged=stopped_by != "max_rollouts", stopped_by=stopped_by)

@@ -195,8 +195,10 @@ def learn(task: BallInCupTask, dmp: DMP, length: float, *, seed: int = 0,
 
     gamma = tuple(float(g) for g in exploration_gamma(config, position_std))
     # patience=0: only success-and-validity (or the cap) ends learning, as the issue asks.
+    # final_evaluation=False: `evaluate` is the perturbed robot; the verdict below judges the
+    # final policy on the nominal one instead.
     pcfg = PowerConfig(n_initial=11, n_best=10, batch_size=1, max_rollouts=max_rollouts,
-                       gamma=gamma, patience=0)
+                       gamma=gamma, patience=0, final_evaluation=False)
     result = power(evaluate, dmp.weights, pcfg, seed=seed, callback=callback, stop=stop)
     # The final policy is the mean the last stop test judged: its verdicts are reused.
     reward, success = verdict.nominal(result.theta)

@@ -80,6 +80,19 @@ def test_all_zero_returns_skip_the_update():
     assert not res.converged
 
 
+def test_final_evaluation_can_be_left_to_the_caller():
+    calls = []
+
+    def evaluate(w):
+        calls.append(len(w))
+        return np.ones(len(w))
+
+    res = power(evaluate, np.zeros((1, 6)), PowerConfig(max_rollouts=15, patience=0,
+                                                        final_evaluation=False), seed=0)
+    assert np.isnan(res.final_return)
+    assert sum(calls) == 15 == res.n_rollouts
+
+
 def test_stop_hook_and_progress_callback():
     seen = []
 
