@@ -8,7 +8,6 @@ from typing import Annotated
 from fastapi import APIRouter, Header, Query, Request
 from fastapi.responses import JSONResponse
 from sqlalchemy import select
-from sqlalchemy.orm import Session
 
 from service.db import ReadSession, WriteTransaction
 from service.errors import invalid, not_found
@@ -25,6 +24,7 @@ from service.schemas import PrimitiveCreate, PrimitiveOut, PrimitivePage, Primit
 router = APIRouter(prefix="/primitives", tags=["primitives"])
 _RANGE = re.compile(r"^([a-z][a-z0-9_]*)_(min|max)$")
 _LIST_PARAMS = {"skill", "source", "include_retracted", "after", "limit"}
+_WITH_SKILL_NAME = select(Primitive, Skill.name).join(Skill, Skill.id == Primitive.skill_id)
 
 
 @router.post("", status_code=201, response_model=PrimitiveWrite,
@@ -60,7 +60,7 @@ def list_primitives(
 
     Task range filters: ``?<parameter>_min=..&<parameter>_max=..``, e.g. ``length_min=0.3``.
     """
-    query = select(Primitive, Skill.name).join(Skill, Skill.id == Primitive.skill_id)
+    query = _WITH_SKILL_NAME
     skills = [get_skill(session, skill)] if skill else list(session.scalars(select(Skill)))
     if skill:
         query = query.where(Primitive.skill_id == skills[0].id)
@@ -89,20 +89,13 @@ def list_primitives(
     return PrimitivePage(items=items, next_after=items[-1].id if len(rows) > limit else None)
 
 
-def _get(session: Session, primitive_id: int) -> PrimitiveOut:
-    row = session.execute(
-        select(Primitive, Skill.name).join(Skill, Skill.id == Primitive.skill_id)
-        .where(Primitive.id == primitive_id)
-    ).first()
-    if row is None:
-        raise not_found(f"primitive {primitive_id}")
-    return primitive_out(*row)
-
-
 @router.get("/{primitive_id}", response_model=PrimitiveOut,
             responses={404: {"description": "unknown primitive"}})
 def read_primitive(primitive_id: int, session: ReadSession) -> PrimitiveOut:
-    return _get(session, primitive_id)
+    row = session.execute(_WITH_SKILL_NAME.where(Primitive.id == primitive_id)).first()
+    if row is None:
+        raise not_found(f"primitive {primitive_id}")
+    return primitive_out(*row)
 
 
 @router.delete("/{primitive_id}", response_model=PrimitiveWrite,
