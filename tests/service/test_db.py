@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import sqlite3
+import threading
 
 import pytest
-from sqlalchemy import text
+from sqlalchemy import create_engine, text
 
 from service.db import make_engine, read_session, write_session
 from service.migrate import upgrade
@@ -77,3 +78,41 @@ def test_a_held_write_lock_gives_503_not_500(make_client, migrated_url, primitiv
         assert client.get("/skills/ball-in-cup").json()["current_version"] == 1
     finally:
         blocker.close()
+
+
+def test_postgres_writers_of_one_skill_queue_on_its_row_lock(make_client, migrated_url,
+                                                             primitive_body, monkeypatch):
+    if migrated_url.startswith("sqlite"):
+        pytest.skip("PostgreSQL row lock (SQLite: BEGIN IMMEDIATE, tested above)")
+    from service import repository
+
+    fits: list[int] = []  # K of every refit
+    refit = repository.refit
+    monkeypatch.setattr(repository, "refit",
+                        lambda spec, stack: fits.append(len(stack.ids)) or refit(spec, stack))
+    client = make_client()
+    other = create_engine(migrated_url)
+    statuses: list[int] = []
+    inserts = [threading.Thread(target=lambda x=x: statuses.append(
+        client.post("/primitives", json=primitive_body(x)).status_code)) for x in (0.37, 0.40)]
+    try:
+        with other.connect() as blocker:
+            blocker.execute(text("SELECT id FROM skills WHERE name = 'ball-in-cup' FOR UPDATE"))
+            for thread in inserts:
+                thread.start()
+            inserts[0].join(timeout=1.0)
+            assert all(t.is_alive() for t in inserts) and statuses == [] and fits == []
+            blocker.rollback()
+        for thread in inserts:
+            thread.join(timeout=30)
+        assert statuses == [201, 201]
+        # Each version fitted once, on its predecessor's primitives + 1. Without the lock both
+        # read version 0 and fit K = 1 (measured: [1, 1, 2]); the unique (skill, version) pair
+        # then refuses one, which is retried: correct, but a wasted fit per collision.
+        assert fits == [1, 2]
+        assert client.get("/skills/ball-in-cup").json()["current_version"] == 2
+    finally:
+        for thread in inserts:
+            if thread.is_alive():
+                thread.join(timeout=30)
+        other.dispose()
