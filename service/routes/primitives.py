@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import re
 from typing import Annotated
 
@@ -75,7 +76,9 @@ def list_primitives(
         try:
             bound = float(raw)
         except ValueError:
-            raise invalid(("query", name), "must be a number", raw) from None
+            bound = math.nan
+        if not math.isfinite(bound):  # NaN compares differently in SQLite and PostgreSQL
+            raise invalid(("query", name), "must be a finite number", raw)
         column = Primitive.task[match.group(1)].as_float()
         query = query.where(column >= bound if match.group(2) == "min" else column <= bound)
     if source:
