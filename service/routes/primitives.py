@@ -62,13 +62,14 @@ def list_primitives(
     Task range filters: ``?<parameter>_min=..&<parameter>_max=..``, e.g. ``length_min=0.3``.
     """
     query = _WITH_SKILL_NAME
-    skills = [get_skill(session, skill)] if skill else list(session.scalars(select(Skill)))
-    if skill:
+    skills = [get_skill(session, skill)] if skill else None
+    if skills:
         query = query.where(Primitive.skill_id == skills[0].id)
-    scalar_names = {p.name for s in skills for p in spec_of(s).params if p.size == 1}
-    for name, raw in request.query_params.items():
-        if name in _LIST_PARAMS:
-            continue
+    filters = [(n, raw) for n, raw in request.query_params.items() if n not in _LIST_PARAMS]
+    if filters:  # the names a range filter may use: every skill's scalar task parameters
+        skills = skills or session.scalars(select(Skill))
+        scalar_names = {p.name for s in skills for p in spec_of(s).params if p.size == 1}
+    for name, raw in filters:
         match = _RANGE.match(name)
         if not match or match.group(1) not in scalar_names:
             raise invalid(("query", name), "unknown parameter; task range filters are "
