@@ -8,69 +8,54 @@ import math
 import pytest
 
 
-def _mutate(body: dict, change: str) -> dict:
-    body = json.loads(json.dumps(body))
-    if change == "short":
-        body["weights"]["y"] = body["weights"]["y"][:54]
-    elif change == "long":
-        body["weights"]["z"] = body["weights"]["z"] + [1.0]
-    elif change == "missing_dim":
-        del body["weights"]["z"]
-    elif change == "extra_dim":
-        body["weights"]["x"] = body["weights"]["y"]
-    elif change == "length_high":
-        body["task"]["length"] = 0.61
-    elif change == "length_low":
-        body["task"]["length"] = 0.19
-    elif change == "length_text":
-        body["task"]["length"] = "long"
-    elif change == "length_string_number":
-        body["task"]["length"] = "0.37"
-    elif change == "length_bool":
-        body["task"]["length"] = True
-    elif change == "weights_integers":  # integers are numbers: accepted (see the test below)
-        body["weights"]["y"] = [1] * 55
-    elif change == "length_missing":
-        body["task"] = {}
-    elif change == "extra_task":
-        body["task"]["mass"] = 0.1
-    elif change == "extra_field":
-        body["colour"] = "red"
-    elif change == "bad_source":
-        body["source"] = "dreamed"
-    elif change == "negative_rollouts":
-        body["rollouts"] = -1
-    elif change == "weights_text":
-        body["weights"]["y"][3] = "a"
-    return body
+def _set(*path: str | int, value):
+    """A change of a request body: the item at ``path`` becomes ``value`` (or ``value(item)``)."""
+    def change(body: dict) -> None:
+        *parents, last = path
+        target = body
+        for key in parents:
+            target = target[key]
+        target[last] = value(target[last]) if callable(value) else value
+    return change
 
 
+LENGTH = ["body", "task", "length"]
 CASES = [
-    ("short", ["body", "weights", "y"], "expected 55 weights, got 54"),
-    ("long", ["body", "weights", "z"], "expected 55 weights, got 56"),
-    ("missing_dim", ["body", "weights", "z"], "dimension is missing"),
-    ("extra_dim", ["body", "weights", "x"], "unknown dimension"),
-    ("length_high", ["body", "task", "length"], "outside the admissible range"),
-    ("length_low", ["body", "task", "length"], "outside the admissible range"),
-    ("length_text", ["body", "task", "length"], "valid number"),
-    ("length_string_number", ["body", "task", "length"], "valid number"),
-    ("length_bool", ["body", "task", "length"], "valid number"),
-    ("length_missing", ["body", "task", "length"], "required"),
-    ("extra_task", ["body", "task", "mass"], "unknown task parameter"),
-    ("extra_field", ["body", "colour"], "Extra inputs"),
-    ("bad_source", ["body", "source"], "'demonstration', 'learned' or 'manual'"),
-    ("negative_rollouts", ["body", "rollouts"], "greater than or equal to 0"),
-    ("weights_text", ["body", "weights", "y", 3], "valid number"),
+    ("short", _set("weights", "y", value=lambda y: y[:54]), ["body", "weights", "y"],
+     "expected 55 weights, got 54"),
+    ("long", _set("weights", "z", value=lambda z: [*z, 1.0]), ["body", "weights", "z"],
+     "expected 55 weights, got 56"),
+    ("missing_dim", lambda b: b["weights"].pop("z"), ["body", "weights", "z"],
+     "dimension is missing"),
+    ("extra_dim", lambda b: b["weights"].update(x=b["weights"]["y"]), ["body", "weights", "x"],
+     "unknown dimension"),
+    ("length_high", _set("task", "length", value=0.61), LENGTH, "outside the admissible range"),
+    ("length_low", _set("task", "length", value=0.19), LENGTH, "outside the admissible range"),
+    ("length_text", _set("task", "length", value="long"), LENGTH, "valid number"),
+    ("length_string_number", _set("task", "length", value="0.37"), LENGTH, "valid number"),
+    ("length_bool", _set("task", "length", value=True), LENGTH, "valid number"),
+    ("length_missing", _set("task", value={}), LENGTH, "required"),
+    ("extra_task", _set("task", "mass", value=0.1), ["body", "task", "mass"],
+     "unknown task parameter"),
+    ("extra_field", _set("colour", value="red"), ["body", "colour"], "Extra inputs"),
+    ("bad_source", _set("source", value="dreamed"), ["body", "source"],
+     "'demonstration', 'learned' or 'manual'"),
+    ("negative_rollouts", _set("rollouts", value=-1), ["body", "rollouts"],
+     "greater than or equal to 0"),
+    ("weights_text", _set("weights", "y", 3, value="a"), ["body", "weights", "y", 3],
+     "valid number"),
 ]
 
 
-@pytest.mark.parametrize("change, loc, reason", CASES, ids=[c[0] for c in CASES])
+@pytest.mark.parametrize("change, loc, reason", [c[1:] for c in CASES], ids=[c[0] for c in CASES])
 def test_bad_primitive_is_422_and_nothing_is_stored(client, primitive_body, stored_state, change,
                                                     loc, reason):
     assert reason, "every case names the reason it expects"
     assert client.post("/primitives", json=primitive_body(0.37)).status_code == 201
     before = stored_state(client)
-    response = client.post("/primitives", json=_mutate(primitive_body(0.35), change))
+    body = primitive_body(0.35)
+    change(body)
+    response = client.post("/primitives", json=body)
     assert response.status_code == 422, response.text
     details = response.json()["detail"]
     assert any(d["loc"][:len(loc)] == loc and reason in d["msg"] for d in details), details
@@ -85,11 +70,7 @@ def test_bad_primitive_is_422_and_nothing_is_stored(client, primitive_body, stor
 ], ids=["reward", "weight", "length"])
 def test_non_finite_numbers_are_refused(client, primitive_body, stored_state, value, where, loc):
     body = primitive_body(0.37)
-    *path, last = where
-    target = body
-    for key in path:
-        target = target[key]
-    target[last] = value
+    _set(*where, value=value)(body)
     text = json.dumps(body)  # NaN, Infinity, -Infinity: JSON extensions Python's parser accepts
     assert sum(token in text for token in ("NaN", "Infinity")) == 1
     response = client.post("/primitives", content=text,
@@ -131,7 +112,8 @@ def test_oversized_body_is_422(make_client, primitive_body, stored_state):
 
 
 def test_integer_weights_and_task_are_numbers(client, primitive_body):
-    body = _mutate(primitive_body(0.37), "weights_integers")
+    body = primitive_body(0.37)
+    body["weights"]["y"] = [1] * 55
     body["task"]["length"] = 0  # an int, but outside the range: refused for the range only
     response = client.post("/primitives", json=body)
     assert response.status_code == 422
