@@ -89,21 +89,25 @@ def migrated_url(database_url) -> str:
     return database_url
 
 
-@pytest.fixture
-def make_client(migrated_url):
-    """Factory of in-process clients (lifespan run) on the migrated database."""
+@pytest.fixture(scope="session")
+def test_client_class():
+    """starlette's TestClient (it warns about httpx at import; the warning is not ours to fix)."""
     with warnings.catch_warnings():
-        # starlette's TestClient warns about httpx at import; the warning is not ours to fix.
         warnings.simplefilter("ignore")
         from fastapi.testclient import TestClient
+    return TestClient
 
+
+@pytest.fixture
+def make_client(migrated_url, test_client_class):
+    """Factory of in-process clients (lifespan run) on the migrated database."""
     from service.app import create_app
     from service.config import Settings
 
     clients = []
 
     def make(**settings):
-        client = TestClient(create_app(Settings(database_url=migrated_url, **settings)))
+        client = test_client_class(create_app(Settings(database_url=migrated_url, **settings)))
         client.__enter__()
         clients.append(client)
         return client

@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import warnings
 
 import pytest
 import sqlalchemy as sa
@@ -65,11 +64,7 @@ def test_migrate_command_from_any_cwd_creates_default_skill(tmp_path):
         engine.dispose()
 
 
-def test_service_refuses_an_unmigrated_database(database_url):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # starlette's TestClient warns about httpx at import
-        from fastapi.testclient import TestClient
-
+def test_service_refuses_an_unmigrated_database(database_url, test_client_class):
     with pytest.raises(RuntimeError, match="gpdmp-service migrate"):
-        with TestClient(create_app(Settings(database_url=database_url))):
+        with test_client_class(create_app(Settings(database_url=database_url))):
             pass

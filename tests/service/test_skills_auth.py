@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import copy
-import warnings
 
 import numpy as np
 import pytest
@@ -125,14 +124,10 @@ def test_refuses_non_loopback_without_token(monkeypatch, capsys):
     assert "GPDMP_API_TOKEN" in capsys.readouterr().err
 
 
-def test_app_refuses_non_loopback_without_token(migrated_url):
+def test_app_refuses_non_loopback_without_token(migrated_url, test_client_class):
     # The application checks it too, for `uvicorn --factory service.app:create_app` without serve.
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # starlette's TestClient warns about httpx at import
-        from fastapi.testclient import TestClient
-
     app = create_app(Settings(database_url=migrated_url, host="0.0.0.0"))
-    with pytest.raises(InsecureBind), TestClient(app):
+    with pytest.raises(InsecureBind), test_client_class(app):
         pass
 
 
