@@ -123,7 +123,8 @@ class SkillSpec:
         return {d: row.tolist() for d, row in zip(self.dims, rows, strict=True)}
 
     def parse_weights(self, weights: dict[str, list[float]], loc: tuple[str, ...]) -> np.ndarray:
-        """Weights dict -> [D, N] in the skill's dimension order, or a 422."""
+        """Weights dict -> [D, N] in the skill's dimension order, or a 422 (the values are
+        finite already: schemas.Finite refuses NaN, infinity and overflowing numbers)."""
         extra = sorted(set(weights) - set(self.dims))
         if extra:
             raise invalid((*loc, extra[0]), f"unknown dimension; skill has {list(self.dims)}")
@@ -135,10 +136,7 @@ class SkillSpec:
             if len(row) != self.n_kernels:
                 raise invalid((*loc, dim), f"expected {self.n_kernels} weights, got {len(row)}")
             rows.append(row)
-        array = np.asarray(rows, dtype=float)
-        if not np.all(np.isfinite(array)):
-            raise invalid(loc, "weights must be finite numbers")
-        return array
+        return np.asarray(rows, dtype=float)
 
 
 def validate_definition(body: SkillCreate) -> None:

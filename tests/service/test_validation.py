@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 
 import pytest
 
@@ -62,17 +61,19 @@ def test_bad_primitive_is_422_and_nothing_is_stored(client, primitive_body, stor
     assert stored_state(client) == before
 
 
-@pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf], ids=["nan", "inf", "-inf"])
+# NaN, Infinity, -Infinity: JSON extensions Python's parser accepts; 1e400 overflows to infinity.
+@pytest.mark.parametrize("token", ["NaN", "Infinity", "-Infinity", "1e400"])
 @pytest.mark.parametrize("where, loc", [
     (("reward",), ["body", "reward"]),
     (("weights", "y", 0), ["body", "weights", "y", 0]),
     (("task", "length"), ["body", "task", "length"]),
 ], ids=["reward", "weight", "length"])
-def test_non_finite_numbers_are_refused(client, primitive_body, stored_state, value, where, loc):
+def test_non_finite_numbers_are_refused(client, primitive_body, stored_state, token, where, loc):
     body = primitive_body(0.37)
-    _set(*where, value=value)(body)
-    text = json.dumps(body)  # NaN, Infinity, -Infinity: JSON extensions Python's parser accepts
-    assert sum(token in text for token in ("NaN", "Infinity")) == 1
+    _set(*where, value=12345.678)(body)
+    text = json.dumps(body)
+    assert text.count("12345.678") == 1
+    text = text.replace("12345.678", token)
     response = client.post("/primitives", content=text,
                            headers={"content-type": "application/json"})
     assert response.status_code == 422, response.text
