@@ -22,8 +22,11 @@ lint: $(STAMP)
 test: lint
 	$(BIN)/pytest
 
+# The service benchmark also measures PostgreSQL when this server answers (as on this machine kind).
+BENCH_POSTGRES ?= postgresql+psycopg://postgres@127.0.0.1:5432/test
+
 bench: $(STAMP)
-	$(BIN)/python -m benchmarks $(ARGS)
+	GPDMP_BENCH_POSTGRES_URL="$${GPDMP_BENCH_POSTGRES_URL:-$(BENCH_POSTGRES)}" $(BIN)/python -m benchmarks $(ARGS)
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache

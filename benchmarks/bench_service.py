@@ -265,6 +265,9 @@ def main() -> None:
         finally:
             drop()
     body_md = "\n\n".join(report(name, generator, **r) for name, r in results.items())
+    if "PostgreSQL" not in results:
+        body_md += ("\n\nPostgreSQL: not measured (set GPDMP_BENCH_POSTGRES_URL to a reachable "
+                    "server; `make bench` points it at 127.0.0.1:5432/test).")
     path = write_results("service.md", "Service benchmark", body_md)
     print(f"wrote {path}")
 
