@@ -108,7 +108,8 @@ def main(argv: list[str] | None = None) -> int:
         with local_service(args.data_dir.resolve()) as url, ServiceClient(url) as client:
             print(f"service on {url}, database {args.data_dir.resolve() / 'gpdmp.sqlite3'}")
             skill_config = client.dmp_config(SKILL)
-            if skill_config != imitate_demonstration().config:
+            demonstration = imitate_demonstration()
+            if skill_config != demonstration.config:
                 # Weights only mean something with the DMP config they were learned with.
                 raise RuntimeError(f"the service's {SKILL} DMP config differs from the "
                                    f"imitated demonstration's: {skill_config}")
@@ -121,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
                     print(f"\nl = {length} m: already stored as primitive {known[0]['id']}")
                     continue
                 if i == 0:
-                    start, origin = imitate_demonstration(), "the imitated demonstration"
+                    start, origin = demonstration, "the imitated demonstration"
                 else:
                     start, pred = client.predicted_dmp(SKILL, task_param, config=skill_config)
                     origin = (f"the global model v{pred['model_version']} (orders "
