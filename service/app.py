@@ -2,23 +2,29 @@
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
 import logging
 from contextlib import asynccontextmanager
 
 from fastapi import FastAPI, Request
+from fastapi.concurrency import run_in_threadpool
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
-from sqlalchemy import Engine
-from sqlalchemy.exc import OperationalError
+from sqlalchemy import Engine, select
+from sqlalchemy.exc import OperationalError, SQLAlchemyError
 
+from service import jobs
 from service.auth import BearerToken
 from service.config import Settings, is_loopback
-from service.db import make_engine, write_session
+from service.db import make_engine, read_session, write_session
 from service.errors import validation_details
 from service.limits import BodySizeLimit
 from service.migrate import check_schema
+from service.models import Job, utcnow
 from service.prediction import clear_caches
 from service.routes import health, model, predict, primitives, skills
+from service.routes import jobs as job_routes
 from service.skills import ensure_default_skills
 
 log = logging.getLogger("gpdmp.service")
@@ -34,6 +40,29 @@ def check_bind(settings: Settings) -> None:
             f"refusing to serve on {settings.host} without a token: set GPDMP_API_TOKEN "
             "(clients then send 'Authorization: Bearer <token>') or bind to 127.0.0.1"
         )
+
+
+def reap_expired_leases(engine: Engine) -> int:
+    """Requeue jobs whose worker stopped heartbeating; the write lock only when there are any."""
+    now = utcnow()
+    with read_session(engine) as session:
+        expired = session.scalar(select(Job.id).where(
+            Job.status == jobs.RUNNING, Job.lease_expires_at < now).limit(1))
+    if expired is None:
+        return 0
+    with write_session(engine) as session:
+        return jobs.reap(session, now=now)
+
+
+async def _reaper(engine: Engine, interval: float) -> None:
+    while True:
+        await asyncio.sleep(interval)
+        try:
+            count = await run_in_threadpool(reap_expired_leases, engine)
+            if count:
+                log.info("requeued or buried %d jobs whose lease expired", count)
+        except SQLAlchemyError as exc:  # a busy or unreachable database: try again later
+            log.warning("lease reaper: %s", exc)
 
 
 def create_app(settings: Settings | None = None, engine: Engine | None = None) -> FastAPI:
@@ -53,7 +82,13 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
             created = ensure_default_skills(lambda: write_session(app.state.engine))
             if created:
                 log.info("created skills %s", created)
-            yield
+            reaper = asyncio.create_task(_reaper(app.state.engine, settings.job_reap_seconds))
+            try:
+                yield
+            finally:
+                reaper.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await reaper
         finally:
             if own_engine:
                 app.state.engine.dispose()
@@ -84,6 +119,6 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
         return JSONResponse(status_code=503, headers={"Retry-After": "1"},
                             content={"detail": "database busy or unreachable; retry"})
 
-    for module in (health, primitives, predict, model, skills):
+    for module in (health, primitives, predict, model, skills, job_routes):
         app.include_router(module.router)
     return app

@@ -36,6 +36,15 @@ class Settings(BaseSettings):
         "(409): its fit is O(K^3) with restarts (141 s at K = 1000 here)."
     )
     sqlite_busy_timeout_ms: int = Field(default=10_000, ge=0)
+    job_lease_seconds: float = Field(
+        default=60.0, ge=1.0, le=86_400.0, description="A claimed job's lease; a worker that "
+        "does not heartbeat within it loses the job (it is queued again).")
+    job_max_attempts: int = Field(
+        default=3, ge=1, le=100, description="Claims a job may have before it is dead (lease "
+        "expiries and retryable failures count; a worker's hand-back does not).")
+    job_reap_seconds: float = Field(
+        default=5.0, gt=0, le=3600.0, description="How often the service requeues jobs whose "
+        "lease expired (claims and heartbeats also do it for the rows they touch).")
     workers: int = Field(default=1, ge=1, description="uvicorn worker processes for serve.")
 
     @property

@@ -1,4 +1,5 @@
-"""ORM tables: skills, primitives (immutable; retracted, never deleted), model versions, keys."""
+"""ORM tables: skills, primitives (immutable; retracted, never deleted), model versions, keys,
+learning jobs."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ from typing import Any
 
 from sqlalchemy import (
     JSON,
+    BigInteger,
     DateTime,
     Float,
     ForeignKey,
@@ -90,7 +92,11 @@ class Primitive(Base):
     source: Mapped[str] = mapped_column(String(16))  # demonstration | learned | manual
     reward: Mapped[float | None] = mapped_column(Float, nullable=True)
     rollouts: Mapped[int | None] = mapped_column(Integer, nullable=True)
-    job_id: Mapped[str | None] = mapped_column(String(128), nullable=True)
+    # The learning job that produced it (set only by POST /jobs/{id}/complete).
+    job_id: Mapped[int | None] = mapped_column(
+        ForeignKey("jobs.id", ondelete="RESTRICT"), nullable=True, index=True)
+    # A free reference of the client's own (e.g. its run id); not interpreted.
+    client_ref: Mapped[str | None] = mapped_column(String(128), nullable=True)
     created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime(), default=utcnow)
     retracted_at: Mapped[dt.datetime | None] = mapped_column(
         UTCDateTime(), nullable=True
@@ -133,3 +139,41 @@ class IdempotencyKey(Base):
     status_code: Mapped[int] = mapped_column(Integer)
     response: Mapped[dict[str, Any]] = mapped_column(JSONType)
     created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime(), default=utcnow)
+
+
+class Job(Base):
+    """A queued learning job: learn the primitive of one task, claimed by one worker at a time.
+
+    ``status`` moves only along ``service.jobs.TRANSITIONS``. A claim hands the worker a lease
+    (a random token, stored here only as its SHA-256, and an expiry): every later call of that
+    worker must present it, so a worker whose lease expired and was reclaimed cannot touch the
+    job any more (fencing).
+    """
+
+    __tablename__ = "jobs"
+    __table_args__ = (Index("ix_jobs_status_id", "status", "id"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    skill_id: Mapped[int] = mapped_column(ForeignKey("skills.id", ondelete="RESTRICT"))
+    task: Mapped[dict[str, Any]] = mapped_column(JSONType)  # {"length": 0.40}
+    init: Mapped[str] = mapped_column(String(16))  # model | nearest | demonstration
+    method: Mapped[str] = mapped_column(String(16))  # estimator of /predict when init = model
+    seed: Mapped[int] = mapped_column(BigInteger)  # learning seeds span [0, 2**32)
+    max_rollouts: Mapped[int] = mapped_column(Integer)
+    status: Mapped[str] = mapped_column(String(16))
+    attempts: Mapped[int] = mapped_column(Integer, default=0)  # claims so far
+    max_attempts: Mapped[int] = mapped_column(Integer)
+    worker: Mapped[str | None] = mapped_column(String(128), nullable=True)
+    lease_token_hash: Mapped[str | None] = mapped_column(String(64), nullable=True)
+    lease_expires_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime(), nullable=True)
+    # {"rollouts", "check_rollouts", "return", "best", "curve": [{"rollout", "return", "best"}]}
+    progress: Mapped[dict[str, Any] | None] = mapped_column(JSONType, nullable=True)
+    start_version: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    # use_alter: primitives.job_id points back here (only matters for metadata.create_all).
+    primitive_id: Mapped[int | None] = mapped_column(
+        ForeignKey("primitives.id", ondelete="RESTRICT", use_alter=True), nullable=True)
+    model_version: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    error: Mapped[str | None] = mapped_column(Text, nullable=True)
+    created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    updated_at: Mapped[dt.datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    finished_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime(), nullable=True)

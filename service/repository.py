@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -80,7 +81,8 @@ def primitive_out(primitive: Primitive, skill_name: str) -> PrimitiveOut:
     return PrimitiveOut(
         id=primitive.id, skill=skill_name, task=primitive.task, weights=primitive.weights,
         source=primitive.source, reward=primitive.reward, rollouts=primitive.rollouts,
-        job_id=primitive.job_id, created_at=primitive.created_at,
+        job_id=primitive.job_id, client_ref=primitive.client_ref,
+        created_at=primitive.created_at,
         retracted=primitive.retracted_at is not None, retracted_at=primitive.retracted_at,
         retracted_reason=primitive.retracted_reason,
     )
@@ -137,6 +139,49 @@ def _replay(session: Session, key: str, endpoint: str, digest: str) -> Idempoten
     return stored
 
 
+@dataclass(frozen=True)
+class Added:
+    """A primitive added in an open transaction and the model version it made; call
+    ``remember()`` once the transaction has committed."""
+
+    primitive: Primitive
+    version: ModelVersion
+    spec: SkillSpec
+    stack: Stack
+    row: tuple[np.ndarray, np.ndarray]  # its task [P] and weights [D, N]
+
+    def answer(self, skill_name: str) -> dict[str, Any]:
+        return _answer(self.primitive, self.version, skill_name)
+
+    def remember(self) -> None:
+        STACKS.remember(self.spec, self.stack, {self.primitive.id: self.row})
+
+
+def add_primitive(session: Session, skill: Skill, task: dict[str, Any],
+                  weights: dict[str, list[float]], *, loc: tuple[str, ...] = ("body",),
+                  source: str, reward: float | None, rollouts: int | None,
+                  client_ref: str | None = None, job_id: int | None = None) -> Added:
+    """Check and store a primitive of ``skill`` (locked by the caller), refit, add the new model
+    version; flush, do not commit. The one insert path of POST /primitives and of a completed
+    job, so both store, refit and version alike."""
+    spec = spec_of(skill)
+    vector = spec.parse_task(task, (*loc, "task"))
+    matrix = spec.parse_weights(weights, (*loc, "weights"))
+    primitive = Primitive(
+        skill_id=skill.id, task=spec.task_dict(vector), weights=spec.by_dim(matrix),
+        source=source, reward=reward, rollouts=rollouts, client_ref=client_ref, job_id=job_id,
+    )
+    session.add(primitive)
+    session.flush()
+    before = STACKS.stack(session, spec, _current_ids(session, skill))  # [K, P], [K, D, N]
+    stack = Stack(ids=(*before.ids, primitive.id),
+                  tasks=np.concatenate([before.tasks, vector[None]]),
+                  weights=np.concatenate([before.weights, matrix[None]]))
+    version = _new_version(session, skill, stack, "insert", primitive.id)
+    session.flush()
+    return Added(primitive, version, spec, stack, (vector, matrix))
+
+
 def insert_primitive(session: Session, body: PrimitiveCreate,
                      idempotency_key: str | None) -> tuple[dict[str, Any], bool]:
     """Store a primitive, refit, record the new model version; commit. -> (answer, replayed).
@@ -145,37 +190,39 @@ def insert_primitive(session: Session, body: PrimitiveCreate,
     single transaction, so a version is fitted on exactly the primitives committed before it.
     """
     skill = get_skill(session, body.skill, lock=True)
-    digest = None
-    if idempotency_key:  # hashing 110 floats is only needed to recognise a repeat
-        digest = _request_hash({**body.model_dump(mode="json"), "skill": skill.name})
-        stored = _replay(session, idempotency_key, "POST /primitives", digest)
-        if stored is not None:
-            session.rollback()
-            return stored.response, True
-    spec = spec_of(skill)
-    task = spec.parse_task(body.task, ("body", "task"))
-    weights = spec.parse_weights(body.weights, ("body", "weights"))
-
-    primitive = Primitive(
-        skill_id=skill.id, task=spec.task_dict(task),
-        weights=spec.by_dim(weights),
-        source=body.source, reward=body.reward, rollouts=body.rollouts, job_id=body.job_id,
-    )
-    session.add(primitive)
-    session.flush()
-    before = STACKS.stack(session, spec, _current_ids(session, skill))  # [K, P], [K, D, N]
-    stack = Stack(ids=(*before.ids, primitive.id),
-                  tasks=np.concatenate([before.tasks, task[None]]),
-                  weights=np.concatenate([before.weights, weights[None]]))
-    version = _new_version(session, skill, stack, "insert", primitive.id)
-    session.flush()
-    response = _answer(primitive, version, skill.name)
-    if idempotency_key:
-        session.add(IdempotencyKey(key=idempotency_key, endpoint="POST /primitives",
-                                   request_hash=digest, status_code=201, response=response))
+    stored, digest = replay(session, idempotency_key, "POST /primitives",
+                            {**body.model_dump(mode="json"), "skill": skill.name})
+    if stored is not None:
+        return stored, True
+    added = add_primitive(session, skill, body.task, body.weights, source=body.source,
+                          reward=body.reward, rollouts=body.rollouts, client_ref=body.client_ref)
+    response = added.answer(skill.name)
+    remember_key(session, idempotency_key, "POST /primitives", digest, 201, response)
     session.commit()
-    STACKS.remember(spec, stack, {primitive.id: (task, weights)})
+    added.remember()
     return response, False
+
+
+def replay(session: Session, key: str | None, endpoint: str, request: dict[str, Any]
+           ) -> tuple[dict[str, Any] | None, str | None]:
+    """(stored answer or None, request digest) of an Idempotency-Key; a stored answer ends the
+    transaction (rolled back: nothing to write). The same key with another request is a 422."""
+    if not key:  # hashing the request is only needed to recognise a repeat
+        return None, None
+    digest = _request_hash(request)
+    stored = _replay(session, key, endpoint, digest)
+    if stored is None:
+        return None, digest
+    session.rollback()
+    return stored.response, digest
+
+
+def remember_key(session: Session, key: str | None, endpoint: str, digest: str | None,
+                 status_code: int, response: dict[str, Any]) -> None:
+    """Store the answer of a keyed request in the caller's transaction."""
+    if key:
+        session.add(IdempotencyKey(key=key, endpoint=endpoint, request_hash=digest,
+                                   status_code=status_code, response=response))
 
 
 def retract_primitive(session: Session, primitive_id: int, reason: str | None) -> dict[str, Any]:

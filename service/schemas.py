@@ -93,7 +93,8 @@ class PrimitiveCreate(Strict):
     source: Source = "manual"
     reward: Finite | None = None
     rollouts: int | None = Field(default=None, ge=0, strict=True)
-    job_id: str | None = Field(default=None, max_length=128)
+    client_ref: str | None = Field(default=None, max_length=128,
+                                   description="a reference of the client's own; not interpreted")
 
 
 class PrimitiveOut(BaseModel):
@@ -104,7 +105,8 @@ class PrimitiveOut(BaseModel):
     source: str
     reward: float | None
     rollouts: int | None
-    job_id: str | None
+    job_id: int | None = Field(description="the learning job that produced it, if any")
+    client_ref: str | None
     created_at: dt.datetime
     retracted: bool
     retracted_at: dt.datetime | None
@@ -167,3 +169,131 @@ class Prediction(BaseModel):
 class Health(BaseModel):
     status: Literal["ok", "error"]
     database: str
+
+
+# ---- learning jobs ------------------------------------------------------------------------------
+
+JobStatus = Literal["queued", "running", "done", "failed", "dead", "cancelled"]
+JobInit = Literal["model", "nearest", "demonstration"]
+MAX_JOB_ROLLOUTS = 10_000
+Seed = Annotated[int, Field(ge=0, lt=2**32, strict=True)]
+LeaseToken = Annotated[str, Field(min_length=1, max_length=200)]
+
+
+class JobCreate(Strict):
+    skill: str | None = Field(default=None, description="default: the service's default skill")
+    task: dict[str, Finite | list[Finite]] = Field(examples=[{"length": 0.40}])
+    init: JobInit = Field(
+        default="model", description="starting policy: the global model's prediction (with "
+        "`method`), the nearest stored primitive, or the skill's demonstration")
+    method: Method = Field(default="model", description="estimator of /predict when init=model")
+    seed: Seed = 0
+    max_rollouts: int = Field(default=400, ge=1, le=MAX_JOB_ROLLOUTS, strict=True,
+                              description="cap on exploration rollouts")
+
+    @model_validator(mode="after")
+    def _method_needs_model(self) -> JobCreate:
+        if self.init != "model" and self.method != "model":
+            raise ValueError("method applies to init='model' only")
+        return self
+
+
+class CurvePoint(Strict):
+    # "return" is a Python keyword: the field is return_ here, "return" in JSON.
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, populate_by_name=True)
+
+    rollout: int = Field(ge=0, strict=True)
+    return_: Finite = Field(alias="return")
+    best: Finite
+
+
+class JobProgress(Strict):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, populate_by_name=True)
+
+    rollouts: int = Field(default=0, ge=0, strict=True, description="exploration rollouts so far")
+    check_rollouts: int = Field(default=0, ge=0, strict=True,
+                                description="rollouts spent on stopping tests so far")
+    return_: Finite | None = Field(default=None, alias="return",
+                                   description="return of the latest rollout")
+    best: Finite | None = None
+    curve: list[CurvePoint] = Field(default_factory=list, max_length=MAX_JOB_ROLLOUTS,
+                                    description="the learning curve so far")
+
+
+class JobOut(BaseModel):
+    id: int
+    skill: str
+    task: dict[str, Any]
+    init: JobInit
+    method: Method
+    seed: int
+    max_rollouts: int
+    status: JobStatus
+    attempts: int = Field(description="claims so far; a released job does not count one")
+    max_attempts: int
+    worker: str | None = Field(description="the worker holding (or last holding) the job")
+    lease_expires_at: dt.datetime | None
+    progress: dict[str, Any] | None
+    start_version: int | None = Field(description="model version the starting policy came from")
+    primitive_id: int | None = Field(description="the primitive stored when done")
+    model_version: int | None = Field(description="the model version its primitive produced")
+    error: str | None
+    created_at: dt.datetime
+    updated_at: dt.datetime
+    finished_at: dt.datetime | None
+
+
+class JobPage(BaseModel):
+    items: list[JobOut]
+    next_after: int | None = Field(description="pass as ?after= for the next page; null at end")
+
+
+class JobClaim(Strict):
+    worker: str = Field(min_length=1, max_length=128, pattern=r"^[\x21-\x7e]+$",
+                        description="the worker's name (printable ASCII, no spaces)")
+    skills: list[str] | None = Field(default=None, min_length=1, max_length=64,
+                                     description="claim only jobs of these skills")
+
+
+class Lease(BaseModel):
+    """A claimed job and the lease that proves its holder: send ``lease_token`` with every
+    heartbeat, complete and fail; heartbeat before ``lease_expires_at``."""
+
+    job: JobOut
+    lease_token: str
+    lease_expires_at: dt.datetime
+    lease_seconds: float
+
+
+class JobHeartbeat(Strict):
+    lease_token: LeaseToken
+    progress: JobProgress | None = None
+    start_version: int | None = Field(default=None, ge=0, strict=True)
+
+
+class HeartbeatAnswer(BaseModel):
+    cancelled: bool = Field(description="the job was cancelled: stop and do not complete it")
+    lease_expires_at: dt.datetime | None
+
+
+class JobComplete(Strict):
+    lease_token: LeaseToken
+    weights: dict[str, list[Finite]] = Field(description="per DMP dimension, n_kernels values")
+    reward: Finite | None = None
+    progress: JobProgress = Field(description="final rollout counts and the learning curve")
+
+
+class JobFail(Strict):
+    lease_token: LeaseToken
+    error: str = Field(min_length=1, max_length=4000)
+    retryable: bool = True
+    release: bool = Field(default=False, description="hand the job back (e.g. the worker is "
+                          "shutting down): queued again, and this attempt does not count")
+
+
+class JobDone(BaseModel):
+    """Answer of a completion: the job, the stored primitive and the model version it made."""
+
+    job: JobOut
+    primitive: PrimitiveOut
+    model_version: ModelVersionSummary

@@ -51,7 +51,7 @@ def test_concurrent_inserts_from_several_processes(database_url, start_server, p
         for i in range(PER_CLIENT):
             url = servers[(index + i) % N_SERVERS].url
             body = primitive_body(float(rng.uniform(0.30, 0.45)), rng,
-                                  job_id=f"client-{index}-{i}")
+                                  client_ref=f"client-{index}-{i}")
             yield http.post(url + "/primitives", json=body)
 
     results = _at_once(N_CLIENTS, inserts)
@@ -99,7 +99,7 @@ def test_concurrent_retractions_of_one_primitive_make_one_version(database_url, 
 def test_concurrent_repeats_of_one_idempotency_key_store_one_primitive(database_url, start_server,
                                                                       primitive_body):
     servers = _servers(database_url, start_server, 2)
-    body = primitive_body(0.37, job_id="job-17")
+    body = primitive_body(0.37, client_ref="job-17")
     results = _at_once(6, lambda http, index: [http.post(
         f"{servers[index % 2].url}/primitives", json=body, headers={"Idempotency-Key": "job-17"})])
     assert [status for status, _ in results] == [201] * 6, results

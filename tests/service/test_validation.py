@@ -93,7 +93,7 @@ def test_oversized_body_is_422(make_client, primitive_body, stored_state):
     client = make_client(max_body_bytes=5000)
     response = client.post("/primitives", json=primitive_body(0.37))  # ~2.5 kB: fine
     assert response.status_code == 201
-    big = primitive_body(0.37, job_id="x" * 100)
+    big = primitive_body(0.37, client_ref="x" * 100)
     big["weights"]["y"] = [1.0 / 3.0] * 400
     response = client.post("/primitives", json=big)
     assert response.status_code == 422

@@ -1,0 +1,139 @@
+"""Learning jobs: the user's side (submit, list, read, cancel) and the worker's side (claim,
+heartbeat, complete, fail). The state machine lives in service.jobs; these routes only parse,
+pick the clock and the settings, and answer."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Header, Query, Request, Response
+from fastapi.responses import JSONResponse
+from sqlalchemy import select
+
+from service import jobs
+from service.db import ReadSession, WriteTransaction
+from service.errors import not_found
+from service.models import Job, Skill, utcnow
+from service.repository import get_skill
+from service.schemas import (
+    HeartbeatAnswer,
+    JobClaim,
+    JobComplete,
+    JobCreate,
+    JobDone,
+    JobFail,
+    JobHeartbeat,
+    JobOut,
+    JobPage,
+    JobStatus,
+    Lease,
+)
+
+router = APIRouter(prefix="/jobs", tags=["jobs"])
+_CONFLICT = {409: {"description": "not the current lease, or the job has ended"}}
+_UNKNOWN = {404: {"description": "unknown job"}}
+
+
+def _settings(request: Request):
+    return request.app.state.settings
+
+
+@router.post("", status_code=202, response_model=JobOut,
+             responses={404: {"description": "unknown skill"}})
+def submit_job(
+    body: JobCreate,
+    request: Request,
+    write: WriteTransaction,
+    idempotency_key: Annotated[str | None, Header(max_length=200)] = None,
+) -> JSONResponse:
+    """Queue a learning job. A repeat with the same ``Idempotency-Key`` returns the first job
+    and queues nothing new; the same key with a different body is refused (422)."""
+    max_attempts = _settings(request).job_max_attempts
+    answer, replayed = write(lambda session: jobs.submit(
+        session, body, idempotency_key, max_attempts=max_attempts, now=utcnow()))
+    headers = {"Location": f"/jobs/{answer['id']}"}
+    if replayed:
+        headers["Idempotent-Replayed"] = "true"
+    return JSONResponse(status_code=202, content=answer, headers=headers)
+
+
+@router.get("", response_model=JobPage)
+def list_jobs(
+    session: ReadSession,
+    status: JobStatus | None = None,
+    skill: str | None = None,
+    after: Annotated[int | None, Query(ge=0, description="keyset cursor: next_after")] = None,
+    limit: Annotated[int, Query(ge=1, le=500)] = 100,
+) -> JobPage:
+    """Jobs in id order (oldest first), one page at a time."""
+    query = select(Job, Skill.name).join(Skill, Skill.id == Job.skill_id)
+    if skill:
+        query = query.where(Job.skill_id == get_skill(session, skill).id)
+    if status:
+        query = query.where(Job.status == status)
+    if after is not None:
+        query = query.where(Job.id > after)
+    rows = session.execute(query.order_by(Job.id).limit(limit + 1)).all()
+    items = [jobs.job_out(job, name) for job, name in rows[:limit]]
+    return JobPage(items=items, next_after=items[-1].id if len(rows) > limit else None)
+
+
+@router.get("/{job_id}", response_model=JobOut, responses=_UNKNOWN)
+def read_job(job_id: int, session: ReadSession) -> JobOut:
+    job = session.get(Job, job_id)
+    if job is None:
+        raise not_found(f"job {job_id}")
+    return jobs.job_out(job, jobs.skill_name(session, job))
+
+
+@router.post("/{job_id}/cancel", response_model=JobOut,
+             responses={**_UNKNOWN, 409: {"description": "the job has already ended"}})
+def cancel_job(job_id: int, write: WriteTransaction) -> JobOut:
+    """Cancel a queued or running job; its worker stops at its next heartbeat."""
+    return write(lambda session: jobs.cancel(session, job_id, now=utcnow()))
+
+
+@router.post("/claim", response_model=Lease,
+             responses={204: {"description": "no job is queued"}})
+def claim_job(body: JobClaim, request: Request, write: WriteTransaction) -> Response:
+    """Claim the oldest queued job: 200 with the job and a lease, 204 when nothing is queued."""
+    lease_seconds = _settings(request).job_lease_seconds
+
+    def transaction(session):
+        jobs.check_skills(session, body.skills)
+        claimed = jobs.claim(session, body.worker, body.skills, lease_seconds=lease_seconds,
+                             now=utcnow())
+        if claimed is None:
+            return None
+        return Lease(job=claimed.job, lease_token=claimed.token,
+                     lease_expires_at=claimed.job.lease_expires_at, lease_seconds=lease_seconds)
+
+    lease = write(transaction)
+    if lease is None:
+        return Response(status_code=204)
+    return Response(content=lease.model_dump_json(), media_type="application/json")
+
+
+@router.post("/{job_id}/heartbeat", response_model=HeartbeatAnswer,
+             responses={**_UNKNOWN, **_CONFLICT})
+def heartbeat_job(job_id: int, body: JobHeartbeat, request: Request,
+                  write: WriteTransaction) -> HeartbeatAnswer:
+    """Extend the lease and report progress; ``cancelled: true`` tells the worker to stop."""
+    lease_seconds = _settings(request).job_lease_seconds
+    return write(lambda session: jobs.heartbeat(session, job_id, body,
+                                                lease_seconds=lease_seconds, now=utcnow()))
+
+
+@router.post("/{job_id}/complete", response_model=JobDone,
+             responses={**_UNKNOWN, **_CONFLICT})
+def complete_job(job_id: int, body: JobComplete, write: WriteTransaction) -> JSONResponse:
+    """Store the learned primitive (with ``job_id``), refit, and mark the job done, atomically.
+    A repeat with the same lease returns the same primitive and stores nothing."""
+    return JSONResponse(write(lambda session: jobs.complete(session, job_id, body,
+                                                            now=utcnow())))
+
+
+@router.post("/{job_id}/fail", response_model=JobOut, responses={**_UNKNOWN, **_CONFLICT})
+def fail_job(job_id: int, body: JobFail, write: WriteTransaction) -> JobOut:
+    """Report a failed attempt: retried while attempts remain (``retryable``), else ended."""
+    return write(lambda session: jobs.fail(session, job_id, body, now=utcnow()))
