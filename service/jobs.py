@@ -309,6 +309,8 @@ def fail(session: Session, job_id: int, body: JobFail, *, now: dt.datetime) -> J
         return answer
     if job.status != RUNNING:
         raise conflict(f"job {job_id} has ended ({job.status})")
+    if body.progress is not None:
+        job.progress = _progress(body.progress)
     if body.release:
         job.attempts -= 1
         _end_attempt(job, "release", body.error, retryable=True, now=now)

@@ -289,6 +289,8 @@ class JobFail(Strict):
     retryable: bool = True
     release: bool = Field(default=False, description="hand the job back (e.g. the worker is "
                           "shutting down): queued again, and this attempt does not count")
+    progress: JobProgress | None = Field(default=None, description="rollouts and learning "
+                                         "curve of the failed attempt")
 
 
 class JobDone(BaseModel):

@@ -1,7 +1,9 @@
-"""Command line of the gpdmp worker: ``gpdmp-worker learn`` learns one ball-in-cup primitive.
+"""Command line of the gpdmp worker: ``learn`` one ball-in-cup primitive here, or ``run``,
+``submit``, ``status`` and ``cancel`` learning jobs of a service (``worker.jobs_cli``).
 
-Exit codes: 0 learned (success and valid), 2 bad input (nothing simulated), 3 rollout cap
-reached before success and validity (the primitive is written anyway, marked not converged).
+Exit codes of ``learn``: 0 learned (success and valid), 2 bad input (nothing simulated), 3
+rollout cap reached before success and validity (the primitive is written anyway, marked not
+converged). The job commands' codes are in ``worker.jobs_cli``.
 
 Example::
 
@@ -13,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 import sys
 from collections.abc import Callable
@@ -28,7 +31,9 @@ EXIT_NOT_CONVERGED = 3  # the primitive is still written, but it is not a succes
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="gpdmp-worker", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="gpdmp-worker", description="The gpdmp worker: learn primitives here, or run, "
+        "submit, follow and cancel the learning jobs of a service.")
     sub = parser.add_subparsers(dest="command", required=True)
     learn = sub.add_parser(
         "learn", help="learn one primitive at one string length with PoWER in MuJoCo",
@@ -48,6 +53,9 @@ def _parser() -> argparse.ArgumentParser:
     learn.add_argument("--plot", type=Path, default=None, metavar="DIR",
                        help="write learning-curve and trajectory PNGs into DIR")
     learn.add_argument("--quiet", action="store_true", help="no progress bar")
+    from worker import jobs_cli
+
+    jobs_cli.add_parsers(sub)
     return parser
 
 
@@ -153,9 +161,15 @@ def learn_with_progress(task, dmp, length: float, *, seed: int, max_rollouts: in
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``gpdmp-worker`` and ``python -m worker``; returns the exit code."""
     args = _parser().parse_args(argv)
+    # One line per event (claims, completions, failures, retries) on stderr, with the time.
+    logging.basicConfig(level=logging.INFO, stream=sys.stderr,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    logging.getLogger("httpx").setLevel(logging.WARNING)  # not a line per request
     if args.command == "learn":
         return _learn(args)
-    return _fail(f"unknown command {args.command}")  # pragma: no cover (argparse rejects it)
+    from worker import jobs_cli
+
+    return jobs_cli.run(args)
 
 
 if __name__ == "__main__":

@@ -1,17 +1,27 @@
 """HTTP client of the primitive database service, as the worker uses it (httpx).
 
 Errors from the service (4xx/5xx) raise `ServiceError` with the service's own message, so a
-command line can print it as it is.
+command line can print it as it is. With ``retry_for`` > 0 a lost connection, a timeout or a
+503/502/504 is retried with exponential backoff and full jitter for up to that many seconds
+(a worker rides out a restarting service; every call it retries is idempotent: heartbeats,
+claims that were not answered expire, completes with the same lease return the same answer).
 """
 
 from __future__ import annotations
 
+import logging
+import random
+import time
 from typing import Any
 
 import httpx
 import numpy as np
 
 from gpdmp.dmp import DMP, DMPConfig
+
+log = logging.getLogger("gpdmp.worker")
+RETRY_STATUS = frozenset({502, 503, 504})
+BACKOFF_BASE, BACKOFF_CAP = 0.25, 10.0  # s
 
 
 class ServiceError(RuntimeError):
@@ -26,9 +36,12 @@ class ServiceError(RuntimeError):
 class ServiceClient:
     """Thin synchronous client: ``ServiceClient("http://127.0.0.1:8000", token=None)``."""
 
-    def __init__(self, base_url: str, token: str | None = None, timeout: float = 30.0) -> None:
+    def __init__(self, base_url: str, token: str | None = None, timeout: float = 30.0,
+                 retry_for: float = 0.0) -> None:
         headers = {"Authorization": f"Bearer {token}"} if token else {}
         self._http = httpx.Client(base_url=base_url, headers=headers, timeout=timeout)
+        self.base_url = base_url
+        self.retry_for = retry_for
 
     def close(self) -> None:
         self._http.close()
@@ -39,8 +52,28 @@ class ServiceClient:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
+    def _request(self, method: str, path: str, **kwargs: Any) -> httpx.Response:
+        deadline = time.monotonic() + self.retry_for
+        for attempt in range(1_000_000):
+            try:
+                response = self._http.request(method, path, **kwargs)
+                if response.status_code not in RETRY_STATUS or time.monotonic() > deadline:
+                    return response
+                reason = f"HTTP {response.status_code}"
+            except httpx.TransportError as exc:
+                if time.monotonic() > deadline:
+                    raise
+                reason = f"{type(exc).__name__}: {exc}"
+            # Full jitter: many workers that lost the service at once do not return in step.
+            pause = random.uniform(0, min(BACKOFF_CAP, BACKOFF_BASE * 2 ** min(attempt, 10)))
+            log.warning("%s %s failed (%s); retrying in %.1f s", method, path, reason, pause)
+            time.sleep(min(pause, max(0.0, deadline - time.monotonic()) + 0.01))
+        raise AssertionError("unreachable")
+
     def _call(self, method: str, path: str, **kwargs: Any) -> Any:
-        response = self._http.request(method, path, **kwargs)
+        response = self._request(method, path, **kwargs)
+        if response.status_code == 204:
+            return None
         if response.is_error:
             try:
                 detail = response.json().get("detail", response.text)
@@ -69,14 +102,19 @@ class ServiceClient:
         return self._call("POST", "/primitives", json=body, headers=headers)
 
     def primitives_at(self, skill: str, task: dict[str, float]) -> list[dict]:
-        """Stored (not retracted) primitives whose scalar task parameters equal ``task``."""
-        params = {"skill": skill}
+        """Stored (not retracted) primitives whose scalar task parameters equal ``task``
+        (every one of the skill's for an empty ``task``; the first 500)."""
+        params: dict[str, Any] = {"skill": skill, "limit": 500}
         for name, value in task.items():
             params[f"{name}_min"] = params[f"{name}_max"] = value
         return self._call("GET", "/primitives", params=params)["items"]
 
-    def predict(self, skill: str, task: dict, method: str = "model") -> dict:
-        return self._call("GET", "/predict", params={"skill": skill, "method": method, **task})
+    def predict(self, skill: str, task: dict, method: str = "model",
+                version: int | None = None) -> dict:
+        params = {"skill": skill, "method": method, **task}
+        if version is not None:
+            params["version"] = version
+        return self._call("GET", "/predict", params=params)
 
     def predicted_dmp(self, skill: str, task: dict, method: str = "model",
                       config: DMPConfig | None = None) -> tuple[DMP, dict]:
@@ -87,5 +125,72 @@ class ServiceClient:
         weights = np.array([pred["weights"][d] for d in config.dims], dtype=float)
         return DMP(config, weights), pred
 
-    def model(self, skill: str) -> dict:
-        return self._call("GET", "/model", params={"skill": skill})
+    def model(self, skill: str, version: int | None = None) -> dict:
+        params = {"skill": skill} if version is None else {"skill": skill, "version": version}
+        return self._call("GET", "/model", params=params)
+
+    def model_history(self, skill: str) -> list[dict]:
+        return self._call("GET", "/model/history", params={"skill": skill,
+                                                           "limit": 1000})["items"]
+
+    def primitive(self, primitive_id: int) -> dict:
+        return self._call("GET", f"/primitives/{primitive_id}")
+
+    # ---- learning jobs: the user's side ------------------------------------------------------
+
+    def submit_job(self, task: dict, *, skill: str | None = None, init: str = "model",
+                   method: str = "model", seed: int = 0, max_rollouts: int = 400,
+                   idempotency_key: str | None = None) -> dict:
+        """Queue a learning job (``POST /jobs``); returns the job."""
+        body = {"task": task, "init": init, "method": method, "seed": seed,
+                "max_rollouts": max_rollouts}
+        if skill is not None:
+            body["skill"] = skill
+        headers = {"Idempotency-Key": idempotency_key} if idempotency_key else {}
+        return self._call("POST", "/jobs", json=body, headers=headers)
+
+    def job(self, job_id: int) -> dict:
+        return self._call("GET", f"/jobs/{job_id}")
+
+    def jobs(self, *, status: str | None = None, skill: str | None = None,
+             after: int | None = None, limit: int = 100) -> dict:
+        """One page of jobs: ``{"items": [...], "next_after": id or None}``."""
+        params = {k: v for k, v in (("status", status), ("skill", skill), ("after", after))
+                  if v is not None}
+        return self._call("GET", "/jobs", params={**params, "limit": limit})
+
+    def cancel_job(self, job_id: int) -> dict:
+        return self._call("POST", f"/jobs/{job_id}/cancel")
+
+    # ---- learning jobs: the worker's side ----------------------------------------------------
+
+    def claim(self, worker: str, skills: list[str] | None = None) -> dict | None:
+        """A job and its lease (``job``, ``lease_token``, ``lease_expires_at``,
+        ``lease_seconds``), or None when nothing is queued."""
+        body: dict[str, Any] = {"worker": worker}
+        if skills:
+            body["skills"] = skills
+        return self._call("POST", "/jobs/claim", json=body)
+
+    def heartbeat(self, job_id: int, lease_token: str, progress: dict | None = None,
+                  start_version: int | None = None) -> dict:
+        body: dict[str, Any] = {"lease_token": lease_token}
+        if progress is not None:
+            body["progress"] = progress
+        if start_version is not None:
+            body["start_version"] = start_version
+        return self._call("POST", f"/jobs/{job_id}/heartbeat", json=body)
+
+    def complete(self, job_id: int, lease_token: str, dmp: DMP, *, reward: float | None,
+                 progress: dict) -> dict:
+        body = {"lease_token": lease_token, "weights": dmp.to_dict()["weights"],
+                "reward": reward, "progress": progress}
+        return self._call("POST", f"/jobs/{job_id}/complete", json=body)
+
+    def fail(self, job_id: int, lease_token: str, error: str, *, retryable: bool = True,
+             release: bool = False, progress: dict | None = None) -> dict:
+        body = {"lease_token": lease_token, "error": error[:4000], "retryable": retryable,
+                "release": release}
+        if progress is not None:
+            body["progress"] = progress
+        return self._call("POST", f"/jobs/{job_id}/fail", json=body)

@@ -1,20 +1,22 @@
-"""The main job on the embedded default: a local service on SQLite and a local worker.
+"""The main job on the embedded default: a local service on SQLite, a local worker process, and
+the paper's incremental sequence through the job queue.
 
 ``python -m worker.demo`` (what ``make demo`` runs):
 
 1. starts ``gpdmp-service serve`` on a free loopback port over the default SQLite file
-   (``data/gpdmp.sqlite3``; the service migrates it itself);
-2. learns the first primitive at l = 0.37 m from the demonstration with PoWER in MuJoCo and
-   stores it (``POST /primitives``);
-3. for 0.34 m and then 0.33 m (the paper's incremental sequence) asks the service for a starting
-   policy (``GET /predict``), refines it with PoWER there and stores the result, so the model
-   is refitted and its orders reselected after each insert;
-4. prints the selected orders and the model's prediction for an unseen length (0.40 m),
-   writes each learned primitive's JSON and figures under ``out/demo/``, stops the service.
+   (``data/gpdmp.sqlite3``; the service migrates it itself) and one worker process
+   (``gpdmp-worker run``) pointed at it by URL;
+2. queues the paper's sequence one job at a time, each once the previous one has ended:
+   0.37 m from the demonstration, then 0.34, 0.33 and 0.40 m, each starting from the global
+   model's prediction (``init: model``); follows each job's progress (rollouts, best return);
+   the worker learns it with PoWER in MuJoCo and posts the primitive back, so the service
+   refits and reselects the model on every insert;
+3. ends with the database's primitives, the orders of every model version and the model's
+   prediction for an unseen length; writes each primitive's JSON and the worker's figures
+   under ``out/demo/``; stops the worker and the service.
 
-Running the job again resumes: lengths the database already holds are not learned again, and
-each insert carries an Idempotency-Key (skill, length, seed), so a retried request stores
-nothing twice.
+Running it again resumes: lengths the database already holds are not learned again, and a job
+still queued or running for a length (an interrupted run) is followed instead of queued twice.
 """
 
 from __future__ import annotations
@@ -35,14 +37,42 @@ import httpx
 from worker.client import ServiceClient, ServiceError
 
 SKILL = "ball-in-cup"
-SEQUENCE = (0.37, 0.34, 0.33)
-UNSEEN = 0.40
+SEQUENCE = (0.37, 0.34, 0.33, 0.40)
+UNSEEN = 0.36
 
 
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def wait_healthy(url: str, proc: subprocess.Popen | None = None, timeout: float = 60.0) -> None:
+    """Poll ``url``/health until it answers 200 (RuntimeError if ``proc`` exits or time runs
+    out)."""
+    deadline = time.monotonic() + timeout
+    with ServiceClient(url, timeout=2.0) as probe:
+        while True:
+            if proc is not None and proc.poll() is not None:
+                raise RuntimeError(f"the service exited with code {proc.returncode}")
+            try:
+                probe.health()
+                return
+            except (httpx.HTTPError, ServiceError) as exc:
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f"the service did not start in {timeout} s: "
+                                       f"{exc}") from None
+                time.sleep(0.2)
+
+
+def _stop(proc: subprocess.Popen, timeout: float = 30.0) -> None:
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
 
 
 @contextlib.contextmanager
@@ -56,26 +86,96 @@ def local_service(data_dir: Path, startup_timeout: float = 60.0) -> Iterator[str
                              "--port", str(port), "--log-level", "warning"], env=env)
     url = f"http://127.0.0.1:{port}"
     try:
-        deadline = time.monotonic() + startup_timeout
-        with ServiceClient(url, timeout=2.0) as probe:
-            while True:
-                if proc.poll() is not None:
-                    raise RuntimeError(f"the service exited with code {proc.returncode}")
-                try:
-                    probe.health()
-                    break
-                except (httpx.HTTPError, ServiceError) as exc:
-                    if time.monotonic() > deadline:
-                        raise RuntimeError(f"the service did not start in {startup_timeout} s: "
-                                           f"{exc}") from None
-                    time.sleep(0.2)
+        wait_healthy(url, proc, startup_timeout)
         yield url
     finally:
-        proc.terminate()
+        _stop(proc, timeout=10)
+
+
+@contextlib.contextmanager
+def local_worker(url: str, log_path: Path, *, name: str = "local-worker",
+                 plot_dir: Path | None = None, extra: tuple[str, ...] = ()
+                 ) -> Iterator[subprocess.Popen]:
+    """Run ``python -m worker run --service URL`` in a subprocess, logging to ``log_path``;
+    stopped with SIGTERM (it hands a running job back) when the block ends."""
+    command = [sys.executable, "-m", "worker", "run", "--service", url, "--name", name,
+               "--poll", "0.5", *extra]
+    if plot_dir is not None:
+        command += ["--plot", str(plot_dir)]
+    env = {**os.environ, "GPDMP_SERVICE_URL": url}
+    env.pop("GPDMP_API_TOKEN", None)
+    with open(log_path, "ab") as log:
+        proc = subprocess.Popen(command, env=env, stdout=log, stderr=subprocess.STDOUT)
         try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+            yield proc
+        finally:
+            _stop(proc)
+
+
+def _job_for(client: ServiceClient, length: float) -> dict | None:
+    """A queued or running job of this length (left by an interrupted run), if any."""
+    for status in ("running", "queued"):
+        for job in client.jobs(status=status, skill=SKILL, limit=500)["items"]:
+            if job["task"] == {"length": length}:
+                return job
+    return None
+
+
+def run_sequence(client: ServiceClient, out: Path, *, seed: int, max_rollouts: int,
+                 quiet: bool = False) -> list[dict]:
+    """Queue the sequence one job at a time and follow each; the jobs that ran."""
+    from worker.jobs_cli import follow
+
+    ran = []
+    for i, length in enumerate(SEQUENCE):
+        task = {"length": length}
+        known = client.primitives_at(SKILL, task)
+        if known:
+            print(f"\nl = {length} m: already stored as primitive {known[0]['id']}")
+            continue
+        job = _job_for(client, length)
+        if job is None:
+            init = "demonstration" if i == 0 else "model"
+            job = client.submit_job(task, skill=SKILL, init=init, seed=seed,
+                                    max_rollouts=max_rollouts)
+            print(f"\nl = {length} m: queued job {job['id']} (start: {init})")
+        else:
+            print(f"\nl = {length} m: following job {job['id']} of an earlier run")
+        job = follow(client, job["id"], quiet=quiet)
+        ran.append(job)
+        progress = job["progress"] or {}
+        start = ("the demonstration" if job["start_version"] is None
+                 else f"model v{job['start_version']}")
+        if job["status"] != "done":
+            print(f"  job {job['id']} {job['status']} (from {start}): {job['error']}")
+            continue
+        primitive = client.primitive(job["primitive_id"])
+        (out / f"primitive_l{length * 100:.0f}cm_seed{job['seed']}.json").write_text(
+            json.dumps({**primitive, "job": job}, indent=1) + "\n")
+        print(f"  from {start}: {progress['rollouts']} rollouts (+{progress['check_rollouts']} "
+              f"stop-test), reward {primitive['reward']:.3f}; stored primitive "
+              f"{primitive['id']} -> model v{job['model_version']}")
+    return ran
+
+
+def summary(client: ServiceClient) -> None:
+    """The database's primitives, every version's orders, a prediction for an unseen length."""
+    print("\nprimitives:")
+    for p in client.primitives_at(SKILL, {}):
+        print(f"  {p['id']:>3}  l = {p['task']['length']:.2f} m  reward {p['reward']:.3f}  "
+              f"{p['rollouts']} rollouts  job {p['job_id']}")
+    print("model versions:")
+    for v in client.model_history(SKILL):
+        print(f"  v{v['version']}: {v['cause']} of primitive {v['primitive_id']}, "
+              f"K = {v['n_primitives']}, orders {v['orders']}")
+    model = client.model(SKILL)
+    print(f"criterion {model['criterion']} of v{model['version']}, per order:")
+    for dim, column in model["table"][model["criterion"]].items():
+        print(f"  {dim}: " + ", ".join(f"{o}: {v:.2f}" for o, v in column.items()
+                                       if v is not None))
+    pred = client.predict(SKILL, {"length": UNSEEN})
+    print(f"prediction for unseen l = {UNSEEN} m from v{pred['model_version']}: extrapolation "
+          f"{pred['extrapolation']}, y[:3] = {[round(v, 1) for v in pred['weights']['y'][:3]]}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -87,82 +187,40 @@ def main(argv: list[str] | None = None) -> int:
                         help="where primitive JSONs and figures go (default ./out/demo)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--max-rollouts", type=int, default=400)
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
     args = parser.parse_args(argv)
 
-    from gpdmp.dmp import DMP
-    from worker import plots
-    from worker.cli import learn_with_progress
     from worker.learn import imitate_demonstration
-    from worker.task import BallInCupTask, check_seed
+    from worker.task import check_seed
 
     try:
         check_seed(args.seed)
     except ValueError as exc:
         parser.error(f"--seed: {exc}")
-    if args.max_rollouts < 1:
-        parser.error(f"--max-rollouts must be >= 1, got {args.max_rollouts}")
-    args.data_dir.mkdir(parents=True, exist_ok=True)
+    if not 1 <= args.max_rollouts <= 10_000:
+        parser.error(f"--max-rollouts must be in [1, 10000], got {args.max_rollouts}")
+    data_dir = args.data_dir.resolve()
+    data_dir.mkdir(parents=True, exist_ok=True)
     args.out.mkdir(parents=True, exist_ok=True)
-    task = BallInCupTask()
     try:
-        with local_service(args.data_dir.resolve()) as url, ServiceClient(url) as client:
-            print(f"service on {url}, database {args.data_dir.resolve() / 'gpdmp.sqlite3'}")
-            skill_config = client.dmp_config(SKILL)
-            demonstration = imitate_demonstration()
-            if skill_config != demonstration.config:
+        with local_service(data_dir) as url, ServiceClient(url) as client:
+            print(f"service on {url}, database {data_dir / 'gpdmp.sqlite3'}")
+            if client.dmp_config(SKILL) != imitate_demonstration().config:
                 # Weights only mean something with the DMP config they were learned with.
                 raise RuntimeError(f"the service's {SKILL} DMP config differs from the "
-                                   f"imitated demonstration's: {skill_config}")
-            for i, length in enumerate(SEQUENCE):
-                task_param = {"length": length}
-                known = client.primitives_at(SKILL, task_param)
-                if known:
-                    # The database already holds this length (an earlier run): the job resumes
-                    # after it instead of learning it again from a different model version.
-                    print(f"\nl = {length} m: already stored as primitive {known[0]['id']}")
-                    continue
-                if i == 0:
-                    start, origin = demonstration, "the imitated demonstration"
-                else:
-                    start, pred = client.predicted_dmp(SKILL, task_param, config=skill_config)
-                    origin = (f"the global model v{pred['model_version']} (orders "
-                              f"{pred['orders']}, extrapolation {pred['extrapolation']})")
-                print(f"\nl = {length} m: PoWER from {origin}")
-                learned = learn_with_progress(task, start, length, seed=args.seed,
-                                              max_rollouts=args.max_rollouts)
-                (args.out / f"primitive_{learned.tag}.json").write_text(
-                    json.dumps(learned.to_dict(), indent=1) + "\n")
-                plots.primitive_figures(task, start, learned, args.out)
-                if not learned.converged:
-                    print(f"  not converged within {args.max_rollouts} rollouts: not stored")
-                    continue
-                stored = client.post_primitive(
-                    SKILL, task_param, DMP(learned.config, learned.weights),
-                    source="learned", reward=learned.reward, rollouts=learned.rollouts,
-                    idempotency_key=f"demo:{SKILL}:{length}:{args.seed}")
-                version = stored["model_version"]
-                print(f"  {learned.rollouts} rollouts, reward {learned.reward:.3f}, valid "
-                      f"{learned.valid}; stored primitive {stored['primitive']['id']} -> model "
-                      f"v{version['version']} on {version['n_primitives']} primitives, orders "
-                      f"{version['orders']}")
-            model = client.model(SKILL)
-            pred = client.predict(SKILL, {"length": UNSEEN})
-            print(f"\nmodel v{model['version']} ({model['criterion']}) on primitives "
-                  f"{model['primitive_ids']}: orders {model['orders']}")
-            for dim, column in model["table"][model["criterion"]].items():
-                print(f"  {dim}: " + ", ".join(f"order {o}: {v:.2f}" for o, v in column.items()
-                                               if v is not None))
-            print(f"prediction for unseen l = {UNSEEN} m: extrapolation "
-                  f"{pred['extrapolation']}, y[:3] = "
-                  f"{[round(v, 1) for v in pred['weights']['y'][:3]]}")
+                                   "imitated demonstration's")
+            log = data_dir / "worker.log"
+            with local_worker(url, log, name="demo-worker", plot_dir=args.out.resolve()):
+                print(f"worker process started (log: {log})")
+                ran = run_sequence(client, args.out, seed=args.seed,
+                                   max_rollouts=args.max_rollouts, quiet=args.quiet)
+            summary(client)
             print(f"\nfigures and primitive JSONs in {args.out}/; try "
-                  f"`gpdmp-service serve` and {url.rsplit(':', 1)[0]}:8000/docs")
-    except (ServiceError, RuntimeError) as exc:
+                  f"`gpdmp-service serve` and http://127.0.0.1:8000/docs")
+    except (ServiceError, RuntimeError, httpx.HTTPError) as exc:
         print(f"demo: {exc}", file=sys.stderr)
         return 1
-    finally:
-        task.close()
-    return 0
+    return 0 if all(job["status"] == "done" for job in ran) else 3
 
 
 if __name__ == "__main__":
