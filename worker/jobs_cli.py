@@ -68,6 +68,8 @@ def add_parsers(sub) -> None:
                      help="an environment plugin for a skill (repeatable)")
     run.add_argument("--poll", type=float, default=2.0, metavar="SECONDS",
                      help="pause between claims while the queue is empty (default 2)")
+    run.add_argument("--heartbeat", type=float, default=None, metavar="SECONDS",
+                     help="heartbeat interval (default: a quarter of the lease, at most 5 s)")
     run.add_argument("--retry-for", type=float, default=120.0, metavar="SECONDS",
                      help="keep retrying a lost service this long (default 120)")
     run.add_argument("--plot", type=Path, metavar="DIR",
@@ -139,12 +141,14 @@ def _run(args) -> int:
         if not skill or not spec:
             raise ValueError(f"--environment expects SKILL=module:attribute, got {item!r}")
         extra[skill] = spec
-    if not args.poll > 0 or not math.isfinite(args.poll):
-        raise ValueError(f"--poll must be a positive number of seconds, got {args.poll}")
+    for flag, value in (("--poll", args.poll), ("--heartbeat", args.heartbeat)):
+        if value is not None and not (value > 0 and math.isfinite(value)):
+            raise ValueError(f"{flag} must be a positive number of seconds, got {value}")
     environments = environment.Environments(environment.available(extra))
     client = _client(args, retry_for=max(0.0, args.retry_for))
     worker = Worker(client, environments, name=args.name or default_name(),
-                    skills=args.skills, poll_seconds=args.poll, plot_dir=args.plot)
+                    skills=args.skills, poll_seconds=args.poll,
+                    heartbeat_seconds=args.heartbeat, plot_dir=args.plot)
 
     def _stop(signum, _frame) -> None:
         logging.getLogger("gpdmp.worker").info(

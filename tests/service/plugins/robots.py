@@ -1,0 +1,39 @@
+"""Environment plugins of the end-to-end job tests (``gpdmp-worker run --environment``).
+
+``slow``: the real MuJoCo ball-in-cup, but every batch of rollouts takes ``DELAY`` s longer,
+as on a real robot; it keeps a job running long enough to kill, cancel or restart around it.
+``broken``: a robot whose every rollout raises, so each attempt of a job fails (retryable).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+from worker.environment import EnvironmentPlugin, ball_in_cup
+from worker.task import BallInCupTask
+
+DELAY = float(os.environ.get("GPDMP_TEST_ROLLOUT_DELAY", "0.1"))
+
+
+class SlowBallInCup(BallInCupTask):
+    def evaluate(self, *args, **kwargs):
+        time.sleep(DELAY)
+        return super().evaluate(*args, **kwargs)
+
+
+class BrokenBallInCup(BallInCupTask):
+    def evaluate(self, *args, **kwargs):
+        raise RuntimeError("the robot's arm controller is not responding")
+
+
+def slow() -> EnvironmentPlugin:
+    builtin = ball_in_cup()
+    return EnvironmentPlugin(make=SlowBallInCup, demonstration=builtin.demonstration,
+                             task_value=builtin.task_value)
+
+
+def broken() -> EnvironmentPlugin:
+    builtin = ball_in_cup()
+    return EnvironmentPlugin(make=BrokenBallInCup, demonstration=builtin.demonstration,
+                             task_value=builtin.task_value)

@@ -1,0 +1,238 @@
+"""Learning jobs end to end: real uvicorn servers (SQLite file or PostgreSQL), real worker
+processes (`python -m worker run`) learning in real MuJoCo, talking HTTP. Each failure case
+checks that nothing is lost or stored twice: exactly one primitive per done job, none for the
+others, one model version per stored primitive."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+from service.migrate import upgrade
+
+PLUGINS = Path(__file__).resolve().parent / "plugins"
+QUICK = {"task": {"length": 0.37}, "init": "demonstration", "max_rollouts": 150}
+SLOW = "ball-in-cup=robots:slow"        # real MuJoCo, + 0.1 s per batch of rollouts
+BROKEN = "ball-in-cup=robots:broken"    # every rollout raises
+
+
+class Workers:
+    """Worker processes of one test, each logging to its own file; all stopped at the end."""
+
+    def __init__(self, tmp_path: Path) -> None:
+        self.tmp_path = tmp_path
+        self.procs: dict[str, subprocess.Popen] = {}
+
+    def start(self, url: str, name: str, *extra: str) -> subprocess.Popen:
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(PLUGINS), *sys.path])}
+        env.pop("GPDMP_API_TOKEN", None)
+        log = open(self.tmp_path / f"worker-{name}.log", "ab")  # noqa: SIM115 (closed by Popen's end)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "worker", "run", "--service", url, "--name", name,
+             "--poll", "0.2", "--heartbeat", "0.5", "--retry-for", "60", *extra],
+            env=env, stdout=log, stderr=subprocess.STDOUT)
+        self.procs[name] = proc
+        return proc
+
+    def log(self, name: str) -> str:
+        return (self.tmp_path / f"worker-{name}.log").read_text(errors="replace")
+
+    def stop(self) -> None:
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+
+
+@pytest.fixture
+def workers(tmp_path):
+    pool = Workers(tmp_path)
+    yield pool
+    pool.stop()
+
+
+@pytest.fixture
+def serve(database_url, start_server):
+    """Start one or more servers on the test database (PostgreSQL: migrated first)."""
+    if not database_url.startswith("sqlite"):
+        upgrade(database_url)
+
+    def start(n: int = 1, **settings):
+        env = {"GPDMP_DATABASE_URL": database_url, "GPDMP_JOB_REAP_SECONDS": "0.5",
+               **{f"GPDMP_{k.upper()}": str(v) for k, v in settings.items()}}
+        servers = [start_server(env) for _ in range(n)]
+        return servers if n > 1 else servers[0]
+
+    return start
+
+
+def wait_for(http: httpx.Client, job_id: int, predicate, timeout: float = 120.0) -> dict:
+    deadline = time.monotonic() + timeout
+    while True:
+        job = http.get(f"/jobs/{job_id}").json()
+        if predicate(job):
+            return job
+        assert time.monotonic() < deadline, f"job {job_id} stuck: {job}"
+        time.sleep(0.2)
+
+
+def ended(job: dict) -> bool:
+    return job["status"] in ("done", "failed", "dead", "cancelled")
+
+
+def learning(job: dict) -> bool:
+    return job["status"] == "running" and (job["progress"] or {}).get("rollouts", 0) >= 3
+
+
+def submit(http: httpx.Client, **body) -> dict:
+    response = http.post("/jobs", json={**QUICK, **body})
+    assert response.status_code == 202, response.text
+    return response.json()
+
+
+def assert_one_primitive_per_done_job(http: httpx.Client) -> list[dict]:
+    stored = http.get("/primitives", params={"include_retracted": True, "limit": 500}
+                      ).json()["items"]
+    jobs = http.get("/jobs", params={"limit": 500}).json()["items"]
+    done = {j["id"]: j for j in jobs if j["status"] == "done"}
+    assert sorted(p["job_id"] for p in stored) == sorted(done)  # one each, none for others
+    for p in stored:
+        assert done[p["job_id"]]["primitive_id"] == p["id"]
+    history = http.get("/model/history", params={"limit": 1000}).json()["items"]
+    assert [v["version"] for v in history] == list(range(1, len(stored) + 1))
+    return stored
+
+
+def test_jobs_learn_store_and_feed_the_next_start(serve, workers):
+    server = serve()
+    workers.start(server.url, "w1")
+    with httpx.Client(base_url=server.url, timeout=30) as http:
+        first = wait_for(http, submit(http)["id"], ended)
+        assert first["status"] == "done", first
+        assert first["start_version"] is None and first["model_version"] == 1
+        progress = first["progress"]
+        assert progress["rollouts"] >= 11 and progress["check_rollouts"] >= 1
+        assert len(progress["curve"]) == progress["rollouts"]
+        primitive = http.get(f"/primitives/{first['primitive_id']}").json()
+        assert (primitive["job_id"], primitive["source"]) == (first["id"], "learned")
+        assert primitive["rollouts"] == progress["rollouts"]
+
+        second = wait_for(http, submit(http, task={"length": 0.34}, init="model")["id"], ended)
+        assert second["status"] == "done", second
+        assert (second["start_version"], second["model_version"]) == (1, 2)
+        assert_one_primitive_per_done_job(http)
+    assert "completed job 2" in workers.log("w1")
+
+
+def test_killed_worker_job_is_reclaimed_and_stored_once(serve, workers):
+    server = serve(job_lease_seconds=3)
+    victim = workers.start(server.url, "victim", "--environment", SLOW)
+    with httpx.Client(base_url=server.url, timeout=30) as http:
+        job = submit(http)
+        wait_for(http, job["id"], learning)
+        victim.send_signal(signal.SIGKILL)
+        victim.wait()
+        workers.start(server.url, "rescuer")
+        done = wait_for(http, job["id"], ended)
+        assert (done["status"], done["worker"], done["attempts"]) == ("done", "rescuer", 2)
+        assert len(assert_one_primitive_per_done_job(http)) == 1
+
+
+def test_two_workers_share_the_queue_without_doing_a_job_twice(serve, workers):
+    server = serve()
+    for name in ("a", "b"):
+        workers.start(server.url, name)
+    with httpx.Client(base_url=server.url, timeout=30) as http:
+        ids = [submit(http, seed=s)["id"] for s in range(4)]
+        finished = [wait_for(http, i, ended) for i in ids]
+        assert [j["status"] for j in finished] == ["done"] * 4
+        assert all(j["attempts"] == 1 for j in finished)
+        assert len(assert_one_primitive_per_done_job(http)) == 4
+
+
+def test_cancel_while_running_stores_nothing_and_the_worker_goes_on(serve, workers):
+    server = serve()
+    workers.start(server.url, "w1", "--environment", SLOW)
+    with httpx.Client(base_url=server.url, timeout=30) as http:
+        job = submit(http)
+        wait_for(http, job["id"], learning)
+        assert http.post(f"/jobs/{job['id']}/cancel").json()["status"] == "cancelled"
+        after = submit(http, seed=1)
+        assert wait_for(http, after["id"], ended)["status"] == "done"
+        cancelled = http.get(f"/jobs/{job['id']}").json()
+        assert cancelled["status"] == "cancelled" and cancelled["primitive_id"] is None
+        assert [p["job_id"] for p in assert_one_primitive_per_done_job(http)] == [after["id"]]
+    assert f"job {job['id']}: stopped learning (cancelled)" in workers.log("w1")
+
+
+def test_service_restart_while_a_worker_holds_a_job(serve, workers):
+    server = serve(job_lease_seconds=30)
+    workers.start(server.url, "w1", "--environment", SLOW)
+    with httpx.Client(base_url=server.url, timeout=30) as http:
+        job = submit(http)
+        wait_for(http, job["id"], learning)
+    server.stop()
+    time.sleep(2.0)  # the worker's heartbeats fail meanwhile; it retries with backoff
+    server.start()
+    with httpx.Client(base_url=server.url, timeout=30) as http:
+        done = wait_for(http, job["id"], ended)
+        assert (done["status"], done["attempts"], done["worker"]) == ("done", 1, "w1")
+        assert len(assert_one_primitive_per_done_job(http)) == 1
+    assert "retrying" in workers.log("w1")
+
+
+def test_sigterm_hands_the_job_back_and_exits_0(serve, workers):
+    server = serve()
+    leaving = workers.start(server.url, "leaving", "--environment", SLOW)
+    with httpx.Client(base_url=server.url, timeout=30) as http:
+        job = submit(http)
+        wait_for(http, job["id"], learning)
+        leaving.send_signal(signal.SIGTERM)
+        assert leaving.wait(timeout=30) == 0
+        back = http.get(f"/jobs/{job['id']}").json()
+        assert (back["status"], back["attempts"]) == ("queued", 0)  # the attempt not counted
+        assert back["error"] == "handed back: the worker stopped"
+        workers.start(server.url, "next")
+        done = wait_for(http, job["id"], ended)
+        assert (done["status"], done["attempts"], done["worker"]) == ("done", 1, "next")
+        assert len(assert_one_primitive_per_done_job(http)) == 1
+
+
+def test_a_job_failing_on_every_attempt_ends_dead(serve, workers):
+    server = serve(job_max_attempts=3)
+    workers.start(server.url, "w1", "--environment", BROKEN)
+    with httpx.Client(base_url=server.url, timeout=30) as http:
+        job = wait_for(http, submit(http)["id"], ended)
+        assert (job["status"], job["attempts"]) == ("dead", 3)
+        assert "arm controller is not responding" in job["error"]
+        # A job that cannot start at all fails at once (a retry would meet the same).
+        no_model = wait_for(http, submit(http, init="model")["id"], ended)
+        assert no_model["status"] == "failed" and no_model["attempts"] == 1
+        assert "no usable starting policy" in no_model["error"]
+        assert assert_one_primitive_per_done_job(http) == []
+
+
+@pytest.mark.parametrize("database_url", [pytest.param("postgres",
+                                                       marks=pytest.mark.postgres)],
+                         indirect=True)
+def test_two_services_two_workers_each_on_postgres(serve, workers):
+    """The docker-compose topology without Docker: N API processes over one PostgreSQL."""
+    servers = serve(2)
+    for i, server in enumerate(servers):
+        for j in range(2):
+            workers.start(server.url, f"s{i}w{j}")
+    with httpx.Client(timeout=30) as http:
+        ids = [http.post(f"{servers[s % 2].url}/jobs", json={**QUICK, "seed": s}).json()["id"]
+               for s in range(4)]
+        http.base_url = servers[0].url
+        finished = [wait_for(http, i, ended) for i in ids]
+        assert [j["status"] for j in finished] == ["done"] * 4
+        assert len({j["worker"] for j in finished}) >= 2  # the queue was shared
+        assert len(assert_one_primitive_per_done_job(http)) == 4
