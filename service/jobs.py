@@ -92,12 +92,28 @@ class Claimed:
     token: str
 
 
-def job_out(job: Job, skill_name: str) -> JobOut:
+LIST_CURVE_POINTS = 100
+
+
+def thinned(progress: dict[str, Any] | None, points: int = LIST_CURVE_POINTS
+            ) -> dict[str, Any] | None:
+    """``progress`` with its learning curve thinned to at most ``points`` evenly spaced points
+    (the last one kept): a page of 500 jobs with 10,000-rollout curves would be 250 MB."""
+    if not progress or len(progress.get("curve", ())) <= points:
+        return progress
+    curve = progress["curve"]
+    step = len(curve) / points
+    keep = sorted({min(len(curve) - 1, int(i * step)) for i in range(points)} | {len(curve) - 1})
+    return {**progress, "curve": [curve[i] for i in keep]}
+
+
+def job_out(job: Job, skill_name: str, *, full_curve: bool = True) -> JobOut:
     return JobOut(
         id=job.id, skill=skill_name, task=job.task, init=job.init, method=job.method,
         seed=job.seed, max_rollouts=job.max_rollouts, status=job.status, attempts=job.attempts,
         max_attempts=job.max_attempts, worker=job.worker, lease_expires_at=job.lease_expires_at,
-        progress=job.progress, start_version=job.start_version, primitive_id=job.primitive_id,
+        progress=job.progress if full_curve else thinned(job.progress),
+        start_version=job.start_version, primitive_id=job.primitive_id,
         model_version=job.model_version, error=job.error, created_at=job.created_at,
         updated_at=job.updated_at, finished_at=job.finished_at,
     )
@@ -205,6 +221,8 @@ def claim(session: Session, worker: str, skills: list[str] | None, *, lease_seco
     job.lease_token_hash = token_hash(token)
     job.lease_expires_at = now + dt.timedelta(seconds=lease_seconds)
     job.error = None
+    job.progress = None  # a new attempt learns from scratch
+    job.start_version = None
     answer = job_out(job, skill_name(session, job))
     session.commit()
     return Claimed(answer, token)

@@ -65,7 +65,8 @@ def list_jobs(
     after: Annotated[int | None, Query(ge=0, description="keyset cursor: next_after")] = None,
     limit: Annotated[int, Query(ge=1, le=500)] = 100,
 ) -> JobPage:
-    """Jobs in id order (oldest first), one page at a time."""
+    """Jobs in id order (oldest first), one page at a time. Each job's learning curve is
+    thinned to at most 100 points here; ``GET /jobs/{id}`` has it in full."""
     query = select(Job, Skill.name).join(Skill, Skill.id == Job.skill_id)
     if skill:
         query = query.where(Job.skill_id == get_skill(session, skill).id)
@@ -74,7 +75,7 @@ def list_jobs(
     if after is not None:
         query = query.where(Job.id > after)
     rows = session.execute(query.order_by(Job.id).limit(limit + 1)).all()
-    items = [jobs.job_out(job, name) for job, name in rows[:limit]]
+    items = [jobs.job_out(job, name, full_curve=False) for job, name in rows[:limit]]
     return JobPage(items=items, next_after=items[-1].id if len(rows) > limit else None)
 
 

@@ -254,3 +254,20 @@ def test_reaper_requeues_an_abandoned_job_without_any_claim(make_client):
         assert time.monotonic() < deadline, "the reaper never requeued the job"
         time.sleep(0.2)
     assert client.get(f"/jobs/{job['id']}").json()["error"].startswith("lease expired")
+
+
+def test_list_thins_long_curves_and_a_new_attempt_starts_clean(client):
+    job = submit(client)
+    lease = claim(client)
+    curve = [{"rollout": i, "return": i / 1000, "best": i / 1000} for i in range(1, 1001)]
+    client.post(f"/jobs/{job['id']}/heartbeat", json={
+        "lease_token": lease["lease_token"], "start_version": 0,
+        "progress": {"rollouts": 1000, "curve": curve}})
+    assert client.get(f"/jobs/{job['id']}").json()["progress"]["curve"] == curve
+    listed = client.get("/jobs").json()["items"][0]["progress"]["curve"]
+    assert len(listed) <= 101 and listed[0] == curve[0] and listed[-1] == curve[-1]
+    assert [p["rollout"] for p in listed] == sorted({p["rollout"] for p in listed})
+    client.post(f"/jobs/{job['id']}/fail", json={"lease_token": lease["lease_token"],
+                                                  "error": "robot stopped"})
+    again = claim(client)["job"]
+    assert (again["attempts"], again["progress"], again["start_version"]) == (2, None, None)
