@@ -145,6 +145,11 @@ def _run(args) -> int:
         if value is not None and not (value > 0 and math.isfinite(value)):
             raise ValueError(f"{flag} must be a positive number of seconds, got {value}")
     environments = environment.Environments(environment.available(extra))
+    for skill in args.skills or environments.skills:
+        try:  # a plugin that does not load must fail now, not after the first claim
+            environments.plugin(skill)
+        except KeyError as exc:
+            raise ValueError(exc.args[0]) from None
     client = _client(args, retry_for=max(0.0, args.retry_for))
     worker = Worker(client, environments, name=args.name or default_name(),
                     skills=args.skills, poll_seconds=args.poll,

@@ -30,9 +30,12 @@ class Workers:
         self.tmp_path = tmp_path
         self.procs: dict[str, subprocess.Popen] = {}
 
-    def start(self, url: str, name: str, *extra: str) -> subprocess.Popen:
+    def start(self, url: str, name: str, *extra: str, token: str | None = None
+              ) -> subprocess.Popen:
         env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(PLUGINS), *sys.path])}
         env.pop("GPDMP_API_TOKEN", None)
+        if token:
+            env["GPDMP_API_TOKEN"] = token
         log = open(self.tmp_path / f"worker-{name}.log", "ab")  # noqa: SIM115 (closed by Popen's end)
         proc = subprocess.Popen(
             [sys.executable, "-m", "worker", "run", "--service", url, "--name", name,
@@ -236,3 +239,33 @@ def test_two_services_two_workers_each_on_postgres(serve, workers):
         assert [j["status"] for j in finished] == ["done"] * 4
         assert len({j["worker"] for j in finished}) >= 2  # the queue was shared
         assert len(assert_one_primitive_per_done_job(http)) == 4
+
+
+def cli(*args: str, env: dict[str, str]) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "worker", *args], capture_output=True,
+                          text=True, timeout=300, env={**os.environ, **env})
+
+
+@pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)
+def test_cli_submit_wait_status_cancel_with_a_token(serve, workers):
+    server = serve(api_token="s3cret")
+    env = {"GPDMP_SERVICE_URL": server.url, "GPDMP_API_TOKEN": "s3cret"}
+    refused = cli("status", env={**env, "GPDMP_API_TOKEN": "wrong"})
+    assert refused.returncode == 1 and "401" in refused.stderr
+    workers.start(server.url, "w1", token="s3cret")
+    done = cli("submit", "--length", "0.37", "--init", "demonstration", "--max-rollouts", "150",
+               "--wait", env=env)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "queued job 1" in done.stdout and "job 1 done" in done.stdout
+    assert "stored primitive 1 {'length': 0.37} -> model v1 on 1 primitives" in done.stdout
+    assert "rollout" in done.stderr  # the progress bar
+    status = cli("status", env=env)
+    assert status.returncode == 0 and "primitive 1 (v1)" in status.stdout
+    one = cli("status", "1", env=env)
+    assert one.returncode == 0 and "primitive_id: 1" in one.stdout
+    ended = cli("cancel", "1", env=env)
+    assert ended.returncode == 1 and "already ended (done)" in ended.stderr
+    queued = cli("submit", "--length", "0.38", "--init", "nearest", env=env)
+    assert queued.returncode == 0
+    bad = cli("submit", "--length", "0.9", env=env)
+    assert bad.returncode == 2 and "outside the admissible range" in bad.stderr
