@@ -1,4 +1,7 @@
-"""Run every benchmark (or the areas named): ``python -m benchmarks [core] [sim] [service]``."""
+"""Run every benchmark area, or the areas named (core, sim, service, jobs).
+
+``python -m benchmarks [core] [sim] [service] [jobs]``; ``make bench ARGS=jobs``.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +12,7 @@ AREAS = {
     "core": "benchmarks.bench_core",
     "sim": "benchmarks.bench_sim",
     "service": "benchmarks.bench_service",
+    "jobs": "benchmarks.bench_jobs",
 }
 
 
