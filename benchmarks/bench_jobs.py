@@ -2,7 +2,7 @@
 job against the job's compute, and claim throughput of 8 concurrent claimers with a check for
 double claims, on SQLite and PostgreSQL.
 
-Run: ``python -m benchmarks jobs`` (about 3 minutes). Results: benchmarks/results/jobs.md.
+Run: ``python -m benchmarks jobs`` (3-5 minutes, by the load). Results: benchmarks/results/jobs.md.
 
 1. Jobs per minute: a real ``gpdmp-service serve`` on a fresh SQLite file (worker.demo's
    local_service) and 1, then 2, real ``gpdmp-worker run`` processes; the same JOBS jobs each
@@ -40,7 +40,7 @@ import numpy as np
 from benchmarks._env import write_results
 from benchmarks.bench_service import REPO, postgres_schema, start_server
 
-JOBS = 12
+JOBS = 8
 LENGTH = 0.37
 MAX_ROLLOUTS = 60
 WORKER_COUNTS = (1, 2)
@@ -153,6 +153,7 @@ def job_costs(records: list[dict], ids: list[int]) -> list[dict]:
         compute = (end["start"] - claim["start"]) * 1e3 - claim["ms"] - inline
         service = claim["ms"] + sum(r["ms"] for r in beats) + end["ms"]
         costs.append({"claim": claim["ms"], "beats": len(beats),
+                      "beat_each": [r["ms"] for r in beats],
                       "beats_ms": sum(r["ms"] for r in beats), "end": end["ms"],
                       "end_path": end["path"].rsplit("/", 1)[1], "service": service,
                       "compute": compute})
@@ -311,9 +312,11 @@ def report(runs: list[dict], results: list[dict]) -> str:
              for i in range(0, len(runs), len(WORKER_COUNTS))]
     lines += [
         "",
-        f"Mean: {rate[1]:.1f} jobs/min with 1 worker, {rate[2]:.1f} with 2: "
-        f"**{rate[2] / rate[1]:.2f}x** (per run: "
-        f"{', '.join(f'{r:.2f}' for r in pairs)}).",
+        f"2 workers vs 1, run by run: {', '.join(f'{r:.2f}' for r in pairs)}; median "
+        f"**{statistics.median(pairs):.2f}x**. Mean rates: {rate[1]:.1f} jobs/min with 1 "
+        f"worker, {rate[2]:.1f} with 2 ({rate[2] / rate[1]:.2f}x). Where a run's compute per "
+        "job is well above its CPU per job, other processes held the cores: compare runs of "
+        "similar load.",
     ]
     costs = [c for run in runs for c in run["costs"]]
     polls = [ms for run in runs for ms in run["polls"]]
@@ -332,16 +335,20 @@ def report(runs: list[dict], results: list[dict]) -> str:
         "heartbeat on the learning thread (imitation, PoWER rollouts and the validity test). "
         "The complete stores the primitive and refits the model in one transaction.",
         "",
-        "| median per job | ms |",
+        "| median | ms |",
         "|---|---|",
         f"| claim | {med('claim'):.1f} |",
-        f"| heartbeats ({statistics.median(c['beats'] for c in costs):.0f} per job) | "
-        f"{med('beats_ms'):.1f} |",
+        f"| one heartbeat (every 5 s, the first at the start; "
+        f"{statistics.median(c['beats'] for c in costs):.0f} per job here) | "
+        f"{statistics.median(ms for c in costs for ms in c['beat_each']):.1f} |",
         f"| complete (store + refit) | {med('end'):.1f} |",
-        f"| **service total** | **{med('service'):.1f}** |",
-        f"| compute | {med('compute'):.0f} |",
+        f"| **service total per job** | **{med('service'):.1f}** |",
+        f"| compute per job | {med('compute'):.0f} |",
         f"| service / compute | {statistics.median(share) * 100:.2f} % "
         f"(max {max(share) * 100:.2f} %) |",
+        "",
+        "A longer job adds one heartbeat per 5 s of compute, so the share falls with its "
+        "length toward heartbeat / 5 s.",
         "",
         f"Idle polling besides: {len(polls)} empty claims (204), median "
         f"{statistics.median(polls) if polls else float('nan'):.1f} ms each.",
@@ -354,7 +361,10 @@ def report(runs: list[dict], results: list[dict]) -> str:
         "at once (not retryable), so a claim cycle is two write transactions. First 1 claimer "
         f"for {SOLO_CLAIMS} claims, then {CLAIMERS} claimers until the queue is empty. "
         "Checked against the jobs table afterwards: every job claimed exactly once "
-        "(`attempts` = 1, ended `failed`), by the claimer the client recorded.",
+        "(`attempts` = 1, ended `failed`), by the claimer the client recorded. SQLite "
+        "serialises the two processes' writers on its file lock (a waiting writer sleeps in "
+        "SQLite's busy handler: the long p99); PostgreSQL's claimers skip each other's locked "
+        "rows.",
         "",
         "| database | claimers | claims | wall s | claims/s | claim p50 ms | claim p99 ms | "
         f"{CLAIMERS} vs 1 | double claims | jobs never claimed | claimer mismatches |",
