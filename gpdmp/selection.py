@@ -11,6 +11,11 @@ the lowest wins, ties go to the lower order.
   K <= 2 for a scalar task parameter), or its residuals vanish, s falls back to the same
   eigenvalue of the order-0 fit, and to 1 if that is zero too (all samples identical); with the
   default admissibility only order 0 is admissible then, so s cannot change the choice.
+  ``"replicates"`` uses s fixed before selection from replicate primitives (the paper: Sigma
+  "needs to be determined prior to the model selection process ... with respect to the
+  magnitude of the error"): ``replicate_scale`` holds one s per dimension, computed by
+  `replicate_noise_scale` from R primitives learned at ONE task parameter with different seeds
+  (their spread is the learning noise, free of any model's misfit).
 - ``aic`` (eq. 14 as a cost, -2 AI), ``bic`` (eq. 21), ``aicc`` (AIC + 2J(J+1)/(K-J-1)): the
   paper's MLE covariance Sigma = E^T E / K (eq. 20) is N x N of rank <= K - J < N, so its
   determinant is 0 and log det = -inf for every order (the paper notes this). We use the
@@ -40,11 +45,12 @@ import numpy as np
 
 from gpdmp.model import Normalizer, PolynomialModel, as_tasks, as_weights, design_matrix
 
-__all__ = ["CRITERIA", "Selection", "SelectionSettings", "admissible_orders",
-           "fit_global_model", "select_orders"]
+__all__ = ["CRITERIA", "NOISE_SCALES", "Selection", "SelectionSettings", "admissible_orders",
+           "fit_global_model", "replicate_noise_scale", "select_orders"]
 
 CRITERIA = ("modified_bic", "aic", "bic", "aicc", "loo")
 ADMISSIBILITY = ("j_below_k", "j_at_most_k")
+NOISE_SCALES = ("linear_mle", "replicates")
 
 
 @dataclass(frozen=True)
@@ -52,8 +58,10 @@ class SelectionSettings:
     """How the order of each dimension is chosen.
 
     criterion : one of CRITERIA; max_order : highest order considered;
-    admissible : "j_below_k" | "j_at_most_k"; noise_scale : "linear_mle" or a positive float s;
-    variance_floor : relative floor for the MLE variance in aic/bic/aicc.
+    admissible : "j_below_k" | "j_at_most_k"; noise_scale : "linear_mle", "replicates" or a
+    positive float s; replicate_scale : with "replicates", s per dimension [D] (from
+    `replicate_noise_scale`), else None; variance_floor : relative floor for the MLE variance
+    in aic/bic/aicc.
     """
 
     criterion: str = "modified_bic"
@@ -61,6 +69,7 @@ class SelectionSettings:
     admissible: str = "j_below_k"
     noise_scale: str | float = "linear_mle"
     variance_floor: float = 1e-12
+    replicate_scale: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         if self.criterion not in CRITERIA:
@@ -70,17 +79,52 @@ class SelectionSettings:
         if not (isinstance(self.max_order, int) and 0 <= self.max_order <= 10):
             raise ValueError(f"max_order must be an integer in 0..10, got {self.max_order!r}")
         if isinstance(self.noise_scale, str):
-            if self.noise_scale != "linear_mle":
-                raise ValueError("noise_scale must be 'linear_mle' or a positive number")
+            if self.noise_scale not in NOISE_SCALES:
+                raise ValueError(f"noise_scale must be one of {NOISE_SCALES} or a positive "
+                                 f"number, got {self.noise_scale!r}")
         elif not (math.isfinite(self.noise_scale) and self.noise_scale > 0):
             raise ValueError(f"noise_scale must be positive, got {self.noise_scale}")
+        if self.noise_scale == "replicates":
+            scale = self.replicate_scale
+            if (not isinstance(scale, tuple) or not scale
+                    or not all(isinstance(v, int | float) and not isinstance(v, bool)
+                               and math.isfinite(v) and v > 0 for v in scale)):
+                raise ValueError("noise_scale 'replicates' needs replicate_scale: one positive "
+                                 f"s per dimension, got {scale!r}")
+        elif self.replicate_scale is not None:
+            raise ValueError("replicate_scale is only used with noise_scale 'replicates'")
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> SelectionSettings:
+        d = dict(d)
+        if isinstance(d.get("replicate_scale"), list):   # JSON has no tuples
+            d["replicate_scale"] = tuple(d["replicate_scale"])
         return cls(**d)
+
+
+def replicate_noise_scale(replicates: Any) -> tuple[float, ...]:
+    """s per dimension from R >= 2 primitives learned at one task parameter, [R, D, N].
+
+    s_d = largest eigenvalue of the replicates' sample covariance about their mean,
+    E_d^T E_d / (R - 1) with E_d = W_d - mean(W_d) [R, N]: the same statistic as the
+    "linear_mle" reading (largest eigenvalue of a residual covariance), but of pure learning
+    noise, with R - 1 degrees of freedom (one mean estimated). Floored at the smallest positive
+    double so identical replicates still give a valid (tiny) s.
+    """
+    w = np.asarray(replicates, dtype=float)
+    if w.ndim != 3 or w.shape[0] < 2:
+        raise ValueError(f"replicates must be [R >= 2, D, N], got {list(w.shape)}")
+    if not np.all(np.isfinite(w)):
+        raise ValueError("replicates must be finite")
+    r = w.shape[0]
+    out = []
+    for d in range(w.shape[1]):
+        e = w[:, d] - w[:, d].mean(axis=0)
+        out.append(max(_largest_mle_eig(e) * r / (r - 1), np.finfo(float).tiny))
+    return tuple(float(v) for v in out)
 
 
 @dataclass(frozen=True)
@@ -177,7 +221,12 @@ def select_orders(tasks: Any, weights: Any, settings: SelectionSettings | None =
     fits = {p: _fits(xn, w, p) for p in orders}
 
     # Noise scale s per dimension for the modified BIC.
-    if isinstance(settings.noise_scale, str):
+    if settings.noise_scale == "replicates":
+        if len(settings.replicate_scale) != n_dims:
+            raise ValueError(f"replicate_scale has {len(settings.replicate_scale)} values for "
+                             f"{n_dims} dimensions")
+        scales = [float(v) for v in settings.replicate_scale]
+    elif isinstance(settings.noise_scale, str):
         scales = []
         # The linear fit is needed even when order 1 itself is not admissible or not scored.
         lin = fits.get(1) or (_fits(xn, w, 1) if n_basis(x.shape[1], 1) < k else None)

@@ -89,3 +89,18 @@ class ServiceClient:
 
     def model(self, skill: str) -> dict:
         return self._call("GET", "/model", params={"skill": skill})
+
+    def create_skill(self, definition: dict) -> dict:
+        """Register a skill (``POST /skills``, the body of ``assets/skills/*.json``)."""
+        return self._call("POST", "/skills", json=definition)
+
+    def primitives(self, skill: str) -> list[dict]:
+        """Every stored (not retracted) primitive of ``skill``, in id order (all pages)."""
+        items: list[dict] = []
+        params: dict[str, Any] = {"skill": skill, "limit": 500}
+        while True:
+            page = self._call("GET", "/primitives", params=params)
+            items.extend(page["items"])
+            if page["next_after"] is None:
+                return items
+            params["after"] = page["next_after"]

@@ -3,9 +3,26 @@
 The policy is the DMP's weights [2, 55] (dims "y", "z"); PoWER (``gpdmp.power``) proposes
 one rollout per iteration after 11 initial ones, each simulated with the perturbed robot
 (perturbation stream ``seed``, rollout number = index in the stream), the return being
-eq. 28. Learning stops when the mean policy succeeds without perturbation AND passes the
-paper's validity test (10 consecutive perturbed successes, fixed perturbations): the primitive
-then works on the imperfect robot, which is what the database should store.
+eq. 28.
+
+Stopping rule (every rollout it runs is counted in ``Learned.check_rollouts``; on a robot each
+is a real trial):
+
+1. Gate, free: a test is considered only after an update whose preceding exploration rollout
+   succeeded (exploration rollouts are perturbed executions of policies near the mean).
+2. Test: the paper's validity test on the mean policy, run sequentially on FRESH perturbations
+   (stream ``STOP_STREAM_BASE + seed``, each draw used once, never again): up to
+   ``N_VALIDITY`` rollouts, ending at the first failure; only the rollouts up to and including
+   that failure are counted (a robot would stop there), and only those draws are consumed.
+   The policy passes with ``N_VALIDITY`` consecutive successes. A learner cannot fit this test:
+   every attempt sees new perturbations.
+3. Budget: after a failed test of c rollouts, the next test waits until c more exploration
+   rollouts have run. So the stopping test never costs more than the learning it judges:
+   check_rollouts <= exploration rollouts + N_VALIDITY + 1 (the 1 is the final nominal rollout).
+
+The final policy's nominal (unperturbed) return and success are reported (one rollout).
+Verdicts on the learned primitive belong on held-out streams (``BallInCupTask.heldout_successes``),
+never on the stopping test's draws.
 """
 
 from __future__ import annotations
@@ -20,7 +37,7 @@ import numpy as np
 from gpdmp.dmp import DMP, DMPConfig, imitate
 from gpdmp.power import PowerConfig, exploration_gamma, power
 from worker.sim.model import ASSETS, check_length
-from worker.task import DIMS, N_VALIDITY, BallInCupTask, check_seed
+from worker.task import DIMS, N_VALIDITY, STOP_STREAM_BASE, BallInCupTask, check_seed
 
 SKILL = "ball-in-cup"
 DEMONSTRATION = ASSETS / "demonstration.csv"
@@ -42,20 +59,25 @@ class Learned:
     reward : float
         Return of the final policy on the nominal (unperturbed) robot.
     success, valid : bool
-        Nominal success; the validity test at ``length``.
+        Nominal success; passed the stopping test (``N_VALIDITY`` consecutive successes on
+        fresh perturbations) at ``length``.
     rollouts : int
         PoWER exploration rollouts used (11 initial included).
     check_rollouts : int
-        Rollouts spent on the stopping test and the final verdict (nominal rollouts and
-        validity tests, each policy's at most once; not exploration, not counted above).
+        Rollouts spent on the stopping tests and the final nominal rollout (not exploration,
+        not counted above).
     converged : bool
-        Stopped by the success-and-validity test rather than by the rollout cap.
+        Stopped by the stopping test rather than by the rollout cap.
     curve : list[tuple[int, float, float]]
         (rollout, return, best return so far) per exploration rollout.
     seed : int
         Seed of PoWER's exploration and of the exploration rollouts' perturbations.
     unstable : int
         Rollouts MuJoCo could not simulate (scored 0, reported).
+    stop_tests : int
+        Stopping tests run (passed or failed).
+    level : str
+        Calibration level of the task it was learned in.
     """
 
     config: DMPConfig
@@ -70,6 +92,13 @@ class Learned:
     curve: list[tuple[int, float, float]]
     seed: int
     unstable: int = 0
+    stop_tests: int = 0
+    level: str = ""
+
+    @property
+    def total_rollouts(self) -> int:
+        """Every rollout executed: exploration plus stopping tests plus the final check."""
+        return self.rollouts + self.check_rollouts
 
     @property
     def tag(self) -> str:
@@ -90,6 +119,8 @@ class Learned:
             "converged": self.converged,
             "seed": self.seed,
             "unstable_rollouts": self.unstable,
+            "stop_tests": self.stop_tests,
+            "level": self.level,
             "learning_curve": [{"rollout": i, "return": r, "best": b} for i, r, b in self.curve],
         }
 
@@ -149,7 +180,7 @@ def load_primitive(path: str | Path) -> DMP:
 def learn(task: BallInCupTask, dmp: DMP, length: float, *, seed: int = 0,
           max_rollouts: int = MAX_ROLLOUTS, position_std: float = POSITION_STD,
           progress: Callable[[dict], None] | None = None) -> Learned:
-    """Run PoWER from ``dmp`` at string length ``length`` (m) until success and validity.
+    """Run PoWER from ``dmp`` at string length ``length`` (m) until it passes the stopping test.
 
     Parameters
     ----------
@@ -159,13 +190,15 @@ def learn(task: BallInCupTask, dmp: DMP, length: float, *, seed: int = 0,
     length : float
         String length (m).
     seed : int
-        Seeds PoWER's exploration and the perturbations of the exploration rollouts.
+        Seeds PoWER's exploration, the perturbations of the exploration rollouts (stream
+        ``seed``) and those of the stopping test (stream ``STOP_STREAM_BASE + seed``).
     max_rollouts : int
         Cap on exploration rollouts.
     position_std : float
         Exploration scale: largest cup-position std (m) at beta = 1 (sets PoWER's gamma).
     progress : callable or None
-        Called with ``{"rollouts", "return", "best"}`` after every exploration rollout.
+        Called with ``{"rollouts", "return", "best", "check_rollouts"}`` after every
+        exploration rollout; an exception raised there aborts learning (it propagates).
 
     Returns
     -------
@@ -175,68 +208,66 @@ def learn(task: BallInCupTask, dmp: DMP, length: float, *, seed: int = 0,
     seed = check_seed(seed)
     config = dmp.config
     task.check_config(config)
-    verdict = _Verdict(task, config, length)
-    counter = {"explore": 0}
+    test = _StopTest(task, config, length, seed)
     unstable_before = task.evaluator.n_unstable
 
     def evaluate(weights: np.ndarray) -> np.ndarray:
-        start = counter["explore"]
+        start = test.explored
         idx = np.arange(start, start + len(weights))
-        counter["explore"] += len(weights)
-        return task.evaluate(config, weights, length, seed=seed, indices=idx).returns
-
-    def stop(theta: np.ndarray) -> bool:
-        return verdict.nominal(theta)[1] and verdict.valid(theta)
+        res = task.evaluate(config, weights, length, seed=seed, indices=idx)
+        test.explored += len(weights)
+        test.last_explore_success = bool(res.successes[-1])
+        return res.returns
 
     def callback(record: dict) -> None:
         if progress is not None:
             progress({"rollouts": record["rollouts"], "return": float(record["returns"][-1]),
-                      "best": float(record["best"])})
+                      "best": float(record["best"]), "check_rollouts": test.rollouts})
 
     gamma = tuple(float(g) for g in exploration_gamma(config, position_std))
-    # patience=0: only success-and-validity (or the cap) ends learning, as the issue asks.
-    # final_evaluation=False: `evaluate` is the perturbed robot; the verdict below judges the
-    # final policy on the nominal one instead.
+    # patience=0: only the stopping test (or the cap) ends learning.
+    # final_evaluation=False: `evaluate` is the perturbed robot; the final policy is judged
+    # on the nominal one below.
     pcfg = PowerConfig(n_initial=11, n_best=10, batch_size=1, max_rollouts=max_rollouts,
                        gamma=gamma, patience=0, final_evaluation=False)
-    result = power(evaluate, dmp.weights, pcfg, seed=seed, callback=callback, stop=stop)
-    # The final policy is the mean the last stop test judged: its verdicts are reused.
-    reward, success = verdict.nominal(result.theta)
-    return Learned(config, result.theta, length, reward, success, verdict.valid(result.theta),
-                   result.n_rollouts, verdict.rollouts, result.stopped_by == "stop",
-                   [tuple(c) for c in result.curve], seed,
-                   task.evaluator.n_unstable - unstable_before)
+    result = power(evaluate, dmp.weights, pcfg, seed=seed, callback=callback, stop=test)
+    nominal = task.evaluate(config, result.theta[None], length)
+    test.rollouts += 1
+    converged = result.stopped_by == "stop"
+    return Learned(config, result.theta, length, float(nominal.returns[0]),
+                   bool(nominal.successes[0]), converged, result.n_rollouts, test.rollouts,
+                   converged, [tuple(c) for c in result.curve], seed,
+                   task.evaluator.n_unstable - unstable_before, test.n_tests, task.level.name)
 
 
-class _Verdict:
-    """Nominal rollout and validity test of the latest mean policy, each simulated at most
-    once per policy: the stop test and the final verdict share them."""
+class _StopTest:
+    """The stopping rule of the module docstring; called by PoWER with each updated mean."""
 
-    def __init__(self, task: BallInCupTask, config: DMPConfig, length: float) -> None:
+    def __init__(self, task: BallInCupTask, config: DMPConfig, length: float,
+                 seed: int) -> None:
         self.task, self.config, self.length = task, config, length
-        self.rollouts = 0  # simulated here, apart from exploration
-        self._theta: np.ndarray | None = None
-        self._nominal: tuple[float, bool] | None = None
-        self._valid: bool | None = None
+        self.stream = STOP_STREAM_BASE + seed
+        self.explored = 0                # exploration rollouts so far
+        self.last_explore_success = False
+        self.rollouts = 0                # rollouts of the stopping tests (and the final check)
+        self.n_tests = 0
+        self._used = 0                   # draws of the stop stream consumed
+        self._next_allowed = 0           # exploration count from which a test may run
 
-    def _judge(self, theta: np.ndarray) -> None:
-        if self._theta is None or not np.array_equal(theta, self._theta):
-            self._theta, self._nominal, self._valid = theta.copy(), None, None
-
-    def nominal(self, theta: np.ndarray) -> tuple[float, bool]:
-        """(return, success) of ``theta [2, N]`` on the unperturbed robot."""
-        self._judge(theta)
-        if self._nominal is None:
-            res = self.task.evaluate(self.config, theta[None], self.length)
-            self.rollouts += 1
-            self._nominal = float(res.returns[0]), bool(res.successes[0])
-        return self._nominal
-
-    def valid(self, theta: np.ndarray) -> bool:
-        """The validity test of ``theta [2, N]`` (``N_VALIDITY`` perturbed successes)."""
-        self._judge(theta)
-        if self._valid is None:
-            n_ok = self.task.perturbed_successes(self.config, theta, self.length)
-            self.rollouts += N_VALIDITY
-            self._valid = n_ok == N_VALIDITY
-        return self._valid
+    def __call__(self, theta: np.ndarray) -> bool:
+        if not self.last_explore_success or self.explored < self._next_allowed:
+            return False
+        w = np.repeat(theta[None], N_VALIDITY, axis=0)
+        idx = np.arange(self._used, self._used + N_VALIDITY)
+        ok = self.task.evaluate(self.config, w, self.length, seed=self.stream,
+                                indices=idx).successes
+        # Sequential: a robot stops at the first failure, so only the draws up to it are
+        # executed, counted and consumed; the batch simulated beyond it is discarded unseen.
+        cost = N_VALIDITY if ok.all() else int(np.argmin(ok)) + 1
+        self._used += cost
+        self.rollouts += cost
+        self.n_tests += 1
+        if ok.all():
+            return True
+        self._next_allowed = self.explored + cost
+        return False

@@ -19,14 +19,24 @@ import numpy as np
 from gpdmp.dmp import DMPConfig, rollout_batch
 from worker.sim import perturb
 from worker.sim.evaluate import Evaluator, Result
+from worker.sim.levels import Level, get_level
 from worker.sim.model import CupSpec
 
 HOLD = 0.6            # s the cup is held still after the DMP (the last 10 % lie inside it)
 STOP_TIME = 0.05      # s time constant of the cup's stop at the start of the hold
 N_VALIDITY = 10       # the paper's validity test: this many consecutive perturbed successes
-# Perturbation stream of the validity test: fixed, so verdicts are comparable across policies,
-# and outside [0, 2**32), the range of learning seeds, so exploration never reuses its draws.
+# Perturbation streams. Every rollout's draw depends on (stream, index) only, so streams with
+# different numbers never share a draw:
+# - exploration of learning seed s: stream s, s in [0, 2**32);
+# - the stopping test of learning seed s: stream STOP_STREAM_BASE + s, each draw used once
+#   (worker.learn), so the learner cannot fit a fixed set;
+# - held-out verdicts (validity ranges, success rates): streams HELDOUT_STREAM_BASE + k, never
+#   seen by any learner;
+# - VALIDITY_SEED: the fixed legacy validity stream (`validity`), kept for the simulation
+#   benchmark's comparison with the earlier protocol only.
 VALIDITY_SEED = 2**40 + 1000
+STOP_STREAM_BASE = 2**41
+HELDOUT_STREAM_BASE = 2**42
 MAX_SEED = 2**32
 DIMS = ("y", "z")
 # A swing is 2-3 s; a primitive far longer is a wrong file, and its rollouts (traces held in
@@ -70,18 +80,25 @@ class BallInCupTask:
     Parameters
     ----------
     spec : CupSpec or None
-        Cup model parameters (default :class:`CupSpec` at 0.37 m; the length is per call).
-    perturbation : perturb.Perturbation
-        Magnitudes of perturbed rollouts (default: level S1 of the calibration notes).
+        Cup model parameters (default: the level's cup at 0.37 m; the length is per call).
+    perturbation : perturb.Perturbation or None
+        Magnitudes of perturbed rollouts (default: the level's).
     nthread : int or None
         Threads of the rollout pool.
     hold : float
         Seconds the cup is held at the DMP goal after the DMP's duration.
+    level : str or None
+        Calibration level (``worker.sim.levels``; None = ``DEFAULT_LEVEL``), which supplies
+        ``spec`` and ``perturbation`` where they are not given.
     """
 
     def __init__(self, spec: CupSpec | None = None,
-                 perturbation: perturb.Perturbation = perturb.S1,
-                 nthread: int | None = None, hold: float = HOLD) -> None:
+                 perturbation: perturb.Perturbation | None = None,
+                 nthread: int | None = None, hold: float = HOLD,
+                 level: str | None = None) -> None:
+        self.level: Level = get_level(level)
+        spec = spec if spec is not None else self.level.spec()
+        perturbation = perturbation if perturbation is not None else self.level.perturbation
         self.evaluator = Evaluator(spec, perturbation, nthread)
         self.hold = hold
 
@@ -158,6 +175,15 @@ class BallInCupTask:
                        lengths: np.ndarray) -> list[Validity]:
         """:meth:`validity` at every length of ``lengths`` (m)."""
         return [self.validity(config, weights, float(length)) for length in lengths]
+
+    def heldout_successes(self, config: DMPConfig, weights: np.ndarray, length: float,
+                          streams: int, draws: int) -> np.ndarray:
+        """Successes ``[streams, draws]`` (bool) of ``weights [2, N]`` at ``length`` on the
+        held-out perturbation streams ``HELDOUT_STREAM_BASE + k``, k < ``streams``, draws
+        0..draws-1 of each (one batch per stream)."""
+        w = np.repeat(np.asarray(weights, dtype=float)[None], draws, axis=0)
+        return np.stack([self.evaluate(config, w, length, seed=HELDOUT_STREAM_BASE + k).successes
+                         for k in range(streams)])
 
 
 def valid_interval(verdicts: list[Validity], at: float) -> tuple[float, float] | None:
