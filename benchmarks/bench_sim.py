@@ -1,7 +1,8 @@
 """Simulation benchmark: evaluator speed, learning from the demonstration, validity range.
 
 Run with ``python -m benchmarks sim``; writes ``benchmarks/results/sim.md`` and PNG figures
-``benchmarks/results/sim_*.png``. About 2-4 minutes on 2 cores.
+``benchmarks/results/sim_*.png``. About 3-6 minutes on 2 cores. Verdicts are held out
+(``worker.experiments.common``): success rates on perturbation streams no learner saw.
 """
 
 from __future__ import annotations
@@ -18,16 +19,19 @@ import numpy as np
 
 from benchmarks._env import write_results
 from worker import plots
+from worker.experiments.common import VALID_RATE, sweep, valid_range
 from worker.learn import MAX_ROLLOUTS, imitate_demonstration, learn, load_demonstration
 from worker.sim import perturb
+from worker.sim.levels import DEFAULT_LEVEL
 from worker.sim.model import BALL, RIM, STATE
 from worker.sim.reward import SETTLE_FRACTION
-from worker.task import N_VALIDITY, BallInCupTask, valid_interval
+from worker.task import N_VALIDITY, BallInCupTask
 
 RESULTS = Path(__file__).resolve().parent / "results"
 LENGTH = 0.37
 SEEDS = range(10)
 SWEEP = np.round(np.arange(0.30, 0.4501, 0.01), 2)
+STREAMS, DRAWS = 3, 10      # held-out verdicts: streams x draws per length
 BATCH = 64
 NTHREAD = 2
 REPEATS = 9
@@ -148,55 +152,65 @@ def learning(task: BallInCupTask, dmp) -> tuple[str, list]:
         wall = time.perf_counter() - t0
         runs.append(out)
         rows.append(f"| {seed} | {out.rollouts if out.converged else f'{MAX_ROLLOUTS}+ (cap)'} | "
-                    f"{out.check_rollouts} | {out.reward:.3f} | {out.success} | {out.valid} | "
-                    f"{out.unstable} | {wall:.1f} |")
-    counts = [r.rollouts for r in runs if r.converged]
-    n_conv = len(counts)
-    med = statistics.median([r.rollouts if r.converged else 10**9 for r in runs])
-    med_text = f"{med:.0f}" if med < 10**9 else f"> {MAX_ROLLOUTS}"
+                    f"{out.check_rollouts} | {out.total_rollouts} | {out.reward:.3f} | "
+                    f"{out.success} | {out.unstable} | {wall:.1f} |")
     md = "\n".join([
-        f"From the imitated demonstration (55 kernels, return "
-        f"{task.evaluate(dmp.config, dmp.weights[None], LENGTH).returns[0]:.3f}, no success) at "
+        f"Level {task.level.name}. From the imitated demonstration (55 kernels, nominal return "
+        f"{task.evaluate(dmp.config, dmp.weights[None], LENGTH).returns[0]:.3f}) at "
         f"l = {LENGTH} m. PoWER: 11 initial rollouts, 1 per iteration, best-10 importance "
         f"sampling, exploration std 2.5 cm (cup position) at beta = 1; every exploration rollout "
-        f"is perturbed (S1). Stop = the mean policy succeeds unperturbed AND is valid "
-        f"({N_VALIDITY} consecutive perturbed successes). 'rollouts' counts exploration "
-        f"rollouts (11 initial included); the stopping test's rollouts are listed apart.",
+        f"is perturbed. Stopping rule (worker.learn): after an update whose exploration rollout "
+        f"succeeded, {N_VALIDITY} perturbed rollouts of the mean on fresh draws (each used "
+        f"once), ending at the first failure; after a failed test of c rollouts the next waits "
+        f"c exploration rollouts. 'exploration' counts PoWER's rollouts (11 initial included), "
+        f"'stop test' the stopping rule's (and the final nominal rollout): every one is a "
+        f"trial on a robot.",
         "",
-        "| seed | rollouts to success | stop-test rollouts | final return | success | valid | "
+        "| seed | exploration | stop test | total | final nominal return | nominal success | "
         "unstable | wall (s) |",
         "|---|---|---|---|---|---|---|---|",
         *rows,
         "",
-        f"Converged: {n_conv} of {len(runs)}; rollouts to success: sorted "
-        f"{sorted(counts)}; **median {med_text}** (target <= 150); mean "
-        f"{statistics.mean(counts) if counts else float('nan'):.1f}.",
+        f"Converged: {sum(r.converged for r in runs)} of {len(runs)}; exploration "
+        f"{_median_range([r.rollouts for r in runs])}, stop test "
+        f"{_median_range([r.check_rollouts for r in runs])}, total "
+        f"{_median_range([r.total_rollouts for r in runs])} (median (range)).",
     ])
     return md, runs
 
 
+def _median_range(values: list[float]) -> str:
+    return f"{statistics.median(values):.0f} ({min(values):.0f}-{max(values):.0f})"
+
+
 def validity(task: BallInCupTask, runs: list) -> tuple[str, list]:
-    """Validity range of each learned 0.37 m policy over 0.30-0.45 m."""
+    """Held-out validity range of each learned 0.37 m policy over 0.30-0.45 m."""
     header = "| seed | " + " | ".join(f"{x * 100:.0f}" for x in SWEEP) + " | valid interval |"
     rows = [header, "|---|" + "---|" * len(SWEEP) + "---|"]
-    sweeps = []
-    ok_low = ok_high = True
+    sweeps, ranges = [], []
     for run in runs:
-        v = task.validity_range(run.config, run.weights, SWEEP)
+        v = sweep(task, run.config, run.weights, SWEEP, streams=STREAMS, draws=DRAWS)
         sweeps.append(v)
-        interval = valid_interval(v, LENGTH)
-        ok_low &= not any(x.valid for x in v if x.length <= 0.33)
-        ok_high &= not any(x.valid for x in v if x.length >= 0.41)
+        interval = valid_range(v, LENGTH)
+        ranges.append(interval)
         text = "none" if interval is None else f"{interval[0]:.2f}-{interval[1]:.2f} m"
         rows.append(f"| {run.seed} | " + " | ".join(
-            f"**{x.n_success}**" if x.valid else str(x.n_success) for x in v) + f" | {text} |")
+            f"**{r:.0%}**" if ok else f"{r:.0%}" for r, ok in zip(v["rates"], v["valid"],
+                                                                 strict=True))
+            + f" | {text} |")
+    got = [r for r in ranges if r]
+    summary = ("none valid" if not got else
+               f"{_median_range([r[0] * 100 for r in got])} to "
+               f"{_median_range([r[1] * 100 for r in got])} cm")
     md = "\n".join([
-        f"Perturbed successes out of {N_VALIDITY} (validity-test perturbations, bold = valid) at "
-        f"each string length (cm) for the policy each seed learned at {LENGTH} m:",
+        f"Level {task.level.name}. Held-out success rate ({STREAMS} streams x {DRAWS} perturbed "
+        f"rollouts per length, streams no learner saw; bold = valid, rate >= {VALID_RATE:.0%}) "
+        f"at each string length (cm) for the policy each seed learned at {LENGTH} m:",
         "",
         *rows,
         "",
-        f"Fails at every length <= 0.33 m: {ok_low}; at every length >= 0.41 m: {ok_high}.",
+        f"Valid interval around {LENGTH} m, lower to upper end (median (range)): {summary}; "
+        f"no valid interval in {len(ranges) - len(got)} of {len(ranges)} seeds.",
     ])
     return md, sweeps
 
@@ -208,9 +222,10 @@ def s0_control(dmp) -> str:
     try:
         for seed in range(3):
             out = learn(task0, dmp, LENGTH, seed=seed, max_rollouts=MAX_ROLLOUTS)
-            v = task0.validity_range(out.config, out.weights, SWEEP)
-            ok = [f"{x.length:.2f}" for x in v if x.valid]
-            lines.append(f"- seed {seed}: {out.rollouts} rollouts; valid at {', '.join(ok)} m")
+            v = sweep(task0, out.config, out.weights, SWEEP, streams=1, draws=N_VALIDITY)
+            ok = [f"{x:.2f}" for x, good in zip(v["lengths"], v["valid"], strict=True) if good]
+            lines.append(f"- seed {seed}: {out.rollouts} + {out.check_rollouts} rollouts; "
+                         f"succeeds at {', '.join(ok) or 'no length'} m")
     finally:
         task0.close()
     return "\n".join(lines)
@@ -226,10 +241,11 @@ def restarts(task: BallInCupTask, start) -> str:
         counts = []
         for seed in range(3):
             out = learn(task, init, length, seed=seed, max_rollouts=MAX_ROLLOUTS)
-            counts.append(str(out.rollouts) if out.converged else f"{MAX_ROLLOUTS}+")
+            counts.append((str(out.rollouts) if out.converged else f"{MAX_ROLLOUTS}+")
+                          + f" + {out.check_rollouts}")
         r0 = task.evaluate(init.config, init.weights[None], length).returns[0]
-        lines.append(f"- l = {length:.2f} m (initial return {r0:.3f}): rollouts to success "
-                     f"{', '.join(counts)} (seeds 0-2, cap {MAX_ROLLOUTS})")
+        lines.append(f"- l = {length:.2f} m (initial nominal return {r0:.3f}): exploration + "
+                     f"stop-test rollouts {', '.join(counts)} (seeds 0-2, cap {MAX_ROLLOUTS})")
     return "\n".join(lines)
 
 
@@ -244,20 +260,26 @@ def main() -> None:
     explore = best.weights[None] + rng.normal(0, 20.0, (BATCH, *best.weights.shape))
     speed_md = speed(task, best.config, explore)
     valid_md, sweeps = validity(task, runs)
+    task_s1 = BallInCupTask(nthread=NTHREAD, level="S1")
+    learn_s1_md, runs_s1 = learning(task_s1, dmp)
+    valid_s1_md, _ = validity(task_s1, runs_s1)
+    task_s1.close()
     s0_md = s0_control(dmp)
     restart_md = restarts(task, best)
     # Figures
-    plots.learning_curves([r.curve for r in runs], RESULTS / "sim_learning_curves.png",
-                          labels=[f"seed {r.seed}" for r in runs],
-                          title=f"PoWER from the demonstration at l = {LENGTH} m")
+    plots.learning_curves([r.curve for r in runs_s1], RESULTS / "sim_learning_curves.png",
+                          labels=[f"seed {r.seed}" for r in runs_s1],
+                          title=f"PoWER from the demonstration at l = {LENGTH} m (level S1)")
     res = task.evaluate(best.config, np.stack([dmp.weights, best.weights]), LENGTH, traces=True)
     plots.trajectories(res, RESULTS / "sim_trajectories.png",
                        labels=["imitated demonstration", f"learned (seed {best.seed})"],
-                       title=f"l = {LENGTH} m")
+                       title=f"l = {LENGTH} m, level {task.level.name}")
     v0 = sweeps[runs.index(best)]
-    plots.validity_range([x.length for x in v0], [x.n_success for x in v0], N_VALIDITY,
+    n_total = STREAMS * DRAWS
+    plots.validity_range(v0["lengths"], [round(r * n_total) for r in v0["rates"]], n_total,
                          RESULTS / "sim_validity_range.png", trained_at=LENGTH,
-                         title=f"policy learned at {LENGTH} m (seed {best.seed})")
+                         title=f"policy learned at {LENGTH} m (seed {best.seed}, level "
+                               f"{task.level.name}), held-out", valid=v0["valid"])
     t_demo, demo = load_demonstration()
     commanded, _ = task.controls(dmp.config, dmp.weights[None])  # the DMP, then the hold
     plots.demonstration(t_demo, demo, np.arange(commanded.shape[1]) * task.evaluator.dt,
@@ -266,13 +288,16 @@ def main() -> None:
     task.close()
     body = "\n\n".join([
         "## Speed", speed_md,
-        "## Learning one primitive from the demonstration", learn_md,
-        "## Validity range of the learned 0.37 m policy", valid_md,
+        f"## Learning one primitive from the demonstration (default level {DEFAULT_LEVEL})",
+        learn_md,
+        "## Held-out validity range of the learned 0.37 m policy", valid_md,
+        "## The same at level S1 (the level before calibration)", learn_s1_md, valid_s1_md,
         "## Restarting from the 0.37 m policy at other lengths",
         "Learning at a new length from the policy learned at 0.37 m (seed "
         f"{best.seed}), as the non-incremental baseline of the paper does:", restart_md,
         "## Control: no perturbations (S0)",
-        "Same learning and validity protocol with every perturbation switched off:", s0_md,
+        "Same learning protocol with every perturbation switched off (the stopping test then "
+        "re-runs the same rollout), verdict = the unperturbed success:", s0_md,
         "## Physical sanity of the learned rollouts", physics,
         "## Figures",
         "\n\n".join(f"![{name}](sim_{name}.png)" for name in (

@@ -92,11 +92,12 @@ def primitive_figures(task: BallInCupTask, initial: DMP, learned: Learned,
 
 def validity_range(lengths: Sequence[float], n_success: Sequence[int], n_total: int,
                    path: str | Path, trained_at: float | None = None,
-                   title: str = "validity range") -> Path:
-    """Bar chart: perturbed successes out of ``n_total`` at each string length (m)."""
+                   title: str = "validity range", valid: Sequence[bool] | None = None) -> Path:
+    """Bar chart: perturbed successes out of ``n_total`` at each string length (m); red bars
+    are the valid lengths (``valid``; default: all ``n_total`` succeeded)."""
     fig, ax = plt.subplots(figsize=(7, 3.5))
     lengths_cm = np.asarray(lengths) * 100
-    ok = np.asarray(n_success) == n_total
+    ok = np.asarray(n_success) == n_total if valid is None else np.asarray(valid, dtype=bool)
     ax.bar(lengths_cm, n_success, width=0.8, color=np.where(ok, "tab:red", "tab:gray"))
     if trained_at is not None:
         ax.axvline(trained_at * 100, color="k", ls=":", label="learned at")

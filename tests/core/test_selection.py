@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from gpdmp import PolynomialModel, SelectionSettings, fit_global_model, select_orders
-from gpdmp.selection import admissible_orders
+from gpdmp.selection import admissible_orders, replicate_noise_scale
 
 
 def smooth_noise(rng, k, n, scale):
@@ -149,3 +149,58 @@ def test_bad_inputs():
         SelectionSettings(criterion="xic")
     with pytest.raises(ValueError):
         SelectionSettings(noise_scale=-1.0)
+
+
+def test_linear_fit_cost_at_k3_is_3_plus_2_ln3_for_any_data():
+    """With K = 3 and s from the linear fit, the linear residual has rank 1, so
+    RSS_1 / s = K (s = its only nonzero eigenvalue, RSS_1 / K) and B_1 = 3 + 2 ln 3."""
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        w = rng.normal(size=(3, 2, 55)) * rng.uniform(0.1, 100)
+        sel = select_orders(rng.uniform(0.3, 0.45, 3), w)
+        for col in sel.table["modified_bic"]:
+            assert col[1] == pytest.approx(3 + 2 * np.log(3), rel=1e-9)
+
+
+def test_replicate_noise_scale_is_the_top_eigenvalue_of_the_replicates_covariance():
+    rng = np.random.default_rng(2)
+    reps = rng.normal(size=(4, 2, 55))
+    reps[:, 1] *= 10
+    s = replicate_noise_scale(reps)
+    for d in range(2):
+        cov = np.cov(reps[:, d].T)                      # 1 / (R - 1), about the mean
+        assert s[d] == pytest.approx(np.linalg.eigvalsh(cov)[-1], rel=1e-9)
+    assert s[1] == pytest.approx(100 * s[0], rel=0.8)   # scales with the data's variance
+    with pytest.raises(ValueError):
+        replicate_noise_scale(reps[:1])
+
+
+def test_replicates_option_fixes_s_and_round_trips_through_a_dict():
+    rng = np.random.default_rng(3)
+    w = rng.normal(size=(5, 2, 55))
+    x = np.linspace(0.3, 0.45, 5)
+    settings = SelectionSettings.from_dict({"noise_scale": "replicates",
+                                            "replicate_scale": [2.0, 3.0]})
+    sel = select_orders(x, w, settings)
+    assert sel.noise_scale == (2.0, 3.0)
+    assert SelectionSettings.from_dict(settings.to_dict()) == settings
+    # s only scales the fit term: a huge s makes order 0 win, a tiny s the highest order.
+    big = SelectionSettings(noise_scale="replicates", replicate_scale=(1e9, 1e9))
+    tiny = SelectionSettings(noise_scale="replicates", replicate_scale=(1e-9, 1e-9))
+    assert select_orders(x, w, big).orders == (0, 0)
+    assert select_orders(x, w, tiny).orders == (3, 3)
+
+
+@pytest.mark.parametrize("bad", [{"noise_scale": "replicates"},
+                                 {"noise_scale": "replicates", "replicate_scale": [1.0, -1.0]},
+                                 {"noise_scale": "linear_mle", "replicate_scale": [1.0]},
+                                 {"noise_scale": "replicates", "replicate_scale": [True]}])
+def test_replicates_option_is_validated(bad):
+    with pytest.raises(ValueError):
+        SelectionSettings.from_dict(bad)
+
+
+def test_replicates_option_needs_one_scale_per_dimension():
+    settings = SelectionSettings(noise_scale="replicates", replicate_scale=(1.0,))
+    with pytest.raises(ValueError, match="dimensions"):
+        select_orders(np.linspace(0.3, 0.4, 4), np.zeros((4, 2, 3)), settings)

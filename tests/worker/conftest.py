@@ -10,3 +10,11 @@ def task():
     t = BallInCupTask(nthread=2)
     yield t
     t.close()
+
+
+@pytest.fixture(scope="session")
+def task_s1():
+    """The level the demonstration was designed at (S1): there its imitation misses the cup."""
+    t = BallInCupTask(nthread=2, level="S1")
+    yield t
+    t.close()

@@ -6,10 +6,19 @@ import numpy as np
 import pytest
 
 from worker.learn import imitate_demonstration, learn, load_demonstration, load_primitive
-from worker.task import VALIDITY_SEED, Validity, valid_interval
+from worker.task import (
+    HELDOUT_STREAM_BASE,
+    N_VALIDITY,
+    STOP_STREAM_BASE,
+    Validity,
+    valid_interval,
+)
 
 
-def test_demonstration_is_500_hz_and_its_imitation_needs_rl(task):
+def test_demonstration_is_500_hz_and_its_imitation_needs_rl(task_s1):
+    """At S1, the level the demonstration was made for (at the wider calibrated cup the
+    imitation already lands the ball: README, Results)."""
+    task = task_s1
     t, pos = load_demonstration()
     assert np.allclose(np.diff(t), 0.002) and pos.shape == (t.size, 2)
     dmp = imitate_demonstration()
@@ -19,7 +28,8 @@ def test_demonstration_is_500_hz_and_its_imitation_needs_rl(task):
     assert not res.successes[0]      # ... but does not land: RL is needed
 
 
-def test_short_learning_run_improves_the_return(task):
+def test_short_learning_run_improves_the_return(task_s1):
+    task = task_s1
     dmp = imitate_demonstration()
     before = task.evaluate(dmp.config, dmp.weights[None], 0.37).returns[0]
     learned = learn(task, dmp, 0.37, seed=0, max_rollouts=40)
@@ -29,24 +39,57 @@ def test_short_learning_run_improves_the_return(task):
     assert learned.success or not learned.converged  # converged implies a nominal success
 
 
-def test_stop_test_and_final_verdict_simulate_each_policy_once(task, monkeypatch):
-    """Outside exploration (stream ``seed``) no policy is simulated twice, and
-    ``check_rollouts`` counts exactly the rollouts spent there."""
+def test_stop_test_uses_fresh_draws_and_costs_less_than_exploration(task_s1, monkeypatch):
+    """Outside exploration (stream ``seed``) only the stop stream and one final nominal
+    rollout are simulated; no stop-test draw is counted twice; ``check_rollouts`` counts
+    exactly the rollouts a robot would run (a test ends at its first failure); and the
+    stopping rule's budget holds: check_rollouts <= exploration + N_VALIDITY + 1."""
+    task = task_s1
     evaluate = task.evaluate
-    checks = []
+    calls = []
 
-    def recording(config, weights, length, *, seed=None, **kwargs):
+    def recording(config, weights, length, *, seed=None, indices=None, **kwargs):
+        res = evaluate(config, weights, length, seed=seed, indices=indices, **kwargs)
         if seed != 3:
-            checks.append((seed, np.asarray(weights)[0].tobytes(), len(weights)))
-        return evaluate(config, weights, length, seed=seed, **kwargs)
+            idx = np.arange(len(weights)) if indices is None else np.asarray(indices)
+            calls.append((seed, idx, res.successes.copy()))
+        return res
 
     monkeypatch.setattr(task, "evaluate", recording)
-    learned = learn(task, imitate_demonstration(), 0.37, seed=3, max_rollouts=60)
-    assert learned.converged
-    keys = [(seed, w) for seed, w, _ in checks]
-    assert len(keys) == len(set(keys))
-    assert learned.check_rollouts == sum(n for _, _, n in checks)
-    assert {seed for seed, _, _ in checks} == {None, VALIDITY_SEED}
+    learned = learn(task, imitate_demonstration(), 0.37, seed=3, max_rollouts=150)
+    assert learned.converged and learned.valid
+    stop = [(idx, ok) for seed, idx, ok in calls if seed == STOP_STREAM_BASE + 3]
+    assert {seed for seed, _, _ in calls} == {None, STOP_STREAM_BASE + 3}
+    assert sum(seed is None for seed, _, _ in calls) == 1          # the final nominal rollout
+    counted = []
+    for idx, ok in stop:
+        n = N_VALIDITY if ok.all() else int(np.argmin(ok)) + 1
+        counted += list(idx[:n])
+    assert len(counted) == len(set(counted))                      # every draw used once
+    assert learned.check_rollouts == len(counted) + 1
+    assert learned.stop_tests == len(stop) >= 1
+    assert stop[-1][1].all()                                       # the last test passed
+    assert learned.check_rollouts <= learned.rollouts + N_VALIDITY + 1
+    assert learned.total_rollouts == learned.rollouts + learned.check_rollouts
+
+
+def test_progress_reports_stop_test_rollouts_and_can_abort(task_s1):
+    """The worker loop aborts learning by raising from the progress callback."""
+    seen = []
+
+    class Abort(Exception):
+        pass
+
+    def progress(record):
+        seen.append(record)
+        if record["rollouts"] >= 13:
+            raise Abort
+
+    with pytest.raises(Abort):
+        learn(task_s1, imitate_demonstration(), 0.45, seed=0, max_rollouts=100,
+              progress=progress)
+    assert [r["rollouts"] for r in seen] == [11, 12, 13]
+    assert {"rollouts", "return", "best", "check_rollouts"} <= set(seen[-1])
 
 
 def test_primitive_json_round_trip(task, tmp_path):
@@ -97,13 +140,27 @@ def test_cup_is_brought_to_rest_for_the_success_window(task):
 
 
 def test_learned_policy_is_valid_only_near_its_length(task):
-    """The issue's difficulty requirement, on one seed: valid at 0.37, not at 0.33 / 0.41."""
+    """Generalization matters at the default (calibrated) level, judged on held-out streams:
+    the 0.37 m policy succeeds at 0.37 m and mostly fails 4 cm away on either side."""
     learned = learn(task, imitate_demonstration(), 0.37, seed=4)
     assert learned.converged and learned.valid
-    verdicts = task.validity_range(learned.config, learned.weights, [0.33, 0.37, 0.41])
-    assert [v.valid for v in verdicts] == [False, True, False]
-    assert valid_interval(verdicts, 0.37) == (0.37, 0.37)
-    assert valid_interval(verdicts, 0.33) is None
+    rates = {x: task.heldout_successes(learned.config, learned.weights, x, 2, 10).mean()
+             for x in (0.33, 0.37, 0.41)}
+    assert rates[0.37] >= 0.9
+    assert rates[0.33] <= 0.3 and rates[0.41] <= 0.3
+
+
+def test_heldout_streams_are_not_the_learners_streams(task):
+    """Held-out draws differ from the stop test's and exploration's (stream numbers)."""
+    dmp = imitate_demonstration()
+    w = np.repeat(dmp.weights[None], 10, axis=0)
+    runs = [task.evaluate(dmp.config, w, 0.40, seed=s).returns
+            for s in (HELDOUT_STREAM_BASE, STOP_STREAM_BASE, 0)]
+    assert not np.array_equal(runs[0], runs[1]) and not np.array_equal(runs[0], runs[2])
+    ok = task.heldout_successes(dmp.config, dmp.weights, 0.40, 2, 10)
+    assert ok.shape == (2, 10) and ok.dtype == bool
+    np.testing.assert_array_equal(ok[0], task.evaluate(dmp.config, w, 0.40,
+                                                       seed=HELDOUT_STREAM_BASE).successes)
 
 
 def test_valid_interval_extends_over_neighbours():

@@ -247,10 +247,13 @@ def run_seed(seed: int, settings: Settings, base: dict, replicate_scale: list[fl
             for skill in (SKILL, REPLICATES, NONINCREMENTAL):
                 run.store(skill, BASE, np.asarray(base["weights"]), base["run"]["nominal_return"],
                           base["run"]["total_rollouts"])
-            out["incremental"] = incremental(run, out["learning"])
-            out["speedup"] = speedup(run)
-            out["selection"] = selection(run, out)
-            out["extrapolation"] = extrapolation(run)
+            for name, fn in (("incremental", lambda: incremental(run, out["learning"])),
+                             ("speedup", lambda: speedup(run)),
+                             ("selection", lambda: selection(run, out)),
+                             ("extrapolation", lambda: extrapolation(run))):
+                out[name] = fn()
+                print(f"seed {seed}: {name} done at {time.perf_counter() - t0:.0f} s "
+                      f"({run.sweep_rollouts} held-out rollouts so far)", flush=True)
             out["sweep_rollouts"] = run.sweep_rollouts
             out["wall_s"] = round(time.perf_counter() - t0, 1)
             return out

@@ -1,0 +1,40 @@
+"""Calibration levels: named, frozen, the default is the chosen one, today's S1 kept."""
+
+import pytest
+
+from worker.sim import perturb
+from worker.sim.levels import DEFAULT_LEVEL, LEVELS, get_level
+from worker.task import BallInCupTask
+
+
+def test_s1_is_the_precalibration_task():
+    s1 = get_level("S1")
+    assert (s1.half_width, s1.depth) == (0.045, 0.08)
+    assert s1.perturbation == perturb.S1
+
+
+def test_default_task_uses_the_default_level():
+    task = BallInCupTask(nthread=1)
+    try:
+        lv = get_level(DEFAULT_LEVEL)
+        assert task.level == lv and DEFAULT_LEVEL != "S1"
+        assert task.evaluator.spec.half_width == lv.half_width
+        assert task.evaluator.spec.depth == lv.depth
+        assert task.evaluator.perturbation == lv.perturbation
+    finally:
+        task.close()
+
+
+def test_explicit_spec_and_perturbation_override_the_level():
+    task = BallInCupTask(nthread=1, level="C1", perturbation=perturb.NONE)
+    try:
+        assert task.evaluator.perturbation == perturb.NONE
+        assert task.evaluator.spec.half_width == LEVELS["C1"].half_width
+    finally:
+        task.close()
+
+
+def test_unknown_level_is_refused():
+    with pytest.raises(ValueError, match="unknown level"):
+        get_level("nope")
+    assert len(LEVELS) == len({lv.name for lv in LEVELS.values()})
