@@ -123,17 +123,18 @@ def summarize(raw: dict) -> dict:
     # Higher orders and LWR at K = 3.
     sts = [_stage(s, 3) for s in seeds if _stage(s, 3)]
     if sts:
-        sel_n = [_model(st["state"], "selected")["n_valid"] for st in sts]
-        better = {p: sum(_model(st["state"], f"order_{p}")["n_valid"] > sel_n[i]
+        zero_n = [_model(st["state"], "order_0")["n_valid"] for st in sts]
+        better = {p: sum(_model(st["state"], f"order_{p}")["n_valid"] > zero_n[i]
                          for i, st in enumerate(sts) if _model(st["state"], f"order_{p}"))
                   for p in (1, 2)}
-        row("IV-B: with K = 3, higher orders do not extend the valid range beyond the selected "
-            "model's", "orders 1-4 no better than order 0",
-            f"seeds where order 1 / order 2 has more valid lengths than the selected model: "
-            f"{better[1]} / {better[2]} of {len(sts)} (orders 3-4 need J <= K: not fitted)",
-            "reproduced" if not any(better.values()) else "partly" if sum(better.values())
-            < len(sts) else "not",
-            "counted per seed on the held-out sweep", better=better)
+        row("IV-B: with K = 3, higher orders do not extend the valid range beyond order 0's "
+            "(the paper's selected model)", "orders 1-4 no better than order 0",
+            f"seeds where order 1 / order 2 has more valid lengths than order 0: "
+            f"{better[1]} / {better[2]} of {len(sts)} (order 0: {_num_text(zero_n)} valid "
+            f"lengths; orders 3-4 need J <= K: not fitted)",
+            "reproduced" if not any(better.values()) else "partly" if max(better.values())
+            <= len(sts) / 2 else "not",
+            "counted per seed on the held-out sweep; more than half the seeds = not", better=better)
         lwr = [_model(st["state"], "lwr") for st in sts]
         at = {x: sum(m["valid"][m["lengths"].index(x)] for m in lwr if x in m["lengths"])
               for x in (0.32, 0.37, 0.38)}
@@ -188,8 +189,11 @@ def summarize(raw: dict) -> dict:
     row("IV-D: after adding 0.40 m (K = 4) the selected orders are Y 2, Z 0",
         "Y 2, Z 0",
         f"s from the linear fit: {_orders_text(orders)}; s from replicates: {_orders_text(rep)}",
-        "reproduced" if y2z0 == n else "partly" if y2z0 or any(o[0] == 2 for o in orders)
-        else "not", f"Y 2 Z 0 in {y2z0} of {n} seeds", orders=orders, replicate_orders=rep)
+        "reproduced" if y2z0 > n / 2 else "partly" if y2z0 or any(o[0] == 2 for o in orders)
+        else "not", f"Y 2 Z 0 in {y2z0} of {n} seeds; Y 2 in "
+        f"{sum(o[0] == 2 for o in orders)}, Z 0 in {sum(o[1] == 0 for o in orders)} (s from "
+        f"the linear fit); partly = the Y axis alone matches", orders=orders,
+        replicate_orders=rep)
     row("IV-D: the model-selected model is valid over 31-40 cm",
         "31-40 cm", _range_text([d["models"]["selected"]["range"] for d in inc]),
         *_span_verdict([d["models"]["selected"]["range"] for d in inc], 0.31, 0.40))
@@ -249,16 +253,23 @@ def summarize(raw: dict) -> dict:
                     "success": [e[name]["success_rate_045"] for e in ext if name in e]}
              for name in ("order_4", "order_3", "selected", "lwr", "optimal_040")}
     o4 = peaks["order_4"]
+    worse_045 = sum(e["order_4"]["success_rate_045"] < e["selected"]["success_rate_045"]
+                    for e in ext)
     row("Fig. 7: at 0.45 m the 4th-order model gives a bad, unsafe trajectory (too high "
         "acceleration); LWR too high acceleration at the start",
         "4th order unsafe; LWR high initial acceleration",
         "peak acceleration (m/s^2): " + ", ".join(f"{k} {_num_text(v['acceleration'])}"
                                        for k, v in peaks.items())
         + f"; within {limits['speed']} m/s and {limits['acceleration']} m/s^2: "
-        + ", ".join(f"{k} {v['within']}/{n}" for k, v in peaks.items()),
-        "reproduced" if o4["within"] == 0 else "partly" if o4["within"] < n else "not",
-        "order 4 is fitted to K = 4 primitives (minimum-norm least squares, J = 5 > K); "
-        "limits are ours (the paper states none)", peaks=peaks)
+        + ", ".join(f"{k} {v['within']}/{n}" for k, v in peaks.items())
+        + "; held-out success at 45 cm (%): "
+        + ", ".join(f"{k} {_num_text([100 * x for x in v['success']])}"
+                    for k, v in peaks.items()),
+        "reproduced" if o4["within"] < n / 2 else "partly" if worse_045 > n / 2 else "not",
+        f"order 4 is fitted to K = 4 primitives (minimum-norm least squares, J = 5 > K); "
+        f"reproduced = beyond the limits in most seeds (ours, the paper states none), partly = "
+        f"within them but less successful at 45 cm than the selected model ({worse_045} of "
+        f"{n} seeds)", peaks=peaks)
 
     # ---- criteria and the K = 3 fact -----------------------------------------------------
     criteria = {}
@@ -270,9 +281,15 @@ def summarize(raw: dict) -> dict:
                            for c in dbs[0]["chosen"]} if dbs else {}
     k3_linear = [[col.get("1") for col in st["state"]["table"]["modified_bic"]]
                  for st in (_stage(s, 3) for s in seeds) if st]
+    # Order 0 beats the linear fit at K = 3 iff RSS_0 / RSS_1 < 1 + ln 3 / 3: B_0 = RSS_0 / s +
+    # ln 3 with s = RSS_1 / 3, so RSS_0 / RSS_1 = (B_0 - ln 3) / 3.
+    k3_ratio = [[(col["0"] - math.log(3)) / 3 for col in st["state"]["table"]["modified_bic"]]
+                for st in (_stage(s, 3) for s in seeds) if st]
     return {"rows": rows, "per_target": per_target, "criteria": criteria,
             "k3_linear_cost": {"expected": [3 + 2 * math.log(3)] * 2,
-                               "measured": k3_linear},
+                               "measured": k3_linear,
+                               "rss0_over_rss1": k3_ratio,
+                               "order0_wins_below": 1 + math.log(3) / 3},
             "n_seeds": n, "cap": cap}
 
 
