@@ -122,7 +122,8 @@ def speed(task: BallInCupTask, config, weights: np.ndarray) -> str:
         "|---|---|---|---|---|---|",
         row("evaluator (DMP batch + mujoco.rollout + reward/success/instability checks)",
             rates["evaluator"]),
-        row("evaluator with S1 perturbations (noise draws, per-rollout model copies)",
+        row(f"evaluator with {task.level.name} perturbations (noise draws, per-rollout model "
+            "copies)",
             rates["perturbed"]),
         row("bare `mujoco.rollout`, precomputed controls", rates["bare"]),
         row("bare `mujoco.rollout`, 1 thread", rates["bare_1"]),

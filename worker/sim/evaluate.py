@@ -19,6 +19,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from worker.sim import perturb, reward
+from worker.sim.levels import get_level
 from worker.sim.model import (
     BALL,
     BALL_QPOS,
@@ -109,23 +110,26 @@ class Evaluator:
 
     Parameters
     ----------
-    spec : CupSpec
-        Cup, ball and actuator parameters; its ``length`` is only the default length.
-    perturbation : perturb.Perturbation
-        Magnitudes used when a rollout is given a perturbation seed.
+    spec : CupSpec or None
+        Cup, ball and actuator parameters; its ``length`` is only the default length
+        (None: the cup of ``worker.sim.levels.DEFAULT_LEVEL``).
+    perturbation : perturb.Perturbation or None
+        Magnitudes used when a rollout is given a perturbation seed (None: the default
+        level's).
     nthread : int or None
         Threads of the rollout pool; None = number of CPUs (at most 4).
     """
 
     def __init__(self, spec: CupSpec | None = None,
-                 perturbation: perturb.Perturbation = perturb.S1,
+                 perturbation: perturb.Perturbation | None = None,
                  nthread: int | None = None) -> None:
         # MuJoCo's rollout threads own the cores. OpenBLAS threads left spinning after the DMP's
         # matrix product steal them (measured: evaluator / bare rollout 0.78 -> 0.90 on 2
         # cores), so this process's BLAS runs on one thread; its products here are small.
         threadpool_limits(1, user_api="blas")
-        self.spec = spec if spec is not None else CupSpec(0.37)
-        self.perturbation = perturbation
+        level = get_level()
+        self.spec = spec if spec is not None else level.spec()
+        self.perturbation = perturbation if perturbation is not None else level.perturbation
         self.nthread = nthread if nthread is not None else min(4, os.cpu_count() or 1)
         self._pool = mujoco.rollout.Rollout(nthread=self.nthread)
         self._datas: list[mujoco.MjData] | None = None
