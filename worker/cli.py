@@ -54,8 +54,10 @@ def _parser() -> argparse.ArgumentParser:
                        help="write learning-curve and trajectory PNGs into DIR")
     learn.add_argument("--quiet", action="store_true", help="no progress bar")
     from worker import jobs_cli
+    from worker.experiments import cli as experiments_cli
 
     jobs_cli.add_parsers(sub)
+    experiments_cli.add_parser(sub)
     return parser
 
 
@@ -167,6 +169,10 @@ def main(argv: list[str] | None = None) -> int:
     logging.getLogger("httpx").setLevel(logging.WARNING)  # not a line per request
     if args.command == "learn":
         return _learn(args)
+    if args.command == "experiment":
+        from worker.experiments import cli as experiments_cli
+
+        return experiments_cli.run(args)
     from worker import jobs_cli
 
     return jobs_cli.run(args)

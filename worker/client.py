@@ -102,8 +102,7 @@ class ServiceClient:
         return self._call("POST", "/primitives", json=body, headers=headers)
 
     def primitives_at(self, skill: str, task: dict[str, float]) -> list[dict]:
-        """Stored (not retracted) primitives whose scalar task parameters equal ``task``
-        (every one of the skill's for an empty ``task``; the first 500)."""
+        """Stored (not retracted) primitives whose scalar task parameters equal ``task``."""
         params: dict[str, Any] = {"skill": skill, "limit": 500}
         for name, value in task.items():
             params[f"{name}_min"] = params[f"{name}_max"] = value
@@ -135,6 +134,21 @@ class ServiceClient:
 
     def primitive(self, primitive_id: int) -> dict:
         return self._call("GET", f"/primitives/{primitive_id}")
+
+    def create_skill(self, definition: dict) -> dict:
+        """Register a skill (``POST /skills``, the body of ``assets/skills/*.json``)."""
+        return self._call("POST", "/skills", json=definition)
+
+    def primitives(self, skill: str) -> list[dict]:
+        """Every stored (not retracted) primitive of ``skill``, in id order (all pages)."""
+        items: list[dict] = []
+        params: dict[str, Any] = {"skill": skill, "limit": 500}
+        while True:
+            page = self._call("GET", "/primitives", params=params)
+            items.extend(page["items"])
+            if page["next_after"] is None:
+                return items
+            params["after"] = page["next_after"]
 
     # ---- learning jobs: the user's side ------------------------------------------------------
 

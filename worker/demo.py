@@ -161,7 +161,7 @@ def run_sequence(client: ServiceClient, out: Path, *, seed: int, max_rollouts: i
 def summary(client: ServiceClient) -> None:
     """The database's primitives, every version's orders, a prediction for an unseen length."""
     print("\nprimitives:")
-    for p in client.primitives_at(SKILL, {}):
+    for p in client.primitives(SKILL):
         print(f"  {p['id']:>3}  l = {p['task']['length']:.2f} m  reward {p['reward']:.3f}  "
               f"{p['rollouts']} rollouts  job {p['job_id']}")
     print("model versions:")

@@ -37,7 +37,12 @@ class Rollouts(Protocol):
 class Environment(Protocol):
     """What ``worker.learn.learn`` needs of a robot or simulator.
 
-    ``value`` is the skill's task parameter (ball-in-cup: the string length in m).
+    ``value`` is the skill's task parameter (ball-in-cup: the string length in m). The learner
+    rolls out its exploration on stream ``seed``, its stopping test on stream
+    ``worker.task.STOP_STREAM_BASE + seed`` (each draw once) and the final check unperturbed;
+    a real robot may ignore the streams (its perturbations are real). Optional: a simulator's
+    ``evaluator.n_unstable`` (rollouts it could not simulate) and ``level.name`` are reported
+    when present.
     """
 
     def check_config(self, config: DMPConfig) -> None:
@@ -47,10 +52,6 @@ class Environment(Protocol):
                  seed: int | None = None, indices: np.ndarray | None = None) -> Rollouts:
         """Roll out weights ``[P, D, N]``; ``seed`` None = unperturbed, else rollout i gets
         perturbation ``indices[i]`` of stream ``seed``."""
-
-    def perturbed_successes(self, config: DMPConfig, weights: np.ndarray, value: float
-                            ) -> int:
-        """Successes of the validity test's perturbed rollouts of ``weights [D, N]``."""
 
     def close(self) -> None:
         """Release the environment (thread pools, a robot connection)."""
