@@ -19,7 +19,10 @@ from service.migrate import upgrade
 
 PLUGINS = Path(__file__).resolve().parent / "plugins"
 QUICK = {"task": {"length": 0.37}, "init": "demonstration", "max_rollouts": 150}
-SLOW = "ball-in-cup=robots:slow"        # real MuJoCo, + 0.1 s per batch of rollouts
+# A job that needs real learning: at the default level, 0.45 m from the demonstration with seed
+# 1 takes 60 exploration and 42 stop-test rollouts (seed 0 at 0.37 m: the 11 initial ones).
+LONG = {"task": {"length": 0.45}, "init": "demonstration", "seed": 1, "max_rollouts": 400}
+SLOW = "ball-in-cup=robots:slow"        # real MuJoCo, + 0.05 s per rollout
 BROKEN = "ball-in-cup=robots:broken"    # every rollout raises
 
 
@@ -138,7 +141,7 @@ def test_killed_worker_job_is_reclaimed_and_stored_once(serve, workers):
     server = serve(job_lease_seconds=3)
     victim = workers.start(server.url, "victim", "--environment", SLOW)
     with httpx.Client(base_url=server.url, timeout=30) as http:
-        job = submit(http)
+        job = submit(http, **LONG)
         wait_for(http, job["id"], learning)
         victim.send_signal(signal.SIGKILL)
         victim.wait()
@@ -164,7 +167,7 @@ def test_cancel_while_running_stores_nothing_and_the_worker_goes_on(serve, worke
     server = serve()
     workers.start(server.url, "w1", "--environment", SLOW)
     with httpx.Client(base_url=server.url, timeout=30) as http:
-        job = submit(http)
+        job = submit(http, **LONG)
         wait_for(http, job["id"], learning)
         assert http.post(f"/jobs/{job['id']}/cancel").json()["status"] == "cancelled"
         after = submit(http, seed=1)
@@ -179,7 +182,7 @@ def test_service_restart_while_a_worker_holds_a_job(serve, workers):
     server = serve(job_lease_seconds=30)
     workers.start(server.url, "w1", "--environment", SLOW)
     with httpx.Client(base_url=server.url, timeout=30) as http:
-        job = submit(http)
+        job = submit(http, **LONG)
         wait_for(http, job["id"], learning)
     server.stop()
     time.sleep(2.0)  # the worker's heartbeats fail meanwhile; it retries with backoff
@@ -195,7 +198,7 @@ def test_sigterm_hands_the_job_back_and_exits_0(serve, workers):
     server = serve()
     leaving = workers.start(server.url, "leaving", "--environment", SLOW)
     with httpx.Client(base_url=server.url, timeout=30) as http:
-        job = submit(http)
+        job = submit(http, **LONG)
         wait_for(http, job["id"], learning)
         leaving.send_signal(signal.SIGTERM)
         assert leaving.wait(timeout=30) == 0

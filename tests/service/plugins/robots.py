@@ -1,7 +1,7 @@
 """Environment plugins of the end-to-end job tests (``gpdmp-worker run --environment``).
 
-``slow``: the real MuJoCo ball-in-cup, but every batch of rollouts takes ``DELAY`` s longer,
-as on a real robot; it keeps a job running long enough to kill, cancel or restart around it.
+``slow``: the real MuJoCo ball-in-cup, but every rollout takes ``DELAY`` s longer, as on a
+real robot; it keeps a job running long enough to kill, cancel or restart around it.
 ``broken``: a robot whose every rollout raises, so each attempt of a job fails (retryable).
 """
 
@@ -13,13 +13,13 @@ import time
 from worker.environment import EnvironmentPlugin, ball_in_cup
 from worker.task import BallInCupTask
 
-DELAY = float(os.environ.get("GPDMP_TEST_ROLLOUT_DELAY", "0.1"))
+DELAY = float(os.environ.get("GPDMP_TEST_ROLLOUT_DELAY", "0.05"))  # s per rollout
 
 
 class SlowBallInCup(BallInCupTask):
-    def evaluate(self, *args, **kwargs):
-        time.sleep(DELAY)
-        return super().evaluate(*args, **kwargs)
+    def evaluate(self, config, weights, *args, **kwargs):
+        time.sleep(DELAY * len(weights))
+        return super().evaluate(config, weights, *args, **kwargs)
 
 
 class BrokenBallInCup(BallInCupTask):
