@@ -308,6 +308,7 @@ def report(runs: list[dict], results: list[dict]) -> str:
                      f"{run['load']:.1f} |")
     rate = {w: statistics.mean(r["per_minute"] for r in runs if r["workers"] == w)
             for w in WORKER_COUNTS}
+    cpu = statistics.median(r["cpu_per_job"] for r in runs)
     pairs = [runs[i + 1]["per_minute"] / runs[i]["per_minute"]
              for i in range(0, len(runs), len(WORKER_COUNTS))]
     lines += [
@@ -316,7 +317,9 @@ def report(runs: list[dict], results: list[dict]) -> str:
         f"**{statistics.median(pairs):.2f}x**. Mean rates: {rate[1]:.1f} jobs/min with 1 "
         f"worker, {rate[2]:.1f} with 2 ({rate[2] / rate[1]:.2f}x). Where a run's compute per "
         "job is well above its CPU per job, other processes held the cores: compare runs of "
-        "similar load.",
+        f"similar load. A job costs {cpu:.2f} s of worker CPU (median over runs, whatever the "
+        f"worker count), so a worker with a core to itself does up to {60 / cpu:.0f} jobs/min, "
+        "and workers add throughput as long as they get cores of their own.",
     ]
     costs = [c for run in runs for c in run["costs"]]
     polls = [ms for run in runs for ms in run["polls"]]
