@@ -117,12 +117,13 @@ def run_jobs(workers: int) -> dict:
                                      max_rollouts=MAX_ROLLOUTS)["id"] for seed in range(JOBS)]
             deadline = time.monotonic() + JOB_TIMEOUT
             while True:
-                jobs = [client.job(i) for i in ids]
+                # One light request per second: polling each job would take CPU from the workers.
+                time.sleep(1.0)
+                jobs = [j for j in client.jobs(limit=JOBS)["items"] if j["id"] in ids]
                 if all(j["status"] in ("done", "failed", "dead", "cancelled") for j in jobs):
                     break
                 if time.monotonic() > deadline:
                     raise RuntimeError(f"jobs not ended in {JOB_TIMEOUT} s: {jobs}")
-                time.sleep(0.25)
             records, cpu_seconds = _records(timings), cpu()
     wall = max(_time(j["finished_at"]) for j in jobs) - min(_time(j["created_at"]) for j in jobs)
     return {"workers": workers, "wall": wall, "load": load, "per_minute": len(jobs) / wall * 60,
