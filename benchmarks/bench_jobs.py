@@ -129,7 +129,7 @@ def run_jobs(workers: int) -> dict:
     return {"workers": workers, "wall": wall, "load": load, "per_minute": len(jobs) / wall * 60,
             "statuses": [j["status"] for j in jobs],
             "rollouts": [(j["progress"] or {}).get("rollouts", 0) for j in jobs],
-            "cpu_per_job": cpu_seconds / len(jobs),
+            "cpu_per_job": cpu_seconds / len(jobs), "cores": cpu_seconds / wall,
             "costs": job_costs(records, ids), "polls": [r["ms"] for r in records
                                                          if r["status"] == 204]}
 
@@ -293,12 +293,13 @@ def report(runs: list[dict], results: list[dict]) -> str:
         "creation to the last one's end, by the service's clock. 1 and 2 workers alternate, "
         f"{REPEATS} runs each. Workers, server and benchmark share this machine's cores; each "
         "worker runs its rollouts on min(4, cores) MuJoCo threads. Compute: the median job's, "
-        "as below; CPU: the worker processes' user + system time per job; load: the "
+        "as below; CPU: the worker processes' user + system time per job; cores: all the "
+        "workers' CPU time over the wall time; load: the "
         "machine's 1-minute load average as the run began (other users included).",
         "",
         "| run | workers | jobs done | rollouts per job (median) | wall s | jobs/min | "
-        "compute s per job | worker CPU s per job | load |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "compute s per job | worker CPU s per job | cores the workers used | load |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for i, run in enumerate(runs):
         compute = statistics.median(c["compute"] for c in run["costs"]) / 1e3
@@ -306,7 +307,7 @@ def report(runs: list[dict], results: list[dict]) -> str:
                      f"{run['statuses'].count('done')}/{len(run['statuses'])} | "
                      f"{statistics.median(run['rollouts']):.0f} | {run['wall']:.1f} | "
                      f"{run['per_minute']:.1f} | {compute:.2f} | {run['cpu_per_job']:.2f} | "
-                     f"{run['load']:.1f} |")
+                     f"{run['cores']:.2f} | {run['load']:.1f} |")
     rate = {w: statistics.mean(r["per_minute"] for r in runs if r["workers"] == w)
             for w in WORKER_COUNTS}
     cpu = statistics.median(r["cpu_per_job"] for r in runs)
@@ -320,7 +321,8 @@ def report(runs: list[dict], results: list[dict]) -> str:
         "job is well above its CPU per job, other processes held the cores: compare runs of "
         f"similar load. A job costs {cpu:.2f} s of worker CPU (median over runs, whatever the "
         f"worker count), so a worker with a core to itself does up to {60 / cpu:.0f} jobs/min, "
-        "and workers add throughput as long as they get cores of their own.",
+        "and workers add throughput as long as they get cores of their own: the cores column "
+        "shows how much CPU this shared machine left them.",
     ]
     costs = [c for run in runs for c in run["costs"]]
     polls = [ms for run in runs for ms in run["polls"]]
