@@ -117,18 +117,19 @@ def run_jobs(workers: int) -> dict:
                                      max_rollouts=MAX_ROLLOUTS)["id"] for seed in range(JOBS)]
             deadline = time.monotonic() + JOB_TIMEOUT
             while True:
-                jobs = [client.job(i) for i in ids]
+                # One light request per second: polling each job would take CPU from the workers.
+                time.sleep(1.0)
+                jobs = [j for j in client.jobs(limit=JOBS)["items"] if j["id"] in ids]
                 if all(j["status"] in ("done", "failed", "dead", "cancelled") for j in jobs):
                     break
                 if time.monotonic() > deadline:
                     raise RuntimeError(f"jobs not ended in {JOB_TIMEOUT} s: {jobs}")
-                time.sleep(0.25)
             records, cpu_seconds = _records(timings), cpu()
     wall = max(_time(j["finished_at"]) for j in jobs) - min(_time(j["created_at"]) for j in jobs)
     return {"workers": workers, "wall": wall, "load": load, "per_minute": len(jobs) / wall * 60,
             "statuses": [j["status"] for j in jobs],
             "rollouts": [(j["progress"] or {}).get("rollouts", 0) for j in jobs],
-            "cpu_per_job": cpu_seconds / len(jobs),
+            "cpu_per_job": cpu_seconds / len(jobs), "cores": cpu_seconds / wall,
             "costs": job_costs(records, ids), "polls": [r["ms"] for r in records
                                                          if r["status"] == 204]}
 
@@ -292,12 +293,13 @@ def report(runs: list[dict], results: list[dict]) -> str:
         "creation to the last one's end, by the service's clock. 1 and 2 workers alternate, "
         f"{REPEATS} runs each. Workers, server and benchmark share this machine's cores; each "
         "worker runs its rollouts on min(4, cores) MuJoCo threads. Compute: the median job's, "
-        "as below; CPU: the worker processes' user + system time per job; load: the "
+        "as below; CPU: the worker processes' user + system time per job; cores: all the "
+        "workers' CPU time over the wall time; load: the "
         "machine's 1-minute load average as the run began (other users included).",
         "",
         "| run | workers | jobs done | rollouts per job (median) | wall s | jobs/min | "
-        "compute s per job | worker CPU s per job | load |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "compute s per job | worker CPU s per job | cores the workers used | load |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for i, run in enumerate(runs):
         compute = statistics.median(c["compute"] for c in run["costs"]) / 1e3
@@ -305,9 +307,10 @@ def report(runs: list[dict], results: list[dict]) -> str:
                      f"{run['statuses'].count('done')}/{len(run['statuses'])} | "
                      f"{statistics.median(run['rollouts']):.0f} | {run['wall']:.1f} | "
                      f"{run['per_minute']:.1f} | {compute:.2f} | {run['cpu_per_job']:.2f} | "
-                     f"{run['load']:.1f} |")
+                     f"{run['cores']:.2f} | {run['load']:.1f} |")
     rate = {w: statistics.mean(r["per_minute"] for r in runs if r["workers"] == w)
             for w in WORKER_COUNTS}
+    cpu = statistics.median(r["cpu_per_job"] for r in runs)
     pairs = [runs[i + 1]["per_minute"] / runs[i]["per_minute"]
              for i in range(0, len(runs), len(WORKER_COUNTS))]
     lines += [
@@ -316,7 +319,10 @@ def report(runs: list[dict], results: list[dict]) -> str:
         f"**{statistics.median(pairs):.2f}x**. Mean rates: {rate[1]:.1f} jobs/min with 1 "
         f"worker, {rate[2]:.1f} with 2 ({rate[2] / rate[1]:.2f}x). Where a run's compute per "
         "job is well above its CPU per job, other processes held the cores: compare runs of "
-        "similar load.",
+        f"similar load. A job costs {cpu:.2f} s of worker CPU (median over runs, whatever the "
+        f"worker count), so a worker with a core to itself does up to {60 / cpu:.0f} jobs/min, "
+        "and workers add throughput as long as they get cores of their own: the cores column "
+        "shows how much CPU this shared machine left them.",
     ]
     costs = [c for run in runs for c in run["costs"]]
     polls = [ms for run in runs for ms in run["polls"]]
