@@ -12,7 +12,6 @@ model unchanged. V is found by least squares (eq. 13 via QR/lstsq, never an expl
 
 from __future__ import annotations
 
-import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
@@ -51,8 +50,17 @@ def as_weights(weights: Any, n_samples: int) -> np.ndarray:
 @lru_cache(maxsize=64)
 def monomial_exponents(n_params: int, order: int) -> np.ndarray:
     """Exponents of every monomial of total degree <= order, [J, P], ordered by degree."""
-    rows = [e for deg in range(order + 1)
-            for e in itertools.product(range(deg + 1), repeat=n_params) if sum(e) == deg]
+    # Generated directly (J rows), in the order that filtering all (deg + 1)^P tuples by their
+    # degree gives; that filter took minutes for P = 16 at order 2 (43 M tuples).
+    def exact(total: int, n: int):  # exponent tuples of length n summing to total, ascending
+        if n == 1:
+            yield (total,)
+            return
+        for first in range(total + 1):
+            for rest in exact(total - first, n - 1):
+                yield (first, *rest)
+
+    rows = [e for deg in range(order + 1) for e in exact(deg, n_params)]
     out = np.array(rows, dtype=int).reshape(-1, n_params)
     out.setflags(write=False)
     return out

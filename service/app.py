@@ -5,16 +5,20 @@ from __future__ import annotations
 import logging
 from contextlib import asynccontextmanager
 
+import anyio.to_thread
 from fastapi import FastAPI, Request
+from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from sqlalchemy import Engine
 from sqlalchemy.exc import OperationalError
+from sqlalchemy.exc import TimeoutError as PoolTimeout
+from starlette.exceptions import HTTPException
 
 from service.auth import BearerToken
 from service.config import Settings, is_loopback
 from service.db import make_engine, write_session
-from service.errors import validation_details
+from service.errors import encodable, validation_details
 from service.limits import BodySizeLimit
 from service.migrate import check_schema
 from service.prediction import clear_caches
@@ -43,9 +47,14 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
     @asynccontextmanager
     async def lifespan(app: FastAPI):
         check_bind(settings)
+        # Every endpoint that touches the database is sync, so it runs in this thread pool; the
+        # connection pool holds as many connections, and requests beyond queue for a thread.
+        anyio.to_thread.current_default_thread_limiter().total_tokens = settings.threads
         own_engine = engine is None
         app.state.engine = engine or make_engine(
-            settings.resolved_database_url, busy_timeout_ms=settings.sqlite_busy_timeout_ms)
+            settings.resolved_database_url, busy_timeout_ms=settings.sqlite_busy_timeout_ms,
+            max_connections=settings.threads, pool_timeout_s=settings.pool_timeout_s,
+            sqlite_synchronous=settings.sqlite_synchronous)
         # The per-process caches are keyed by database ids: start from empty for this database.
         clear_caches()
         try:
@@ -78,8 +87,21 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
     async def _invalid(_request: Request, exc: RequestValidationError) -> JSONResponse:
         return JSONResponse(status_code=422, content={"detail": validation_details(exc.errors())})
 
+    @app.exception_handler(HTTPException)
+    async def _http_error(request: Request, exc: HTTPException):
+        cause = exc.__cause__
+        if exc.status_code == 400 and cause is not None:
+            # FastAPI's "There was an error parsing the body" (e.g. a body that is not UTF-8):
+            # say why, in text that can itself be encoded.
+            return JSONResponse(status_code=400, content={"detail": [{
+                "loc": ["body"], "type": "body_unparseable",
+                "msg": encodable(f"request body could not be parsed: {cause}")}]})
+        return await http_exception_handler(request, exc)
+
     @app.exception_handler(OperationalError)
-    async def _database_unavailable(_request: Request, exc: OperationalError) -> JSONResponse:
+    @app.exception_handler(PoolTimeout)
+    async def _database_unavailable(_request: Request, exc: Exception) -> JSONResponse:
+        # Locked or unreachable database, or no pool connection within pool_timeout_s.
         log.warning("database error: %s", exc)
         return JSONResponse(status_code=503, headers={"Retry-After": "1"},
                             content={"detail": "database busy or unreachable; retry"})

@@ -6,6 +6,8 @@ import argparse
 import os
 import sys
 
+from pydantic import ValidationError
+
 from service.config import Settings
 
 
@@ -16,7 +18,7 @@ def _migrate(settings: Settings) -> None:
 
     url = settings.resolved_database_url
     upgrade(url)
-    engine = make_engine(url)
+    engine = make_engine(url, sqlite_synchronous=settings.sqlite_synchronous)
     try:
         created = ensure_default_skills(lambda: write_session(engine))
     finally:
@@ -35,6 +37,7 @@ def _serve(settings: Settings, workers: int, log_level: str, access_log: bool) -
 
     from service.app import InsecureBind, check_bind
     from service.db import is_sqlite
+    from service.limits import HeadTimeoutH11Protocol
 
     try:
         check_bind(settings)
@@ -48,8 +51,12 @@ def _serve(settings: Settings, workers: int, log_level: str, access_log: bool) -
     # Worker processes read the settings from the environment again.
     os.environ["GPDMP_HOST"], os.environ["GPDMP_PORT"] = settings.host, str(settings.port)
     os.environ["GPDMP_DATABASE_URL"] = settings.resolved_database_url
+    os.environ["GPDMP_TIMEOUT_REQUEST_HEAD_S"] = str(settings.timeout_request_head_s)
     uvicorn.run("service.app:create_app", factory=True, host=settings.host, port=settings.port,
-                workers=workers, log_level=log_level, access_log=access_log)
+                workers=workers, log_level=log_level, access_log=access_log,
+                # What idle, slow or too many clients may hold (service/config.py, README).
+                http=HeadTimeoutH11Protocol, limit_concurrency=settings.limit_concurrency,
+                timeout_keep_alive=settings.timeout_keep_alive_s, backlog=settings.backlog)
     return 0
 
 
@@ -72,7 +79,11 @@ def main(argv: list[str] | None = None) -> int:
     serve.add_argument("--access-log", action="store_true", help="log every request")
     args = parser.parse_args(argv)
 
-    settings = Settings()
+    try:
+        settings = Settings()
+    except ValidationError as exc:  # e.g. a blank token: refused before anything starts
+        print(f"gpdmp-service: invalid setting: {exc}", file=sys.stderr)
+        return 2
     if args.command == "migrate":
         _migrate(settings)
         return 0

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import ipaddress
 from pathlib import Path
+from typing import Literal
 
-from pydantic import Field, SecretStr
+from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -29,14 +30,45 @@ class Settings(BaseSettings):
         default=None, description="When set, every endpoint but /health needs 'Bearer <token>'."
     )
     max_body_bytes: int = Field(
-        default=1_000_000, gt=0, description="Request bodies above this size are refused (422)."
+        default=1_000_000, gt=0, description="Request bodies above this size are refused (413)."
     )
     max_gpr_primitives: int = Field(
         default=300, ge=1, description="method=gpr refuses model versions with more primitives "
         "(409): its fit is O(K^3) with restarts (141 s at K = 1000 here)."
     )
     sqlite_busy_timeout_ms: int = Field(default=10_000, ge=0)
+    sqlite_synchronous: Literal["FULL", "NORMAL"] = Field(
+        default="FULL", description="FULL: every acknowledged write survives power loss (an "
+        "fsync per commit). NORMAL: consistent after a crash, the last commits may be lost.")
+    threads: int = Field(
+        default=40, ge=1, le=1000, description="Worker threads per process running the "
+        "endpoints (every database access happens in one); the connection pool holds as many.")
+    pool_timeout_s: float = Field(
+        default=10.0, gt=0, description="A request waiting this long for a database connection "
+        "gets 503 with Retry-After instead of hanging.")
     workers: int = Field(default=1, ge=1, description="uvicorn worker processes for serve.")
+    # HTTP limits of `serve` (uvicorn); every one bounds what idle or slow clients can hold.
+    limit_concurrency: int = Field(
+        default=1000, ge=1, description="Connections plus requests in flight per process "
+        "beyond which uvicorn answers 503 at once (bounds memory and file descriptors).")
+    timeout_keep_alive_s: int = Field(
+        default=5, ge=1, description="An idle keep-alive connection is closed after this.")
+    timeout_request_head_s: float = Field(
+        default=10.0, gt=0, description="A connection that has not sent a complete request "
+        "head this long after opening (or after its last response) is closed (slowloris).")
+    backlog: int = Field(default=2048, ge=1, description="Pending TCP connections queued.")
+
+    @field_validator("api_token")
+    @classmethod
+    def _sendable(cls, value: SecretStr | None) -> SecretStr | None:
+        # HTTP strips the whitespace around a header value, so a client could never send such a
+        # token: refuse it at start instead of locking everyone out. Empty means "no token".
+        token = value.get_secret_value() if value is not None else ""
+        if token and (token != token.strip()
+                      or any(not 0x20 <= ord(c) < 0x7f for c in token)):
+            raise ValueError("GPDMP_API_TOKEN must be printable ASCII without leading or "
+                             "trailing whitespace (a blank token can never be sent)")
+        return value
 
     @property
     def resolved_database_url(self) -> str:

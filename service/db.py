@@ -4,8 +4,9 @@ from __future__ import annotations
 
 from collections.abc import AsyncIterator, Callable
 from pathlib import Path
-from typing import Annotated, TypeVar
+from typing import Annotated, Literal, TypeVar
 
+import anyio
 from fastapi import Depends, Request
 from sqlalchemy import Engine, create_engine, event
 from sqlalchemy.engine import make_url
@@ -22,19 +23,29 @@ def is_sqlite(engine_or_url: Engine | str) -> bool:
     return url.get_backend_name() == "sqlite"
 
 
-def make_engine(url: str, *, busy_timeout_ms: int = 10_000) -> Engine:
+SqliteSynchronous = Literal["FULL", "NORMAL"]
+
+
+def make_engine(url: str, *, busy_timeout_ms: int = 10_000, max_connections: int = 40,
+                pool_timeout_s: float = 10.0, sqlite_synchronous: SqliteSynchronous = "FULL"
+                ) -> Engine:
     """Create the engine; on SQLite every connection gets WAL, busy_timeout and foreign keys.
+
+    The pool holds up to ``max_connections`` (the app sizes it to its thread pool, so a request
+    in a worker thread normally finds one); a checkout that still waits ``pool_timeout_s``
+    raises sqlalchemy.exc.TimeoutError, which the app answers with 503 (never a hang).
 
     SQLite write transactions must begin IMMEDIATE: a deferred transaction that reads and then
     upgrades to a write gets SQLITE_BUSY at once instead of waiting for busy_timeout (measured:
     1,113 of 1,200 concurrent read-then-write transactions failed that way; 0 with IMMEDIATE).
     pysqlite's own implicit BEGIN is switched off so that we can emit the right BEGIN ourselves.
     """
+    pool = {"pool_size": min(10, max_connections),
+            "max_overflow": max(0, max_connections - 10), "pool_timeout": pool_timeout_s}
     if not is_sqlite(url):
-        # connect_timeout bounds how long /health and /predict (which run on the event loop)
-        # can stall when the server is unreachable.
-        return create_engine(url, pool_pre_ping=True, pool_size=10, max_overflow=20,
-                             connect_args={"connect_timeout": 5})
+        # connect_timeout bounds how long a worker thread waits for an unreachable server.
+        return create_engine(url, pool_pre_ping=True, connect_args={"connect_timeout": 5},
+                             **pool)
 
     database = make_url(url).database
     if database and database != ":memory:":
@@ -43,8 +54,7 @@ def make_engine(url: str, *, busy_timeout_ms: int = 10_000) -> Engine:
         url,
         # Threads of the ASGI thread pool share the pool; SQLite serialises writers itself.
         connect_args={"timeout": busy_timeout_ms / 1000, "check_same_thread": False},
-        pool_size=20,
-        max_overflow=20,
+        **pool,
     )
 
     @event.listens_for(engine, "connect")
@@ -54,9 +64,10 @@ def make_engine(url: str, *, busy_timeout_ms: int = 10_000) -> Engine:
         cursor.execute("PRAGMA journal_mode=WAL")
         cursor.execute(f"PRAGMA busy_timeout={int(busy_timeout_ms)}")
         cursor.execute("PRAGMA foreign_keys=ON")
-        # WAL + NORMAL stays consistent after a crash; only the last commits may be lost on power
-        # loss, and no fsync per commit keeps insert latency low.
-        cursor.execute("PRAGMA synchronous=NORMAL")
+        # FULL: every commit fsyncs the WAL, so an acknowledged write survives power loss.
+        # NORMAL stays consistent after a crash but may lose the last commits on power loss
+        # (its saving is measured in benchmarks/results/service.md).
+        cursor.execute(f"PRAGMA synchronous={sqlite_synchronous}")
         cursor.close()
 
     @event.listens_for(engine, "begin")
@@ -80,10 +91,20 @@ def write_session(engine: Engine) -> Session:
 
 
 async def _get_read_session(request: Request) -> AsyncIterator[Session]:
-    # async generator: opening and closing a Session does no I/O until the first query (which
-    # runs in the endpoint's worker thread); a sync generator would cost two thread-pool hops.
-    with read_session(request.app.state.engine) as session:
+    """A read session for a sync endpoint (its queries run in the endpoint's worker thread).
+
+    Opening a Session does no I/O, so it happens on the event loop. Closing it returns the
+    connection to the pool (a rollback: I/O), so it runs in a thread of its own that waits for
+    no thread-pool token: if it waited, worker threads blocked on an exhausted pool could starve
+    the very teardowns that would give them a connection (FastAPI exits sync generator
+    dependencies the same way). Nothing touches the pool on the event loop.
+    """
+    session = read_session(request.app.state.engine)
+    try:
         yield session
+    finally:
+        with anyio.CancelScope(shield=True):
+            await anyio.to_thread.run_sync(session.close, limiter=anyio.CapacityLimiter(1))
 
 
 class Writer:

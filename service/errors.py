@@ -26,13 +26,34 @@ def _json_safe(value: object) -> object:
     return value
 
 
+def encodable(text: str) -> str:
+    """``text`` with lone surrogates written as escapes (\\udc80): UTF-8 can encode the rest."""
+    try:
+        text.encode("utf-8")
+        return text
+    except UnicodeEncodeError:
+        return text.encode("utf-8", "backslashreplace").decode("utf-8")
+
+
+def _loc_item(item: object) -> object:
+    return encodable(item) if isinstance(item, str) else item
+
+
 def validation_details(errors: Sequence[dict]) -> list[dict]:
-    """JSON-safe 422 details: echo an input only if it is a scalar (never NaN or a whole body)."""
+    """JSON-safe 422 details: the field and the reason; an input is echoed only if it is a
+    number (an int of at most 64 bits) or a short string UTF-8 can encode (never NaN, a whole
+    body, or a lone surrogate);
+    a field name that cannot be encoded (a dict key) is escaped."""
     out = []
     for error in errors:
-        item = {k: error[k] for k in ("loc", "msg", "type") if k in error}
+        item = {"loc": [_loc_item(x) for x in error.get("loc", ())],
+                "msg": encodable(str(error.get("msg", ""))), "type": error.get("type", "")}
+        if item["type"] == "json_invalid" and "error" in (error.get("ctx") or {}):
+            # FastAPI's bare "JSON decode error": add the parser's reason and position.
+            item["msg"] = encodable(f"{item['msg']}: {error['ctx']['error']}")
         value = error.get("input")
-        if isinstance(value, bool | int | float) or (isinstance(value, str) and len(value) <= 100):
+        if isinstance(value, bool | float) or (isinstance(value, int) and abs(value) < 2**63) or (
+                isinstance(value, str) and len(value) <= 100 and encodable(value) == value):
             item["input"] = _json_safe(value)
         out.append(item)
     return out

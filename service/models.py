@@ -71,6 +71,8 @@ class Skill(Base):
     task: Mapped[list[dict[str, Any]]] = mapped_column(JSONType)
     dmp: Mapped[dict[str, Any]] = mapped_column(JSONType)  # gpdmp.dmp.DMPConfig.to_dict()
     selection: Mapped[dict[str, Any]] = mapped_column(JSONType)  # SelectionSettings.to_dict()
+    # Largest |weight| a primitive may have (schemas.SkillCreate.max_abs_weight).
+    max_abs_weight: Mapped[float] = mapped_column(Float, default=1e6, server_default="1000000")
     # The newest model version; bumped inside the write transaction that creates it, so readers
     # invalidate their caches with one cheap lookup.
     current_version: Mapped[int] = mapped_column(Integer, default=0)

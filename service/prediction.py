@@ -13,7 +13,7 @@ from sqlalchemy.orm import Session
 from gpdmp.baselines import make_estimator
 from gpdmp.dmp import DMP
 from gpdmp.model import PolynomialModel
-from service.errors import conflict
+from service.errors import conflict, invalid
 from service.fitting import STACKS
 from service.models import ModelVersion
 from service.repository import clear_specs, get_version
@@ -116,11 +116,20 @@ def clear_caches() -> None:
     clear_specs()
 
 
+def _check_finite(values: np.ndarray, spec: SkillSpec) -> None:
+    # Far outside the fitted range the polynomial's powers can overflow: JSON has no infinity,
+    # and the caller asked for a task the model cannot answer.
+    if not np.all(np.isfinite(values)):
+        raise invalid(("query", spec.params[0].name), "the prediction for this task is not "
+                      "finite (too far outside the range of the fitted primitives)")
+
+
 def predict(session: Session, spec: SkillSpec, version: int, task: np.ndarray, *, method: str,
             trajectory: bool, max_gpr: int) -> Prediction:
     """Weights [D, N] for ``task`` [P] from model version ``version`` (409 while it is 0)."""
     predictor = PREDICTORS.get(session, spec, version, method, max_gpr=max_gpr)
     weights = predictor.estimator.predict(task[None])[0]  # [D, N]
+    _check_finite(weights, spec)
     lo, hi = predictor.bounds[:, 0], predictor.bounds[:, 1]
     # model_construct: every field is built here from validated data; skipping validation of
     # 110 floats per request is a measurable share of /predict's cost.
@@ -136,5 +145,6 @@ def predict(session: Session, spec: SkillSpec, version: int, task: np.ndarray, *
     )
     if trajectory:
         rollout = DMP(spec.config, weights).rollout()
+        _check_finite(rollout.pos, spec)
         result.trajectory = {"t": rollout.t.tolist(), **spec.by_dim(rollout.pos.T)}
     return result

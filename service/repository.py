@@ -17,21 +17,26 @@ from service.schemas import ModelVersionSummary, PrimitiveCreate, PrimitiveOut, 
 from service.skills import DEFAULT_SKILL, SkillSpec
 
 _SPECS: dict[int, SkillSpec] = {}
-_CURRENT = text("SELECT id, current_version FROM skills WHERE name = :name")
+_CURRENT = text("SELECT id, current_version, created_at FROM skills WHERE name = :name").columns(
+    Skill.id, Skill.current_version, Skill.created_at)  # typed: created_at as aware UTC
 
 
 def clear_specs() -> None:
     _SPECS.clear()
 
 
-def _cached_spec(skill_id: int, name: str) -> SkillSpec | None:
+def _cached_spec(skill_id: int, name: str, created_at: object) -> SkillSpec | None:
+    # A deleted skill's id can be reused on SQLite (by a skill of the same name, even): the
+    # creation time tells the two apart.
     spec = _SPECS.get(skill_id)
-    return spec if spec is not None and spec.name == name else None
+    if spec is not None and spec.name == name and spec.created_at == created_at:
+        return spec
+    return None
 
 
 def spec_of(skill: Skill) -> SkillSpec:
     """Skills never change after creation, so their parsed spec is cached per process."""
-    spec = _cached_spec(skill.id, skill.name)
+    spec = _cached_spec(skill.id, skill.name, skill.created_at)
     if spec is None:
         spec = _SPECS[skill.id] = SkillSpec.of(skill)
     return spec
@@ -59,7 +64,7 @@ def current_skill(session: Session, name: str | None) -> tuple[SkillSpec, int]:
     row = session.execute(_CURRENT, {"name": name}).first()
     if row is None:
         raise not_found(f"skill '{name}'")
-    spec = _cached_spec(row.id, name) or spec_of(session.get(Skill, row.id))
+    spec = _cached_spec(row.id, name, row.created_at) or spec_of(session.get(Skill, row.id))
     return spec, row.current_version
 
 

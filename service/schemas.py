@@ -3,18 +3,43 @@
 from __future__ import annotations
 
 import datetime as dt
+import math
 from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from gpdmp.selection import ADMISSIBILITY, CRITERIA
+from service.types import (
+    DbInt,
+    DimensionName,
+    ParameterName,
+    SkillName,
+    safe_text,
+)
+
 Source = Literal["demonstration", "learned", "manual"]
 Method = Literal["model", "lwr", "gpr", "nearest"]
-SLUG = r"^[a-z0-9][a-z0-9_-]{0,63}$"
 # Query parameters of GET /predict beside the task's own: no task parameter may take these names.
 PREDICT_OPTIONS = frozenset({"skill", "method", "version", "include"})
 # strict: "0.37" or true are not numbers here (lax mode would convert them).
 Finite = Annotated[float, Field(allow_inf_nan=False, strict=True)]
-Bounds = Annotated[list[Finite], Field(min_length=2, max_length=2)]
+
+# Limits of a skill definition. Each bounds the memory or CPU that one request can cost:
+TASK_ABS_MAX = 1e9  # |task value|: keeps the task normalisation and its powers finite
+MAX_TASK_SIZE = 16  # P, components of the task vector
+MAX_BASIS = 1000  # J at max_order for P (design matrices [K, J], QR cost K J^2)
+MAX_DIMS = 16  # D
+MAX_KERNELS = 1000  # N
+MAX_STEPS = 100_000  # duration / dt + 1
+MAX_KERNEL_STEPS = 250_000  # N x steps: the cached rollout map is 3 x steps x (N + 2) floats (6 MB)
+MAX_TRAJECTORY_VALUES = 200_000  # (D + 1) x steps numbers in an include=trajectory answer (4 MB)
+DEFAULT_MAX_ABS_WEIGHT = 1e6
+# Upper bound of a skill's max_abs_weight: K N w^2 stays far from overflow in every criterion.
+MAX_ABS_WEIGHT_LIMIT = 1e12
+TaskValue = Annotated[Finite, Field(ge=-TASK_ABS_MAX, le=TASK_ABS_MAX)]
+Bounds = Annotated[list[TaskValue], Field(min_length=2, max_length=2)]
+Positive = Annotated[Finite, Field(gt=0)]
+Coordinate = Annotated[Finite, Field(ge=-1e6, le=1e6)]  # a start or goal (metres or radians)
 
 
 class Strict(BaseModel):
@@ -26,10 +51,11 @@ class Strict(BaseModel):
 class TaskParameter(Strict):
     """One task parameter of a skill, e.g. the string length in metres."""
 
-    name: str = Field(pattern=r"^[a-z][a-z0-9_]{0,31}$")
-    unit: str = Field(default="", max_length=16)
-    size: int = Field(default=1, ge=1, le=16, description="1 = scalar, >1 = vector")
-    description: str = Field(default="", max_length=500)
+    name: ParameterName
+    unit: safe_text(16) = ""
+    size: int = Field(default=1, ge=1, le=MAX_TASK_SIZE, strict=True,
+                      description="1 = scalar, >1 = vector")
+    description: safe_text(500) = ""
     valid: Bounds | None = Field(
         default=None,
         description="Range the skill is expected to work in (informational; predict reports it).",
@@ -54,14 +80,60 @@ class TaskParameter(Strict):
         return self
 
 
+class DMPDefinition(Strict):
+    """gpdmp.dmp.DMPConfig as a dict, with the service's limits (stated in OpenAPI)."""
+
+    dims: list[DimensionName] = Field(min_length=1, max_length=MAX_DIMS)
+    duration: Annotated[Positive, Field(ge=0.01, le=3600.0)] = Field(description="T, seconds")
+    start: list[Coordinate] = Field(max_length=MAX_DIMS)
+    goal: list[Coordinate] = Field(max_length=MAX_DIMS)
+    n_kernels: int = Field(default=55, ge=2, le=MAX_KERNELS, strict=True)
+    dt: Annotated[Positive, Field(ge=1e-4, le=1.0)] = Field(default=0.002, description="s")
+    alpha_x: Annotated[Positive, Field(le=1000.0)] = 25.0
+    beta_x: Annotated[Positive, Field(le=1000.0)] = 6.25
+    alpha_z: Annotated[Positive, Field(le=100.0)] = 4.605170185988092
+    width_factor: Annotated[Positive, Field(le=10.0)] = 2.0 / 3.0
+    min_amplitude: Annotated[Finite, Field(ge=0.0, le=1e3)] = 1e-3
+
+    @model_validator(mode="after")
+    def _consistent(self) -> DMPDefinition:
+        if len(set(self.dims)) != len(self.dims):
+            raise ValueError("dims: dimension names must be unique")
+        if len(self.start) != len(self.dims) or len(self.goal) != len(self.dims):
+            raise ValueError("start and goal need one value per dimension")
+        if self.dt > self.duration:
+            raise ValueError("dt must not exceed duration")
+        steps = round(self.duration / self.dt) + 1
+        for what, value, limit in (
+                ("duration / dt + 1 (steps)", steps, MAX_STEPS),
+                ("n_kernels x steps", self.n_kernels * steps, MAX_KERNEL_STEPS),
+                ("(dims + 1) x steps (trajectory values)", (len(self.dims) + 1) * steps,
+                 MAX_TRAJECTORY_VALUES)):
+            if value > limit:
+                raise ValueError(f"{what} is {value}, above the limit {limit}")
+        return self
+
+
+class SelectionDefinition(Strict):
+    """gpdmp.selection.SelectionSettings as a dict; every option type- and range-checked."""
+
+    criterion: Literal[CRITERIA] = "modified_bic"
+    max_order: int = Field(default=4, ge=0, le=10, strict=True)
+    admissible: Literal[ADMISSIBILITY] = "j_below_k"
+    noise_scale: Literal["linear_mle"] | Annotated[Finite, Field(ge=1e-12, le=1e12)] = Field(
+        default="linear_mle", description="'linear_mle' or a fixed noise scale s")
+    variance_floor: Annotated[Finite, Field(ge=1e-30, le=1.0)] = 1e-12
+
+
 class SkillCreate(Strict):
-    name: str = Field(pattern=SLUG)
-    description: str = Field(default="", max_length=2000)
+    name: SkillName
+    description: safe_text(2000) = ""
     task: list[TaskParameter] = Field(min_length=1, max_length=8)
-    dmp: dict[str, Any] = Field(description="gpdmp.dmp.DMPConfig as a dict (dims, n_kernels...)")
-    selection: dict[str, Any] = Field(
-        default_factory=dict, description="gpdmp.selection.SelectionSettings as a dict"
-    )
+    dmp: DMPDefinition
+    selection: SelectionDefinition = Field(default_factory=SelectionDefinition)
+    max_abs_weight: Annotated[Positive, Field(le=MAX_ABS_WEIGHT_LIMIT)] = Field(
+        default=DEFAULT_MAX_ABS_WEIGHT, description="largest |weight| a primitive of this "
+        "skill may have (422 above); bounds the numbers every fit works with")
 
     @field_validator("task")
     @classmethod
@@ -71,7 +143,18 @@ class SkillCreate(Strict):
             raise ValueError("task parameter names must be unique")
         if PREDICT_OPTIONS & set(names):
             raise ValueError(f"task parameter names {sorted(PREDICT_OPTIONS)} are reserved")
+        if sum(p.size for p in value) > MAX_TASK_SIZE:
+            raise ValueError(f"at most {MAX_TASK_SIZE} task components (sizes summed)")
         return value
+
+    @model_validator(mode="after")
+    def _basis_size(self) -> SkillCreate:
+        n_task = sum(p.size for p in self.task)
+        basis = math.comb(self.selection.max_order + n_task, n_task)
+        if basis > MAX_BASIS:
+            raise ValueError(f"selection.max_order {self.selection.max_order} with {n_task} task "
+                             f"components gives {basis} basis functions, above {MAX_BASIS}")
+        return self
 
 
 class SkillOut(BaseModel):
@@ -80,6 +163,7 @@ class SkillOut(BaseModel):
     task: list[dict[str, Any]]
     dmp: dict[str, Any]
     selection: dict[str, Any]
+    max_abs_weight: float
     current_version: int
     created_at: dt.datetime
 
@@ -87,13 +171,17 @@ class SkillOut(BaseModel):
 # ---- primitives ---------------------------------------------------------------------------------
 
 class PrimitiveCreate(Strict):
-    skill: str | None = Field(default=None, description="default: the service's default skill")
-    task: dict[str, Finite | list[Finite]] = Field(examples=[{"length": 0.37}])
-    weights: dict[str, list[Finite]] = Field(description="per DMP dimension, n_kernels values")
+    skill: SkillName | None = Field(default=None,
+                                    description="default: the service's default skill")
+    task: dict[ParameterName, TaskValue | list[TaskValue]] = Field(
+        examples=[{"length": 0.37}], max_length=8)
+    weights: dict[DimensionName, Annotated[list[Finite], Field(max_length=MAX_KERNELS)]] = Field(
+        max_length=MAX_DIMS, description="per DMP dimension, n_kernels values, each within "
+        "the skill's max_abs_weight")
     source: Source = "manual"
     reward: Finite | None = None
-    rollouts: int | None = Field(default=None, ge=0, strict=True)
-    job_id: str | None = Field(default=None, max_length=128)
+    rollouts: Annotated[DbInt, Field(strict=True)] | None = None
+    job_id: safe_text(128) | None = None
 
 
 class PrimitiveOut(BaseModel):

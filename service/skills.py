@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import datetime as dt
 import json
 import math
 from collections.abc import Sequence
@@ -19,11 +20,10 @@ from gpdmp.dmp import DMPConfig
 from gpdmp.selection import SelectionSettings
 from service.errors import invalid
 from service.models import Skill
-from service.schemas import SkillCreate, TaskParameter
+from service.schemas import TASK_ABS_MAX, SkillCreate, TaskParameter
 
 SKILLS_DIR = Path(__file__).resolve().parent.parent / "assets" / "skills"
 DEFAULT_SKILL = "ball-in-cup"
-MAX_STEPS = 100_000
 T = TypeVar("T")
 
 
@@ -36,6 +36,8 @@ class SkillSpec:
     params: tuple[TaskParameter, ...]
     config: DMPConfig
     selection: dict[str, Any]
+    max_abs_weight: float
+    created_at: dt.datetime
 
     @classmethod
     def of(cls, skill: Skill) -> SkillSpec:
@@ -45,6 +47,8 @@ class SkillSpec:
             params=tuple(TaskParameter.model_validate(p) for p in skill.task),
             config=DMPConfig.from_dict(skill.dmp),
             selection=skill.selection,
+            max_abs_weight=skill.max_abs_weight,
+            created_at=skill.created_at,
         )
 
     @property
@@ -105,6 +109,8 @@ class SkillSpec:
             for x in items:
                 if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
                     raise invalid((*loc, p.name), "must be a finite number", raw)
+                if abs(x) > TASK_ABS_MAX:
+                    raise invalid((*loc, p.name), f"|value| above {TASK_ABS_MAX:g}", raw)
                 if p.range and not p.range[0] <= x <= p.range[1]:
                     where = f"[{p.range[0]}, {p.range[1]}] {p.unit}".rstrip()
                     raise invalid((*loc, p.name), f"outside the admissible range {where}", raw)
@@ -124,7 +130,8 @@ class SkillSpec:
 
     def parse_weights(self, weights: dict[str, list[float]], loc: tuple[str, ...]) -> np.ndarray:
         """Weights dict -> [D, N] in the skill's dimension order, or a 422 (the values are
-        finite already: schemas.Finite refuses NaN, infinity and overflowing numbers)."""
+        finite already: schemas.Finite refuses NaN, infinity and overflowing numbers; here
+        they must lie within the skill's max_abs_weight)."""
         extra = sorted(set(weights) - set(self.dims))
         if extra:
             raise invalid((*loc, extra[0]), f"unknown dimension; skill has {list(self.dims)}")
@@ -135,30 +142,25 @@ class SkillSpec:
             row = weights[dim]
             if len(row) != self.n_kernels:
                 raise invalid((*loc, dim), f"expected {self.n_kernels} weights, got {len(row)}")
+            for i, w in enumerate(row):
+                if abs(w) > self.max_abs_weight:
+                    raise invalid((*loc, dim, i), f"|weight| above the skill's max_abs_weight "
+                                  f"{self.max_abs_weight:g}", w)
             rows.append(row)
         return np.asarray(rows, dtype=float)
 
 
 def validate_definition(body: SkillCreate) -> None:
-    """Check the DMP configuration and selection settings with the numerical core (422 if bad)."""
-    dims = body.dmp.get("dims")
-    if not isinstance(dims, list) or not dims or not all(isinstance(d, str) for d in dims):
-        raise invalid(("body", "dmp", "dims"), "must be a non-empty list of dimension names")
-    if len(set(dims)) != len(dims):
-        raise invalid(("body", "dmp", "dims"), "dimension names must be unique")
-    n_kernels = body.dmp.get("n_kernels", 55)
-    # gpdmp.dmp.DMPConfig needs at least 2 kernels (their spacing sets the width).
-    if not isinstance(n_kernels, int) or isinstance(n_kernels, bool) or not 2 <= n_kernels <= 1000:
-        raise invalid(("body", "dmp", "n_kernels"), "must be an integer in [2, 1000]")
-    parsed = {}
+    """Check the DMP configuration and selection settings with the numerical core too (422).
+
+    The schema (schemas.DMPDefinition, SelectionDefinition) already states and checks every
+    limit; this catches a rule of gpdmp's that the schema might not know.
+    """
     for field, parse in (("dmp", DMPConfig.from_dict), ("selection", SelectionSettings.from_dict)):
         try:
-            parsed[field] = parse(getattr(body, field))
+            parse(getattr(body, field).model_dump())
         except (TypeError, ValueError, KeyError) as exc:
             raise invalid(("body", field), f"rejected by gpdmp: {exc}") from exc
-    # include=trajectory integrates every step: bound the work one request can ask for.
-    if parsed["dmp"].n_steps > MAX_STEPS:
-        raise invalid(("body", "dmp"), f"duration / dt gives more than {MAX_STEPS} steps")
 
 
 def create_skill(session: Session, body: SkillCreate) -> Skill | None:
@@ -171,8 +173,9 @@ def create_skill(session: Session, body: SkillCreate) -> Skill | None:
         name=body.name,
         description=body.description,
         task=[p.model_dump(exclude_none=True) for p in body.task],
-        dmp=body.dmp,
-        selection=body.selection,
+        dmp=body.dmp.model_dump(),
+        selection=body.selection.model_dump(),
+        max_abs_weight=body.max_abs_weight,
         current_version=0,
     )
     session.add(skill)

@@ -12,6 +12,7 @@ from service.errors import conflict
 from service.models import ModelVersion
 from service.repository import get_skill, get_version, spec_of, version_summary
 from service.schemas import ModelHistory, ModelOut
+from service.types import DbInt, SkillName, VersionNumber
 
 router = APIRouter(prefix="/model", tags=["model"])
 
@@ -22,8 +23,8 @@ router = APIRouter(prefix="/model", tags=["model"])
 })
 def read_model(
     session: ReadSession,
-    skill: str | None = None,
-    version: Annotated[int | None, Query(ge=1, description="default: current version")] = None,
+    skill: SkillName | None = None,
+    version: Annotated[VersionNumber | None, Query(description="default: current version")] = None,
 ) -> ModelOut:
     """Per dimension the chosen order and every criterion's value for every admissible order,
     K, the noise scale, and the primitives the version was fitted on."""
@@ -50,8 +51,8 @@ def read_model(
 @router.get("/history", response_model=ModelHistory)
 def model_history(
     session: ReadSession,
-    skill: str | None = None,
-    after: Annotated[int | None, Query(ge=0, description="keyset cursor: a version number")] = None,
+    skill: SkillName | None = None,
+    after: Annotated[DbInt | None, Query(description="keyset cursor: a version number")] = None,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
 ) -> ModelHistory:
     row_skill = get_skill(session, skill)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import re
 from typing import Annotated
 
@@ -21,6 +20,7 @@ from service.repository import (
     spec_of,
 )
 from service.schemas import PrimitiveCreate, PrimitiveOut, PrimitivePage, PrimitiveWrite, Source
+from service.types import DbInt, RowId, SkillName, exists_in_db_range, query_number, safe_text
 
 router = APIRouter(prefix="/primitives", tags=["primitives"])
 _RANGE = re.compile(r"^([a-z][a-z0-9_]*)_(min|max)$")
@@ -33,7 +33,7 @@ _WITH_SKILL_NAME = select(Primitive, Skill.name).join(Skill, Skill.id == Primiti
 def add_primitive(
     body: PrimitiveCreate,
     write: WriteTransaction,
-    idempotency_key: Annotated[str | None, Header(max_length=200)] = None,
+    idempotency_key: Annotated[safe_text(200) | None, Header()] = None,
 ) -> JSONResponse:
     """Store a primitive, refit and reselect the skill's model, answer with the new version.
 
@@ -51,10 +51,10 @@ def add_primitive(
 def list_primitives(
     request: Request,
     session: ReadSession,
-    skill: str | None = None,
+    skill: SkillName | None = None,
     source: Source | None = None,
     include_retracted: bool = False,
-    after: Annotated[int | None, Query(description="keyset cursor: next_after")] = None,
+    after: Annotated[DbInt | None, Query(description="keyset cursor: next_after")] = None,
     limit: Annotated[int, Query(ge=1, le=500)] = 100,
 ) -> PrimitivePage:
     """Primitives in id order, one page at a time (keyset: stable under concurrent inserts).
@@ -69,19 +69,19 @@ def list_primitives(
     if filters:  # the names a range filter may use: every skill's scalar task parameters
         skills = skills or session.scalars(select(Skill))
         scalar_names = {p.name for s in skills for p in spec_of(s).params if p.size == 1}
+    bounds: dict[str, dict[str, float]] = {}
     for name, raw in filters:
         match = _RANGE.match(name)
         if not match or match.group(1) not in scalar_names:
             raise invalid(("query", name), "unknown parameter; task range filters are "
                           f"<name>_min / <name>_max for {sorted(scalar_names)}")
-        try:
-            bound = float(raw)
-        except ValueError:
-            bound = math.nan
-        if not math.isfinite(bound):  # NaN compares differently in SQLite and PostgreSQL
-            raise invalid(("query", name), "must be a finite number", raw)
-        column = Primitive.task[match.group(1)].as_float()
-        query = query.where(column >= bound if match.group(2) == "min" else column <= bound)
+        bounds.setdefault(match.group(1), {})[match.group(2)] = query_number(name, raw)
+    for parameter, bound in bounds.items():
+        if bound.keys() == {"min", "max"} and bound["min"] > bound["max"]:
+            raise invalid(("query", f"{parameter}_min"), f"above {parameter}_max")
+        column = Primitive.task[parameter].as_float()
+        for side, value in bound.items():
+            query = query.where(column >= value if side == "min" else column <= value)
     if source:
         query = query.where(Primitive.source == source)
     if not include_retracted:
@@ -95,7 +95,9 @@ def list_primitives(
 
 @router.get("/{primitive_id}", response_model=PrimitiveOut,
             responses={404: {"description": "unknown primitive"}})
-def read_primitive(primitive_id: int, session: ReadSession) -> PrimitiveOut:
+def read_primitive(primitive_id: RowId, session: ReadSession) -> PrimitiveOut:
+    if not exists_in_db_range(primitive_id):
+        raise not_found(f"primitive {primitive_id}")
     row = session.execute(_WITH_SKILL_NAME.where(Primitive.id == primitive_id)).first()
     if row is None:
         raise not_found(f"primitive {primitive_id}")
@@ -105,12 +107,14 @@ def read_primitive(primitive_id: int, session: ReadSession) -> PrimitiveOut:
 @router.delete("/{primitive_id}", response_model=PrimitiveWrite,
                responses={404: {"description": "unknown primitive"}})
 def retract(
-    primitive_id: int,
+    primitive_id: RowId,
     write: WriteTransaction,
-    reason: Annotated[str | None, Query(max_length=500)] = None,
+    reason: Annotated[safe_text(500) | None, Query()] = None,
 ) -> JSONResponse:
     """Retract a primitive: it stays stored for audit but no model version uses it any more.
 
     Repeating it changes nothing and answers with the current model version.
     """
+    if not exists_in_db_range(primitive_id):
+        raise not_found(f"primitive {primitive_id}")
     return JSONResponse(write(lambda session: retract_primitive(session, primitive_id, reason)))

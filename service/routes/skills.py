@@ -1,23 +1,30 @@
-"""Skills: GET /skills, GET /skills/{name}, POST /skills."""
+"""Skills: GET /skills, GET /skills/{name}, POST /skills, DELETE /skills/{name}."""
 
 from __future__ import annotations
 
-from fastapi import APIRouter
-from sqlalchemy import select
+from typing import Annotated
+
+from fastapi import APIRouter, Path, Response
+from sqlalchemy import exists, select
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
 
 from service.db import ReadSession, WriteTransaction
 from service.errors import conflict
-from service.models import Skill
+from service.models import Primitive, Skill
 from service.repository import get_skill
 from service.schemas import SkillCreate, SkillOut
 from service.skills import create_skill
+from service.types import SkillName
 
 router = APIRouter(prefix="/skills", tags=["skills"])
+NameInPath = Annotated[SkillName, Path(description="the skill's name")]
 
 
 def skill_out(skill: Skill) -> SkillOut:
     return SkillOut(name=skill.name, description=skill.description, task=skill.task,
                     dmp=skill.dmp, selection=skill.selection,
+                    max_abs_weight=skill.max_abs_weight,
                     current_version=skill.current_version, created_at=skill.created_at)
 
 
@@ -27,7 +34,7 @@ def list_skills(session: ReadSession) -> list[SkillOut]:
 
 
 @router.get("/{name}", response_model=SkillOut, responses={404: {"description": "unknown skill"}})
-def read_skill(name: str, session: ReadSession) -> SkillOut:
+def read_skill(name: NameInPath, session: ReadSession) -> SkillOut:
     return skill_out(get_skill(session, name))
 
 
@@ -38,3 +45,27 @@ def add_skill(body: SkillCreate, write: WriteTransaction) -> SkillOut:
     if skill is None:
         raise conflict(f"skill '{body.name}' already exists")
     return skill_out(skill)
+
+
+def _delete_skill(session: Session, name: str) -> None:
+    skill = get_skill(session, name, lock=True)
+    if session.scalar(select(exists().where(Primitive.skill_id == skill.id))):
+        raise conflict(f"skill '{name}' holds primitives (retracted ones count: they are kept "
+                       "for audit); only a skill without primitives can be deleted")
+    session.delete(skill)
+    try:
+        session.commit()
+    except IntegrityError as exc:  # another table's row still refers to the skill
+        session.rollback()
+        raise conflict(f"skill '{name}' is still referred to: {exc.orig}") from None
+
+
+@router.delete("/{name}", status_code=204, response_class=Response, responses={
+    404: {"description": "unknown skill"},
+    409: {"description": "the skill holds primitives (or something else refers to it)"},
+})
+def delete_skill(name: NameInPath, write: WriteTransaction) -> Response:
+    """Remove a skill created by mistake; only while it holds no primitive (retracted
+    primitives count: they stay stored for audit)."""
+    write(lambda session: _delete_skill(session, name))
+    return Response(status_code=204)

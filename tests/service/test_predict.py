@@ -103,14 +103,15 @@ def test_predictors_are_built_once_per_version(filled, primitive_body, monkeypat
 
 @pytest.mark.parametrize("params, field, reason", [
     ({}, "length", "required"),
-    ({"length": "long"}, "length", "must be a number"),
+    ({"length": "long"}, "length", "must be a finite number"),
     ({"length": "nan"}, "length", "finite"),
     ({"length": "inf"}, "length", "finite"),
     ({"length": 0.9}, "length", "outside the admissible range [0.2, 0.6] m"),
     ({"length": 0.1}, "length", "outside the admissible range [0.2, 0.6] m"),
     ({"length": "0.3,0.4"}, "length", "expected a number"),
     ({"length": 0.4, "lenght": 0.4}, "lenght", "unknown task parameter"),
-    ({"length": 0.4, "version": "two"}, "version", "integer >= 1"),
+    ({"length": 0.4, "version": "two"}, "version", "valid integer"),
+    ({"length": 0.4, "version": "0"}, "version", "greater than or equal to 1"),
     ({"length": 0.4, "include": "video"}, "include", "trajectory"),
 ])
 def test_bad_query_is_422_naming_the_field_and_reason(filled, params, field, reason):

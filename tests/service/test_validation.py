@@ -89,14 +89,14 @@ def test_unknown_skill_is_404_and_nothing_stored(client, primitive_body, stored_
     assert stored_state(client) == (0, 0)
 
 
-def test_oversized_body_is_422(make_client, primitive_body, stored_state):
+def test_oversized_body_is_413(make_client, primitive_body, stored_state):
     client = make_client(max_body_bytes=5000)
     response = client.post("/primitives", json=primitive_body(0.37))  # ~2.5 kB: fine
     assert response.status_code == 201
     big = primitive_body(0.37, job_id="x" * 100)
     big["weights"]["y"] = [1.0 / 3.0] * 400
     response = client.post("/primitives", json=big)
-    assert response.status_code == 422
+    assert response.status_code == 413
     assert response.json()["detail"][0]["loc"] == ["body"]
     assert "larger than 5000 bytes" in response.json()["detail"][0]["msg"]
 
@@ -107,7 +107,7 @@ def test_oversized_body_is_422(make_client, primitive_body, stored_state):
 
     response = client.post("/primitives", content=chunks(),
                            headers={"content-type": "application/json"})
-    assert response.status_code == 422
+    assert response.status_code == 413
     assert response.json()["detail"][0]["loc"] == ["body"]
     assert stored_state(client) == (1, 1)
 
