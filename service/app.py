@@ -21,7 +21,8 @@ from service.db import make_engine, write_session
 from service.errors import encodable, validation_details
 from service.limits import BodySizeLimit
 from service.migrate import check_schema
-from service.prediction import clear_caches
+from service.fitting import STACKS
+from service.prediction import PREDICTORS, clear_caches
 from service.routes import health, model, predict, primitives, skills
 from service.skills import ensure_default_skills
 
@@ -57,6 +58,8 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
             sqlite_synchronous=settings.sqlite_synchronous)
         # The per-process caches are keyed by database ids: start from empty for this database.
         clear_caches()
+        STACKS.max_bytes, PREDICTORS.max_bytes = (settings.stack_cache_bytes,
+                                                  settings.predictor_cache_bytes)
         try:
             check_schema(app.state.engine)
             created = ensure_default_skills(lambda: write_session(app.state.engine))

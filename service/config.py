@@ -36,6 +36,12 @@ class Settings(BaseSettings):
         default=300, ge=1, description="method=gpr refuses model versions with more primitives "
         "(409): its fit is O(K^3) with restarts (141 s at K = 1000 here)."
     )
+    stack_cache_bytes: int = Field(
+        default=256 * 2**20, ge=0, description="Per process: stacked primitive weights kept "
+        "for refits and baselines (least recently used evicted first).")
+    predictor_cache_bytes: int = Field(
+        default=256 * 2**20, ge=0, description="Per process: fitted predictors (the model's V; "
+        "a baseline's training data) kept for /predict (least recently used evicted first).")
     sqlite_busy_timeout_ms: int = Field(default=10_000, ge=0)
     sqlite_synchronous: Literal["FULL", "NORMAL"] = Field(
         default="FULL", description="FULL: every acknowledged write survives power loss (an "

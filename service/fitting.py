@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import threading
+from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any
 
@@ -34,26 +35,36 @@ class Fit:
 
 
 class StackCache:
-    """Primitives are immutable, so their arrays can be cached per process by id forever.
+    """Primitives are immutable, so their arrays can be cached per process by id.
 
     The last stack per skill is kept too: an insert then costs one append instead of K row loads
     (at K = 1000 loading and decoding every row's JSON costs more than the fit itself).
+    Bounded in bytes (rows and last stacks together): least recently used rows go first, then
+    the last stacks of other skills; whatever is evicted is loaded again when needed.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, max_bytes: int = 256 * 2**20) -> None:
+        self.max_bytes = max_bytes
         self._lock = threading.Lock()
-        self._rows: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-        self._last: dict[int, Stack] = {}
+        self._rows: OrderedDict[int, tuple[np.ndarray, np.ndarray]] = OrderedDict()
+        self._last: OrderedDict[int, Stack] = OrderedDict()
+        self._bytes = 0
+
+    @property
+    def nbytes(self) -> int:
+        return self._bytes
 
     def stack(self, session: Session, spec: SkillSpec, ids: list[int]) -> Stack:
         """The stack of exactly these primitive ids (ascending), loading missing rows."""
         key = tuple(ids)
         with self._lock:
             last = self._last.get(spec.id)
-        if last is not None and last.ids == key:
-            return last
-        with self._lock:
-            missing = [i for i in ids if i not in self._rows]
+            if last is not None and last.ids == key:
+                return last
+            pairs = {i: self._rows[i] for i in ids if i in self._rows}
+            for i in pairs:
+                self._rows.move_to_end(i)
+        missing = [i for i in ids if i not in pairs]
         if missing:
             loaded = {}
             for chunk in range(0, len(missing), 500):
@@ -64,29 +75,48 @@ class StackCache:
                 for pid, task, weights in rows:
                     loaded[pid] = (np.asarray(spec.flatten(task), float),
                                    np.asarray([weights[d] for d in spec.dims], float))
-            with self._lock:
-                self._rows.update(loaded)
-        with self._lock:
-            pairs = [self._rows[i] for i in ids]
+            pairs.update(loaded)
+            self._add_rows(loaded)
         n_dims, n_kernels = len(spec.dims), spec.n_kernels
-        result = Stack(
+        return Stack(
             ids=key,
-            tasks=np.array([p[0] for p in pairs]).reshape(len(ids), spec.n_task),
-            weights=np.array([p[1] for p in pairs]).reshape(len(ids), n_dims, n_kernels),
+            tasks=np.array([pairs[i][0] for i in ids]).reshape(len(ids), spec.n_task),
+            weights=np.array([pairs[i][1] for i in ids]).reshape(len(ids), n_dims, n_kernels),
         )
-        return result
+
+    def _add_rows(self, rows: dict) -> None:
+        with self._lock:
+            for pid, pair in rows.items():
+                if pid not in self._rows:
+                    self._rows[pid] = pair
+                    self._bytes += pair[0].nbytes + pair[1].nbytes
+            self._evict()
+
+    def _evict(self) -> None:  # with the lock held
+        while self._bytes > self.max_bytes and self._rows:
+            _, (task, weights) = self._rows.popitem(last=False)
+            self._bytes -= task.nbytes + weights.nbytes
+        while self._bytes > self.max_bytes and self._last:
+            _, stack = self._last.popitem(last=False)
+            self._bytes -= stack.tasks.nbytes + stack.weights.nbytes
 
     def remember(self, spec: SkillSpec, stack: Stack, new_rows: dict | None = None) -> None:
         """Call after the transaction that produced ``stack`` has committed."""
+        if new_rows:
+            self._add_rows(new_rows)
         with self._lock:
-            if new_rows:
-                self._rows.update(new_rows)
+            old = self._last.pop(spec.id, None)
+            if old is not None:
+                self._bytes -= old.tasks.nbytes + old.weights.nbytes
             self._last[spec.id] = stack
+            self._bytes += stack.tasks.nbytes + stack.weights.nbytes
+            self._evict()
 
     def clear(self) -> None:
         with self._lock:
             self._rows.clear()
             self._last.clear()
+            self._bytes = 0
 
 
 STACKS = StackCache()

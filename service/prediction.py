@@ -30,26 +30,52 @@ class Predictor:
     bounds: np.ndarray  # [P, 2]: range of the primitives fitted on
 
 
+def approx_nbytes(obj: Any, depth: int = 4) -> int:
+    """Bytes held by the numpy arrays in ``obj``, its attributes, lists and dicts (a few
+    levels deep): what a cached estimator costs (V for the model; the training data, and for
+    GPR a K x K Cholesky factor, for the baselines)."""
+    if isinstance(obj, np.ndarray):
+        return obj.nbytes
+    if depth == 0:
+        return 0
+    if isinstance(obj, dict):
+        items = obj.values()
+    elif isinstance(obj, list | tuple):
+        items = obj
+    elif hasattr(obj, "__dict__"):
+        items = vars(obj).values()
+    else:
+        return 0
+    return sum(approx_nbytes(item, depth - 1) for item in items)
+
+
 class PredictorCache:
-    """LRU of predictors keyed by (skill id, model version, method).
+    """LRU of predictors keyed by (skill id, model version, method), bounded in bytes.
 
     A version never changes once written, so an entry never goes stale: a new version is a new
     key. The current version is looked up per request (one indexed row), so every process serves
-    the newest model as soon as it is committed, whoever wrote it.
+    the newest model as soon as it is committed, whoever wrote it. An entry larger than the
+    whole budget is used for its request and not kept.
     """
 
-    def __init__(self, size: int = 64) -> None:
-        self._size = size
+    def __init__(self, max_bytes: int = 256 * 2**20) -> None:
+        self.max_bytes = max_bytes
         self._lock = threading.Lock()
-        self._entries: OrderedDict[tuple[int, int, str], Predictor] = OrderedDict()
+        self._entries: OrderedDict[tuple[int, int, str], tuple[Predictor, int]] = OrderedDict()
+        self._bytes = 0
         self._building: dict[tuple[int, int, str], threading.Lock] = {}
+
+    @property
+    def nbytes(self) -> int:
+        return self._bytes
 
     def _lookup(self, key: tuple[int, int, str]) -> Predictor | None:
         with self._lock:
             hit = self._entries.get(key)
             if hit is not None:
                 self._entries.move_to_end(key)
-            return hit
+                return hit[0]
+            return None
 
     def get(self, session: Session, skill: SkillSpec, version: int, method: str, *,
             max_gpr: int) -> Predictor:
@@ -70,18 +96,24 @@ class PredictorCache:
             finally:
                 with self._lock:
                     self._building.pop(key, None)
-            with self._lock:
-                self._entries[key] = predictor
-                while len(self._entries) > self._size:
-                    self._entries.popitem(last=False)
+            self._put(key, predictor)
         return predictor
 
-    def has(self, skill_id: int, version: int, method: str) -> bool:
-        return (skill_id, version, method) in self._entries
+    def _put(self, key: tuple[int, int, str], predictor: Predictor) -> None:
+        size = approx_nbytes(predictor)
+        if size > self.max_bytes:
+            return
+        with self._lock:
+            self._entries[key] = (predictor, size)
+            self._bytes += size
+            while self._bytes > self.max_bytes:
+                _, (_, dropped) = self._entries.popitem(last=False)
+                self._bytes -= dropped
 
     def clear(self) -> None:
         with self._lock:
             self._entries.clear()
+            self._bytes = 0
 
     @staticmethod
     def _build(session: Session, skill: SkillSpec, version: int, method: str,
