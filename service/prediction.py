@@ -160,7 +160,8 @@ def predict(session: Session, spec: SkillSpec, version: int, task: np.ndarray, *
             trajectory: bool, max_gpr: int) -> Prediction:
     """Weights [D, N] for ``task`` [P] from model version ``version`` (409 while it is 0)."""
     predictor = PREDICTORS.get(session, spec, version, method, max_gpr=max_gpr)
-    weights = predictor.estimator.predict(task[None])[0]  # [D, N]
+    with np.errstate(over="ignore", invalid="ignore"):  # checked: _check_finite
+        weights = predictor.estimator.predict(task[None])[0]  # [D, N]
     _check_finite(weights, spec)
     lo, hi = predictor.bounds[:, 0], predictor.bounds[:, 1]
     # model_construct: every field is built here from validated data; skipping validation of
@@ -176,7 +177,8 @@ def predict(session: Session, spec: SkillSpec, version: int, task: np.ndarray, *
         method=method,
     )
     if trajectory:
-        rollout = DMP(spec.config, weights).rollout()
+        with np.errstate(over="ignore", invalid="ignore"):
+            rollout = DMP(spec.config, weights).rollout()
         _check_finite(rollout.pos, spec)
         result.trajectory = {"t": rollout.t.tolist(), **spec.by_dim(rollout.pos.T)}
     return result
