@@ -1,15 +1,19 @@
-"""Service benchmark: /predict vs /health under load, insert+refit latency at K = 10, 100, 1000.
+"""Service benchmark: /predict vs /health under load, insert+refit latency at K = 10, 100, 1000,
+a mix of every endpoint at 10 / 50 / 200 concurrent clients, and the cost of durable SQLite
+commits (synchronous=FULL vs NORMAL).
 
-Run: ``python -m benchmarks service`` (about 3-5 minutes). A real uvicorn server (one process,
-``gpdmp-service serve``) on a temporary SQLite file; load from ``wrk`` (installed with apt-get
-if missing and possible) or else from the asyncio load generator below, 32 connections.
-Results: benchmarks/results/service.md.
+Run: ``python -m benchmarks service`` (about 8-12 minutes). A real uvicorn server (one process,
+``gpdmp-service serve``) on a temporary SQLite file, and on PostgreSQL when it answers; load
+from ``wrk`` (installed with apt-get if missing and possible) or else from the asyncio load
+generator below, 32 connections; the mixed load from the asyncio generator (wrk sends one
+request kind per run). Results: benchmarks/results/service.md.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import math
 import os
 import re
 import shutil
@@ -109,6 +113,130 @@ def run_load(wrk: str | None, base: str, path: str, seconds: int) -> dict[str, f
         return run_wrk(wrk, base + path, seconds)
     host, port = base.removeprefix("http://").split(":")
     return asyncio.run(_load_async(host, int(port), path, seconds))
+
+
+# ---- mixed load: every endpoint, many clients ----------------------------------------------------
+
+MIX_CLIENTS = (10, 50, 200)
+MIX_SECONDS = 8
+MIX_TIMEOUT_S = 30.0  # a request unanswered this long counts as an error (the old freeze)
+HEALTH_PROBE_S = 0.25
+
+
+def _request(host: str, port: int, method: str, path: str, body: bytes = b"") -> bytes:
+    head = f"{method} {path} HTTP/1.1\r\nHost: {host}:{port}\r\n"
+    if body:
+        head += f"Content-Type: application/json\r\nContent-Length: {len(body)}\r\n"
+    return head.encode() + b"\r\n" + body
+
+
+def mix_requests(host: str, port: int, rng: np.random.Generator) -> list[tuple[str, bytes]]:
+    """One cycle of the mix: reads of every kind and one insert in ten requests."""
+    import json
+
+    gets = ["/model/history?limit=1000", "/health", "/predict?length=0.4",
+            "/predict?length=0.35&include=trajectory", "/primitives?limit=50", "/model",
+            "/skills", "/predict?length=0.41&method=nearest", "/primitives/1"]
+    out = [(path.split("?")[0], _request(host, port, "GET", path)) for path in gets]
+    out.append(("POST /primitives",
+                _request(host, port, "POST", "/primitives", json.dumps(body(rng)).encode())))
+    return out
+
+
+async def _mixed_load_async(host: str, port: int, n_clients: int, seconds: float,
+                            rng: np.random.Generator) -> dict[str, float]:
+    """n_clients keep-alive connections cycling through the mix, one request in flight each,
+    plus a probe timing /health on a connection of its own."""
+    requests = mix_requests(host, port, rng)
+    latencies: list[float] = []
+    health: list[float] = []
+    counts = {"5xx": 0, "other_non_2xx": 0, "errors": 0}
+    deadline = time.perf_counter() + seconds
+
+    async def exchange(reader, writer, request: bytes) -> tuple[bytes, float]:
+        start = time.perf_counter()
+        writer.write(request)
+        head = await reader.readuntil(b"\r\n\r\n")
+        length = int(re.search(rb"(?i)content-length:\s*(\d+)", head).group(1))
+        await reader.readexactly(length)
+        return head, (time.perf_counter() - start) * 1e3
+
+    async def connection(offset: int) -> None:
+        reader, writer = await asyncio.open_connection(host, port)
+        i = offset
+        while time.perf_counter() < deadline:
+            _, request = requests[i % len(requests)]
+            i += 1
+            try:
+                head, ms = await asyncio.wait_for(exchange(reader, writer, request),
+                                                  MIX_TIMEOUT_S)
+            except (TimeoutError, OSError, asyncio.IncompleteReadError):
+                counts["errors"] += 1
+                writer.close()
+                reader, writer = await asyncio.open_connection(host, port)
+                continue
+            latencies.append(ms)
+            status = int(head[9:12])
+            if status >= 500:
+                counts["5xx"] += 1
+            elif status >= 300 and status != 404:  # /primitives/1 may be retracted: 404 is fine
+                counts["other_non_2xx"] += 1
+        writer.close()
+
+    async def probe() -> None:
+        reader, writer = await asyncio.open_connection(host, port)
+        request = _request(host, port, "GET", "/health")
+        while time.perf_counter() < deadline:
+            try:
+                _, ms = await asyncio.wait_for(exchange(reader, writer, request), MIX_TIMEOUT_S)
+                health.append(ms)
+            except (TimeoutError, OSError, asyncio.IncompleteReadError):
+                health.append(MIX_TIMEOUT_S * 1e3)
+                writer.close()
+                reader, writer = await asyncio.open_connection(host, port)
+            await asyncio.sleep(HEALTH_PROBE_S)
+        writer.close()
+
+    began = time.perf_counter()
+    await asyncio.gather(probe(), *(connection(i) for i in range(n_clients)))
+    elapsed = time.perf_counter() - began
+    q = np.percentile(latencies, [50, 99]) if latencies else [math.nan, math.nan]
+    hq = np.percentile(health, [50, 99]) if health else [math.nan, math.nan]
+    return {"rps": len(latencies) / elapsed, "p50": float(q[0]), "p99": float(q[1]),
+            "max": max(latencies, default=math.nan), "n": len(latencies),
+            "health_p50": float(hq[0]), "health_p99": float(hq[1]), **counts}
+
+
+def mixed_load(base: str, rng: np.random.Generator) -> dict[int, dict[str, float]]:
+    host, port = base.removeprefix("http://").split(":")
+    return {n: asyncio.run(_mixed_load_async(host, int(port), n, MIX_SECONDS, rng))
+            for n in MIX_CLIENTS}
+
+
+# ---- durability: synchronous=FULL vs NORMAL on SQLite ----------------------------------------
+
+SYNC_INSERTS = 100
+SYNC_ROUNDS = 2
+
+
+def synchronous_cost(tmp: Path, rng: np.random.Generator) -> dict[str, list[float]]:
+    """Sequential inserts on a fresh SQLite file per setting, alternating FULL / NORMAL rounds
+    (the disk is shared with the other work on this machine and drifts)."""
+    times: dict[str, list[float]] = {"FULL": [], "NORMAL": []}
+    for round_ in range(SYNC_ROUNDS):
+        for mode in times:
+            data = tmp / f"sync-{mode}-{round_}"
+            proc, base = start_server({"GPDMP_DATA_DIR": str(data),
+                                       "GPDMP_SQLITE_SYNCHRONOUS": mode})
+            try:
+                with httpx.Client(base_url=base, timeout=60) as http:
+                    for _ in range(10):  # warm-up: caches, first versions
+                        insert(http, rng)
+                    times[mode] += [insert(http, rng) for _ in range(SYNC_INSERTS // SYNC_ROUNDS)]
+            finally:
+                proc.terminate()
+                proc.wait(timeout=30)
+    return times
 
 
 # ---- server and data ----------------------------------------------------------------------------
@@ -217,7 +345,7 @@ def single_connection_ms(http: httpx.Client, path: str, n: int = 200) -> float:
 
 def measure(env: dict[str, str], wrk: str | None, rng: np.random.Generator) -> dict:
     """Fill one server's database up to each K, time inserts there, then load-test."""
-    result: dict = {"inserts": {}, "loads": {}, "unloaded": {}, "fits": {}}
+    result: dict = {"inserts": {}, "loads": {}, "unloaded": {}, "fits": {}, "mixed": {}}
     proc, base = start_server(env)
     try:
         with httpx.Client(base_url=base, timeout=60) as http:
@@ -239,6 +367,8 @@ def measure(env: dict[str, str], wrk: str | None, rng: np.random.Generator) -> d
                     for path in PATHS:
                         runs[path].append(run_load(wrk, base, path, LOAD_SECONDS // 2))
                 result["loads"][level] = {p: _merge(r) for p, r in runs.items()}
+            print(f"  K = {k}: mixed load, {MIX_CLIENTS} clients ...", flush=True)
+            result["mixed"] = mixed_load(base, rng)
     finally:
         proc.terminate()
         proc.wait(timeout=30)
@@ -253,6 +383,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         print("SQLite (default, embedded):", flush=True)
         results["SQLite"] = measure({"GPDMP_DATA_DIR": str(Path(tmp) / "data")}, wrk, rng)
+        print("SQLite: synchronous=FULL vs NORMAL ...", flush=True)
+        sync_times = synchronous_cost(Path(tmp), rng)
     schema = postgres_schema()
     if schema:
         url, drop = schema
@@ -265,6 +397,7 @@ def main() -> None:
         finally:
             drop()
     body_md = "\n\n".join(report(name, generator, **r) for name, r in results.items())
+    body_md += "\n\n" + durability_report(sync_times)
     if "PostgreSQL" not in results:
         body_md += ("\n\nPostgreSQL: not measured (set GPDMP_BENCH_POSTGRES_URL to a reachable "
                     "server; `make bench` points it at 127.0.0.1:5432/test).")
@@ -279,7 +412,50 @@ def _merge(runs: list[dict[str, float]]) -> dict[str, float]:
             "bad": sum(r["bad"] for r in runs)}
 
 
-def report(database, generator, inserts, loads, unloaded, fits) -> str:
+def mixed_report(mixed: dict[int, dict[str, float]]) -> list[str]:
+    lines = [
+        "",
+        "### every endpoint at once: 10 / 50 / 200 concurrent clients",
+        "",
+        f"Each client is one keep-alive connection cycling through `/model/history?limit=1000`, "
+        "`/health`, `/predict` (model, `nearest`, `include=trajectory`), `/primitives?limit=50`, "
+        "`/primitives/1`, `/model`, `/skills` and one `POST /primitives` in ten requests, one "
+        f"request in flight, {MIX_SECONDS} s per level (asyncio raw-socket generator in one "
+        f"process on the same 2 cores). A request unanswered after {MIX_TIMEOUT_S:.0f} s counts "
+        f"as an error. A probe times `/health` every {HEALTH_PROBE_S} s on its own connection.",
+        "",
+        "| clients | req/s | p50 ms | p99 ms | max ms | 5xx | errors (timeouts, resets) | "
+        "/health p50 ms | /health p99 ms |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for n, r in mixed.items():
+        lines.append(f"| {n} | {r['rps']:.0f} | {r['p50']:.1f} | {r['p99']:.1f} | "
+                     f"{r['max']:.0f} | {r['5xx']} | {r['errors']} | {r['health_p50']:.1f} | "
+                     f"{r['health_p99']:.1f} |")
+    return lines
+
+
+def durability_report(times: dict[str, list[float]]) -> str:
+    stats = {mode: np.percentile(t, [50, 99]) for mode, t in times.items()}
+    ratio = stats["FULL"][0] / stats["NORMAL"][0]
+    lines = [
+        "## SQLite durability: synchronous=FULL (default) vs NORMAL",
+        "",
+        f"{len(times['FULL'])} sequential `POST /primitives` per setting at small K (insert, "
+        f"refit, new model version, commit), {SYNC_ROUNDS} alternating rounds on fresh files, "
+        "WAL mode both. FULL fsyncs the WAL on every commit: an acknowledged write survives "
+        "power loss. NORMAL is consistent after a crash but may lose the last commits.",
+        "",
+        "| synchronous | p50 ms | p99 ms |",
+        "|---|---|---|",
+    ]
+    for mode, (p50, p99) in stats.items():
+        lines.append(f"| {mode} | {p50:.1f} | {p99:.1f} |")
+    lines += ["", f"FULL / NORMAL p50: {ratio:.2f}x."]
+    return "\n".join(lines)
+
+
+def report(database, generator, inserts, loads, unloaded, fits, mixed) -> str:
     lines = [
         f"## {database}",
         "",
@@ -345,6 +521,7 @@ def report(database, generator, inserts, loads, unloaded, fits) -> str:
         f"- /predict throughput at K = {last} is {grow_predict:.2f}x that at K = {first}: a "
         "prediction evaluates the stored polynomial (J x N coefficients), whatever K is.",
     ]
+    lines += mixed_report(mixed)
     return "\n".join(lines)
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 from contextlib import asynccontextmanager
 
+import anyio
 import anyio.to_thread
 from fastapi import FastAPI, Request
 from fastapi.exception_handlers import http_exception_handler
@@ -19,14 +20,25 @@ from service.auth import BearerToken
 from service.config import Settings, is_loopback
 from service.db import make_engine, write_session
 from service.errors import encodable, validation_details
+from service.fitting import STACKS
 from service.limits import BodySizeLimit
 from service.migrate import check_schema
-from service.fitting import STACKS
 from service.prediction import PREDICTORS, clear_caches
 from service.routes import health, model, predict, primitives, skills
+from service.schemas import ErrorMessage, FieldErrors
 from service.skills import ensure_default_skills
 
 log = logging.getLogger("gpdmp.service")
+
+
+# Answers any endpoint may give, in the OpenAPI document so that clients (and the fuzz test) know.
+COMMON_RESPONSES = {
+    400: {"model": FieldErrors, "description": "unparseable body (e.g. not UTF-8)"},
+    404: {"model": ErrorMessage, "description": "unknown skill, primitive or model version"},
+    413: {"model": FieldErrors, "description": "body larger than GPDMP_MAX_BODY_BYTES"},
+    422: {"model": FieldErrors, "description": "invalid input: the field and the reason"},
+    503: {"model": ErrorMessage, "description": "database busy or unreachable; retry"},
+}
 
 
 class InsecureBind(RuntimeError):
@@ -48,14 +60,18 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
     @asynccontextmanager
     async def lifespan(app: FastAPI):
         check_bind(settings)
-        # Every endpoint that touches the database is sync, so it runs in this thread pool; the
-        # connection pool holds as many connections, and requests beyond queue for a thread.
+        # Every endpoint that touches the database is sync, so it runs in this thread pool, and
+        # requests beyond queue for a thread. The connection pool has one connection per thread
+        # beyond those the read sessions may hold (service.db._get_read_session): no thread ever
+        # waits for a connection that only a queued request could give back.
         anyio.to_thread.current_default_thread_limiter().total_tokens = settings.threads
+        app.state.read_sessions = anyio.Semaphore(settings.read_sessions)
         own_engine = engine is None
         app.state.engine = engine or make_engine(
             settings.resolved_database_url, busy_timeout_ms=settings.sqlite_busy_timeout_ms,
-            max_connections=settings.threads, pool_timeout_s=settings.pool_timeout_s,
-            sqlite_synchronous=settings.sqlite_synchronous)
+            max_connections=settings.threads + settings.read_sessions + health.THREADS,
+            pool_timeout_s=settings.pool_timeout_s, sqlite_synchronous=settings.sqlite_synchronous)
+        app.state.health_limiter = anyio.CapacityLimiter(health.THREADS)
         # The per-process caches are keyed by database ids: start from empty for this database.
         clear_caches()
         STACKS.max_bytes, PREDICTORS.max_bytes = (settings.stack_cache_bytes,
@@ -76,6 +92,8 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
         "(Hazara & Kyrki 2017) is refitted and reselected on every change.",
         version="0.1.0",
         lifespan=lifespan,
+        responses={**COMMON_RESPONSES, **({401: {"model": ErrorMessage, "description":
+                   "missing or wrong bearer token"}} if settings.token else {})},
     )
     app.state.settings = settings
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)

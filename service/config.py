@@ -47,8 +47,12 @@ class Settings(BaseSettings):
         default="FULL", description="FULL: every acknowledged write survives power loss (an "
         "fsync per commit). NORMAL: consistent after a crash, the last commits may be lost.")
     threads: int = Field(
-        default=40, ge=1, le=1000, description="Worker threads per process running the "
-        "endpoints (every database access happens in one); the connection pool holds as many.")
+        default=32, ge=1, le=1000, description="Worker threads per process running the "
+        "endpoints (every database access happens in one).")
+    read_sessions: int = Field(
+        default=16, ge=1, le=1000, description="Read sessions alive at once per process; more "
+        "requests queue. The connection pool holds threads + read_sessions + 2 (/health) "
+        "connections, 10 of them kept open when idle.")
     pool_timeout_s: float = Field(
         default=10.0, gt=0, description="A request waiting this long for a database connection "
         "gets 503 with Retry-After instead of hanging.")

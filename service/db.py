@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
+import threading
+import weakref
 from collections.abc import AsyncIterator, Callable
 from pathlib import Path
 from typing import Annotated, Literal, TypeVar
@@ -93,18 +96,42 @@ def write_session(engine: Engine) -> Session:
 async def _get_read_session(request: Request) -> AsyncIterator[Session]:
     """A read session for a sync endpoint (its queries run in the endpoint's worker thread).
 
-    Opening a Session does no I/O, so it happens on the event loop. Closing it returns the
-    connection to the pool (a rollback: I/O), so it runs in a thread of its own that waits for
-    no thread-pool token: if it waited, worker threads blocked on an exhausted pool could starve
-    the very teardowns that would give them a connection (FastAPI exits sync generator
-    dependencies the same way). Nothing touches the pool on the event loop.
+    The session keeps its connection from the first query until this teardown, which FastAPI
+    runs only after the response is serialised, in another thread-pool hop. So a session can
+    hold a connection while it waits for a thread, while the threads wait for connections: with
+    40 threads and 40 connections that froze the server (issue 8). Hence at most
+    ``app.state.read_sessions`` sessions live at once (requests beyond wait here, on the event
+    loop, without a thread), and the pool holds that many connections plus one per thread
+    (service.app): a thread never waits for a connection. Closing (a rollback: I/O) runs in a
+    thread that waits for no thread-pool token. Nothing touches the pool on the event loop.
     """
-    session = read_session(request.app.state.engine)
-    try:
-        yield session
-    finally:
-        with anyio.CancelScope(shield=True):
-            await anyio.to_thread.run_sync(session.close, limiter=anyio.CapacityLimiter(1))
+    async with request.app.state.read_sessions:
+        session = read_session(request.app.state.engine)
+        try:
+            yield session
+        finally:
+            with anyio.CancelScope(shield=True):
+                await anyio.to_thread.run_sync(session.close, limiter=anyio.CapacityLimiter(1))
+
+
+_SQLITE_WRITERS: weakref.WeakKeyDictionary[Engine, threading.Lock] = weakref.WeakKeyDictionary()
+
+
+def _sqlite_writer_lock(engine: Engine) -> threading.Lock | contextlib.nullcontext:
+    """On SQLite one lock per engine (process) that writers take before BEGIN IMMEDIATE.
+
+    SQLite's busy handler polls with growing sleeps: 20 threads of one process waiting for the
+    write lock that way held most of the thread pool and timed out (measured: 503s and 20 s
+    latencies at 200 clients). Queued on a Python lock they wait without polling, and only
+    other processes' writers meet busy_timeout. PostgreSQL queues writers on the skill's row.
+    """
+    if not is_sqlite(engine):
+        return contextlib.nullcontext()
+    with _LOCKS_LOCK:
+        return _SQLITE_WRITERS.setdefault(engine, threading.Lock())
+
+
+_LOCKS_LOCK = threading.Lock()
 
 
 class Writer:
@@ -120,6 +147,10 @@ class Writer:
         self.attempts = attempts
 
     def __call__(self, transaction: Callable[[Session], T]) -> T:
+        with _sqlite_writer_lock(self.engine):
+            return self._run(transaction)
+
+    def _run(self, transaction: Callable[[Session], T]) -> T:
         for attempt in range(self.attempts):
             with write_session(self.engine) as session:
                 try:

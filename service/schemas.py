@@ -255,3 +255,24 @@ class Prediction(BaseModel):
 class Health(BaseModel):
     status: Literal["ok", "error"]
     database: str
+
+
+# ---- errors -------------------------------------------------------------------------------------
+
+class ErrorMessage(BaseModel):
+    """404, 409, 503: what is missing, conflicting or unavailable."""
+
+    detail: str
+
+
+class FieldError(BaseModel):
+    loc: list[str | int] = Field(description="where: body/query/path/header, then the field")
+    msg: str = Field(description="the reason")
+    type: str
+    input: Any = Field(default=None, description="the refused value, if it can be echoed")
+
+
+class FieldErrors(BaseModel):
+    """400 (unparseable body), 413 (body too large), 422 (invalid input)."""
+
+    detail: list[FieldError]

@@ -28,8 +28,17 @@ _LIST_PARAMS = {"skill", "source", "include_retracted", "after", "limit"}
 _WITH_SKILL_NAME = select(Primitive, Skill.name).join(Skill, Skill.id == Primitive.skill_id)
 
 
-@router.post("", status_code=201, response_model=PrimitiveWrite,
-             responses={404: {"description": "unknown skill"}})
+_PRIMITIVE = "#/paths/~1primitives~1{primitive_id}"
+_ID = {"primitive_id": "$response.body#/primitive/id"}
+
+
+@router.post("", status_code=201, response_model=PrimitiveWrite, responses={
+    404: {"description": "unknown skill"},
+    # OpenAPI links: what a client (and the stateful fuzz test) can do with the answer.
+    201: {"links": {"ReadPrimitive": {"operationRef": f"{_PRIMITIVE}/get", "parameters": _ID},
+                    "RetractPrimitive": {"operationRef": f"{_PRIMITIVE}/delete",
+                                         "parameters": _ID}}},
+})
 def add_primitive(
     body: PrimitiveCreate,
     write: WriteTransaction,

@@ -38,8 +38,16 @@ def read_skill(name: NameInPath, session: ReadSession) -> SkillOut:
     return skill_out(get_skill(session, name))
 
 
-@router.post("", status_code=201, response_model=SkillOut,
-             responses={409: {"description": "a skill of that name exists"}})
+_SKILL = "#/paths/~1skills~1{name}"
+_NAME = {"name": "$response.body#/name"}
+
+
+@router.post("", status_code=201, response_model=SkillOut, responses={
+    409: {"description": "a skill of that name exists"},
+    # OpenAPI links: what a client (and the stateful fuzz test) can do with the answer.
+    201: {"links": {"ReadSkill": {"operationRef": f"{_SKILL}/get", "parameters": _NAME},
+                    "DeleteSkill": {"operationRef": f"{_SKILL}/delete", "parameters": _NAME}}},
+})
 def add_skill(body: SkillCreate, write: WriteTransaction) -> SkillOut:
     skill = write(lambda session: create_skill(session, body))
     if skill is None:
