@@ -40,10 +40,12 @@ def _loc_item(item: object) -> object:
 
 
 def validation_details(errors: Sequence[dict]) -> list[dict]:
-    """JSON-safe 422 details: the field and the reason; an input is echoed only if it is a
-    number (an int of at most 64 bits) or a short string UTF-8 can encode (never NaN, a whole
-    body, or a lone surrogate);
-    a field name that cannot be encoded (a dict key) is escaped."""
+    """JSON-safe 422 details: the field and the reason.
+
+    An input is echoed only if it is a number (an int of at most 64 bits: json cannot write
+    a 5000-digit one) or a short string UTF-8 can encode; never NaN, a whole body or a lone
+    surrogate. Field names and messages (a dict key can be anything) are escaped to encode.
+    """
     out = []
     for error in errors:
         item = {"loc": [_loc_item(x) for x in error.get("loc", ())],

@@ -10,7 +10,7 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from service.db import ReadSession, WriteTransaction
-from service.errors import conflict
+from service.errors import conflict, encodable
 from service.models import Primitive, Skill
 from service.repository import get_skill
 from service.schemas import SkillCreate, SkillOut
@@ -21,9 +21,22 @@ router = APIRouter(prefix="/skills", tags=["skills"])
 NameInPath = Annotated[SkillName, Path(description="the skill's name")]
 
 
+def _encodable(value):
+    # Rows stored before the edge refused lone surrogates (issue 8) must not make the whole
+    # listing unencodable: such text is shown escaped; such a skill can be deleted.
+    if isinstance(value, str):
+        return encodable(value)
+    if isinstance(value, list):
+        return [_encodable(v) for v in value]
+    if isinstance(value, dict):
+        return {encodable(k): _encodable(v) for k, v in value.items()}
+    return value
+
+
 def skill_out(skill: Skill) -> SkillOut:
-    return SkillOut(name=skill.name, description=skill.description, task=skill.task,
-                    dmp=skill.dmp, selection=skill.selection,
+    return SkillOut(name=skill.name, description=encodable(skill.description),
+                    task=_encodable(skill.task), dmp=_encodable(skill.dmp),
+                    selection=_encodable(skill.selection),
                     max_abs_weight=skill.max_abs_weight,
                     current_version=skill.current_version, created_at=skill.created_at)
 

@@ -317,3 +317,23 @@ def test_stack_cache_is_bounded_in_bytes():
     stack = Stack(ids=(1, 2), tasks=np.zeros((2, 1)), weights=np.zeros((2, 1, 5)))
     cache.remember(spec, stack)
     assert cache.nbytes <= cache.max_bytes and cache._last[1] is stack
+
+
+def test_a_skill_stored_with_a_lone_surrogate_before_the_fix_can_be_listed_and_deleted(
+        make_client, database_url):
+    if not database_url.startswith("sqlite"):
+        pytest.skip("only SQLite stored such rows (PostgreSQL refused them with a 500)")
+    from service.db import write_session
+    from service.models import Skill
+
+    client = make_client()
+    with write_session(client.app.state.engine) as session:
+        session.add(Skill(name="legacy", description="", task=[{"name": "d", "size": 1}],
+                          dmp={**_skill()["dmp"], "dims": ["\ud800"]}, selection={},
+                          current_version=0))
+        session.commit()
+    response = client.get("/skills")
+    assert response.status_code == 200
+    assert [s["dmp"]["dims"] for s in response.json() if s["name"] == "legacy"] == [["\\ud800"]]
+    assert client.delete("/skills/legacy").status_code == 204
+    assert _skill_names(client) == ["ball-in-cup"]
