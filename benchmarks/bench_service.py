@@ -380,6 +380,7 @@ def main() -> None:
     generator = "wrk 4.1 (-t1)" if wrk else "the asyncio raw-socket generator of bench_service.py"
     rng = np.random.default_rng(0)
     results = {}
+    load_before = os.getloadavg()[1]
     with tempfile.TemporaryDirectory() as tmp:
         print("SQLite (default, embedded):", flush=True)
         results["SQLite"] = measure({"GPDMP_DATA_DIR": str(Path(tmp) / "data")}, wrk, rng)
@@ -396,7 +397,11 @@ def main() -> None:
             results["PostgreSQL"] = measure({"GPDMP_DATABASE_URL": url}, wrk, rng)
         finally:
             drop()
-    body_md = "\n\n".join(report(name, generator, **r) for name, r in results.items())
+    # The machine is shared: say how busy it was, so that figures of two runs are not compared
+    # blindly (ratios within a run still are).
+    body_md = (f"Load average (5 min) of this 2-core machine: {load_before:.1f} at the start, "
+               f"{os.getloadavg()[1]:.1f} at the end (other work ran beside the benchmark).\n\n")
+    body_md += "\n\n".join(report(name, generator, **r) for name, r in results.items())
     body_md += "\n\n" + durability_report(sync_times)
     if "PostgreSQL" not in results:
         body_md += ("\n\nPostgreSQL: not measured (set GPDMP_BENCH_POSTGRES_URL to a reachable "
