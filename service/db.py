@@ -115,6 +115,7 @@ async def _get_read_session(request: Request) -> AsyncIterator[Session]:
 
 
 _SQLITE_WRITERS: weakref.WeakKeyDictionary[Engine, threading.Lock] = weakref.WeakKeyDictionary()
+_LOCKS_LOCK = threading.Lock()
 
 
 def _sqlite_writer_lock(engine: Engine) -> threading.Lock | contextlib.nullcontext:
@@ -129,9 +130,6 @@ def _sqlite_writer_lock(engine: Engine) -> threading.Lock | contextlib.nullconte
         return contextlib.nullcontext()
     with _LOCKS_LOCK:
         return _SQLITE_WRITERS.setdefault(engine, threading.Lock())
-
-
-_LOCKS_LOCK = threading.Lock()
 
 
 class Writer:
