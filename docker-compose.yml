@@ -17,9 +17,10 @@ x-service-image: &service-image
 services:
   db:
     image: postgres:16.6
-    # Each API process may open 30 connections (service.db: pool 10 + overflow 20); 200 leave
-    # room for --scale api=6 (one process per replica). No host port: only this network reaches it.
-    command: ["postgres", "-c", "max_connections=200"]
+    # Each API process may open 50 connections (GPDMP_THREADS 32 + GPDMP_READ_SESSIONS 16 + 2
+    # for /health, service/config.py); 400 leave room for --scale api=6 (one process per
+    # replica) and the migration. No host port: only this network reaches it.
+    command: ["postgres", "-c", "max_connections=400"]
     environment:
       POSTGRES_USER: gpdmp
       POSTGRES_PASSWORD: gpdmp

@@ -28,6 +28,7 @@ from service.schemas import (
     JobStatus,
     Lease,
 )
+from service.types import DbInt, RowId, SkillName, exists_in_db_range, safe_text
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
 _CONFLICT = {409: {"description": "not the current lease, or the job has ended"}}
@@ -38,13 +39,20 @@ def _settings(request: Request):
     return request.app.state.settings
 
 
+def _known(job_id: int) -> int:
+    """404 at once for an id no row can have (the database's INTEGER range)."""
+    if not exists_in_db_range(job_id):
+        raise not_found(f"job {job_id}")
+    return job_id
+
+
 @router.post("", status_code=202, response_model=JobOut,
              responses={404: {"description": "unknown skill"}})
 def submit_job(
     body: JobCreate,
     request: Request,
     write: WriteTransaction,
-    idempotency_key: Annotated[str | None, Header(max_length=200)] = None,
+    idempotency_key: Annotated[safe_text(200) | None, Header()] = None,
 ) -> JSONResponse:
     """Queue a learning job. A repeat with the same ``Idempotency-Key`` returns the first job
     and queues nothing new; the same key with a different body is refused (422)."""
@@ -61,8 +69,8 @@ def submit_job(
 def list_jobs(
     session: ReadSession,
     status: JobStatus | None = None,
-    skill: str | None = None,
-    after: Annotated[int | None, Query(ge=0, description="keyset cursor: next_after")] = None,
+    skill: SkillName | None = None,
+    after: Annotated[DbInt | None, Query(description="keyset cursor: next_after")] = None,
     limit: Annotated[int, Query(ge=1, le=500)] = 100,
 ) -> JobPage:
     """Jobs in id order (oldest first), one page at a time. Each job's learning curve is
@@ -80,8 +88,8 @@ def list_jobs(
 
 
 @router.get("/{job_id}", response_model=JobOut, responses=_UNKNOWN)
-def read_job(job_id: int, session: ReadSession) -> JobOut:
-    job = session.get(Job, job_id)
+def read_job(job_id: RowId, session: ReadSession) -> JobOut:
+    job = session.get(Job, job_id) if exists_in_db_range(job_id) else None
     if job is None:
         raise not_found(f"job {job_id}")
     return jobs.job_out(job, jobs.skill_name(session, job))
@@ -89,8 +97,9 @@ def read_job(job_id: int, session: ReadSession) -> JobOut:
 
 @router.post("/{job_id}/cancel", response_model=JobOut,
              responses={**_UNKNOWN, 409: {"description": "the job has already ended"}})
-def cancel_job(job_id: int, write: WriteTransaction) -> JobOut:
+def cancel_job(job_id: RowId, write: WriteTransaction) -> JobOut:
     """Cancel a queued or running job; its worker stops at its next heartbeat."""
+    _known(job_id)
     return write(lambda session: jobs.cancel(session, job_id, now=utcnow()))
 
 
@@ -117,24 +126,27 @@ def claim_job(body: JobClaim, request: Request, write: WriteTransaction) -> Resp
 
 @router.post("/{job_id}/heartbeat", response_model=HeartbeatAnswer,
              responses={**_UNKNOWN, **_CONFLICT})
-def heartbeat_job(job_id: int, body: JobHeartbeat, request: Request,
+def heartbeat_job(job_id: RowId, body: JobHeartbeat, request: Request,
                   write: WriteTransaction) -> HeartbeatAnswer:
     """Extend the lease and report progress; ``cancelled: true`` tells the worker to stop."""
     lease_seconds = _settings(request).job_lease_seconds
+    _known(job_id)
     return write(lambda session: jobs.heartbeat(session, job_id, body,
                                                 lease_seconds=lease_seconds, now=utcnow()))
 
 
 @router.post("/{job_id}/complete", response_model=JobDone,
              responses={**_UNKNOWN, **_CONFLICT})
-def complete_job(job_id: int, body: JobComplete, write: WriteTransaction) -> JSONResponse:
+def complete_job(job_id: RowId, body: JobComplete, write: WriteTransaction) -> JSONResponse:
     """Store the learned primitive (with ``job_id``), refit, and mark the job done, atomically.
     A repeat with the same lease returns the same primitive and stores nothing."""
+    _known(job_id)
     return JSONResponse(write(lambda session: jobs.complete(session, job_id, body,
                                                             now=utcnow())))
 
 
 @router.post("/{job_id}/fail", response_model=JobOut, responses={**_UNKNOWN, **_CONFLICT})
-def fail_job(job_id: int, body: JobFail, write: WriteTransaction) -> JobOut:
+def fail_job(job_id: RowId, body: JobFail, write: WriteTransaction) -> JobOut:
     """Report a failed attempt: retried while attempts remain (``retryable``), else ended."""
+    _known(job_id)
     return write(lambda session: jobs.fail(session, job_id, body, now=utcnow()))

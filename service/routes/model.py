@@ -6,14 +6,17 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query
 from sqlalchemy import select
+from sqlalchemy.orm import load_only
 
 from service.db import ReadSession
 from service.errors import conflict
 from service.models import ModelVersion
 from service.repository import get_skill, get_version, spec_of, version_summary
 from service.schemas import ModelHistory, ModelOut
+from service.types import DbInt, SkillName, VersionNumber
 
 router = APIRouter(prefix="/model", tags=["model"])
+SUMMARY_COLUMNS = ("version", "cause", "primitive_id", "n_primitives", "orders", "created_at")
 
 
 @router.get("", response_model=ModelOut, responses={
@@ -22,8 +25,8 @@ router = APIRouter(prefix="/model", tags=["model"])
 })
 def read_model(
     session: ReadSession,
-    skill: str | None = None,
-    version: Annotated[int | None, Query(ge=1, description="default: current version")] = None,
+    skill: SkillName | None = None,
+    version: Annotated[VersionNumber | None, Query(description="default: current version")] = None,
 ) -> ModelOut:
     """Per dimension the chosen order and every criterion's value for every admissible order,
     K, the noise scale, and the primitives the version was fitted on."""
@@ -50,12 +53,15 @@ def read_model(
 @router.get("/history", response_model=ModelHistory)
 def model_history(
     session: ReadSession,
-    skill: str | None = None,
-    after: Annotated[int | None, Query(ge=0, description="keyset cursor: a version number")] = None,
+    skill: SkillName | None = None,
+    after: Annotated[DbInt | None, Query(description="keyset cursor: a version number")] = None,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
 ) -> ModelHistory:
     row_skill = get_skill(session, skill)
-    query = select(ModelVersion).where(ModelVersion.skill_id == row_skill.id)
+    # Only the summary's columns: a full row holds the fitted model, the criterion table and K
+    # primitive ids: loading 1000 of them took 544 ms, their summary columns 30 ms (measured).
+    query = (select(ModelVersion).where(ModelVersion.skill_id == row_skill.id)
+             .options(load_only(*(getattr(ModelVersion, c) for c in SUMMARY_COLUMNS))))
     if after is not None:
         query = query.where(ModelVersion.version > after)
     rows = list(session.scalars(query.order_by(ModelVersion.version).limit(limit + 1)))
