@@ -18,7 +18,7 @@ from service.errors import validation_details
 from service.limits import BodySizeLimit
 from service.migrate import check_schema
 from service.prediction import clear_caches
-from service.routes import health, model, predict, primitives, skills
+from service.routes import health, model, predict, primitives, skills, ui, validity
 from service.skills import ensure_default_skills
 
 log = logging.getLogger("gpdmp.service")
@@ -64,14 +64,19 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
         "(Hazara & Kyrki 2017) is refitted and reselected on every change.",
         version="0.1.0",
         lifespan=lifespan,
+        # /docs is served by routes.ui with local Swagger UI assets (the default loads them from
+        # a CDN); ReDoc would need a CDN too and is not served.
+        docs_url=None,
+        redoc_url=None,
     )
     app.state.settings = settings
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
+    static_paths = ui.install(app)
     if settings.token is not None:
         # Added last, so it runs first: no body of an unauthenticated request is read. The docs
-        # stay readable (a browser cannot send the header for them); they hold no data.
-        open_paths = {health.PATH, app.openapi_url, app.docs_url, app.redoc_url,
-                      app.swagger_ui_oauth2_redirect_url}
+        # and the dashboard's files stay readable (a browser cannot send the header for them);
+        # they hold no data.
+        open_paths = {health.PATH, app.openapi_url, *static_paths}
         app.add_middleware(BearerToken, token=settings.token, open_paths=open_paths - {None})
 
     @app.exception_handler(RequestValidationError)
@@ -84,6 +89,6 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
         return JSONResponse(status_code=503, headers={"Retry-After": "1"},
                             content={"detail": "database busy or unreachable; retry"})
 
-    for module in (health, primitives, predict, model, skills):
+    for module in (health, primitives, predict, model, validity, skills):
         app.include_router(module.router)
     return app

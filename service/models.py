@@ -1,4 +1,5 @@
-"""ORM tables: skills, primitives (immutable; retracted, never deleted), model versions, keys."""
+"""ORM tables: skills, primitives (immutable; retracted, never deleted), model versions, keys,
+validity evaluations."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ from typing import Any
 
 from sqlalchemy import (
     JSON,
+    BigInteger,
     DateTime,
     Float,
     ForeignKey,
@@ -132,4 +134,25 @@ class IdempotencyKey(Base):
     request_hash: Mapped[str] = mapped_column(String(64))
     status_code: Mapped[int] = mapped_column(Integer)
     response: Mapped[dict[str, Any]] = mapped_column(JSONType)
+    created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime(), default=utcnow)
+
+
+class ValidityEvaluation(Base):
+    """Where one model version, predicting with one method, was tested valid: per task tried,
+    successes out of ``trials`` perturbed rollouts (perturbations 0..trials-1 of stream ``seed``).
+    Immutable, like the version it belongs to."""
+
+    __tablename__ = "validity_evaluations"
+    __table_args__ = (
+        Index("ix_validity_evaluations_model_version_id", "model_version_id"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    model_version_id: Mapped[int] = mapped_column(
+        ForeignKey("model_versions.id", ondelete="RESTRICT"))
+    method: Mapped[str] = mapped_column(String(16))  # model | lwr | gpr | nearest
+    # Held-out perturbation streams lie above the learning seeds' [0, 2**32): 64 bits.
+    seed: Mapped[int] = mapped_column(BigInteger)
+    # [{"task": {"length": 0.3}, "successes": 7, "trials": 10, "mean_return": 0.8}, ...]
+    results: Mapped[list[dict[str, Any]]] = mapped_column(JSONType)
     created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime(), default=utcnow)

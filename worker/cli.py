@@ -48,6 +48,9 @@ def _parser() -> argparse.ArgumentParser:
     learn.add_argument("--plot", type=Path, default=None, metavar="DIR",
                        help="write learning-curve and trajectory PNGs into DIR")
     learn.add_argument("--quiet", action="store_true", help="no progress bar")
+    from worker import validate  # light: heavy imports happen inside validate.run
+
+    validate.add_parser(sub)
     return parser
 
 
@@ -155,6 +158,10 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.command == "learn":
         return _learn(args)
+    if args.command == "validate":
+        from worker import validate
+
+        return validate.run(args)
     return _fail(f"unknown command {args.command}")  # pragma: no cover (argparse rejects it)
 
 

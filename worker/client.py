@@ -89,3 +89,20 @@ class ServiceClient:
 
     def model(self, skill: str) -> dict:
         return self._call("GET", "/model", params={"skill": skill})
+
+    # ---- validity evaluations (gpdmp-worker validate) -------------------------------------------
+
+    def model_version(self, skill: str, version: int | None = None) -> dict:
+        """GET /model: model version ``version`` of the skill in full (default: the current)."""
+        params = {"skill": skill} if version is None else {"skill": skill, "version": version}
+        return self._call("GET", "/model", params=params)
+
+    def predict_version(self, skill: str, task: dict, version: int,
+                        method: str = "model") -> dict:
+        """GET /predict from model version ``version``, whatever is inserted meanwhile."""
+        return self._call("GET", "/predict", params={"skill": skill, "method": method,
+                                                     "version": version, **task})
+
+    def post_validity(self, body: dict) -> dict:
+        """POST /model/validity: store a validity evaluation; returns it with its id."""
+        return self._call("POST", "/model/validity", json=body)

@@ -1,0 +1,53 @@
+"""The dashboard (/ui, static files) and the API docs page (/docs) with locally served assets.
+
+Both are plain files: the page holds no data and reads everything through the public JSON API
+with the user's token, so they stay readable without a token (like /openapi.json). Swagger UI's
+script and style are vendored (service/static/vendor) because FastAPI's default /docs loads them
+from a CDN and renders an empty page offline.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from fastapi import APIRouter, FastAPI
+from fastapi.openapi.docs import get_swagger_ui_html
+from fastapi.responses import HTMLResponse, RedirectResponse
+from fastapi.staticfiles import StaticFiles
+
+STATIC_DIR = Path(__file__).resolve().parent.parent / "static"
+UI_PATH = "/ui"
+DOCS_PATH = "/docs"
+_SWAGGER = f"{UI_PATH}/vendor/swagger-ui"
+
+router = APIRouter(include_in_schema=False)
+
+
+@router.get("/")
+@router.get(UI_PATH)
+def to_dashboard() -> RedirectResponse:
+    return RedirectResponse(f"{UI_PATH}/")
+
+
+def docs_page(openapi_url: str, title: str) -> HTMLResponse:
+    return get_swagger_ui_html(
+        openapi_url=openapi_url, title=f"{title} - API docs",
+        swagger_js_url=f"{_SWAGGER}/swagger-ui-bundle.js",
+        swagger_css_url=f"{_SWAGGER}/swagger-ui.css",
+        swagger_favicon_url=f"{_SWAGGER}/favicon-32x32.png",
+    )
+
+
+def install(app: FastAPI) -> set[str]:
+    """Add the docs page, the redirects and the static files to ``app``; return their paths,
+    each exact, for the token middleware to leave open."""
+
+    @app.get(DOCS_PATH, include_in_schema=False)
+    def _docs() -> HTMLResponse:
+        return docs_page(app.openapi_url, app.title)
+
+    app.include_router(router)
+    app.mount(UI_PATH, StaticFiles(directory=STATIC_DIR, html=True), name="ui")
+    files = {f"{UI_PATH}/{p.relative_to(STATIC_DIR).as_posix()}"
+             for p in STATIC_DIR.rglob("*") if p.is_file()}
+    return {"/", UI_PATH, f"{UI_PATH}/", DOCS_PATH, *files}

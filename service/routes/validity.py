@@ -1,0 +1,51 @@
+"""Validity evaluations of model versions: POST /model/validity, GET /model/validity[/{id}]."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Query
+from fastapi.responses import JSONResponse
+
+from service.db import ReadSession, WriteTransaction
+from service.schemas import Method
+from service.validity import (
+    ValidityCreate,
+    ValidityOut,
+    ValidityPage,
+    add_evaluation,
+    list_evaluations,
+    read_evaluation,
+)
+
+router = APIRouter(prefix="/model/validity", tags=["model"])
+
+
+@router.post("", status_code=201, response_model=ValidityOut,
+             responses={404: {"description": "unknown skill or model version"}})
+def add_validity(body: ValidityCreate, write: WriteTransaction) -> JSONResponse:
+    """Store where a model version (predicting with ``method``) was tested valid: per task,
+    ``successes`` of ``trials`` perturbed rollouts on perturbation stream ``seed``."""
+    out = write(lambda session: add_evaluation(session, body))
+    return JSONResponse(status_code=201, content=out.model_dump(mode="json"),
+                        headers={"Location": f"/model/validity/{out.id}"})
+
+
+@router.get("", response_model=ValidityPage,
+            responses={404: {"description": "unknown skill or model version"}})
+def list_validity(
+    session: ReadSession,
+    skill: str | None = None,
+    version: Annotated[int | None, Query(ge=1, description="default: every version")] = None,
+    method: Method | None = None,
+    after: Annotated[int | None, Query(ge=0, description="keyset cursor: next_after")] = None,
+    limit: Annotated[int, Query(ge=1, le=500)] = 100,
+) -> ValidityPage:
+    """A skill's validity evaluations in id order, of one model version or of all."""
+    return list_evaluations(session, skill, version, method, after, limit)
+
+
+@router.get("/{evaluation_id}", response_model=ValidityOut,
+            responses={404: {"description": "unknown validity evaluation"}})
+def read_validity(evaluation_id: int, session: ReadSession) -> ValidityOut:
+    return read_evaluation(session, evaluation_id)
