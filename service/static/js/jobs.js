@@ -1,0 +1,137 @@
+// Learning jobs (the service's job queue): submit, follow live progress (rollouts, best return,
+// learning curve), cancel. Shown only where the service's OpenAPI lists /jobs.
+import { api, apiAll, ApiError } from "./api.js";
+import { $, fill, h, num } from "./dom.js";
+import { plot } from "./plot.js";
+
+const ACTIVE_MS = 1000;  // poll while a job is queued or running
+const IDLE_MS = 5000;
+const SHOWN = 30;        // newest jobs in the table
+const ENDED = new Set(["done", "failed", "dead", "cancelled"]);
+
+let enabled = false;
+let selected = null;     // job id whose learning curve is plotted
+let jobs = [];
+let timer = null;
+let stateRef = null;
+
+export async function init(state, available) {
+  enabled = available;
+  stateRef = state;
+  $("#jobs-panel").hidden = !available;
+  if (!available) return;
+  $("#job-form").addEventListener("submit", (event) => {
+    event.preventDefault();
+    submit(state);
+  });
+  // A primitive's job link selects that job here.
+  document.addEventListener("click", (event) => {
+    const link = event.target.closest("a[data-job]");
+    if (link) select(Number(link.dataset.job));
+  });
+}
+
+export function configure(state) {
+  if (!enabled) return;
+  const box = $("#job-length");
+  const [lo, hi] = state.axis;
+  Object.assign(box, { min: String(lo), max: String(hi), step: "0.001" });
+  if (!box.value) box.value = String(state.length ?? lo);
+  schedule(0);
+}
+
+function schedule(ms) {
+  clearTimeout(timer);
+  timer = setTimeout(poll, ms);
+}
+
+async function poll() {
+  try {
+    jobs = await apiAll("/jobs", { skill: stateRef.skill.name });
+    render();
+  } catch (error) {
+    $("#job-form-status").textContent = `jobs: ${error.message}`;
+  }
+  schedule(jobs.some((j) => !ENDED.has(j.status)) ? ACTIVE_MS : IDLE_MS);
+}
+
+function details(error) {
+  if (!(error instanceof ApiError) || !Array.isArray(error.detail)) return error.message;
+  return error.detail.map((d) => `${(d.loc ?? []).slice(1).join(".")}: ${d.msg}`).join("; ");
+}
+
+async function submit(state) {
+  const form = $("#job-form");
+  const status = $("#job-form-status");
+  const value = (name) => form.elements[name].value;
+  const body = {
+    skill: state.skill.name,
+    task: { [state.param.name]: Number(value("length")) },
+    init: value("init"),
+    method: value("method"),
+  };
+  for (const name of ["seed", "max_rollouts"]) if (value(name) !== "") body[name] = Number(value(name));
+  try {
+    const job = await api("/jobs", { method: "POST", body });
+    status.textContent = `queued job ${job.id}`;
+    selected = job.id;
+    schedule(0);
+  } catch (error) {
+    status.textContent = `refused: ${details(error)}`;
+  }
+}
+
+async function cancel(id) {
+  try {
+    await api(`/jobs/${id}/cancel`, { method: "POST" });
+  } catch (error) {
+    $("#job-form-status").textContent = `cancel refused: ${details(error)}`;
+  }
+  schedule(0);
+}
+
+function select(id) {
+  selected = id;
+  render();
+}
+
+function resultCell(job) {
+  if (job.primitive_id !== null && job.primitive_id !== undefined) {
+    return `primitive ${job.primitive_id}` + (job.model_version ? ` -> v${job.model_version}` : "");
+  }
+  return job.error ? h("span", { class: "error", title: job.error }, job.error.slice(0, 60)) : "-";
+}
+
+function render() {
+  const param = stateRef.param.name;
+  const shown = [...jobs].reverse().slice(0, SHOWN);
+  fill($("#jobs tbody"), shown.map((job) => h("tr", {
+    id: `job-${job.id}`, class: job.id === selected ? "selected" : null,
+    dataset: { jobId: job.id, status: job.status },
+  },
+  h("td", {}, job.id),
+  h("td", {}, num(job.task?.[param])),
+  h("td", {}, `${job.init}${job.init === "demonstration" ? "" : ` (${job.method})`}`
+    + (job.start_version ? ` v${job.start_version}` : "")),
+  h("td", { class: `status status-${job.status}` }, job.status),
+  h("td", { class: "rollouts" }, job.progress?.rollouts ?? 0),
+  h("td", { class: "best" }, num(job.progress?.best)),
+  h("td", {}, `${job.attempts}/${job.max_attempts}`),
+  h("td", {}, resultCell(job)),
+  h("td", {},
+    h("button", { type: "button", onclick: () => select(job.id), "aria-label": `learning curve of job ${job.id}` }, "curve"),
+    ENDED.has(job.status) ? null
+      : h("button", { type: "button", class: "cancel", onclick: () => cancel(job.id), "aria-label": `cancel job ${job.id}` }, "cancel")))));
+  const job = jobs.find((j) => j.id === selected) ?? shown[0];
+  const curve = job?.progress?.curve ?? [];
+  plot("job-curve", $("#plot-job-curve"), {
+    key: "curve",
+    title: job ? `job ${job.id}: learning curve (${job.status})` : "learning curve",
+    height: 200,
+    series: [{ label: "rollout" },
+      { label: "return", stroke: "#d97000", width: 1, points: { show: false } },
+      { label: "best", stroke: "#1f63b4", width: 2, points: { show: false } }],
+    axes: [{ label: "rollout" }, { label: "return" }],
+    scales: { y: { range: [0, 1] } },
+  }, [curve.map((c) => c.rollout), curve.map((c) => c.return), curve.map((c) => c.best)]);
+}

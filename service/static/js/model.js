@@ -1,0 +1,95 @@
+// The model panel (orders per dimension and every criterion's cost per order) and the version
+// history (orders and K over versions, what each insert or retraction changed).
+import { $, fill, h, num, orders, when } from "./dom.js";
+import { plot, uPlot } from "./plot.js";
+import { trainingRange } from "./primitives.js";
+
+const CRITERION_COLORS = ["#1f63b4", "#d97000", "#23913a", "#b8323c", "#7b4fb0", "#6b6b6b"];
+const DIM_COLORS = ["#1f63b4", "#d97000", "#23913a", "#b8323c"];
+
+// Axis numbers that fit: 1e+8 rather than 100,000,000.
+const compact = (u, splits) => splits.map((v) => (Math.abs(v) >= 1e4 ? v.toExponential(0) : String(v)));
+
+export function render(state) {
+  const m = state.model;
+  renderHistory(state);
+  const container = $("#criteria-plots");
+  if (!m) {
+    $("#model-summary").textContent = "No model version yet: store a primitive (POST /primitives).";
+    container.replaceChildren();
+    $("#criteria-table").replaceChildren();
+    return;
+  }
+  const training = trainingRange(m, state.param);
+  $("#model-summary").replaceChildren(
+    `Version ${m.version} (${m.cause} of primitive ${m.primitive_id}), fitted on K = ${m.n_primitives}`
+    + ` primitives; orders chosen by ${m.criterion}: `,
+    h("strong", { id: "model-orders" }, orders(m.orders)),
+    training ? `; training range ${num(training[0])}-${num(training[1])} ${state.param.unit}` : "",
+  );
+  const table = m.table ?? {};
+  const criteria = Object.keys(table);
+  const dims = Object.keys(m.orders ?? {});
+  // One plot per dimension; each criterion's cost minus its own minimum (0 at the order it
+  // would pick), on an asinh scale: the criteria differ by orders of magnitude.
+  const divs = dims.map((dim) => $(`#plot-criteria-${dim}`) ?? h("div", { class: "plot", id: `plot-criteria-${dim}` }));
+  container.replaceChildren(...divs);
+  dims.forEach((dim, i) => {
+    const ordersOf = [...new Set(criteria.flatMap((c) => Object.keys(table[c][dim] ?? {})))].map(Number).sort((a, b) => a - b);
+    const relative = criteria.map((c) => {
+      const values = ordersOf.map((p) => table[c][dim]?.[p] ?? null);
+      const best = Math.min(...values.filter((v) => v !== null));
+      return values.map((v) => (v === null ? null : v - best));
+    });
+    plot(`criteria-${dim}`, divs[i], {
+      key: `${criteria.join(",")}|${ordersOf.join(",")}`,
+      title: `${dim}: cost per order (minus each criterion's minimum); chosen ${m.orders[dim]}`,
+      height: 220,
+      series: [{ label: "order" }, ...criteria.map((c, j) => ({
+        label: c, stroke: CRITERION_COLORS[j % CRITERION_COLORS.length], width: c === m.criterion ? 3 : 1.5,
+        points: { show: true, size: c === m.criterion ? 8 : 5 }, value: (u, v) => num(v, 2),
+      }))],
+      axes: [{ label: "order", incrs: [1] }, { label: "cost - min", size: 60, values: compact }],
+      scales: { y: { distr: 4, asinh: 1 } },
+      markers: [{ x: m.orders[dim], color: "#222" }],
+    }, [ordersOf, ...relative]);
+  });
+  criteriaTable(m, criteria, dims);
+}
+
+function criteriaTable(m, criteria, dims) {
+  const table = m.table;
+  const ordersOf = [...new Set(criteria.flatMap((c) => dims.flatMap((d) => Object.keys(table[c][d] ?? {}))))].sort();
+  const head = h("tr", {}, h("th", { scope: "col" }, "criterion"), h("th", { scope: "col" }, "dim"),
+    ...ordersOf.map((p) => h("th", { scope: "col" }, `order ${p}`)));
+  const rows = criteria.flatMap((c) => dims.map((d) => {
+    const values = ordersOf.map((p) => table[c][d]?.[p] ?? null);
+    const finite = values.filter((v) => v !== null);
+    const best = finite.length ? Math.min(...finite) : null;
+    return h("tr", { class: c === m.criterion ? "chosen-criterion" : null },
+      h("th", { scope: "row" }, c), h("td", {}, d),
+      ...values.map((v) => h("td", { class: v !== null && v === best ? "best" : null }, num(v, 3))));
+  }));
+  $("#criteria-table").replaceChildren(h("thead", {}, head), h("tbody", {}, rows));
+}
+
+function renderHistory(state) {
+  const items = state.history;
+  const dims = [...new Set(items.flatMap((v) => Object.keys(v.orders ?? {})))];
+  fill($("#history tbody"), [...items].reverse().map((v) => h("tr", { dataset: { version: v.version } },
+    h("td", {}, `v${v.version}`),
+    h("td", {}, v.cause === "insert" ? `+ primitive ${v.primitive_id}` : `- primitive ${v.primitive_id} (retracted)`),
+    h("td", {}, v.n_primitives), h("td", {}, orders(v.orders)), h("td", {}, when(v.created_at)))));
+  plot("history", $("#plot-history"), {
+    key: dims.join(","),
+    height: 200,
+    series: [{ label: "version" },
+      ...dims.map((d, i) => ({ label: `order ${d}`, stroke: DIM_COLORS[i % DIM_COLORS.length], width: 2,
+        paths: uPlot.paths.stepped({ align: 1 }) })),
+      { label: "K", stroke: "#999", width: 1, dash: [4, 4], scale: "k" }],
+    axes: [{ label: "model version", incrs: [1, 2, 5, 10, 20, 50, 100, 200, 500, 1000] },
+      { label: "order", incrs: [1] },
+      { label: "K primitives", side: 1, scale: "k", grid: { show: false } }],
+  }, [items.map((v) => v.version), ...dims.map((d) => items.map((v) => v.orders?.[d] ?? null)),
+    items.map((v) => v.n_primitives)]);
+}

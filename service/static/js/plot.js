@@ -1,0 +1,116 @@
+// uPlot wrappers: one named plot per element, sized to its container, with shaded task ranges
+// and vertical markers; named plots are readable as window.gpdmp.plots (console, browser tests).
+import uPlot from "../vendor/uplot/uPlot.esm.js";
+
+export { uPlot };
+export const METHOD_COLORS = { model: "#1f63b4", lwr: "#d97000", gpr: "#23913a", nearest: "#b8323c" };
+export const FAINT = "rgba(70, 70, 70, 0.2)";
+export const GREY = "#9a9a9a";
+
+const plots = {};
+
+// What the plot shows, for tests and the console: series labels and the data arrays.
+export function plotData(name) {
+  const p = plots[name];
+  if (!p) return null;
+  return { labels: p.u.series.map((s) => s.label ?? null), data: p.u.data };
+}
+
+function drawRanges(u, p) {
+  const { ctx, bbox } = u;
+  for (const { from, to, color } of p.ranges) {
+    const x0 = Math.max(bbox.left, u.valToPos(from, "x", true));
+    const x1 = Math.min(bbox.left + bbox.width, u.valToPos(to, "x", true));
+    if (!(x1 > x0)) continue;
+    ctx.fillStyle = color;
+    ctx.fillRect(x0, bbox.top, x1 - x0, bbox.height);
+  }
+}
+
+function drawMarkers(u, p) {
+  const { ctx, bbox } = u;
+  for (const { x, color } of p.markers) {
+    const px = u.valToPos(x, "x", true);
+    if (px < bbox.left || px > bbox.left + bbox.width) continue;
+    ctx.save();
+    ctx.strokeStyle = color;
+    ctx.lineWidth = 2 * uPlot.pxRatio;
+    ctx.setLineDash([6 * uPlot.pxRatio, 4 * uPlot.pxRatio]);
+    ctx.beginPath();
+    ctx.moveTo(px, bbox.top);
+    ctx.lineTo(px, bbox.top + bbox.height);
+    ctx.stroke();
+    ctx.restore();
+  }
+}
+
+// Path through the points in their order (mode 2): a y-z path is not a function of y, and
+// uPlot's own linear path decimates as if x were sorted.
+export function xyPath(u, seriesIdx) {
+  const [xs, ys] = u.data[seriesIdx];
+  const { facets } = u.series[seriesIdx];
+  const stroke = new Path2D();
+  for (let i = 0; i < xs.length; i++) {
+    const x = u.valToPos(xs[i], facets[0].scale, true);
+    const y = u.valToPos(ys[i], facets[1].scale, true);
+    if (i === 0) stroke.moveTo(x, y);
+    else stroke.lineTo(x, y);
+  }
+  return { stroke, fill: null, clip: null, band: null, gaps: null, flags: 0 };
+}
+
+export const bars = () => uPlot.paths.bars({ size: [0.7, 60] });
+
+// Create or update the plot `name` in `el`. `key` names the series layout: the same key only
+// swaps the data (cheap, as on every slider move); a new key rebuilds the plot.
+export function plot(name, el, spec, data) {
+  let p = plots[name];
+  const ranges = spec.ranges ?? [];
+  const markers = spec.markers ?? [];
+  if (p && p.key === spec.key && p.el === el) {
+    p.ranges = ranges;
+    p.markers = markers;
+    p.u.setData(data);
+    return p;
+  }
+  if (p) destroy(name);
+  p = { key: spec.key, el, ranges, markers };
+  const mode2 = spec.mode === 2;
+  const opts = {
+    title: spec.title,
+    mode: spec.mode ?? 1,
+    width: Math.max(240, el.clientWidth || 240),
+    height: spec.height ?? 220,
+    series: spec.series,
+    axes: spec.axes,
+    scales: { x: { time: false, ...(spec.scales?.x ?? {}) }, ...(spec.scales ?? {}) },
+    legend: { show: spec.legend ?? !mode2 },
+    cursor: mode2 ? { show: false } : { drag: { x: false, y: false } },
+    hooks: { drawClear: [(u) => drawRanges(u, p)], draw: [(u) => drawMarkers(u, p)] },
+  };
+  opts.scales.x.time = false;
+  p.u = new uPlot(opts, data, el);
+  p.resize = new ResizeObserver(() => {
+    const width = Math.max(240, el.clientWidth);
+    if (width !== p.u.width) p.u.setSize({ width, height: p.u.height });
+  });
+  p.resize.observe(el);
+  plots[name] = p;
+  return p;
+}
+
+export function destroy(name) {
+  const p = plots[name];
+  if (!p) return;
+  p.resize.disconnect();
+  p.u.destroy();
+  delete plots[name];
+}
+
+export function redraw(name, { ranges, markers } = {}) {
+  const p = plots[name];
+  if (!p) return;
+  if (ranges) p.ranges = ranges;
+  if (markers) p.markers = markers;
+  p.u.redraw(false, false);
+}

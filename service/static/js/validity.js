@@ -1,0 +1,62 @@
+// Validity: where a model version, predicting with one method, was tested valid, as bars along
+// the task axis (successes / trials per task; full green = every trial succeeded), like the
+// paper's Figs. 3, 5 and 6. Evaluations come from GET /model/validity (gpdmp-worker validate).
+import { api, apiAll } from "./api.js";
+import { $, h, num, when } from "./dom.js";
+import { bars, plot } from "./plot.js";
+import { taskRanges } from "./primitives.js";
+
+const VALID = "#23913a";
+const PARTIAL = "#e0a030";
+let evaluations = [];
+const models = new Map();  // "skill@version" -> Promise<GET /model>, for the training range
+
+export function init(state) {
+  $("#validity-select").addEventListener("change", () => show(state));
+}
+
+export async function load(state) {
+  evaluations = await apiAll("/model/validity", { skill: state.skill.name });
+  const select = $("#validity-select");
+  const kept = select.value;
+  select.replaceChildren(...[...evaluations].reverse().map((e) => h("option", { value: e.id },
+    `v${e.version} · ${e.method} · ${e.results.length} tasks · ${when(e.created_at)}`)));
+  select.disabled = !evaluations.length;
+  // Default: the newest evaluation of the current version, else the newest of any.
+  const current = [...evaluations].reverse().find((e) => e.version === state.version);
+  if (evaluations.some((e) => String(e.id) === kept)) select.value = kept;
+  else if (current ?? evaluations.at(-1)) select.value = String((current ?? evaluations.at(-1)).id);
+  await show(state);
+}
+
+function modelOf(state, version) {
+  const key = `${state.skill.name}@${version}`;
+  if (!models.has(key)) models.set(key, api("/model", { params: { skill: state.skill.name, version } }));
+  return models.get(key);
+}
+
+async function show(state) {
+  const chosen = evaluations.find((e) => String(e.id) === $("#validity-select").value);
+  const note = $("#validity-note");
+  if (!chosen) {
+    note.textContent = "No validity evaluations yet: `gpdmp-worker validate` measures and posts them.";
+  } else {
+    const valid = chosen.results.filter((r) => r.valid).map((r) => num(r.task[state.param.name]));
+    note.textContent = `model v${chosen.version}, method ${chosen.method}, perturbation stream `
+      + `${chosen.seed}: valid (every trial succeeded) at ${valid.length ? valid.join(", ") : "no task"}`;
+  }
+  const results = chosen ? [...chosen.results].sort((a, b) => a.task[state.param.name] - b.task[state.param.name]) : [];
+  const modelOut = chosen ? await modelOf(state, chosen.version) : null;
+  const xs = results.map((r) => r.task[state.param.name]);
+  const fraction = (keep) => results.map((r) => (keep(r) ? r.successes / r.trials : null));
+  plot("validity", $("#plot-validity"), {
+    key: "validity",
+    height: 200,
+    series: [{ label: `${state.param.name} (${state.param.unit})`, value: (u, v) => num(v) },
+      { label: "valid", fill: VALID, stroke: VALID, paths: bars(), points: { show: false } },
+      { label: "not valid", fill: PARTIAL, stroke: PARTIAL, paths: bars(), points: { show: false } }],
+    axes: [{ label: `${state.param.name} (${state.param.unit})` }, { label: "successes / trials" }],
+    scales: { x: { range: state.axis }, y: { range: [0, 1] } },
+    ranges: modelOut ? taskRanges(state, modelOut) : [],
+  }, [xs, fraction((r) => r.valid), fraction((r) => !r.valid)]);
+}

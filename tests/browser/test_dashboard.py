@@ -1,0 +1,194 @@
+"""The dashboard in a real browser against a real server: what it plots is what the API says."""
+
+from __future__ import annotations
+
+import httpx
+
+UI = "/ui/"
+
+
+def wait_ready(page) -> None:
+    """The page loaded its skill and plotted the first predictions and stored trajectories."""
+    page.wait_for_selector("body[data-ready=true]")
+    page.wait_for_function("""() => {
+        const d = gpdmp.plotData('pred-y');
+        return d && d.labels.includes('model') && d.labels.some(l => l && l.startsWith('stored'));
+    }""")
+
+
+def series(page, plot: str, label: str):
+    """The data array a plot shows for the series ``label`` (None if it has no such series)."""
+    return page.evaluate("""([plot, label]) => {
+        const d = gpdmp.plotData(plot);
+        const i = d ? d.labels.indexOf(label) : -1;
+        return i < 0 ? null : d.data[i];
+    }""", [plot, label])
+
+
+def predicted(url: str, length: float, method: str) -> dict:
+    return httpx.get(f"{url}/predict", params={"length": length, "method": method,
+                                                "include": "trajectory"}).json()
+
+
+def test_main_view_shows_primitives_orders_and_no_console_errors(seeded, open_page, screenshots):
+    url, info = seeded
+    page, console = open_page(url + UI)
+    wait_ready(page)
+    model = httpx.get(f"{url}/model").json()
+
+    rows = page.locator("#primitives tbody tr")
+    assert rows.count() == len(info["lengths"]) + 1
+    cells = rows.locator("td:nth-child(2)")
+    shown = sorted(float(cells.nth(i).inner_text()) for i in range(rows.count()))
+    assert shown == sorted([*info["lengths"], info["retracted"]])
+    retracted = page.locator(f"#primitives tr[data-id='{info['retracted_id']}']")
+    assert "retracted" in (retracted.get_attribute("class") or "")
+    assert "retracted: bad rollout" in retracted.inner_text()
+    assert page.locator("#primitives tr.retracted").count() == 1
+
+    expected = ", ".join(f"{d}: {p}" for d, p in model["orders"].items())
+    assert page.locator("#model-orders").inner_text() == expected
+    for dim in model["orders"]:  # every criterion's cost per order, relative to its minimum
+        plotted = page.evaluate(f"gpdmp.plotData('criteria-{dim}')")
+        assert plotted["labels"][1:] == list(model["table"])
+        for criterion, costs in zip(model["table"], plotted["data"][1:], strict=True):
+            values = [model["table"][criterion][dim][str(p)] for p in plotted["data"][0]]
+            best = min(v for v in values if v is not None)
+            assert costs == [None if v is None else v - best for v in values]
+    history = page.evaluate("gpdmp.plotData('history')")
+    assert history["data"][0] == list(range(1, model["version"] + 1))
+    # Training range of the current version, marked on the task axis and next to the slider.
+    lo, hi = model["task_bounds"]["length"]
+    assert f"training range {lo:.3f}-{hi:.3f} m (v{model['version']})" in page.inner_text(
+        "#ranges-note")
+
+    page.screenshot(path=str(screenshots / "dashboard.png"))
+    assert console.errors == []
+
+
+def test_slider_and_number_box_change_the_plotted_prediction(seeded, open_page):
+    url, _ = seeded
+    page, console = open_page(url + UI)
+    wait_ready(page)
+    start = float(page.input_value("#length-number"))
+    before = series(page, "pred-y", "model")
+    assert before == predicted(url, start, "model")["trajectory"]["y"]
+
+    requests = []
+    page.on("request", lambda r: requests.append(r.url) if "/predict" in r.url else None)
+    page.focus("#length-range")  # keyboard: 20 steps of 1 mm in a burst
+    for _ in range(20):
+        page.keyboard.press("ArrowRight")
+    moved = round(start + 0.020, 3)
+    assert float(page.input_value("#length-number")) == moved
+    page.wait_for_function("""(old) => {
+        const d = gpdmp.plotData('pred-y');
+        const y = d.data[d.labels.indexOf('model')];
+        return JSON.stringify(y) !== JSON.stringify(old);
+    }""", arg=before)
+    page.wait_for_timeout(400)  # let any late request of the burst show up
+    assert series(page, "pred-y", "model") == predicted(url, moved, "model")["trajectory"]["y"]
+    assert series(page, "pred-yz", "model") == [
+        predicted(url, moved, "model")["trajectory"][d] for d in ("y", "z")]
+    # Debounced: one round of the four methods for the burst, not one per key press.
+    assert 4 <= len(requests) <= 8, requests
+
+    page.fill("#length-number", "0.5")  # outside the training range: extrapolation flagged
+    page.press("#length-number", "Enter")
+    page.wait_for_selector("#extrapolation-flag")
+    page.wait_for_function("""() => {
+        const row = document.querySelector("#prediction-summary tr[data-method=model]");
+        return row && row.querySelector("td.flag");
+    }""")
+    assert page.input_value("#length-range") == "0.5"
+    assert series(page, "pred-z", "model") == predicted(url, 0.5, "model")["trajectory"]["z"]
+    assert console.errors == []
+
+
+def test_switching_method_changes_the_plotted_prediction(seeded, open_page):
+    url, _ = seeded
+    page, console = open_page(url + UI)
+    wait_ready(page)
+    length = float(page.input_value("#length-number"))
+    model_y = series(page, "pred-y", "model")
+    for method in ("model", "gpr", "nearest"):
+        page.get_by_role("checkbox", name={"model": "global model"}.get(method, method)).uncheck()
+    page.wait_for_function("""() => {
+        const labels = gpdmp.plotData('pred-y').labels;
+        return !labels.includes('model') && labels.includes('lwr');
+    }""")
+    lwr_y = series(page, "pred-y", "lwr")
+    assert lwr_y == predicted(url, length, "lwr")["trajectory"]["y"]
+    assert lwr_y != model_y
+    assert page.locator("#prediction-summary tbody tr").count() == 1
+    assert console.errors == []
+
+
+def test_validity_evaluations_show_as_bars_along_the_task_axis(seeded, open_page):
+    url, _ = seeded
+    version = httpx.get(f"{url}/model").json()["version"]
+    results = [{"task": {"length": 0.36}, "trials": 10, "successes": 10},
+               {"task": {"length": 0.38}, "trials": 10, "successes": 4}]
+    answer = httpx.post(f"{url}/model/validity", json={
+        "version": version, "method": "model", "seed": 2**40 + 2000, "results": results})
+    assert answer.status_code == 201, answer.text
+    page, console = open_page(url + UI)
+    wait_ready(page)
+    page.wait_for_function("gpdmp.plotData('validity')?.data[0].length === 2")
+    plotted = page.evaluate("gpdmp.plotData('validity')")
+    assert plotted["labels"][1:] == ["valid", "not valid"]
+    assert plotted["data"] == [[0.36, 0.38], [1.0, None], [None, 0.4]]
+    assert "valid (every trial succeeded) at 0.360" in page.inner_text("#validity-note")
+    assert console.errors == []
+
+
+def test_token_prompt_appears_and_the_token_stays_out_of_urls(live_server, seed_database,
+                                                              open_page):
+    token = "s3cret-token"
+    url = live_server(api_token=token)
+    seed_database(url, token)
+    urls = []
+    page, console = open_page(url + UI)
+    page.on("request", lambda r: urls.append(r.url))
+    dialog = page.locator("#token-dialog")
+    dialog.wait_for(state="visible")
+    page.get_by_role("textbox", name="Token").fill("wrong")
+    page.keyboard.press("Enter")
+    page.wait_for_selector("#token-message:has-text('refused')")
+    page.get_by_role("textbox", name="Token").fill(token)
+    page.get_by_role("button", name="Use token").click()
+    wait_ready(page)
+    assert not dialog.is_visible()
+    assert page.locator("#primitives tbody tr").count() == 6
+    assert page.evaluate("sessionStorage.getItem('gpdmp-api-token')") == token
+    # Only the unauthenticated requests failed (the browser logs each 401 as an error).
+    assert console.errors and all("401" in e for e in console.errors), console.errors
+    page.reload()  # kept for the tab: no second prompt
+    wait_ready(page)
+    assert not dialog.is_visible()
+    assert not [u for u in urls if token in u]
+
+
+def test_narrow_screen_keeps_every_panel_inside_the_viewport(seeded, open_page):
+    url, _ = seeded
+    page, console = open_page(url + UI, width=390, height=844)
+    wait_ready(page)
+    assert page.evaluate("document.documentElement.scrollWidth") <= 390
+    # Wide tables scroll inside their own box.
+    for selector in ("#length-range", "#length-number", "#plot-pred-y", "#task-panel .table-wrap"):
+        box = page.locator(selector).bounding_box()
+        assert box["x"] >= 0 and box["x"] + box["width"] <= 390, selector
+    assert console.errors == []
+
+
+def test_docs_page_renders_offline_from_local_assets(seeded, open_page):
+    url, _ = seeded
+    page, console = open_page("about:blank")
+    requested = []
+    page.on("request", lambda r: requested.append(r.url))
+    page.goto(url + "/docs")
+    page.wait_for_selector(".swagger-ui .info .title")
+    assert "gpdmp primitive database" in page.inner_text(".swagger-ui .info .title")
+    assert page.locator(".opblock-summary-path[data-path='/model/validity']").count() >= 1
+    assert requested and all(u.startswith(url) for u in requested), requested
+    assert console.errors == []
