@@ -1,0 +1,75 @@
+"""``gpdmp-worker validate``: measured in the real simulation, posted to a real server."""
+
+from __future__ import annotations
+
+import httpx
+import numpy as np
+import pytest
+
+from worker.cli import main
+from worker.client import ServiceClient
+from worker.learn import imitate_demonstration
+from worker.task import MAX_SEED, VALIDITY_SEED
+from worker.validate import HELD_OUT_SEED, parse_lengths
+
+
+def test_held_out_stream_is_no_learning_stream():
+    assert HELD_OUT_SEED >= MAX_SEED and HELD_OUT_SEED != VALIDITY_SEED
+
+
+def test_parse_lengths():
+    assert parse_lengths("0.30:0.45:0.01") == [round(0.30 + 0.01 * i, 6) for i in range(16)]
+    assert parse_lengths("0.30:0.45:0.01")[3] == 0.33
+    assert parse_lengths("0.37") == [0.37]
+    assert parse_lengths("0.33,0.40") == [0.33, 0.40]
+    for bad in ("0.4:0.3:0.01", "0.3:0.4:0", "0.3:0.4", "a", "0.3,0.3", "0.3:0.4:-1",
+                "0:1000:0.0001", "nan"):
+        with pytest.raises(ValueError, match="--lengths"):
+            parse_lengths(bad)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--lengths", "0.4:0.3:0.01"], "--lengths"),
+    (["--lengths", "5"], "--lengths"),
+    (["--trials", "0"], "--trials"),
+    (["--seed", "-1"], "--seed"),
+])
+def test_bad_input_exits_2_before_anything_runs(args, message, capsys):
+    # No server listens at this address: bad input is caught before any request.
+    assert main(["validate", "--service", "http://127.0.0.1:9", *args]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_measures_in_the_simulation_and_posts_against_the_version(live_server, task, capsys):
+    url = live_server()
+    demonstration = imitate_demonstration()
+    with ServiceClient(url) as client:
+        client.post_primitive("ball-in-cup", {"length": 0.37}, demonstration)
+        client.post_primitive("ball-in-cup", {"length": 0.40}, demonstration)
+    # Version 1 (one primitive), tested after version 2 exists: --version pins it.
+    args = ["validate", "--service", url, "--version", "1", "--lengths", "0.36:0.38:0.01",
+            "--trials", "4", "--quiet"]
+    assert main(args) == 0
+    assert "stored validity evaluation 1 of model v1" in capsys.readouterr().out
+
+    items = httpx.get(f"{url}/model/validity").json()["items"]
+    assert len(items) == 1
+    stored = items[0]
+    assert (stored["version"], stored["method"], stored["seed"]) == (1, "model", HELD_OUT_SEED)
+    assert [r["task"]["length"] for r in stored["results"]] == [0.36, 0.37, 0.38]
+    for result in stored["results"]:  # the same rollouts, run here directly
+        length = result["task"]["length"]
+        pred = httpx.get(f"{url}/predict", params={"length": length, "version": 1}).json()
+        weights = np.repeat(np.array([[pred["weights"]["y"], pred["weights"]["z"]]]), 4, axis=0)
+        outcome = task.evaluate(demonstration.config, weights, length, seed=HELD_OUT_SEED,
+                                indices=np.arange(4))
+        assert result["trials"] == 4
+        assert result["successes"] == int(outcome.successes.sum())
+        assert result["mean_return"] == pytest.approx(float(outcome.returns.mean()))
+        assert result["valid"] == (result["successes"] == 4)
+
+
+def test_unknown_version_exits_2_with_the_service_message(live_server, capsys):
+    url = live_server()
+    assert main(["validate", "--service", url, "--version", "3", "--quiet"]) == 2
+    assert "model version 3" in capsys.readouterr().err
