@@ -63,10 +63,11 @@ function details(error) {
 async function submit(state) {
   const form = $("#job-form");
   const status = $("#job-form-status");
-  const value = (name) => form.elements[name].value;
+  // By name through namedItem: form.elements.length is the number of controls.
+  const value = (name) => form.elements.namedItem(name).value;
   const body = {
     skill: state.skill.name,
-    task: { [state.param.name]: Number(value("length")) },
+    task: { [state.param.name]: Number(value("task")) },
     init: value("init"),
     method: value("method"),
   };
@@ -125,7 +126,7 @@ function render() {
   const job = jobs.find((j) => j.id === selected) ?? shown[0];
   const curve = job?.progress?.curve ?? [];
   plot("job-curve", $("#plot-job-curve"), {
-    key: "curve",
+    key: `curve-${job?.id}-${job?.status}`,  // the title names the job and its status
     title: job ? `job ${job.id}: learning curve (${job.status})` : "learning curve",
     height: 200,
     series: [{ label: "rollout" },

@@ -68,7 +68,7 @@ function criteriaTable(m, criteria, dims) {
     const best = finite.length ? Math.min(...finite) : null;
     return h("tr", { class: c === m.criterion ? "chosen-criterion" : null },
       h("th", { scope: "row" }, c), h("td", {}, d),
-      ...values.map((v) => h("td", { class: v !== null && v === best ? "best" : null }, num(v, 3))));
+      ...values.map((v) => h("td", { class: v !== null && v === best ? "lowest" : null }, num(v, 3))));
   }));
   $("#criteria-table").replaceChildren(h("thead", {}, head), h("tbody", {}, rows));
 }

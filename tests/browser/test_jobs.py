@@ -1,0 +1,78 @@
+"""The jobs panel against the job queue and a real worker process: a job queued from the page
+shows its progress and ends done, its primitive appears with a link to it; a queued job is
+cancelled from the page.
+
+Needs the job queue API (issue 7: POST /jobs, GET /jobs, POST /jobs/{id}/cancel and
+``gpdmp-worker run --service URL --once``). Until that is merged into this tree the module is
+skipped; once service/routes/jobs.py exists it runs and must pass (MERGE: keep this guard only
+as long as the queue is not in the same tree; in the merged suite it is never skipped).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import httpx
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+pytestmark = pytest.mark.skipif(
+    not (REPO / "service" / "routes" / "jobs.py").exists(),
+    reason="job queue API (issue 7) not in this tree yet")
+DONE_TIMEOUT_MS = 120_000  # a short PoWER run from the demonstration, worker start included
+
+
+def _queue(page, length: str, init: str, max_rollouts: str = "150") -> int:
+    """Fill and submit the page's job form -> the new job's id (from the page's answer)."""
+    page.fill("#job-length", length)
+    page.select_option("#job-init", init)
+    page.fill("#job-seed", "0")
+    page.fill("#job-max-rollouts", max_rollouts)
+    page.get_by_role("button", name="Queue job").click()
+    page.wait_for_selector("#job-form-status:has-text('queued job')")
+    job_id = int(page.inner_text("#job-form-status").split()[-1])
+    page.wait_for_selector(f"#jobs tr[data-job-id='{job_id}']")
+    return job_id
+
+
+def test_job_from_the_page_is_cancelled_or_runs_to_done(live_server, open_page, tmp_path):
+    url = live_server()
+    page, console = open_page(url + "/ui/")
+    page.wait_for_selector("body[data-ready=true]")
+    assert page.locator("#jobs-panel").is_visible()
+
+    cancelled = _queue(page, "0.40", "demonstration")
+    row = page.locator(f"#jobs tr[data-job-id='{cancelled}']")
+    assert row.get_attribute("data-status") == "queued"
+    page.get_by_role("button", name=f"cancel job {cancelled}").click()
+    page.wait_for_selector(f"#jobs tr[data-job-id='{cancelled}'][data-status='cancelled']")
+    assert httpx.get(f"{url}/jobs/{cancelled}").json()["status"] == "cancelled"
+
+    job_id = _queue(page, "0.37", "demonstration")
+    log = open(tmp_path / "worker.log", "wb")  # noqa: SIM115 (closed below)
+    worker = subprocess.Popen([sys.executable, "-m", "worker", "run", "--service", url,
+                               "--once"], stdout=log, stderr=subprocess.STDOUT, cwd=REPO)
+    try:
+        page.wait_for_selector(f"#jobs tr[data-job-id='{job_id}'][data-status='done']",
+                               timeout=DONE_TIMEOUT_MS)
+        assert worker.wait(timeout=30) == 0
+    finally:
+        if worker.poll() is None:
+            worker.kill()
+            worker.wait()
+        log.close()
+    job = httpx.get(f"{url}/jobs/{job_id}").json()
+    row = page.locator(f"#jobs tr[data-job-id='{job_id}']")
+    assert int(row.locator("td.rollouts").inner_text()) == job["progress"]["rollouts"] > 0
+    assert float(row.locator("td.best").inner_text()) == pytest.approx(
+        job["progress"]["best"], abs=5e-4)
+    page.get_by_role("button", name=f"learning curve of job {job_id}").click()
+    curve = page.evaluate("gpdmp.plotData('job-curve')")
+    assert curve["data"][0] == [c["rollout"] for c in job["progress"]["curve"]]
+    assert curve["data"][2] == [c["best"] for c in job["progress"]["curve"]]
+    # The stored primitive shows up (the page follows the model version) linked to its job.
+    page.wait_for_selector(f"#primitives a[data-job='{job_id}']")
+    assert page.locator("#primitives tbody tr").count() == 1
+    assert console.errors == [], (tmp_path / "worker.log").read_text()
