@@ -7,8 +7,17 @@ import { trainingRange } from "./primitives.js";
 const CRITERION_COLORS = ["#1f63b4", "#d97000", "#23913a", "#b8323c", "#7b4fb0", "#6b6b6b"];
 const DIM_COLORS = ["#1f63b4", "#d97000", "#23913a", "#b8323c"];
 
-// Axis numbers that fit: 1e+8 rather than 100,000,000.
-const compact = (u, splits) => splits.map((v) => (Math.abs(v) >= 1e4 ? v.toExponential(0) : String(v)));
+// Asinh axis labels at 0 and whole decades only (its minor ticks would overlap), 1e+8 rather
+// than 100,000,000.
+function compact(u, splits) {
+  return splits.map((v) => {
+    if (v === null || v === undefined) return "";
+    if (v === 0) return "0";
+    const decade = Math.log10(Math.abs(v));
+    if (Math.abs(decade - Math.round(decade)) > 1e-9) return "";
+    return Math.abs(v) >= 1e4 ? v.toExponential(0) : String(v);
+  });
+}
 
 export function render(state) {
   const m = state.model;

@@ -9,6 +9,9 @@ import { trainingRange } from "./primitives.js";
 const DEBOUNCE_MS = 150;
 const MAX_STORED = 40;   // stored trajectories drawn behind (each one request, cached per version)
 const METHOD_LABELS = { model: "global model", lwr: "LWR", gpr: "GPR", nearest: "nearest" };
+// Baselines dashed and drawn first, so the global model stays visible where they agree.
+const METHOD_DASH = { model: undefined, lwr: [7, 3], gpr: [2, 3], nearest: [10, 3, 2, 3] };
+const DRAW_ORDER = ["nearest", "gpr", "lwr", "model"];
 
 let latest = 0;          // sequence number of the newest update; older answers are dropped
 let inFlight = null;     // AbortController of the predictions being fetched
@@ -17,8 +20,10 @@ let onLengthChange = () => {};
 
 const range = () => $("#length-range");
 const numberBox = () => $("#length-number");
-const chosenMethods = () =>
-  [...document.querySelectorAll("#methods input[name=method]:checked")].map((i) => i.value);
+const chosenMethods = () => {
+  const chosen = new Set([...document.querySelectorAll("#methods input[name=method]:checked")].map((i) => i.value));
+  return DRAW_ORDER.filter((m) => chosen.has(m));
+};
 
 export function init(state, onLength) {
   onLengthChange = onLength;
@@ -168,7 +173,8 @@ export async function update(state) {
 }
 
 function summary(state, results) {
-  fill($("#prediction-summary tbody"), results.map(([method, r]) => h("tr", { dataset: { method } },
+  const listed = [...results].reverse();  // the global model first
+  fill($("#prediction-summary tbody"), listed.map(([method, r]) => h("tr", { dataset: { method } },
     h("td", {}, h("span", { class: "chip", style: `background:${METHOD_COLORS[method]}` }), METHOD_LABELS[method]),
     ...(r.error ? [h("td", { colspan: 4, class: "error" }, r.error)] : [
       h("td", {}, `v${r.model_version}`),
@@ -183,7 +189,10 @@ function draw(state, results, stored) {
   const behind = stored.filter((s) => s.trajectory.t.length === t.length);
   const key = `${behind.length}|${results.map(([m]) => m).join(",")}`;
   const faint = (s) => ({ label: `stored ${s.task}`, stroke: FAINT, width: 1, points: { show: false } });
-  const bold = ([method]) => ({ label: method, stroke: METHOD_COLORS[method], width: 2, points: { show: false } });
+  const bold = ([method]) => ({
+    label: method, stroke: METHOD_COLORS[method], width: method === "model" ? 2.5 : 1.75,
+    dash: METHOD_DASH[method], points: { show: false },
+  });
   for (const dim of ["y", "z"]) {
     plot(`pred-${dim}`, $(`#plot-pred-${dim}`), {
       key, title: `${dim}(t)`, legend: false, height: 230,
