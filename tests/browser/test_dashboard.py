@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import httpx
+import pytest
 
 UI = "/ui/"
 
@@ -23,6 +24,15 @@ def series(page, plot: str, label: str):
         const i = d ? d.labels.indexOf(label) : -1;
         return i < 0 ? null : d.data[i];
     }""", [plot, label])
+
+
+@pytest.fixture
+def dashboard(seeded, open_page):
+    """(server URL, page showing the seeded database at 1280x800 once ready, its console)."""
+    url, _ = seeded
+    page, console = open_page(url + UI)
+    wait_ready(page)
+    return url, page, console
 
 
 def predicted(url: str, length: float, method: str) -> dict:
@@ -66,10 +76,8 @@ def test_main_view_shows_primitives_orders_and_no_console_errors(seeded, open_pa
     assert console.errors == []
 
 
-def test_slider_and_number_box_change_the_plotted_prediction(seeded, open_page):
-    url, _ = seeded
-    page, console = open_page(url + UI)
-    wait_ready(page)
+def test_slider_and_number_box_change_the_plotted_prediction(dashboard):
+    url, page, console = dashboard
     start = float(page.input_value("#length-number"))
     before = series(page, "pred-y", "model")
     assert before == predicted(url, start, "model")["trajectory"]["y"]
@@ -105,10 +113,8 @@ def test_slider_and_number_box_change_the_plotted_prediction(seeded, open_page):
     assert console.errors == []
 
 
-def test_switching_method_changes_the_plotted_prediction(seeded, open_page):
-    url, _ = seeded
-    page, console = open_page(url + UI)
-    wait_ready(page)
+def test_switching_method_changes_the_plotted_prediction(dashboard):
+    url, page, console = dashboard
     length = float(page.input_value("#length-number"))
     model_y = series(page, "pred-y", "model")
     for method in ("model", "gpr", "nearest"):

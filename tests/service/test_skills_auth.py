@@ -87,7 +87,7 @@ def test_bearer_token_everywhere_but_health(make_client, primitive_body, stored_
     # fails here.
     endpoints = sorted((method, path) for path, methods in client.app.openapi()["paths"].items()
                        if path != "/health" for method in methods)
-    assert len(endpoints) == 10, endpoints
+    assert len(endpoints) == 13, endpoints  # 10 + the validity evaluations (3)
     for method, path in endpoints:
         url = path.replace("{primitive_id}", "1").replace("{name}", "ball-in-cup")
         response = client.request(method, url, params={"length": 0.4})
