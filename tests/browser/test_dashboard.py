@@ -145,6 +145,8 @@ def test_validity_evaluations_show_as_bars_along_the_task_axis(seeded, open_page
     assert plotted["labels"][1:] == ["valid", "not valid"]
     assert plotted["data"] == [[0.36, 0.38], [1.0, None], [None, 0.4]]
     assert "valid (every trial succeeded) at 0.360" in page.inner_text("#validity-note")
+    overview = page.evaluate("gpdmp.plotData('validity-versions')")  # (task, version) dots
+    assert overview["data"][1:] == [[[0.36], [version]], [[0.38], [version]]]
     assert console.errors == []
 
 
@@ -197,4 +199,14 @@ def test_docs_page_renders_offline_from_local_assets(seeded, open_page):
     assert "gpdmp primitive database" in page.inner_text(".swagger-ui .info .title")
     assert page.locator(".opblock-summary-path[data-path='/model/validity']").count() >= 1
     assert requested and all(u.startswith(url) for u in requested), requested
+    assert console.errors == []
+
+
+def test_empty_database_loads_without_errors(live_server, open_page):
+    url = live_server()
+    page, console = open_page(url + UI)
+    page.wait_for_selector("body[data-ready=true]")
+    assert "no model version yet" in page.inner_text("#prediction-summary")
+    assert "No model version yet" in page.inner_text("#model-summary")
+    assert page.locator("#primitives tbody tr").count() == 0
     assert console.errors == []

@@ -59,6 +59,21 @@ export function xyPath(u, seriesIdx) {
   return { stroke, fill: null, clip: null, band: null, gaps: null, flags: 0 };
 }
 
+// Dots at (x, y) pairs (mode 2), e.g. (task, model version) where a version was tested.
+export function xyPoints(u, seriesIdx) {
+  const [xs, ys] = u.data[seriesIdx];
+  const { facets, points } = u.series[seriesIdx];
+  const radius = ((points?.size ?? 8) / 2) * uPlot.pxRatio;
+  const dots = new Path2D();
+  for (let i = 0; i < xs.length; i++) {
+    const x = u.valToPos(xs[i], facets[0].scale, true);
+    const y = u.valToPos(ys[i], facets[1].scale, true);
+    dots.moveTo(x + radius, y);
+    dots.arc(x, y, radius, 0, 2 * Math.PI);
+  }
+  return { stroke: dots, fill: dots, clip: null, band: null, gaps: null, flags: 0 };
+}
+
 export const bars = () => uPlot.paths.bars({ size: [0.7, 60] });
 
 // Create or update the plot `name` in `el`. `key` names the series layout: the same key only

@@ -3,7 +3,7 @@
 // paper's Figs. 3, 5 and 6. Evaluations come from GET /model/validity (gpdmp-worker validate).
 import { api, apiAll } from "./api.js";
 import { $, h, num, when } from "./dom.js";
-import { bars, plot } from "./plot.js";
+import { bars, plot, xyPoints } from "./plot.js";
 import { taskRanges } from "./primitives.js";
 
 const VALID = "#23913a";
@@ -59,4 +59,31 @@ async function show(state) {
     scales: { x: { range: state.axis }, y: { range: [0, 1] } },
     ranges: modelOut ? taskRanges(state, modelOut) : [],
   }, [xs, fraction((r) => r.valid), fraction((r) => !r.valid)]);
+  overview(state, chosen?.method ?? "model");
+}
+
+// Every version's evaluations with the chosen method at once: a dot per (task, version) tried,
+// green where valid, so the valid range's growth over versions is visible.
+function overview(state, method) {
+  const pairs = { valid: [[], []], tried: [[], []] };
+  for (const e of evaluations.filter((x) => x.method === method)) {
+    for (const r of e.results) {
+      const into = pairs[r.valid ? "valid" : "tried"];
+      into[0].push(r.task[state.param.name]);
+      into[1].push(e.version);
+    }
+  }
+  const versions = evaluations.map((e) => e.version);
+  const facets = [{ scale: "x", auto: false }, { scale: "y", auto: false }];
+  plot("validity-versions", $("#plot-validity-versions"), {
+    key: "versions",
+    mode: 2,
+    title: `where each version was tested (method ${method}): green = valid`,
+    height: 200,
+    series: [{}, { label: "valid", stroke: VALID, fill: VALID, facets, paths: xyPoints, points: { size: 9 } },
+      { label: "not valid", stroke: "#bbb", fill: "#ddd", facets, paths: xyPoints, points: { size: 7 } }],
+    axes: [{ label: `${state.param.name} (${state.param.unit})` },
+      { label: "model version", incrs: [1, 2, 5, 10, 20, 50, 100, 200, 500] }],
+    scales: { x: { range: state.axis }, y: { range: [Math.min(0, ...versions) + 0.5, Math.max(1, ...versions) + 0.5] } },
+  }, [null, pairs.valid, pairs.tried]);
 }
