@@ -13,8 +13,10 @@ const POLL_MS = 3000;
 
 // Everything the panels show, as the API returned it. `param` is the skill's (first scalar)
 // task parameter, e.g. {name: "length", unit: "m", valid: [0.3, 0.45], range: [0.2, 0.6]}.
+// `length` is the task parameter's value the prediction panel shows; `axis` its slider range.
 const state = {
   skill: null, param: null, version: 0, model: null, primitives: [], history: [], axis: [0, 1],
+  length: undefined,
 };
 window.gpdmp = { state, plotData };
 
@@ -69,7 +71,7 @@ async function poll() {
 }
 
 async function start() {
-  prediction.init(state, (length) => primitives.markLength(state, length));
+  prediction.init(state, primitives.markLength);
   validity.init(state);
   const [skills, openapi] = await Promise.all([api("/skills"), api("/openapi.json")]);
   // The jobs panel appears only where the service has the job queue (its OpenAPI says so).

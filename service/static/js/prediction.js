@@ -67,7 +67,6 @@ export function configure(state) {
   const label = `${state.param.name} (${state.param.unit || "-"})`;
   $("#length-label").textContent = label;
   numberBox().setAttribute("aria-label", `${label}, exact value`);
-  $("#job-length")?.setAttribute("aria-label", label);
   if (state.length === undefined || state.length < lo || state.length > hi) {
     const [vlo, vhi] = state.param.valid ?? state.axis;
     state.length = Math.round(((vlo + vhi) / 2) * 1000) / 1000;
@@ -88,12 +87,9 @@ function rangesNote(state) {
   };
   mark(ruler.querySelector(".valid-range"), state.param.valid);
   mark(ruler.querySelector(".training-range"), training);
-  const outside = training && (state.length < training[0] || state.length > training[1]);
-  $("#ranges-note").replaceChildren(
-    training ? `training range ${num(training[0])}-${num(training[1])} ${unit} (v${state.version})` : "no model yet",
-    state.param.valid ? `; valid range ${num(state.param.valid[0])}-${num(state.param.valid[1])} ${unit}` : "",
-    outside ? h("strong", { class: "flag", id: "extrapolation-flag" }, ` ${num(state.length)} ${unit}: extrapolation`) : "",
-  );
+  $("#ranges-note").textContent = (training
+    ? `training range ${num(training[0])}-${num(training[1])} ${unit} (v${state.version})` : "no model yet")
+    + (state.param.valid ? `; valid range ${num(state.param.valid[0])}-${num(state.param.valid[1])} ${unit}` : "");
 }
 
 export function render(state) {
@@ -173,6 +169,12 @@ export async function update(state) {
 }
 
 function summary(state, results) {
+  // The service's own flag: the task lies outside the primitives the version was fitted on.
+  const flag = $("#extrapolation-flag");
+  const answered = results.map(([, r]) => r).find((r) => !r.error);
+  flag.hidden = !answered?.extrapolation;
+  flag.textContent = answered?.extrapolation
+    ? `${num(state.length)} ${state.param.unit}: extrapolation (outside the training range)` : "";
   const listed = [...results].reverse();  // the global model first
   fill($("#prediction-summary tbody"), listed.map(([method, r]) => h("tr", { dataset: { method } },
     h("td", {}, h("span", { class: "chip", style: `background:${METHOD_COLORS[method]}` }), METHOD_LABELS[method]),

@@ -69,6 +69,6 @@ export function render(state) {
   }, [xs, reward((p) => !p.retracted), reward((p) => p.retracted)]);
 }
 
-export function markLength(state, length) {
+export function markLength(length) {
   redraw("task", { markers: [{ x: length, color: MARKER }] });
 }
