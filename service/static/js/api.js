@@ -69,12 +69,12 @@ export async function api(path, { method = "GET", params, body, signal } = {}) {
   }
 }
 
-// Every item of a keyset-paginated list ({items, next_after}), up to maxPages pages.
-export async function apiAll(path, params = {}, maxPages = 20) {
+// Every item of a keyset-paginated list ({items, next_after}), up to maxPages pages of `limit`.
+export async function apiAll(path, params = {}, { limit = 500, maxPages = 20 } = {}) {
   const items = [];
   let after;
   for (let page = 0; page < maxPages; page++) {
-    const data = await api(path, { params: { ...params, after, limit: 500 } });
+    const data = await api(path, { params: { ...params, after, limit } });
     items.push(...data.items);
     if (data.next_after === null || data.next_after === undefined) break;
     after = data.next_after;

@@ -47,7 +47,8 @@ function schedule(ms) {
 
 async function poll() {
   try {
-    jobs = await apiAll("/jobs", { skill: stateRef.skill.name });
+    // 100 a page: the queue's page limit need not be the primitives' 500.
+    jobs = await apiAll("/jobs", { skill: stateRef.skill.name }, { limit: 100 });
     render();
   } catch (error) {
     $("#job-form-status").textContent = `jobs: ${error.message}`;
