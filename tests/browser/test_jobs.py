@@ -30,7 +30,7 @@ def _queue(page, length: str, init: str, max_rollouts: str = "150") -> int:
     page.select_option("#job-init", init)
     page.fill("#job-seed", "0")
     page.fill("#job-max-rollouts", max_rollouts)
-    page.get_by_role("button", name="Queue job").click()
+    page.get_by_role("button", name="Queue job").click()  # the status says "queueing..." now
     page.wait_for_selector("#job-form-status:has-text('queued job')")
     job_id = int(page.inner_text("#job-form-status").split()[-1])
     page.wait_for_selector(f"#jobs tr[data-job-id='{job_id}']")
@@ -63,7 +63,8 @@ def test_job_from_the_page_is_cancelled_or_runs_to_done(live_server, open_page, 
             worker.kill()
             worker.wait()
         log.close()
-    job = httpx.get(f"{url}/jobs/{job_id}").json()
+    # As the page gets it: the queue's list (which may thin long learning curves).
+    job = next(j for j in httpx.get(f"{url}/jobs").json()["items"] if j["id"] == job_id)
     row = page.locator(f"#jobs tr[data-job-id='{job_id}']")
     assert int(row.locator("td.rollouts").inner_text()) == job["progress"]["rollouts"] > 0
     assert float(row.locator("td.best").inner_text()) == pytest.approx(

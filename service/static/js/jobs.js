@@ -73,6 +73,7 @@ async function submit(state) {
     method: value("method"),
   };
   for (const name of ["seed", "max_rollouts"]) if (value(name) !== "") body[name] = Number(value(name));
+  status.textContent = "queueing...";  // so the answer below is told from an earlier one
   try {
     const job = await api("/jobs", { method: "POST", body });
     status.textContent = `queued job ${job.id}`;
