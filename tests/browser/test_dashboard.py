@@ -72,6 +72,13 @@ def test_main_view_shows_primitives_orders_and_no_console_errors(seeded, open_pa
     assert f"training range {lo:.3f}-{hi:.3f} m (v{model['version']})" in page.inner_text(
         "#ranges-note")
 
+    assert page.evaluate("document.documentElement.scrollWidth") <= 1280
+    # Every control has a name a screen reader and a keyboard user can find it by.
+    unnamed = page.evaluate("""() => [...document.querySelectorAll('input, select, button')]
+        .filter(e => !(e.labels?.length || e.getAttribute('aria-label')
+                       || e.getAttribute('aria-labelledby') || e.textContent.trim()))
+        .map(e => e.outerHTML)""")
+    assert unnamed == []
     page.screenshot(path=str(screenshots / "dashboard.png"))
     assert console.errors == []
 
