@@ -35,6 +35,15 @@ def dashboard(seeded, open_page):
     return url, page, console
 
 
+def wait_plotted(page, plot: str, label: str, expected: list) -> None:
+    """Until the plot shows ``expected`` for the series ``label``."""
+    page.wait_for_function("""([plot, label, expected]) => {
+        const d = gpdmp.plotData(plot);
+        const i = d ? d.labels.indexOf(label) : -1;
+        return i >= 0 && JSON.stringify(d.data[i]) === JSON.stringify(expected);
+    }""", arg=[plot, label, expected])
+
+
 def predicted(url: str, length: float, method: str) -> dict:
     return httpx.get(f"{url}/predict", params={"length": length, "method": method,
                                                 "include": "trajectory"}).json()
@@ -89,24 +98,33 @@ def test_slider_and_number_box_change_the_plotted_prediction(dashboard):
     before = series(page, "pred-y", "model")
     assert before == predicted(url, start, "model")["trajectory"]["y"]
 
-    requests = []
-    page.on("request", lambda r: requests.append(r.url) if "/predict" in r.url else None)
-    page.focus("#length-range")  # keyboard: 20 steps of 1 mm in a burst
+    page.focus("#length-range")  # keyboard: 20 steps of 1 mm
     for _ in range(20):
         page.keyboard.press("ArrowRight")
     moved = round(start + 0.020, 3)
     assert float(page.input_value("#length-number")) == moved
-    page.wait_for_function("""(old) => {
-        const d = gpdmp.plotData('pred-y');
-        const y = d.data[d.labels.indexOf('model')];
-        return JSON.stringify(y) !== JSON.stringify(old);
-    }""", arg=before)
-    page.wait_for_timeout(400)  # let any late request of the burst show up
-    assert series(page, "pred-y", "model") == predicted(url, moved, "model")["trajectory"]["y"]
-    assert series(page, "pred-yz", "model") == [
-        predicted(url, moved, "model")["trajectory"][d] for d in ("y", "z")]
-    # Debounced: one round of the four methods for the burst, not one per key press.
-    assert 4 <= len(requests) <= 8, requests
+    expected = predicted(url, moved, "model")["trajectory"]
+    assert expected["y"] != before
+    wait_plotted(page, "pred-y", "model", expected["y"])
+    assert series(page, "pred-yz", "model") == [expected["y"], expected["z"]]
+
+    # Debounced: a burst of 50 slider moves (one script, no gaps) costs one round of requests,
+    # one per method, not one per move.
+    requests = []
+    page.on("request", lambda r: requests.append(r.url) if "/predict" in r.url else None)
+    page.evaluate("""() => {
+        const range = document.querySelector('#length-range');
+        for (let i = 0; i < 50; i++) {
+            range.value = String(Number(range.value) - 0.001);
+            range.dispatchEvent(new Event('input', {bubbles: true}));
+        }
+    }""")
+    back = round(moved - 0.050, 3)
+    assert float(page.input_value("#length-number")) == back
+    wait_plotted(page, "pred-y", "model", predicted(url, back, "model")["trajectory"]["y"])
+    page.wait_for_timeout(500)  # a late second round would show up here
+    assert len(requests) == 4, requests
+    assert all(f"length={back}" in u for u in requests), requests
 
     page.fill("#length-number", "0.5")  # outside the training range: extrapolation flagged
     page.press("#length-number", "Enter")
@@ -116,7 +134,7 @@ def test_slider_and_number_box_change_the_plotted_prediction(dashboard):
         return row && row.querySelector("td.flag");
     }""")
     assert page.input_value("#length-range") == "0.5"
-    assert series(page, "pred-z", "model") == predicted(url, 0.5, "model")["trajectory"]["z"]
+    wait_plotted(page, "pred-z", "model", predicted(url, 0.5, "model")["trajectory"]["z"])
     assert console.errors == []
 
 
