@@ -53,11 +53,12 @@ def _parser() -> argparse.ArgumentParser:
     learn.add_argument("--plot", type=Path, default=None, metavar="DIR",
                        help="write learning-curve and trajectory PNGs into DIR")
     learn.add_argument("--quiet", action="store_true", help="no progress bar")
-    from worker import jobs_cli
+    from worker import jobs_cli, validate  # light: heavy imports happen in their run()
     from worker.experiments import cli as experiments_cli
 
     jobs_cli.add_parsers(sub)
     experiments_cli.add_parser(sub)
+    validate.add_parser(sub)
     return parser
 
 
@@ -173,6 +174,10 @@ def main(argv: list[str] | None = None) -> int:
         from worker.experiments import cli as experiments_cli
 
         return experiments_cli.run(args)
+    if args.command == "validate":
+        from worker import validate
+
+        return validate.run(args)
     from worker import jobs_cli
 
     return jobs_cli.run(args)

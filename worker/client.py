@@ -208,3 +208,9 @@ class ServiceClient:
         if progress is not None:
             body["progress"] = progress
         return self._call("POST", f"/jobs/{job_id}/fail", json=body)
+
+    # ---- validity evaluations (gpdmp-worker validate) -------------------------------------------
+
+    def post_validity(self, body: dict) -> dict:
+        """POST /model/validity: store a validity evaluation; returns it with its id."""
+        return self._call("POST", "/model/validity", json=body)

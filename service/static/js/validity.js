@@ -1,0 +1,89 @@
+// Validity: where a model version, predicting with one method, was tested valid, as bars along
+// the task axis (successes / trials per task; full green = every trial succeeded), like the
+// paper's Figs. 3, 5 and 6. Evaluations come from GET /model/validity (gpdmp-worker validate).
+import { api, apiAll } from "./api.js";
+import { $, h, num, when } from "./dom.js";
+import { bars, plot, xyPoints } from "./plot.js";
+import { taskRanges } from "./primitives.js";
+
+const VALID = "#23913a";
+const PARTIAL = "#e0a030";
+let evaluations = [];
+const models = new Map();  // "skill@version" -> Promise<GET /model>, for the training range
+
+export function init(state) {
+  $("#validity-select").addEventListener("change", () => show(state));
+}
+
+export async function load(state) {
+  evaluations = await apiAll("/model/validity", { skill: state.skill.name });
+  const select = $("#validity-select");
+  const kept = select.value;
+  select.replaceChildren(...[...evaluations].reverse().map((e) => h("option", { value: e.id },
+    `v${e.version} · ${e.method} · ${e.results.length} tasks · ${when(e.created_at)}`)));
+  select.disabled = !evaluations.length;
+  // Default: the newest evaluation of the current version, else the newest of any.
+  const current = [...evaluations].reverse().find((e) => e.version === state.version);
+  if (evaluations.some((e) => String(e.id) === kept)) select.value = kept;
+  else if (current ?? evaluations.at(-1)) select.value = String((current ?? evaluations.at(-1)).id);
+  await show(state);
+}
+
+function modelOf(state, version) {
+  const key = `${state.skill.name}@${version}`;
+  if (!models.has(key)) models.set(key, api("/model", { params: { skill: state.skill.name, version } }));
+  return models.get(key);
+}
+
+async function show(state) {
+  const chosen = evaluations.find((e) => String(e.id) === $("#validity-select").value);
+  const note = $("#validity-note");
+  if (!chosen) {
+    note.textContent = "No validity evaluations yet: `gpdmp-worker validate` measures and posts them.";
+  } else {
+    const valid = chosen.results.filter((r) => r.valid).map((r) => num(r.task[state.param.name]));
+    note.textContent = `model v${chosen.version}, method ${chosen.method}, perturbation stream `
+      + `${chosen.seed}: valid (every trial succeeded) at ${valid.length ? valid.join(", ") : "no task"}`;
+  }
+  const results = chosen ? [...chosen.results].sort((a, b) => a.task[state.param.name] - b.task[state.param.name]) : [];
+  const modelOut = chosen ? await modelOf(state, chosen.version) : null;
+  const xs = results.map((r) => r.task[state.param.name]);
+  const fraction = (keep) => results.map((r) => (keep(r) ? r.successes / r.trials : null));
+  plot("validity", $("#plot-validity"), {
+    key: "validity",
+    height: 200,
+    series: [{ label: `${state.param.name} (${state.param.unit})`, value: (u, v) => num(v) },
+      { label: "valid", fill: VALID, stroke: VALID, paths: bars(), points: { show: false } },
+      { label: "not valid", fill: PARTIAL, stroke: PARTIAL, paths: bars(), points: { show: false } }],
+    axes: [{ label: `${state.param.name} (${state.param.unit})` }, { label: "successes / trials" }],
+    scales: { x: { range: state.axis }, y: { range: [0, 1] } },
+    ranges: modelOut ? taskRanges(state, modelOut) : [],
+  }, [xs, fraction((r) => r.valid), fraction((r) => !r.valid)]);
+  overview(state, chosen?.method ?? "model");
+}
+
+// Every version's evaluations with the chosen method at once: a dot per (task, version) tried,
+// green where valid, so the valid range's growth over versions is visible.
+function overview(state, method) {
+  const pairs = { valid: [[], []], tried: [[], []] };
+  for (const e of evaluations.filter((x) => x.method === method)) {
+    for (const r of e.results) {
+      const into = pairs[r.valid ? "valid" : "tried"];
+      into[0].push(r.task[state.param.name]);
+      into[1].push(e.version);
+    }
+  }
+  const versions = evaluations.map((e) => e.version);
+  const facets = [{ scale: "x", auto: false }, { scale: "y", auto: false }];
+  plot("validity-versions", $("#plot-validity-versions"), {
+    key: "versions",
+    mode: 2,
+    title: `where each version was tested (method ${method}): green = valid`,
+    height: 200,
+    series: [{}, { label: "valid", stroke: VALID, fill: VALID, facets, paths: xyPoints, points: { size: 9 } },
+      { label: "not valid", stroke: "#bbb", fill: "#ddd", facets, paths: xyPoints, points: { size: 7 } }],
+    axes: [{ label: `${state.param.name} (${state.param.unit})` },
+      { label: "model version", incrs: [1, 2, 5, 10, 20, 50, 100, 200, 500] }],
+    scales: { x: { range: state.axis }, y: { range: [Math.min(0, ...versions) + 0.5, Math.max(1, ...versions) + 0.5] } },
+  }, [null, pairs.valid, pairs.tried]);
+}
