@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 import scipy.linalg
+import scipy.signal
 
 __all__ = [
     "DMP",
@@ -43,9 +44,12 @@ __all__ = [
     "Trajectory",
     "forcing_basis",
     "imitate",
+    "IMITATION_METHODS",
     "integrate",
     "rollout_batch",
 ]
+
+IMITATION_METHODS = ("ridge", "locally_weighted", "trajectory")
 
 
 @dataclass(frozen=True)
@@ -201,25 +205,32 @@ def _linear_responses(config: DMPConfig, n_steps: int):
 
     Returns (t [T], start_resp [3, T], goal_resp [3, T], kernel_resp [3, T, N]) such that for
     dimension d: state = x0 * start_resp + g * goal_resp + a_d * kernel_resp @ w_d.
+
+    The zero-order-hold recursion s_{i+1} = Ad s_i + bd u_i (s_0 = 0) is a second-order linear
+    filter of the input u, so every column is one ``scipy.signal.lfilter`` call in C instead of
+    a Python loop over T steps (agrees with that loop to ~1e-13 relative; tests check it against
+    ``integrate``). The start response follows from the goal one: x0 = g = 1 with f = 0 is at
+    rest at 1, so start_resp = [1, 0, 0] - goal_resp.
     """
     t = np.arange(n_steps) * config.dt
     ad, bd, arow, m = _zoh_matrices(config.duration, config.dt, config.alpha_x, config.beta_x)
-    k = config.alpha_x * config.beta_x
-    # Inputs u per column: x0-unit (no input), g-unit (u = k), and one column per kernel.
-    n = config.n_kernels
-    u = np.zeros((n_steps, n + 2))
-    u[:, 1] = k
-    u[:, 2:] = forcing_basis(config, t)
-    s = np.zeros((2, n + 2))
-    s[0, 0] = 1.0  # the x0-unit column starts at x = 1
-    out = np.empty((3, n_steps, n + 2))
-    for i in range(n_steps):
-        out[0, i], out[1, i] = s
-        out[2, i] = arow @ s + m * u[i]
-        s = ad @ s + np.outer(bd, u[i])
-    for arr in (t, out):
+    # Inputs u per column: the g-unit (u = alpha_x beta_x) and one column per kernel.
+    u = np.empty((config.n_kernels + 1, n_steps))
+    u[0] = config.alpha_x * config.beta_x
+    u[1:] = forcing_basis(config, t).T
+    num, den = scipy.signal.ss2tf(ad, bd[:, None], np.eye(2), np.zeros((2, 1)))
+    out = np.empty((3, config.n_kernels + 1, n_steps))
+    out[0] = scipy.signal.lfilter(num[0], den, u, axis=-1)
+    out[1] = scipy.signal.lfilter(num[1], den, u, axis=-1)
+    out[2] = arow[0] * out[0] + arow[1] * out[1] + m * u
+    out = out.transpose(0, 2, 1)                                            # [3, T, N + 1]
+    goal_resp = np.ascontiguousarray(out[:, :, 0])
+    start_resp = -goal_resp
+    start_resp[0] += 1.0
+    kernel_resp = np.ascontiguousarray(out[:, :, 1:])
+    for arr in (t, start_resp, goal_resp, kernel_resp):
         arr.setflags(write=False)
-    return t, out[:, :, 0], out[:, :, 1], out[:, :, 2:]
+    return t, start_resp, goal_resp, kernel_resp
 
 
 def rollout_batch(config: DMPConfig, weights: np.ndarray, n_steps: int | None = None
@@ -344,14 +355,38 @@ def imitate(t: np.ndarray, pos: np.ndarray, *, dims: tuple[str, ...] | list[str]
     ----------
     t : [T] time stamps, seconds, increasing (need not start at 0).
     pos : [T, D] positions, metres. vel, acc : [T, D], derived with second-order finite
-        differences (``np.gradient``) when not given.
-    method : ``"ridge"`` (default) solves min_w ||G w - f_ref/a||^2 + lambda ||w||^2 jointly over
-        all kernels (lambda = regularization * trace(G^T G) / N); ``"locally_weighted"`` is eq. 6,
-        one weighted regression per kernel, w_n = (Z^T Psi_n Z)^-1 Z^T Psi_n f_ref.
-        Ridge is the default because it reproduces the demonstration ~20x more accurately
-        (benchmarks/results/core.md): eq. 6 ignores that neighbouring kernels overlap.
+        differences (``np.gradient``) when not given; only the forcing-term methods use them.
+    method : one of ``IMITATION_METHODS``.
+
+        - ``"ridge"`` (default) fits the forcing term: with G [T, N] the normalised kernels
+          (``forcing_basis``) and F [T, D] = f_ref / a from eq. 2 solved for f
+          (``forcing_target``), min_w ||G w_d - F_d||^2 + lambda ||w_d||^2 per dimension,
+          all kernels jointly, lambda = regularization * ||G||_F^2 / N.
+        - ``"locally_weighted"`` is eq. 6, one weighted regression per kernel,
+          w_n = (Z^T Psi_n Z)^-1 Z^T Psi_n f_ref; it ignores that neighbouring kernels overlap.
+        - ``"trajectory"`` fits the positions the rollout produces. For fixed start, goal and
+          duration the rollout is affine in the weights (module docstring):
+          x_d = x0_d p + g_d q + a_d M w_d, with p, q [T] the start and goal unit responses
+          and M [T, N] the kernels' unit position responses of this integrator on the DMP's
+          time grid; so per dimension min_w ||a_d M w_d - r_d||^2 + a_d^2 lambda ||w_d||^2 with
+          r_d = x_d - x0_d p - g_d q and lambda = regularization * ||M||_F^2 / N, solved through
+          the thin SVD M = U diag(sigma) V^T as
+          w_d = V diag(sigma / (sigma^2 + lambda)) U^T r_d / a_d (no normal equations, which
+          would square cond(M), reported in benchmarks/results/core.md; the SVD is cached per
+          configuration). It needs no derivatives of the demonstration and accounts for the
+          discretisation exactly; pos is linearly interpolated onto the grid t_i = i * dt when
+          the demonstration is sampled otherwise.
+
+        The default stays ``"ridge"`` because the worker's demonstration and every simulation
+        result were made with it; benchmarks/results/core.md compares the three (RMSE, fit time,
+        weight norm, PoWER from each).
+    regularization : relative ridge penalty (see lambda above); 0 is plain least squares.
     config_kwargs : other ``DMPConfig`` fields (n_kernels, dt, gains...); start, goal and duration
         come from the demonstration; dt defaults to the demonstration's mean step.
+
+    Returns
+    -------
+    DMP with weights [D, N].
     """
     t = np.asarray(t, dtype=float)
     pos = np.asarray(pos, dtype=float)
@@ -363,14 +398,20 @@ def imitate(t: np.ndarray, pos: np.ndarray, *, dims: tuple[str, ...] | list[str]
         raise ValueError("time stamps must be strictly increasing")
     if not (np.all(np.isfinite(t)) and np.all(np.isfinite(pos))):
         raise ValueError("demonstration must be finite")
+    if method not in IMITATION_METHODS:
+        raise ValueError(f"unknown imitation method {method!r}; use one of {IMITATION_METHODS}")
+    if not (math.isfinite(regularization) and regularization >= 0):
+        raise ValueError(f"regularization must be finite and >= 0, got {regularization}")
     t = t - t[0]
-    vel = np.gradient(pos, t, axis=0, edge_order=2) if vel is None else np.asarray(vel, float)
-    acc = np.gradient(vel, t, axis=0, edge_order=2) if acc is None else np.asarray(acc, float)
     config_kwargs.setdefault("dt", float(np.mean(np.diff(t))))
     config = DMPConfig(dims=tuple(dims), duration=float(t[-1]), start=tuple(pos[0]),
                        goal=tuple(pos[-1]), **config_kwargs)
     if pos.shape[1] != config.n_dims:
         raise ValueError(f"pos has {pos.shape[1]} columns but dims has {config.n_dims}")
+    if method == "trajectory":
+        return DMP(config, _fit_trajectory(config, t, pos, regularization))
+    vel = np.gradient(pos, t, axis=0, edge_order=2) if vel is None else np.asarray(vel, float)
+    acc = np.gradient(vel, t, axis=0, edge_order=2) if acc is None else np.asarray(acc, float)
     target = forcing_target(config, pos, vel, acc)                 # [T, D]
     basis = forcing_basis(config, t)                               # [T, N]
     if method == "ridge":
@@ -378,9 +419,37 @@ def imitate(t: np.ndarray, pos: np.ndarray, *, dims: tuple[str, ...] | list[str]
         lam = regularization * np.trace(gram) / config.n_kernels
         weights = scipy.linalg.solve(gram + lam * np.eye(config.n_kernels), basis.T @ target,
                                      assume_a="pos").T
-    elif method == "locally_weighted":
+    else:  # locally_weighted
         z, psi = kernels(config, t)                                    # [T, 1], [T, N]
         weights = ((psi * z).T @ target / (psi * z**2).sum(axis=0)[:, None]).T
-    else:
-        raise ValueError(f"unknown imitation method {method!r}; use 'ridge' or 'locally_weighted'")
     return DMP(config, weights)
+
+
+@lru_cache(maxsize=32)
+def _position_svd(config: DMPConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Thin SVD M = U diag(s) V^T of the kernels' unit position responses M [T, N] (read-only)."""
+    m = _linear_responses(config, config.n_steps)[3][0]
+    u, sv, vt = scipy.linalg.svd(m, full_matrices=False)
+    for arr in (u, sv, vt):
+        arr.setflags(write=False)
+    return u, sv, vt
+
+
+def _fit_trajectory(config: DMPConfig, t: np.ndarray, pos: np.ndarray,
+                    regularization: float) -> np.ndarray:
+    """Weights [D, N] of ``imitate(method="trajectory")``: t [T'] from 0, pos [T', D].
+
+    Dividing dimension d's problem by a_d^2 leaves min_w ||M w - r_d / a_d||^2 + lambda0 ||w||^2
+    with lambda0 = regularization * ||M||_F^2 / N for every dimension, whose solution through the
+    SVD of M is w = V diag(sigma / (sigma^2 + lambda0)) U^T r_d / a_d: no normal equations, and
+    the SVD is computed once per configuration, so later fits cost two small matrix products.
+    """
+    _, r_start, r_goal, _ = _linear_responses(config, config.n_steps)
+    grid = np.arange(config.n_steps) * config.dt
+    if grid.shape != t.shape or not np.allclose(grid, t, rtol=0, atol=1e-9):
+        pos = np.stack([np.interp(grid, t, pos[:, d]) for d in range(config.n_dims)], axis=1)
+    x0, g = np.asarray(config.start), np.asarray(config.goal)
+    residual = (pos - r_start[0][:, None] * x0 - r_goal[0][:, None] * g) / config.amplitude
+    u, sv, vt = _position_svd(config)
+    lam = regularization * float(np.sum(sv**2)) / config.n_kernels
+    return (vt.T @ ((sv / (sv**2 + lam))[:, None] * (u.T @ residual))).T
