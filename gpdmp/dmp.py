@@ -42,6 +42,7 @@ __all__ = [
     "BatchTrajectory",
     "DMPConfig",
     "Trajectory",
+    "clear_caches",
     "forcing_basis",
     "imitate",
     "IMITATION_METHODS",
@@ -200,37 +201,49 @@ def _zoh_matrices(duration: float, dt: float, alpha_x: float, beta_x: float):
 
 
 @lru_cache(maxsize=32)
-def _linear_responses(config: DMPConfig, n_steps: int):
-    """Unit responses of the transform system on the time grid, each [3 (pos, vel, acc), T, .].
+def _response_map(config: DMPConfig, n_steps: int) -> np.ndarray:
+    """The weight-to-trajectory map, [3 (pos, vel, acc), T, N + 2], read-only.
 
-    Returns (t [T], start_resp [3, T], goal_resp [3, T], kernel_resp [3, T, N]) such that for
-    dimension d: state = x0 * start_resp + g * goal_resp + a_d * kernel_resp @ w_d.
+    Column 0 is the response to x0 = 1, column 1 to g = 1, column 2 + n to kernel n with unit
+    weight and amplitude, so for dimension d: state = map @ [x0_d, g_d, a_d w_d].
 
     The zero-order-hold recursion s_{i+1} = Ad s_i + bd u_i (s_0 = 0) is a second-order linear
     filter of the input u, so every column is one ``scipy.signal.lfilter`` call in C instead of
-    a Python loop over T steps (agrees with that loop to ~1e-13 relative; tests check it against
-    ``integrate``). The start response follows from the goal one: x0 = g = 1 with f = 0 is at
-    rest at 1, so start_resp = [1, 0, 0] - goal_resp.
+    a Python loop over T steps (tests check it against ``integrate``). The start column follows
+    from the goal one: x0 = g = 1 with f = 0 rests at 1, so start = [1, 0, 0] - goal.
     """
     t = np.arange(n_steps) * config.dt
     ad, bd, arow, m = _zoh_matrices(config.duration, config.dt, config.alpha_x, config.beta_x)
-    # Inputs u per column: the g-unit (u = alpha_x beta_x) and one column per kernel.
-    u = np.empty((config.n_kernels + 1, n_steps))
+    n = config.n_kernels
+    u = np.empty((n + 1, n_steps))                   # inputs: the g-unit, then every kernel
     u[0] = config.alpha_x * config.beta_x
     u[1:] = forcing_basis(config, t).T
     num, den = scipy.signal.ss2tf(ad, bd[:, None], np.eye(2), np.zeros((2, 1)))
-    out = np.empty((3, config.n_kernels + 1, n_steps))
-    out[0] = scipy.signal.lfilter(num[0], den, u, axis=-1)
-    out[1] = scipy.signal.lfilter(num[1], den, u, axis=-1)
-    out[2] = arow[0] * out[0] + arow[1] * out[1] + m * u
-    out = out.transpose(0, 2, 1)                                            # [3, T, N + 1]
-    goal_resp = np.ascontiguousarray(out[:, :, 0])
-    start_resp = -goal_resp
-    start_resp[0] += 1.0
-    kernel_resp = np.ascontiguousarray(out[:, :, 1:])
-    for arr in (t, start_resp, goal_resp, kernel_resp):
-        arr.setflags(write=False)
-    return t, start_resp, goal_resp, kernel_resp
+    out = np.empty((3, n + 2, n_steps))
+    out[0, 1:] = scipy.signal.lfilter(num[0], den, u, axis=-1)
+    out[1, 1:] = scipy.signal.lfilter(num[1], den, u, axis=-1)
+    out[2, 1:] = arow[0] * out[0, 1:] + arow[1] * out[1, 1:] + m * u
+    out[:, 0] = -out[:, 1]
+    out[0, 0] += 1.0
+    resp = np.ascontiguousarray(out.transpose(0, 2, 1))
+    resp.setflags(write=False)
+    return resp
+
+
+def _linear_responses(config: DMPConfig, n_steps: int):
+    """Unit responses of the transform system on the time grid (views of ``_response_map``).
+
+    Returns (t [T], start_resp [3, T], goal_resp [3, T], kernel_resp [3, T, N]) such that for
+    dimension d: state = x0 * start_resp + g * goal_resp + a_d * kernel_resp @ w_d.
+    """
+    resp = _response_map(config, n_steps)
+    return np.arange(n_steps) * config.dt, resp[:, :, 0], resp[:, :, 1], resp[:, :, 2:]
+
+
+def clear_caches() -> None:
+    """Forget every cached response map and SVD (benchmarks time the cold path with it)."""
+    _response_map.cache_clear()
+    _position_svd.cache_clear()
 
 
 def rollout_batch(config: DMPConfig, weights: np.ndarray, n_steps: int | None = None
@@ -246,7 +259,9 @@ def rollout_batch(config: DMPConfig, weights: np.ndarray, n_steps: int | None = 
 
     Returns
     -------
-    BatchTrajectory with pos, vel, acc of shape [P, T, D].
+    BatchTrajectory with pos, vel, acc of shape [P, T, D]. They are views of one array laid
+    out [3, T, P, D] (the matrix product's own output), not contiguous per rollout for P > 1:
+    transposing it into [P, T, D] order would cost more than the product (core.md).
     """
     w = np.asarray(weights, dtype=float)
     if w.ndim == 2:
@@ -258,13 +273,15 @@ def rollout_batch(config: DMPConfig, weights: np.ndarray, n_steps: int | None = 
     n_steps = config.n_steps if n_steps is None else int(n_steps)
     if n_steps < 1:
         raise ValueError(f"n_steps must be >= 1, got {n_steps}")
-    t, r_start, r_goal, r_kernel = _linear_responses(config, n_steps)
-    x0, g, amp = np.asarray(config.start), np.asarray(config.goal), config.amplitude
-    free = r_start[:, :, None] * x0 + r_goal[:, :, None] * g                   # [3, T, D]
+    resp = _response_map(config, n_steps)                                  # [3, T, N + 2]
     n_p, n_d, n_k = w.shape
-    # One BLAS product [3T, N] @ [N, P*D]: the whole batch's forced responses.
-    forced = r_kernel.reshape(-1, n_k) @ (w * amp[None, :, None]).reshape(-1, n_k).T
-    states = forced.reshape(3, n_steps, n_p, n_d).transpose(0, 2, 1, 3) + free[:, None]
+    inputs = np.empty((n_p, n_d, n_k + 2))                 # [x0_d, g_d, a_d w_d] per rollout
+    inputs[:, :, 0], inputs[:, :, 1] = config.start, config.goal
+    np.multiply(w, config.amplitude[None, :, None], out=inputs[:, :, 2:])
+    # One BLAS product [3T, N + 2] @ [N + 2, P*D]: the whole batch, free response included.
+    states = (resp.reshape(-1, n_k + 2) @ inputs.reshape(-1, n_k + 2).T
+              ).reshape(3, n_steps, n_p, n_d).transpose(0, 2, 1, 3)
+    t = np.arange(n_steps) * config.dt
     return BatchTrajectory(t=t, pos=states[0], vel=states[1], acc=states[2])
 
 
