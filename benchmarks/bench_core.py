@@ -3,16 +3,32 @@ the model-selection accuracy study. Writes benchmarks/results/core.md and core_*
 
 from __future__ import annotations
 
+import importlib.metadata as _md
 import os
 import time
 from collections.abc import Callable
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from benchmarks._env import write_results
 from gpdmp.demo import synthetic_demonstration
-from gpdmp.dmp import DMP, _linear_responses, imitate, integrate, rollout_batch
-from gpdmp.power import CorrelatedNoise
+from gpdmp.dmp import (
+    DMP,
+    _linear_responses,
+    _response_map,
+    clear_caches,
+    imitate,
+    integrate,
+    rollout_batch,
+)
+from gpdmp.power import (
+    CorrelatedNoise,
+    PowerConfig,
+    exploration_gamma,
+    finite_difference,
+    power,
+)
 from gpdmp.selection import CRITERIA, SelectionSettings, select_orders
 
 RESULTS = os.path.join(os.path.dirname(__file__), "results")
@@ -33,7 +49,52 @@ def rmse(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.sqrt(np.mean((a - b) ** 2)))
 
 
+MP_NAME = "movement_primitives 0.9.1 (ridge on the forcing term)"
+METHOD_LABELS = {"ridge": "gpdmp ridge (default)", "locally_weighted": "gpdmp eq. 6",
+                 "trajectory": "gpdmp trajectory"}
+DEMONSTRATION = os.path.join(os.path.dirname(__file__), os.pardir, "assets", "demonstration.csv")
+
+
+def _prodmp_anchor(t: np.ndarray, pos: np.ndarray) -> dict | None:
+    """ProDMP (mp_pytorch, extra ``anchors-torch``) on the same demo, or None if not installed.
+
+    Its basis is precomputed when the object is built (a trapezoid integral per time step, so
+    quadratic in the precomputed steps); ``pre_compute_length_factor=1`` precomputes exactly
+    the demo's duration instead of the default 6 durations. Cold = build + the operation, cached
+    = the operation on a built object.
+    """
+    try:
+        import torch
+        from mp_pytorch.mp import MPFactory
+    except ImportError:
+        return None
+    torch.set_num_threads(1)
+
+    def build():
+        return MPFactory.init_mp(
+            mp_type="prodmp", num_dof=2, tau=float(t[-1]), dtype=torch.float64,
+            mp_args=dict(num_basis=55, basis_bandwidth_factor=2, num_basis_outside=0, alpha=25,
+                         alpha_phase=2, dt=float(t[1] - t[0]), pre_compute_length_factor=1))
+
+    times, trajs = torch.as_tensor(t), torch.as_tensor(pos)
+    build_s = median_time(build, 2)
+    mp = build()
+    fit = median_time(lambda: mp.learn_mp_params_from_trajs(times, trajs), 7)
+    params = mp.learn_mp_params_from_trajs(times, trajs)
+
+    def reproduce():
+        mp.update_inputs(times=times, **params)
+        return mp.get_traj_pos().numpy()
+
+    repro = median_time(reproduce, 7)
+    return dict(fit=build_s + fit, fit_warm=fit, repro=build_s + repro, repro_warm=repro,
+                rmse=rmse(reproduce(), pos), build=build_s,
+                name=f"mp_pytorch {_md.version('mp_pytorch')} ProDMP (torch "
+                     f"{torch.__version__}, trajectory least squares)")
+
+
 def bench_imitation() -> tuple[str, dict]:
+    import movement_primitives.dmp._dmp as mp_dmp
     from movement_primitives.dmp import DMP as MPDMP
 
     t, pos = synthetic_demonstration(duration=2.0, rate=500.0)
@@ -45,53 +106,157 @@ def bench_imitation() -> tuple[str, dict]:
         return d
 
     mp = mp_fit()
-    rows["movement_primitives 0.9.1 (ridge, RK4)"] = dict(
-        fit=median_time(mp_fit), repro=median_time(mp.open_loop, 7),
-        rmse=rmse(mp.open_loop()[1][: len(pos)], pos))
-    for method in ("ridge", "locally_weighted"):
+    # open_loop's step function defaults to the compiled "rk4-cython" when movement_primitives'
+    # extension module imports, else to pure-Python "rk4": record which one ran.
+    integrator = mp_dmp.DEFAULT_DMP_STEP_FUNCTION
+    rows[MP_NAME] = dict(fit=median_time(mp_fit), repro=median_time(mp.open_loop, 7),
+                         rmse=rmse(mp.open_loop()[1][: len(pos)], pos))
+    for method, label in METHOD_LABELS.items():
         dmp = imitate(t, pos, dims=("y", "z"), method=method)
 
-        def cold(dmp=dmp):
-            _linear_responses.cache_clear()
+        def fit_cold(m=method):
+            clear_caches()
+            return imitate(t, pos, dims=("y", "z"), method=m)
+
+        def repro_cold(dmp=dmp):
+            clear_caches()
             return dmp.rollout()
 
-        rows[f"gpdmp {method}" + (" (eq. 6)" if method != "ridge" else " (default)")] = dict(
-            fit=median_time(lambda m=method: imitate(t, pos, dims=("y", "z"), method=m)),
-            repro=median_time(cold, 7), repro_warm=median_time(dmp.rollout),
-            rmse=rmse(dmp.rollout().pos, pos))
-    ref = rows["movement_primitives 0.9.1 (ridge, RK4)"]
+        rows[label] = dict(
+            fit=median_time(fit_cold),
+            fit_warm=median_time(lambda m=method: imitate(t, pos, dims=("y", "z"), method=m)),
+            repro=median_time(repro_cold, 7), repro_warm=median_time(dmp.rollout),
+            rmse=rmse(dmp.rollout().pos, pos), weights=dmp.weights, config=dmp.config)
+    prodmp = _prodmp_anchor(t, pos)
+    if prodmp is not None:
+        rows[prodmp.pop("name")] = prodmp
+    ref = rows[MP_NAME]
+
+    def ms(r: dict, key: str) -> str:
+        return f"{1e3 * r[key]:.2f}" if key in r else "-"
+
     lines = ["## DMP imitation and reproduction (2 s, 500 Hz, 2-D, 55 kernels per dimension)", "",
-             "| implementation | fit ms | fit ratio vs mp | reproduction ms (cold) | ratio vs mp "
-             "| reproduction ms (cached map) | RMSE mm |", "|---|---|---|---|---|---|---|"]
+             "| implementation | fit ms cold | fit ratio vs mp (cold) | fit ms cached "
+             "| reproduction ms cold | reproduction ratio vs mp (cold) | reproduction ms cached "
+             "| RMSE mm |", "|---|---|---|---|---|---|---|---|"]
     for name, r in rows.items():
-        warm = f"{1e3 * r['repro_warm']:.2f}" if "repro_warm" in r else "-"
-        lines.append(f"| {name} | {1e3 * r['fit']:.2f} | {r['fit'] / ref['fit']:.3f} | "
-                     f"{1e3 * r['repro']:.2f} | {r['repro'] / ref['repro']:.3f} | {warm} | "
-                     f"{1e3 * r['rmse']:.3f} |")
-    lines += ["", "Targets: RMSE <= 0.5 mm with the best fit option; fit and single reproduction "
-              "ratio <= 1.0. 'Cold' rebuilds the weight-to-trajectory map (cache cleared); "
-              "'cached map' is every later rollout with the same start, goal and duration.", ""]
+        lines.append(f"| {name} | {ms(r, 'fit')} | {r['fit'] / ref['fit']:.3f} | "
+                     f"{ms(r, 'fit_warm')} | {ms(r, 'repro')} | {r['repro'] / ref['repro']:.3f} "
+                     f"| {ms(r, 'repro_warm')} | {1e3 * r['rmse']:.4f} |")
+    m_cond = np.linalg.cond(_linear_responses(dmp.config, dmp.config.n_steps)[3][0])
+    lines += ["", "Targets: RMSE <= 0.02 mm with the best option; fit and single reproduction "
+              "ratio <= 1.0. Cold with cold: gpdmp 'cold' first forgets its cached "
+              "weight-to-trajectory map and SVD (`gpdmp.dmp.clear_caches`); movement_primitives "
+              "has no cached path (every `imitate` builds its basis, every `open_loop` integrates "
+              f"step by step, here with its `{integrator}` step function), so it has one column "
+              "and the 'cached' columns compare gpdmp with ProDMP only. One BLAS and one torch "
+              "thread for every row (a shared 2-core machine). Condition number of the kernels' "
+              f"position responses M [T, N] (the trajectory fit's design): {m_cond:.3g}.", ""]
+    if prodmp is not None:
+        lines += [f"ProDMP's one-off basis construction (`MPFactory.init_mp`, precomputed over the "
+                  f"demo's 2 s): {prodmp['build']:.2f} s cold; cached (a built object reused): "
+                  "0, which is its 'cached' columns. Its RMSE row uses its own least-squares "
+                  "fit of the weights and goal to the positions.", ""]
+    else:
+        lines += ["ProDMP anchor: not run (mp_pytorch and torch not installed; "
+                  "`pip install -e '.[anchors-torch]'`).", ""]
     return "\n".join(lines), rows
+
+
+def _weights_report(rows: dict) -> str:
+    """Weight magnitude per imitation option (the numbers the global model regresses and PoWER
+    explores) on the benchmark demo and on the worker's demonstration."""
+    t_w, pos_w = (lambda a: (a[:, 0], a[:, 1:]))(
+        np.loadtxt(DEMONSTRATION, delimiter=",", skiprows=1))
+    lines = ["## Weights per imitation option (what the global model regresses, PoWER explores)",
+             "", "||w|| is the Frobenius norm of weights [2, 55]; ||A_2 w|| the second "
+             "difference with eq. 26's boundary rows (sqrt of PoWER's control cost w^T R w, "
+             "the metric its exploration noise R^-1 lives in). The worker's demonstration is "
+             "`assets/demonstration.csv` (2.4 s, 500 Hz, tremor and encoder noise).", "",
+             "| option | demo | RMSE mm | ‖w‖ | ‖A_2 w‖ | max |w| |", "|---|---|---|---|---|---|"]
+    a2 = finite_difference(55, 2)
+    for method, label in METHOD_LABELS.items():
+        for demo, (t, pos) in (("benchmark 2 s", synthetic_demonstration(2.0, 500.0)),
+                               ("worker's 2.4 s", (t_w, pos_w))):
+            d = imitate(t, pos, dims=("y", "z"), method=method)
+            lines.append(f"| {label} | {demo} | {1e3 * rmse(d.rollout().pos, pos):.4f} | "
+                         f"{np.linalg.norm(d.weights):.4g} | {np.linalg.norm(a2 @ d.weights.T):.4g}"
+                         f" | {np.abs(d.weights).max():.4g} |")
+    return "\n".join(lines + [""])
+
+
+def bench_learner_from_imitation(seeds: int = 5) -> str:
+    """PoWER from each imitation option on a toy objective: reach a via point off the demo."""
+    t, pos = synthetic_demonstration(2.0, 500.0)
+    # Target: the demo with a smooth 2 cm bump in y around t = 1 s (start and goal unchanged).
+    target = pos.copy()
+    target[:, 0] += 0.02 * np.exp(-0.5 * ((t - 1.0) / 0.15) ** 2)
+    lines = ["## PoWER from each imitation option (toy objective, no simulator)", "",
+             "Return exp(-RMSE(rollout, target)^2 / (5 mm)^2), target = the benchmark demo plus a "
+             "2 cm Gaussian bump (std 0.15 s) in y at t = 1 s; gamma from "
+             "`exploration_gamma(config, 0.005)`, 200 rollouts, seeds 0-"
+             f"{seeds - 1}; median (min-max) over seeds.", "",
+             "| start | return at start | final return | RMSE to target mm (final) |",
+             "|---|---|---|---|"]
+    for method, label in METHOD_LABELS.items():
+        dmp = imitate(t, pos, dims=("y", "z"), method=method)
+
+        def evaluate(w, cfg=dmp.config):
+            err = rollout_batch(cfg, w).pos - target[None]
+            return np.exp(-np.mean(err**2, axis=(1, 2)) / 0.005**2)
+
+        config = PowerConfig(gamma=tuple(exploration_gamma(dmp.config, 0.005)),
+                             max_rollouts=200, patience=0)
+        finals = np.array([power(evaluate, dmp.weights, config, seed=s).final_return
+                           for s in range(seeds)])
+        start = float(evaluate(dmp.weights[None])[0])
+        errs = 1e3 * 0.005 * np.sqrt(-np.log(finals))
+        lines.append(f"| {label} | {start:.3f} | {np.median(finals):.3f} ({finals.min():.3f}-"
+                     f"{finals.max():.3f}) | {np.median(errs):.2f} ({errs.min():.2f}-"
+                     f"{errs.max():.2f}) |")
+    return "\n".join(lines + [""])
 
 
 def bench_batching() -> str:
     t, pos = synthetic_demonstration()
     dmp = imitate(t, pos, dims=("y", "z"))
+    config = dmp.config
     w = dmp.weights[None] + np.random.default_rng(0).normal(0, 10, (64, 2, 55))
-    batched = median_time(lambda: rollout_batch(dmp.config, w))
-    singles = median_time(lambda: [DMP(dmp.config, wp).rollout() for wp in w], 7)
-    stepwise = median_time(lambda: [integrate(dmp.config, wp) for wp in w], 3)
+    resp = _response_map(config, config.n_steps).reshape(-1, 57)
+    inputs = np.concatenate([np.broadcast_to(np.array([config.start, config.goal]).T,
+                                             (64, 2, 2)), w * config.amplitude[:, None]], axis=2)
+
+    def batch_contiguous():
+        b = rollout_batch(config, w)
+        return [np.ascontiguousarray(a) for a in (b.pos, b.vel, b.acc)]
+
+    batched = median_time(lambda: rollout_batch(config, w), 21)
+    copied = median_time(batch_contiguous, 21)
+    singles = median_time(lambda: [DMP(config, wp).rollout() for wp in w], 9)
+    products = median_time(lambda: [resp @ x.T for x in inputs], 9)
+    one_product = median_time(lambda: resp @ inputs.reshape(-1, 57).T, 21)
+    stepwise = median_time(lambda: [integrate(config, wp) for wp in w], 3)
     return "\n".join([
-        "## Batched rollout of 64 weight sets", "",
-        "| method | ms for 64 | speed-up of the batch |", "|---|---|---|",
-        f"| `rollout_batch`, one call | {1e3 * batched:.2f} | 1 |",
-        f"| 64 x `DMP.rollout` (same cached linear map) | {1e3 * singles:.2f} | "
-        f"{singles / batched:.1f}x |",
-        f"| 64 x step-by-step integration (`integrate`) | {1e3 * stepwise:.1f} | "
-        f"{stepwise / batched:.1f}x |", "",
-        "Target: batch >= 10x faster than 64 single rollouts. A single rollout integrates step by "
-        "step; `DMP.rollout` already reuses the batch's precomputed map, so against it the batch "
-        "only saves per-call overhead.", ""])
+        "## Batched rollout of 64 weight sets (2 s at 500 Hz, 2-D, 55 kernels; one BLAS thread)",
+        "", "| method | ms for 64 | 64 x `DMP.rollout` / this |", "|---|---|---|",
+        f"| `rollout_batch`, one call (pos/vel/acc views of the product's [3, T, P, D] output) "
+        f"| {1e3 * batched:.2f} | **{singles / batched:.1f}x** |",
+        f"| `rollout_batch` + contiguous [P, T, D] copies of pos, vel, acc | {1e3 * copied:.2f} "
+        f"| {singles / copied:.1f}x |",
+        f"| 64 x `DMP.rollout` (what a user calls for one policy; map cached) "
+        f"| {1e3 * singles:.2f} | 1 |",
+        f"| 64 x the bare product [3T, N + 2] @ [N + 2, D] a single rollout is "
+        f"| {1e3 * products:.2f} | {singles / products:.2f} |",
+        f"| the bare product [3T, N + 2] @ [N + 2, 64 D] a batch is | {1e3 * one_product:.2f} "
+        f"| {singles / one_product:.1f}x |",
+        f"| 64 x step-by-step integration (`integrate`, the pure-Python reference) "
+        f"| {1e3 * stepwise:.1f} | {singles / stepwise:.3f} |", "",
+        "Target: the batch >= 10x faster than 64 `DMP.rollout` calls (the bold figure). A single "
+        "rollout is already one matrix product with the cached map (compare its row with the 64 "
+        "bare products: the rest is call overhead), so the batch does the same arithmetic; what "
+        f"it saves is reading the {resp.nbytes / 1e6:.1f} MB map once instead of 64 times "
+        "(a [3T, N + 2] @ [N + 2, D] product with D = 2 is bound by that read) and the calls. "
+        "The contiguous-copy row is what a caller pays who needs each rollout contiguous.", ""])
 
 
 def bench_selection_speed() -> str:
@@ -195,15 +360,19 @@ def plot_reproduction(path: str) -> None:
     import matplotlib.pyplot as plt
 
     t, pos = synthetic_demonstration()
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.5))
+    fig, axes = plt.subplots(2, 2, figsize=(10, 6), sharex=True)
+    reproductions = {m: imitate(t, pos, dims=("y", "z"), method=m).rollout().pos
+                     for m in METHOD_LABELS}
     for d, name in enumerate(("y", "z")):
-        axes[d].plot(t, pos[:, d], "k", lw=3, alpha=0.4, label="demonstration")
-        for method in ("ridge", "locally_weighted"):
-            axes[d].plot(t, imitate(t, pos, dims=("y", "z"), method=method).rollout().pos[:, d],
-                         lw=1, label=method)
-        axes[d].set_xlabel("t [s]")
-        axes[d].set_ylabel(f"{name} [m]")
-    axes[0].legend()
+        axes[0, d].plot(t, pos[:, d], "k", lw=3, alpha=0.4, label="demonstration")
+        for method, rep in reproductions.items():
+            axes[0, d].plot(t, rep[:, d], lw=1, label=method)
+            axes[1, d].semilogy(t, 1e3 * np.abs(rep[:, d] - pos[:, d]) + 1e-9, lw=1,
+                                label=method)
+        axes[0, d].set_ylabel(f"{name} [m]")
+        axes[1, d].set_ylabel(f"|{name} error| [mm]")
+        axes[1, d].set_xlabel("t [s]")
+    axes[0, 0].legend()
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -211,10 +380,17 @@ def plot_reproduction(path: str) -> None:
 
 def main() -> None:
     parts = []
-    print("imitation vs movement_primitives ...", flush=True)
-    parts.append(bench_imitation()[0])
-    print("batching ...", flush=True)
-    parts.append(bench_batching())
+    # One BLAS thread for the timed sections: on a shared 2-core machine two BLAS threads
+    # contend with other processes and the timings of small products swing by 10x.
+    with threadpool_limits(1):
+        print("imitation vs movement_primitives (and ProDMP if installed) ...", flush=True)
+        text, rows = bench_imitation()
+        parts.append(text)
+        parts.append(_weights_report(rows))
+        print("PoWER from each imitation ...", flush=True)
+        parts.append(bench_learner_from_imitation())
+        print("batching ...", flush=True)
+        parts.append(bench_batching())
     print("selection speed ...", flush=True)
     parts.append(bench_selection_speed())
     print("selection accuracy study (about a minute) ...", flush=True)

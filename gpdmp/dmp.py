@@ -20,8 +20,10 @@ pure function of the configuration, so imitation and rollout always agree.
 
 Integration is exact for a forcing term held constant over each step (zero-order hold of the
 linear spring-damper, computed once with a matrix exponential). For fixed start, goal and
-duration the trajectory is affine in the weights, x = x_free + M w; `rollout_batch` precomputes
-M once per configuration and integrates P weight sets with one matrix product.
+duration the trajectory is affine in the weights, x = x0 p + g q + a M w; `rollout_batch`
+precomputes the map [p, q, M] once per duration, rate and kernel set and integrates P weight
+sets with one matrix product, and ``imitate(method="trajectory")`` fits w by least squares on
+that same map.
 """
 
 from __future__ import annotations
@@ -200,9 +202,22 @@ def _zoh_matrices(duration: float, dt: float, alpha_x: float, beta_x: float):
     return e[:2, :2], e[:2, 2], a[1], m
 
 
-@lru_cache(maxsize=32)
 def _response_map(config: DMPConfig, n_steps: int) -> np.ndarray:
     """The weight-to-trajectory map, [3 (pos, vel, acc), T, N + 2], read-only.
+
+    It does not depend on the dimensions, start or goal (those enter through its input
+    [x0_d, g_d, a_d w_d]), so it is cached per timing and kernel configuration only: every
+    demonstration of the same duration and rate shares it.
+    """
+    c = config
+    return _map_for_timing(c.duration, c.dt, c.n_kernels, c.alpha_x, c.beta_x, c.alpha_z,
+                           c.width_factor, n_steps)
+
+
+@lru_cache(maxsize=32)
+def _map_for_timing(duration: float, dt: float, n_kernels: int, alpha_x: float, beta_x: float,
+                    alpha_z: float, width_factor: float, n_steps: int) -> np.ndarray:
+    """``_response_map`` keyed by the fields it depends on.
 
     Column 0 is the response to x0 = 1, column 1 to g = 1, column 2 + n to kernel n with unit
     weight and amplitude, so for dimension d: state = map @ [x0_d, g_d, a_d w_d].
@@ -212,9 +227,12 @@ def _response_map(config: DMPConfig, n_steps: int) -> np.ndarray:
     a Python loop over T steps (tests check it against ``integrate``). The start column follows
     from the goal one: x0 = g = 1 with f = 0 rests at 1, so start = [1, 0, 0] - goal.
     """
-    t = np.arange(n_steps) * config.dt
-    ad, bd, arow, m = _zoh_matrices(config.duration, config.dt, config.alpha_x, config.beta_x)
-    n = config.n_kernels
+    config = DMPConfig(dims=("x",), duration=duration, start=(0.0,), goal=(0.0,),
+                       n_kernels=n_kernels, dt=dt, alpha_x=alpha_x, beta_x=beta_x,
+                       alpha_z=alpha_z, width_factor=width_factor)
+    t = np.arange(n_steps) * dt
+    ad, bd, arow, m = _zoh_matrices(duration, dt, alpha_x, beta_x)
+    n = n_kernels
     u = np.empty((n + 1, n_steps))                   # inputs: the g-unit, then every kernel
     u[0] = config.alpha_x * config.beta_x
     u[1:] = forcing_basis(config, t).T
@@ -241,9 +259,8 @@ def _linear_responses(config: DMPConfig, n_steps: int):
 
 
 def clear_caches() -> None:
-    """Forget every cached response map and SVD (benchmarks time the cold path with it)."""
-    _response_map.cache_clear()
-    _position_svd.cache_clear()
+    """Forget every cached response map (benchmarks time the cold path with it)."""
+    _map_for_timing.cache_clear()
 
 
 def rollout_batch(config: DMPConfig, weights: np.ndarray, n_steps: int | None = None
@@ -386,13 +403,12 @@ def imitate(t: np.ndarray, pos: np.ndarray, *, dims: tuple[str, ...] | list[str]
           x_d = x0_d p + g_d q + a_d M w_d, with p, q [T] the start and goal unit responses
           and M [T, N] the kernels' unit position responses of this integrator on the DMP's
           time grid; so per dimension min_w ||a_d M w_d - r_d||^2 + a_d^2 lambda ||w_d||^2 with
-          r_d = x_d - x0_d p - g_d q and lambda = regularization * ||M||_F^2 / N, solved through
-          the thin SVD M = U diag(sigma) V^T as
-          w_d = V diag(sigma / (sigma^2 + lambda)) U^T r_d / a_d (no normal equations, which
-          would square cond(M), reported in benchmarks/results/core.md; the SVD is cached per
-          configuration). It needs no derivatives of the demonstration and accounts for the
-          discretisation exactly; pos is linearly interpolated onto the grid t_i = i * dt when
-          the demonstration is sampled otherwise.
+          r_d = x_d - x0_d p - g_d q and lambda = regularization * ||M||_F^2 / N, solved as
+          one least-squares problem [M; sqrt(lambda) I] w_d = [r_d / a_d; 0] (LAPACK gelsy,
+          not the normal equations, which would square cond(M), reported in
+          benchmarks/results/core.md). It needs no derivatives of the demonstration and
+          accounts for the discretisation exactly; pos is linearly interpolated onto the
+          grid t_i = i * dt when the demonstration is sampled otherwise.
 
         The default stays ``"ridge"`` because the worker's demonstration and every simulation
         result were made with it; benchmarks/results/core.md compares the three (RMSE, fit time,
@@ -442,31 +458,24 @@ def imitate(t: np.ndarray, pos: np.ndarray, *, dims: tuple[str, ...] | list[str]
     return DMP(config, weights)
 
 
-@lru_cache(maxsize=32)
-def _position_svd(config: DMPConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Thin SVD M = U diag(s) V^T of the kernels' unit position responses M [T, N] (read-only)."""
-    m = _linear_responses(config, config.n_steps)[3][0]
-    u, sv, vt = scipy.linalg.svd(m, full_matrices=False)
-    for arr in (u, sv, vt):
-        arr.setflags(write=False)
-    return u, sv, vt
-
-
 def _fit_trajectory(config: DMPConfig, t: np.ndarray, pos: np.ndarray,
                     regularization: float) -> np.ndarray:
     """Weights [D, N] of ``imitate(method="trajectory")``: t [T'] from 0, pos [T', D].
 
-    Dividing dimension d's problem by a_d^2 leaves min_w ||M w - r_d / a_d||^2 + lambda0 ||w||^2
-    with lambda0 = regularization * ||M||_F^2 / N for every dimension, whose solution through the
-    SVD of M is w = V diag(sigma / (sigma^2 + lambda0)) U^T r_d / a_d: no normal equations, and
-    the SVD is computed once per configuration, so later fits cost two small matrix products.
+    Dividing dimension d's problem by a_d^2 leaves min_w ||M w - r_d / a_d||^2 + lambda ||w||^2
+    with the same M and lambda for every dimension: one least-squares solve of the stacked
+    system [M; sqrt(lambda) I] w = [r / a; 0] with D right-hand sides (QR with column pivoting,
+    LAPACK gelsy; never the normal equations, which would square cond(M)).
     """
-    _, r_start, r_goal, _ = _linear_responses(config, config.n_steps)
+    _, r_start, r_goal, r_kernel = _linear_responses(config, config.n_steps)
     grid = np.arange(config.n_steps) * config.dt
     if grid.shape != t.shape or not np.allclose(grid, t, rtol=0, atol=1e-9):
         pos = np.stack([np.interp(grid, t, pos[:, d]) for d in range(config.n_dims)], axis=1)
     x0, g = np.asarray(config.start), np.asarray(config.goal)
     residual = (pos - r_start[0][:, None] * x0 - r_goal[0][:, None] * g) / config.amplitude
-    u, sv, vt = _position_svd(config)
-    lam = regularization * float(np.sum(sv**2)) / config.n_kernels
-    return (vt.T @ ((sv / (sv**2 + lam))[:, None] * (u.T @ residual))).T
+    n = config.n_kernels
+    m = r_kernel[0]                                                            # [T, N]
+    lam = regularization * float(np.sum(m**2)) / n
+    design = np.vstack([m, math.sqrt(lam) * np.eye(n)])                       # [T + N, N]
+    rhs = np.vstack([residual, np.zeros((n, config.n_dims))])                 # [T + N, D]
+    return scipy.linalg.lstsq(design, rhs, lapack_driver="gelsy")[0].T
