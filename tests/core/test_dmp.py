@@ -5,7 +5,7 @@ import pytest
 
 from gpdmp import DMP, DMPConfig, imitate, rollout_batch
 from gpdmp.demo import synthetic_demonstration
-from gpdmp.dmp import integrate
+from gpdmp.dmp import _fit_trajectory, _response_map, integrate
 
 
 def demo():
@@ -31,6 +31,51 @@ def test_eq6_is_worse_than_ridge_but_sensible():
     e6 = rmse(imitate(t, pos, dims=("y", "z"), method="locally_weighted").rollout().pos, pos)
     ridge = rmse(imitate(t, pos, dims=("y", "z")).rollout().pos, pos)
     assert ridge < e6 < 5e-3
+
+
+def test_trajectory_fit_reproduces_demonstration_within_twenty_micrometres():
+    t, pos = demo()
+    dmp = imitate(t, pos, dims=("y", "z"), method="trajectory")
+    assert rmse(dmp.rollout().pos, pos) < 0.02e-3
+    ridge = rmse(imitate(t, pos, dims=("y", "z")).rollout().pos, pos)
+    assert rmse(dmp.rollout().pos, pos) < ridge
+
+
+def test_trajectory_fit_recovers_the_weights_of_a_dmp_rollout():
+    cfg = DMPConfig(dims=("y", "z"), duration=1.5, start=(0.1, -0.2), goal=(0.4, -0.2),
+                    n_kernels=20, dt=0.002)     # z: start == goal, amplitude 1
+    w = np.random.default_rng(5).normal(0, 100, (2, 20))
+    traj = DMP(cfg, w).rollout()
+    # imitate takes the goal from the last sample, which a rollout reaches only
+    # asymptotically, so fit against the rollout's own configuration.
+    fit = _fit_trajectory(cfg, traj.t, traj.pos, regularization=0.0)
+    np.testing.assert_allclose(fit, w, rtol=0, atol=1e-6 * np.abs(w).max())
+
+
+def test_trajectory_fit_of_an_irregularly_sampled_demonstration():
+    t, pos = demo()
+    rng = np.random.default_rng(2)
+    t_irr = np.sort(np.concatenate([[0.0, 2.0], rng.uniform(0, 2, 999)]))
+    pos_irr = np.stack([np.interp(t_irr, t, pos[:, d]) for d in range(2)], axis=1)
+    dmp = imitate(t_irr, pos_irr, dims=("y", "z"), method="trajectory")
+    grid = dmp.rollout()
+    truth = np.stack([np.interp(grid.t, t, pos[:, d]) for d in range(2)], axis=1)
+    assert rmse(grid.pos, truth) < 0.05e-3
+
+
+def test_regularization_shrinks_trajectory_weights():
+    t, pos = demo()
+    norms = [np.linalg.norm(imitate(t, pos, dims=("y", "z"), method="trajectory",
+                                    regularization=r).weights) for r in (0.0, 1e-4, 1e-1)]
+    assert norms[0] > norms[1] > norms[2]
+
+
+def test_unknown_method_and_negative_regularization_are_rejected():
+    t, pos = demo()
+    with pytest.raises(ValueError, match="unknown imitation method"):
+        imitate(t, pos, dims=("y", "z"), method="spline")
+    with pytest.raises(ValueError, match="regularization"):
+        imitate(t, pos, dims=("y", "z"), regularization=-1.0)
 
 
 def test_zero_weights_is_the_spring_damper_from_start_to_goal():
@@ -97,6 +142,14 @@ def test_bad_config_is_rejected():
         DMPConfig(dims=("y",), duration=-1.0, start=(0,), goal=(1,))
     with pytest.raises(ValueError, match="unknown"):
         DMPConfig.from_dict({"dims": ["y"], "duration": 1, "start": [0], "goal": [1], "x": 1})
+
+
+def test_response_map_is_shared_across_start_and_goal():
+    t, pos = demo()
+    a = imitate(t, pos, dims=("y", "z"))
+    b = imitate(t, pos + 0.3, dims=("p", "q"))
+    assert a.config != b.config
+    assert _response_map(a.config, 1001) is _response_map(b.config, 1001)
 
 
 def test_linear_map_rollout_equals_step_by_step_integration():
