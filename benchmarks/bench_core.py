@@ -45,6 +45,34 @@ def median_time(fn: Callable[[], object], repeats: int = 15) -> float:
     return float(np.median(times))
 
 
+def best_time(fn: Callable[[], object], repeats: int = 15) -> float:
+    """Shortest wall time of fn() in seconds over `repeats` calls (one warm-up call first): on
+    a shared machine the least disturbed call is the closest to the code's own cost."""
+    fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.min(times))
+
+
+def paired_ratio(fn: Callable[[], object], ref: Callable[[], object], repeats: int = 15
+                 ) -> tuple[float, float, float]:
+    """fn and ref timed alternately, so both see the same load on a shared machine: the
+    shortest seconds of each and their ratio fn / ref."""
+    fn(), ref()
+    pairs = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        t1 = time.perf_counter()
+        ref()
+        pairs.append((t1 - t0, time.perf_counter() - t1))
+    a, b = np.array(pairs).T
+    return float(a.min()), float(b.min()), float(a.min() / b.min())
+
+
 def rmse(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.sqrt(np.mean((a - b) ** 2)))
 
@@ -77,16 +105,16 @@ def _prodmp_anchor(t: np.ndarray, pos: np.ndarray) -> dict | None:
                          alpha_phase=2, dt=float(t[1] - t[0]), pre_compute_length_factor=1))
 
     times, trajs = torch.as_tensor(t), torch.as_tensor(pos)
-    build_s = median_time(build, 2)
+    build_s = best_time(build, 1)
     mp = build()
-    fit = median_time(lambda: mp.learn_mp_params_from_trajs(times, trajs), 7)
+    fit = best_time(lambda: mp.learn_mp_params_from_trajs(times, trajs), 7)
     params = mp.learn_mp_params_from_trajs(times, trajs)
 
     def reproduce():
         mp.update_inputs(times=times, **params)
         return mp.get_traj_pos().numpy()
 
-    repro = median_time(reproduce, 7)
+    repro = best_time(reproduce, 7)
     return dict(fit=build_s + fit, fit_warm=fit, repro=build_s + repro, repro_warm=repro,
                 rmse=rmse(reproduce(), pos), build=build_s,
                 name=f"mp_pytorch {_md.version('mp_pytorch')} ProDMP (torch "
@@ -109,8 +137,9 @@ def bench_imitation() -> tuple[str, dict]:
     # open_loop's step function defaults to the compiled "rk4-cython" when movement_primitives'
     # extension module imports, else to pure-Python "rk4": record which one ran.
     integrator = mp_dmp.DEFAULT_DMP_STEP_FUNCTION
-    rows[MP_NAME] = dict(fit=median_time(mp_fit), repro=median_time(mp.open_loop, 7),
-                         rmse=rmse(mp.open_loop()[1][: len(pos)], pos))
+    mp_fits, mp_repros = [], []
+    rows[MP_NAME] = dict(rmse=rmse(mp.open_loop()[1][: len(pos)], pos), fit_ratio=1.0,
+                         repro_ratio=1.0)
     for method, label in METHOD_LABELS.items():
         dmp = imitate(t, pos, dims=("y", "z"), method=method)
 
@@ -122,16 +151,22 @@ def bench_imitation() -> tuple[str, dict]:
             clear_caches()
             return dmp.rollout()
 
+        fit, mp_fit_s, fit_ratio = paired_ratio(fit_cold, mp_fit)
+        repro, mp_repro_s, repro_ratio = paired_ratio(repro_cold, mp.open_loop, 9)
+        mp_fits.append(mp_fit_s)
+        mp_repros.append(mp_repro_s)
         rows[label] = dict(
-            fit=median_time(fit_cold),
-            fit_warm=median_time(lambda m=method: imitate(t, pos, dims=("y", "z"), method=m)),
-            repro=median_time(repro_cold, 7), repro_warm=median_time(dmp.rollout),
+            fit=fit, fit_ratio=fit_ratio, repro=repro, repro_ratio=repro_ratio,
+            fit_warm=best_time(lambda m=method: imitate(t, pos, dims=("y", "z"), method=m)),
+            repro_warm=best_time(dmp.rollout),
             rmse=rmse(dmp.rollout().pos, pos), weights=dmp.weights, config=dmp.config)
+    rows[MP_NAME].update(fit=min(mp_fits), repro=min(mp_repros))
     prodmp = _prodmp_anchor(t, pos)
     if prodmp is not None:
+        # Not alternated with movement_primitives (one build takes seconds): ratio of bests.
+        prodmp.update(fit_ratio=prodmp["fit"] / rows[MP_NAME]["fit"],
+                      repro_ratio=prodmp["repro"] / rows[MP_NAME]["repro"])
         rows[prodmp.pop("name")] = prodmp
-    ref = rows[MP_NAME]
-
     def ms(r: dict, key: str) -> str:
         return f"{1e3 * r[key]:.2f}" if key in r else "-"
 
@@ -140,18 +175,23 @@ def bench_imitation() -> tuple[str, dict]:
              "| reproduction ms cold | reproduction ratio vs mp (cold) | reproduction ms cached "
              "| RMSE mm |", "|---|---|---|---|---|---|---|---|"]
     for name, r in rows.items():
-        lines.append(f"| {name} | {ms(r, 'fit')} | {r['fit'] / ref['fit']:.3f} | "
-                     f"{ms(r, 'fit_warm')} | {ms(r, 'repro')} | {r['repro'] / ref['repro']:.3f} "
+        ratio = {k: f"{r[k]:.3f}" if k in r else "-" for k in ("fit_ratio", "repro_ratio")}
+        lines.append(f"| {name} | {ms(r, 'fit')} | {ratio['fit_ratio']} | "
+                     f"{ms(r, 'fit_warm')} | {ms(r, 'repro')} | {ratio['repro_ratio']} "
                      f"| {ms(r, 'repro_warm')} | {1e3 * r['rmse']:.4f} |")
     m_cond = np.linalg.cond(_linear_responses(dmp.config, dmp.config.n_steps)[3][0])
     lines += ["", "Targets: RMSE <= 0.02 mm with the best option; fit and single reproduction "
-              "ratio <= 1.0. Cold with cold: gpdmp 'cold' first forgets its cached "
-              "weight-to-trajectory map and SVD (`gpdmp.dmp.clear_caches`); movement_primitives "
+              "ratio <= 1.0. Every time is the best of 7-15 calls (a shared 2-core machine: the "
+              "least disturbed call). Cold with cold: gpdmp 'cold' first forgets its cached "
+              "weight-to-trajectory map (`gpdmp.dmp.clear_caches`); movement_primitives "
               "has no cached path (every `imitate` builds its basis, every `open_loop` integrates "
               f"step by step, here with its `{integrator}` step function), so it has one column "
               "and the 'cached' columns compare gpdmp with ProDMP only. One BLAS and one torch "
-              "thread for every row (a shared 2-core machine). Condition number of the kernels' "
-              f"position responses M [T, N] (the trajectory fit's design): {m_cond:.3g}.", ""]
+              "thread for every row; each gpdmp cold timing alternates with movement_primitives' "
+              "call (both under the same load), movement_primitives' ms is its best over all "
+              "those pairings. Condition number of "
+              f"the kernels' position responses M [T, N] (the trajectory fit's design): "
+              f"{m_cond:.3g}.", ""]
     if prodmp is not None:
         lines += [f"ProDMP's one-off basis construction (`MPFactory.init_mp`, precomputed over the "
                   f"demo's 2 s): {prodmp['build']:.2f} s cold; cached (a built object reused): "
@@ -230,19 +270,21 @@ def bench_batching() -> str:
         b = rollout_batch(config, w)
         return [np.ascontiguousarray(a) for a in (b.pos, b.vel, b.acc)]
 
-    batched = median_time(lambda: rollout_batch(config, w), 21)
-    copied = median_time(batch_contiguous, 21)
-    singles = median_time(lambda: [DMP(config, wp).rollout() for wp in w], 9)
-    products = median_time(lambda: [resp @ x.T for x in inputs], 9)
-    one_product = median_time(lambda: resp @ inputs.reshape(-1, 57).T, 21)
-    stepwise = median_time(lambda: [integrate(config, wp) for wp in w], 3)
+    def singles_fn():
+        return [DMP(config, wp).rollout() for wp in w]
+
+    batched, singles, ratio = paired_ratio(lambda: rollout_batch(config, w), singles_fn, 21)
+    copied, _, ratio_copied = paired_ratio(batch_contiguous, singles_fn, 21)
+    products = best_time(lambda: [resp @ x.T for x in inputs], 9)
+    one_product = best_time(lambda: resp @ inputs.reshape(-1, 57).T, 21)
+    stepwise = best_time(lambda: [integrate(config, wp) for wp in w], 3)
     return "\n".join([
         "## Batched rollout of 64 weight sets (2 s at 500 Hz, 2-D, 55 kernels; one BLAS thread)",
         "", "| method | ms for 64 | 64 x `DMP.rollout` / this |", "|---|---|---|",
         f"| `rollout_batch`, one call (pos/vel/acc views of the product's [3, T, P, D] output) "
-        f"| {1e3 * batched:.2f} | **{singles / batched:.1f}x** |",
+        f"| {1e3 * batched:.2f} | **{1 / ratio:.1f}x** |",
         f"| `rollout_batch` + contiguous [P, T, D] copies of pos, vel, acc | {1e3 * copied:.2f} "
-        f"| {singles / copied:.1f}x |",
+        f"| {1 / ratio_copied:.1f}x |",
         f"| 64 x `DMP.rollout` (what a user calls for one policy; map cached) "
         f"| {1e3 * singles:.2f} | 1 |",
         f"| 64 x the bare product [3T, N + 2] @ [N + 2, D] a single rollout is "
@@ -256,7 +298,8 @@ def bench_batching() -> str:
         "bare products: the rest is call overhead), so the batch does the same arithmetic; what "
         f"it saves is reading the {resp.nbytes / 1e6:.1f} MB map once instead of 64 times "
         "(a [3T, N + 2] @ [N + 2, D] product with D = 2 is bound by that read) and the calls. "
-        "The contiguous-copy row is what a caller pays who needs each rollout contiguous.", ""])
+        "The contiguous-copy row is what a caller pays who needs each rollout contiguous. Best "
+        "of 3-21 calls each; the first two rows alternate with the 64 calls.", ""])
 
 
 def bench_selection_speed() -> str:
