@@ -193,10 +193,11 @@ def bench_imitation() -> tuple[str, dict]:
               f"the kernels' position responses M [T, N] (the trajectory fit's design): "
               f"{m_cond:.3g}.", ""]
     if prodmp is not None:
-        lines += [f"ProDMP's one-off basis construction (`MPFactory.init_mp`, precomputed over the "
-                  f"demo's 2 s): {prodmp['build']:.2f} s cold; cached (a built object reused): "
-                  "0, which is its 'cached' columns. Its RMSE row uses its own least-squares "
-                  "fit of the weights and goal to the positions.", ""]
+        lines += [f"ProDMP's one-off basis construction (`MPFactory.init_mp`, its basis "
+                  f"precomputed over the demo's 2 s only): {prodmp['build']:.2f} s, included in "
+                  "its cold columns; its cached columns reuse the built object (no construction). "
+                  "It fits weights and goal by least squares on the positions, like gpdmp's "
+                  "trajectory option.", ""]
     else:
         lines += ["ProDMP anchor: not run (mp_pytorch and torch not installed; "
                   "`pip install -e '.[anchors-torch]'`).", ""]
@@ -213,7 +214,8 @@ def _weights_report(rows: dict) -> str:
              "difference with eq. 26's boundary rows (sqrt of PoWER's control cost w^T R w, "
              "the metric its exploration noise R^-1 lives in). The worker's demonstration is "
              "`assets/demonstration.csv` (2.4 s, 500 Hz, tremor and encoder noise).", "",
-             "| option | demo | RMSE mm | ‖w‖ | ‖A_2 w‖ | max |w| |", "|---|---|---|---|---|---|"]
+             "| option | demo | RMSE mm | ‖w‖ | ‖A_2 w‖ | largest weight (abs) |",
+             "|---|---|---|---|---|---|"]
     a2 = finite_difference(55, 2)
     for method, label in METHOD_LABELS.items():
         for demo, (t, pos) in (("benchmark 2 s", synthetic_demonstration(2.0, 500.0)),
@@ -278,6 +280,7 @@ def bench_batching() -> str:
     products = best_time(lambda: [resp @ x.T for x in inputs], 9)
     one_product = best_time(lambda: resp @ inputs.reshape(-1, 57).T, 21)
     stepwise = best_time(lambda: [integrate(config, wp) for wp in w], 3)
+    flops = 2.0 * resp.shape[0] * resp.shape[1] * inputs.shape[0] * inputs.shape[1]
     return "\n".join([
         "## Batched rollout of 64 weight sets (2 s at 500 Hz, 2-D, 55 kernels; one BLAS thread)",
         "", "| method | ms for 64 | 64 x `DMP.rollout` / this |", "|---|---|---|",
@@ -294,10 +297,15 @@ def bench_batching() -> str:
         f"| 64 x step-by-step integration (`integrate`, the pure-Python reference) "
         f"| {1e3 * stepwise:.1f} | {singles / stepwise:.3f} |", "",
         "Target: the batch >= 10x faster than 64 `DMP.rollout` calls (the bold figure). A single "
-        "rollout is already one matrix product with the cached map (compare its row with the 64 "
-        "bare products: the rest is call overhead), so the batch does the same arithmetic; what "
-        f"it saves is reading the {resp.nbytes / 1e6:.1f} MB map once instead of 64 times "
-        "(a [3T, N + 2] @ [N + 2, D] product with D = 2 is bound by that read) and the calls. "
+        f"rollout is already one matrix product with the cached map: the bare product is "
+        f"{100 * products / singles:.0f} % of `DMP.rollout`'s time, the rest is call overhead. "
+        f"The batch does the same arithmetic ({flops / 1e6:.0f} MFLOP for 64), so it can only "
+        f"save memory traffic: each single product reads the {resp.nbytes / 1e6:.2f} MB map for "
+        f"D = 2 columns ({64 * resp.nbytes / products / 1e9:.1f} GB/s over the 64, bound by "
+        f"that read), the batch reads it once and is bound by arithmetic "
+        f"({flops / one_product / 1e9:.1f} GFLOP/s on one core). Their ratio is the ceiling of "
+        "the batch's speed-up on this machine; the only ways past it are less arithmetic (e.g. "
+        "positions only) or a slower single rollout. ",
         "The contiguous-copy row is what a caller pays who needs each rollout contiguous. Best "
         "of 3-21 calls each; the first two rows alternate with the 64 calls.", ""])
 
