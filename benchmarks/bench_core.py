@@ -57,20 +57,19 @@ def best_time(fn: Callable[[], object], repeats: int = 15) -> float:
     return float(np.min(times))
 
 
-def paired_ratio(fn: Callable[[], object], ref: Callable[[], object], repeats: int = 15
-                 ) -> tuple[float, float, float]:
-    """fn and ref timed alternately, so both see the same load on a shared machine: the
-    shortest seconds of each and their ratio fn / ref."""
-    fn(), ref()
-    pairs = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
+def round_robin(fns: dict[str, Callable[[], object]], repeats: int = 21) -> dict[str, float]:
+    """Shortest wall time (s) of each function, the functions called in turn `repeats` times
+    (after one warm-up round), so that all of them see the same phases of a shared machine's
+    load and their ratios compare like with like."""
+    for fn in fns.values():
         fn()
-        t1 = time.perf_counter()
-        ref()
-        pairs.append((t1 - t0, time.perf_counter() - t1))
-    a, b = np.array(pairs).T
-    return float(a.min()), float(b.min()), float(a.min() / b.min())
+    times: dict[str, list[float]] = {name: [] for name in fns}
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - t0)
+    return {name: float(np.min(v)) for name, v in times.items()}
 
 
 def rmse(a: np.ndarray, b: np.ndarray) -> float:
@@ -137,9 +136,9 @@ def bench_imitation() -> tuple[str, dict]:
     # open_loop's step function defaults to the compiled "rk4-cython" when movement_primitives'
     # extension module imports, else to pure-Python "rk4": record which one ran.
     integrator = mp_dmp.DEFAULT_DMP_STEP_FUNCTION
-    mp_fits, mp_repros = [], []
-    rows[MP_NAME] = dict(rmse=rmse(mp.open_loop()[1][: len(pos)], pos), fit_ratio=1.0,
-                         repro_ratio=1.0)
+    fits: dict[str, Callable[[], object]] = {MP_NAME: mp_fit}
+    repros: dict[str, Callable[[], object]] = {MP_NAME: mp.open_loop}
+    rows[MP_NAME] = dict(rmse=rmse(mp.open_loop()[1][: len(pos)], pos))
     for method, label in METHOD_LABELS.items():
         dmp = imitate(t, pos, dims=("y", "z"), method=method)
 
@@ -151,19 +150,19 @@ def bench_imitation() -> tuple[str, dict]:
             clear_caches()
             return dmp.rollout()
 
-        fit, mp_fit_s, fit_ratio = paired_ratio(fit_cold, mp_fit)
-        repro, mp_repro_s, repro_ratio = paired_ratio(repro_cold, mp.open_loop, 9)
-        mp_fits.append(mp_fit_s)
-        mp_repros.append(mp_repro_s)
+        fits[label], repros[label] = fit_cold, repro_cold
         rows[label] = dict(
-            fit=fit, fit_ratio=fit_ratio, repro=repro, repro_ratio=repro_ratio,
             fit_warm=best_time(lambda m=method: imitate(t, pos, dims=("y", "z"), method=m)),
             repro_warm=best_time(dmp.rollout),
             rmse=rmse(dmp.rollout().pos, pos), weights=dmp.weights, config=dmp.config)
-    rows[MP_NAME].update(fit=min(mp_fits), repro=min(mp_repros))
+    for key, fns, repeats in (("fit", fits, 21), ("repro", repros, 9)):
+        best = round_robin(fns, repeats)
+        for label, seconds in best.items():
+            rows[label][key] = seconds
+            rows[label][f"{key}_ratio"] = seconds / best[MP_NAME]
     prodmp = _prodmp_anchor(t, pos)
     if prodmp is not None:
-        # Not alternated with movement_primitives (one build takes seconds): ratio of bests.
+        # Not in the round robin (one build takes seconds): its best over its own calls.
         prodmp.update(fit_ratio=prodmp["fit"] / rows[MP_NAME]["fit"],
                       repro_ratio=prodmp["repro"] / rows[MP_NAME]["repro"])
         rows[prodmp.pop("name")] = prodmp
@@ -181,15 +180,14 @@ def bench_imitation() -> tuple[str, dict]:
                      f"| {ms(r, 'repro_warm')} | {1e3 * r['rmse']:.4f} |")
     m_cond = np.linalg.cond(_linear_responses(dmp.config, dmp.config.n_steps)[3][0])
     lines += ["", "Targets: RMSE <= 0.02 mm with the best option; fit and single reproduction "
-              "ratio <= 1.0. Every time is the best of 7-15 calls (a shared 2-core machine: the "
+              "ratio <= 1.0. Every time is the best of 9-21 calls (a shared 2-core machine: the "
               "least disturbed call). Cold with cold: gpdmp 'cold' first forgets its cached "
               "weight-to-trajectory map (`gpdmp.dmp.clear_caches`); movement_primitives "
               "has no cached path (every `imitate` builds its basis, every `open_loop` integrates "
               f"step by step, here with its `{integrator}` step function), so it has one column "
               "and the 'cached' columns compare gpdmp with ProDMP only. One BLAS and one torch "
-              "thread for every row; each gpdmp cold timing alternates with movement_primitives' "
-              "call (both under the same load), movement_primitives' ms is its best over all "
-              "those pairings. Condition number of "
+              "thread for every row; the cold fits of all rows are called in turn (round robin, "
+              "so all see the same load), and so are the cold reproductions. Condition number of "
               f"the kernels' position responses M [T, N] (the trajectory fit's design): "
               f"{m_cond:.3g}.", ""]
     if prodmp is not None:
@@ -272,22 +270,24 @@ def bench_batching() -> str:
         b = rollout_batch(config, w)
         return [np.ascontiguousarray(a) for a in (b.pos, b.vel, b.acc)]
 
-    def singles_fn():
-        return [DMP(config, wp).rollout() for wp in w]
-
-    batched, singles, ratio = paired_ratio(lambda: rollout_batch(config, w), singles_fn, 21)
-    copied, _, ratio_copied = paired_ratio(batch_contiguous, singles_fn, 21)
-    products = best_time(lambda: [resp @ x.T for x in inputs], 9)
-    one_product = best_time(lambda: resp @ inputs.reshape(-1, 57).T, 21)
+    best = round_robin({
+        "batch": lambda: rollout_batch(config, w),
+        "copied": batch_contiguous,
+        "singles": lambda: [DMP(config, wp).rollout() for wp in w],
+        "products": lambda: [resp @ x.T for x in inputs],
+        "one_product": lambda: resp @ inputs.reshape(-1, 57).T,
+    })
+    batched, copied, singles = best["batch"], best["copied"], best["singles"]
+    products, one_product = best["products"], best["one_product"]
     stepwise = best_time(lambda: [integrate(config, wp) for wp in w], 3)
     flops = 2.0 * resp.shape[0] * resp.shape[1] * inputs.shape[0] * inputs.shape[1]
     return "\n".join([
         "## Batched rollout of 64 weight sets (2 s at 500 Hz, 2-D, 55 kernels; one BLAS thread)",
         "", "| method | ms for 64 | 64 x `DMP.rollout` / this |", "|---|---|---|",
         f"| `rollout_batch`, one call (pos/vel/acc views of the product's [3, T, P, D] output) "
-        f"| {1e3 * batched:.2f} | **{1 / ratio:.1f}x** |",
+        f"| {1e3 * batched:.2f} | **{singles / batched:.1f}x** |",
         f"| `rollout_batch` + contiguous [P, T, D] copies of pos, vel, acc | {1e3 * copied:.2f} "
-        f"| {1 / ratio_copied:.1f}x |",
+        f"| {singles / copied:.1f}x |",
         f"| 64 x `DMP.rollout` (what a user calls for one policy; map cached) "
         f"| {1e3 * singles:.2f} | 1 |",
         f"| 64 x the bare product [3T, N + 2] @ [N + 2, D] a single rollout is "
@@ -307,7 +307,8 @@ def bench_batching() -> str:
         "the batch's speed-up on this machine; the only ways past it are less arithmetic (e.g. "
         "positions only) or a slower single rollout. ",
         "The contiguous-copy row is what a caller pays who needs each rollout contiguous. Best "
-        "of 3-21 calls each; the first two rows alternate with the 64 calls.", ""])
+        "of 21 calls each, the first five rows called in turn (round robin); `integrate` best "
+        "of 3.", ""])
 
 
 def bench_selection_speed() -> str:

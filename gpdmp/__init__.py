@@ -5,13 +5,22 @@ worker (`worker/`) are thin layers over it. See docs/core-api.md for the shapes.
 """
 
 from gpdmp.baselines import GPR, LWR, METHODS, NearestNeighbour, make_estimator
-from gpdmp.dmp import DMP, BatchTrajectory, DMPConfig, Trajectory, imitate, rollout_batch
+from gpdmp.dmp import (
+    DMP,
+    IMITATION_METHODS,
+    BatchTrajectory,
+    DMPConfig,
+    Trajectory,
+    imitate,
+    rollout_batch,
+)
 from gpdmp.model import PolynomialModel
 from gpdmp.power import CorrelatedNoise, PowerConfig, PowerResult, exploration_gamma, power
 from gpdmp.selection import CRITERIA, Selection, SelectionSettings, fit_global_model, select_orders
 
 __all__ = [
-    "CRITERIA", "DMP", "GPR", "LWR", "METHODS", "BatchTrajectory", "CorrelatedNoise",
+    "CRITERIA", "DMP", "GPR", "IMITATION_METHODS", "LWR", "METHODS", "BatchTrajectory",
+    "CorrelatedNoise",
     "DMPConfig", "NearestNeighbour", "PolynomialModel", "PowerConfig", "PowerResult",
     "Selection", "SelectionSettings", "Trajectory", "exploration_gamma", "fit_global_model",
     "imitate", "make_estimator", "power", "rollout_batch", "select_orders",
