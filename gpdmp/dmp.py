@@ -20,8 +20,10 @@ pure function of the configuration, so imitation and rollout always agree.
 
 Integration is exact for a forcing term held constant over each step (zero-order hold of the
 linear spring-damper, computed once with a matrix exponential). For fixed start, goal and
-duration the trajectory is affine in the weights, x = x_free + M w; `rollout_batch` precomputes
-M once per configuration and integrates P weight sets with one matrix product.
+duration the trajectory is affine in the weights, x = x0 p + g q + a M w; `rollout_batch`
+precomputes the map [p, q, M] once per duration, rate and kernel set and integrates P weight
+sets with one matrix product, and ``imitate(method="trajectory")`` fits w by least squares on
+that same map.
 """
 
 from __future__ import annotations
@@ -35,17 +37,22 @@ from typing import Any
 
 import numpy as np
 import scipy.linalg
+import scipy.signal
 
 __all__ = [
     "DMP",
     "BatchTrajectory",
     "DMPConfig",
     "Trajectory",
+    "clear_caches",
     "forcing_basis",
     "imitate",
+    "IMITATION_METHODS",
     "integrate",
     "rollout_batch",
 ]
+
+IMITATION_METHODS = ("ridge", "locally_weighted", "trajectory")
 
 
 @dataclass(frozen=True)
@@ -195,31 +202,65 @@ def _zoh_matrices(duration: float, dt: float, alpha_x: float, beta_x: float):
     return e[:2, :2], e[:2, 2], a[1], m
 
 
+def _response_map(config: DMPConfig, n_steps: int) -> np.ndarray:
+    """The weight-to-trajectory map, [3 (pos, vel, acc), T, N + 2], read-only.
+
+    It does not depend on the dimensions, start or goal (those enter through its input
+    [x0_d, g_d, a_d w_d]), so it is cached per timing and kernel configuration only: every
+    demonstration of the same duration and rate shares it.
+    """
+    c = config
+    return _map_for_timing(c.duration, c.dt, c.n_kernels, c.alpha_x, c.beta_x, c.alpha_z,
+                           c.width_factor, n_steps)
+
+
 @lru_cache(maxsize=32)
+def _map_for_timing(duration: float, dt: float, n_kernels: int, alpha_x: float, beta_x: float,
+                    alpha_z: float, width_factor: float, n_steps: int) -> np.ndarray:
+    """``_response_map`` keyed by the fields it depends on.
+
+    Column 0 is the response to x0 = 1, column 1 to g = 1, column 2 + n to kernel n with unit
+    weight and amplitude, so for dimension d: state = map @ [x0_d, g_d, a_d w_d].
+
+    The zero-order-hold recursion s_{i+1} = Ad s_i + bd u_i (s_0 = 0) is a second-order linear
+    filter of the input u, so every column is one ``scipy.signal.lfilter`` call in C instead of
+    a Python loop over T steps (tests check it against ``integrate``). The start column follows
+    from the goal one: x0 = g = 1 with f = 0 rests at 1, so start = [1, 0, 0] - goal.
+    """
+    config = DMPConfig(dims=("x",), duration=duration, start=(0.0,), goal=(0.0,),
+                       n_kernels=n_kernels, dt=dt, alpha_x=alpha_x, beta_x=beta_x,
+                       alpha_z=alpha_z, width_factor=width_factor)
+    t = np.arange(n_steps) * dt
+    ad, bd, arow, m = _zoh_matrices(duration, dt, alpha_x, beta_x)
+    n = n_kernels
+    u = np.empty((n + 1, n_steps))                   # inputs: the g-unit, then every kernel
+    u[0] = config.alpha_x * config.beta_x
+    u[1:] = forcing_basis(config, t).T
+    num, den = scipy.signal.ss2tf(ad, bd[:, None], np.eye(2), np.zeros((2, 1)))
+    out = np.empty((3, n + 2, n_steps))
+    out[0, 1:] = scipy.signal.lfilter(num[0], den, u, axis=-1)
+    out[1, 1:] = scipy.signal.lfilter(num[1], den, u, axis=-1)
+    out[2, 1:] = arow[0] * out[0, 1:] + arow[1] * out[1, 1:] + m * u
+    out[:, 0] = -out[:, 1]
+    out[0, 0] += 1.0
+    resp = np.ascontiguousarray(out.transpose(0, 2, 1))
+    resp.setflags(write=False)
+    return resp
+
+
 def _linear_responses(config: DMPConfig, n_steps: int):
-    """Unit responses of the transform system on the time grid, each [3 (pos, vel, acc), T, .].
+    """Unit responses of the transform system on the time grid (views of ``_response_map``).
 
     Returns (t [T], start_resp [3, T], goal_resp [3, T], kernel_resp [3, T, N]) such that for
     dimension d: state = x0 * start_resp + g * goal_resp + a_d * kernel_resp @ w_d.
     """
-    t = np.arange(n_steps) * config.dt
-    ad, bd, arow, m = _zoh_matrices(config.duration, config.dt, config.alpha_x, config.beta_x)
-    k = config.alpha_x * config.beta_x
-    # Inputs u per column: x0-unit (no input), g-unit (u = k), and one column per kernel.
-    n = config.n_kernels
-    u = np.zeros((n_steps, n + 2))
-    u[:, 1] = k
-    u[:, 2:] = forcing_basis(config, t)
-    s = np.zeros((2, n + 2))
-    s[0, 0] = 1.0  # the x0-unit column starts at x = 1
-    out = np.empty((3, n_steps, n + 2))
-    for i in range(n_steps):
-        out[0, i], out[1, i] = s
-        out[2, i] = arow @ s + m * u[i]
-        s = ad @ s + np.outer(bd, u[i])
-    for arr in (t, out):
-        arr.setflags(write=False)
-    return t, out[:, :, 0], out[:, :, 1], out[:, :, 2:]
+    resp = _response_map(config, n_steps)
+    return np.arange(n_steps) * config.dt, resp[:, :, 0], resp[:, :, 1], resp[:, :, 2:]
+
+
+def clear_caches() -> None:
+    """Forget every cached response map (benchmarks time the cold path with it)."""
+    _map_for_timing.cache_clear()
 
 
 def rollout_batch(config: DMPConfig, weights: np.ndarray, n_steps: int | None = None
@@ -235,7 +276,9 @@ def rollout_batch(config: DMPConfig, weights: np.ndarray, n_steps: int | None = 
 
     Returns
     -------
-    BatchTrajectory with pos, vel, acc of shape [P, T, D].
+    BatchTrajectory with pos, vel, acc of shape [P, T, D]. They are views of one array laid
+    out [3, T, P, D] (the matrix product's own output), not contiguous per rollout for P > 1:
+    transposing it into [P, T, D] order would cost more than the product (core.md).
     """
     w = np.asarray(weights, dtype=float)
     if w.ndim == 2:
@@ -247,13 +290,15 @@ def rollout_batch(config: DMPConfig, weights: np.ndarray, n_steps: int | None = 
     n_steps = config.n_steps if n_steps is None else int(n_steps)
     if n_steps < 1:
         raise ValueError(f"n_steps must be >= 1, got {n_steps}")
-    t, r_start, r_goal, r_kernel = _linear_responses(config, n_steps)
-    x0, g, amp = np.asarray(config.start), np.asarray(config.goal), config.amplitude
-    free = r_start[:, :, None] * x0 + r_goal[:, :, None] * g                   # [3, T, D]
+    resp = _response_map(config, n_steps)                                  # [3, T, N + 2]
     n_p, n_d, n_k = w.shape
-    # One BLAS product [3T, N] @ [N, P*D]: the whole batch's forced responses.
-    forced = r_kernel.reshape(-1, n_k) @ (w * amp[None, :, None]).reshape(-1, n_k).T
-    states = forced.reshape(3, n_steps, n_p, n_d).transpose(0, 2, 1, 3) + free[:, None]
+    inputs = np.empty((n_p, n_d, n_k + 2))                 # [x0_d, g_d, a_d w_d] per rollout
+    inputs[:, :, 0], inputs[:, :, 1] = config.start, config.goal
+    np.multiply(w, config.amplitude[None, :, None], out=inputs[:, :, 2:])
+    # One BLAS product [3T, N + 2] @ [N + 2, P*D]: the whole batch, free response included.
+    states = (resp.reshape(-1, n_k + 2) @ inputs.reshape(-1, n_k + 2).T
+              ).reshape(3, n_steps, n_p, n_d).transpose(0, 2, 1, 3)
+    t = np.arange(n_steps) * config.dt
     return BatchTrajectory(t=t, pos=states[0], vel=states[1], acc=states[2])
 
 
@@ -344,14 +389,37 @@ def imitate(t: np.ndarray, pos: np.ndarray, *, dims: tuple[str, ...] | list[str]
     ----------
     t : [T] time stamps, seconds, increasing (need not start at 0).
     pos : [T, D] positions, metres. vel, acc : [T, D], derived with second-order finite
-        differences (``np.gradient``) when not given.
-    method : ``"ridge"`` (default) solves min_w ||G w - f_ref/a||^2 + lambda ||w||^2 jointly over
-        all kernels (lambda = regularization * trace(G^T G) / N); ``"locally_weighted"`` is eq. 6,
-        one weighted regression per kernel, w_n = (Z^T Psi_n Z)^-1 Z^T Psi_n f_ref.
-        Ridge is the default because it reproduces the demonstration ~20x more accurately
-        (benchmarks/results/core.md): eq. 6 ignores that neighbouring kernels overlap.
+        differences (``np.gradient``) when not given; only the forcing-term methods use them.
+    method : one of ``IMITATION_METHODS``.
+
+        - ``"ridge"`` (default) fits the forcing term: with G [T, N] the normalised kernels
+          (``forcing_basis``) and F [T, D] = f_ref / a from eq. 2 solved for f
+          (``forcing_target``), min_w ||G w_d - F_d||^2 + lambda ||w_d||^2 per dimension,
+          all kernels jointly, lambda = regularization * ||G||_F^2 / N.
+        - ``"locally_weighted"`` is eq. 6, one weighted regression per kernel,
+          w_n = (Z^T Psi_n Z)^-1 Z^T Psi_n f_ref; it ignores that neighbouring kernels overlap.
+        - ``"trajectory"`` fits the positions the rollout produces. For fixed start, goal and
+          duration the rollout is affine in the weights (module docstring):
+          x_d = x0_d p + g_d q + a_d M w_d, with p, q [T] the start and goal unit responses
+          and M [T, N] the kernels' unit position responses of this integrator on the DMP's
+          time grid; so per dimension min_w ||a_d M w_d - r_d||^2 + a_d^2 lambda ||w_d||^2 with
+          r_d = x_d - x0_d p - g_d q and lambda = regularization * ||M||_F^2 / N, solved as
+          one least-squares problem [M; sqrt(lambda) I] w_d = [r_d / a_d; 0] (LAPACK gelsy,
+          not the normal equations, which would square cond(M), reported in
+          benchmarks/results/core.md). It needs no derivatives of the demonstration and
+          accounts for the discretisation exactly; pos is linearly interpolated onto the
+          grid t_i = i * dt when the demonstration is sampled otherwise.
+
+        The default stays ``"ridge"`` because the worker's demonstration and every simulation
+        result were made with it; benchmarks/results/core.md compares the three (RMSE, fit time,
+        weight norm, PoWER from each).
+    regularization : relative ridge penalty (see lambda above); 0 is plain least squares.
     config_kwargs : other ``DMPConfig`` fields (n_kernels, dt, gains...); start, goal and duration
         come from the demonstration; dt defaults to the demonstration's mean step.
+
+    Returns
+    -------
+    DMP with weights [D, N].
     """
     t = np.asarray(t, dtype=float)
     pos = np.asarray(pos, dtype=float)
@@ -363,14 +431,20 @@ def imitate(t: np.ndarray, pos: np.ndarray, *, dims: tuple[str, ...] | list[str]
         raise ValueError("time stamps must be strictly increasing")
     if not (np.all(np.isfinite(t)) and np.all(np.isfinite(pos))):
         raise ValueError("demonstration must be finite")
+    if method not in IMITATION_METHODS:
+        raise ValueError(f"unknown imitation method {method!r}; use one of {IMITATION_METHODS}")
+    if not (math.isfinite(regularization) and regularization >= 0):
+        raise ValueError(f"regularization must be finite and >= 0, got {regularization}")
     t = t - t[0]
-    vel = np.gradient(pos, t, axis=0, edge_order=2) if vel is None else np.asarray(vel, float)
-    acc = np.gradient(vel, t, axis=0, edge_order=2) if acc is None else np.asarray(acc, float)
     config_kwargs.setdefault("dt", float(np.mean(np.diff(t))))
     config = DMPConfig(dims=tuple(dims), duration=float(t[-1]), start=tuple(pos[0]),
                        goal=tuple(pos[-1]), **config_kwargs)
     if pos.shape[1] != config.n_dims:
         raise ValueError(f"pos has {pos.shape[1]} columns but dims has {config.n_dims}")
+    if method == "trajectory":
+        return DMP(config, _fit_trajectory(config, t, pos, regularization))
+    vel = np.gradient(pos, t, axis=0, edge_order=2) if vel is None else np.asarray(vel, float)
+    acc = np.gradient(vel, t, axis=0, edge_order=2) if acc is None else np.asarray(acc, float)
     target = forcing_target(config, pos, vel, acc)                 # [T, D]
     basis = forcing_basis(config, t)                               # [T, N]
     if method == "ridge":
@@ -378,9 +452,30 @@ def imitate(t: np.ndarray, pos: np.ndarray, *, dims: tuple[str, ...] | list[str]
         lam = regularization * np.trace(gram) / config.n_kernels
         weights = scipy.linalg.solve(gram + lam * np.eye(config.n_kernels), basis.T @ target,
                                      assume_a="pos").T
-    elif method == "locally_weighted":
+    else:  # locally_weighted
         z, psi = kernels(config, t)                                    # [T, 1], [T, N]
         weights = ((psi * z).T @ target / (psi * z**2).sum(axis=0)[:, None]).T
-    else:
-        raise ValueError(f"unknown imitation method {method!r}; use 'ridge' or 'locally_weighted'")
     return DMP(config, weights)
+
+
+def _fit_trajectory(config: DMPConfig, t: np.ndarray, pos: np.ndarray,
+                    regularization: float) -> np.ndarray:
+    """Weights [D, N] of ``imitate(method="trajectory")``: t [T'] from 0, pos [T', D].
+
+    Dividing dimension d's problem by a_d^2 leaves min_w ||M w - r_d / a_d||^2 + lambda ||w||^2
+    with the same M and lambda for every dimension: one least-squares solve of the stacked
+    system [M; sqrt(lambda) I] w = [r / a; 0] with D right-hand sides (QR with column pivoting,
+    LAPACK gelsy; never the normal equations, which would square cond(M)).
+    """
+    _, r_start, r_goal, r_kernel = _linear_responses(config, config.n_steps)
+    grid = np.arange(config.n_steps) * config.dt
+    if grid.shape != t.shape or not np.allclose(grid, t, rtol=0, atol=1e-9):
+        pos = np.stack([np.interp(grid, t, pos[:, d]) for d in range(config.n_dims)], axis=1)
+    x0, g = np.asarray(config.start), np.asarray(config.goal)
+    residual = (pos - r_start[0][:, None] * x0 - r_goal[0][:, None] * g) / config.amplitude
+    n = config.n_kernels
+    m = r_kernel[0]                                                            # [T, N]
+    lam = regularization * float(np.sum(m**2)) / n
+    design = np.vstack([m, math.sqrt(lam) * np.eye(n)])                       # [T + N, N]
+    rhs = np.vstack([residual, np.zeros((n, config.n_dims))])                 # [T + N, D]
+    return scipy.linalg.lstsq(design, rhs, lapack_driver="gelsy")[0].T
