@@ -127,9 +127,21 @@ class SelectionDefinition(Strict):
     criterion: Literal[CRITERIA] = "modified_bic"
     max_order: int = Field(default=4, ge=0, le=10, strict=True)
     admissible: Literal[ADMISSIBILITY] = "j_below_k"
-    noise_scale: Literal["linear_mle"] | Annotated[Finite, Field(ge=1e-12, le=1e12)] = Field(
-        default="linear_mle", description="'linear_mle' or a fixed noise scale s")
+    noise_scale: (Literal["linear_mle", "replicates"]
+                  | Annotated[Finite, Field(ge=1e-12, le=1e12)]) = Field(
+        default="linear_mle", description="'linear_mle' (s from the linear fit), 'replicates' "
+        "(s per dimension fixed beforehand: replicate_scale) or a fixed noise scale s")
+    replicate_scale: Annotated[list[Annotated[Finite, Field(ge=1e-12, le=1e30)]],
+                               Field(min_length=1, max_length=MAX_DIMS)] | None = Field(
+        default=None, description="with noise_scale 'replicates': s per DMP dimension, e.g. "
+        "from gpdmp.selection.replicate_noise_scale over primitives learned at one task")
     variance_floor: Annotated[Finite, Field(ge=1e-30, le=1.0)] = 1e-12
+
+    @model_validator(mode="after")
+    def _replicates(self) -> SelectionDefinition:
+        if (self.noise_scale == "replicates") != (self.replicate_scale is not None):
+            raise ValueError("replicate_scale goes with noise_scale 'replicates', and only there")
+        return self
 
 
 class SkillCreate(Strict):
@@ -153,6 +165,14 @@ class SkillCreate(Strict):
         if sum(p.size for p in value) > MAX_TASK_SIZE:
             raise ValueError(f"at most {MAX_TASK_SIZE} task components (sizes summed)")
         return value
+
+    @model_validator(mode="after")
+    def _one_scale_per_dimension(self) -> SkillCreate:
+        scale = self.selection.replicate_scale
+        if scale is not None and len(scale) != len(self.dmp.dims):
+            raise ValueError(f"selection.replicate_scale has {len(scale)} values for "
+                             f"{len(self.dmp.dims)} DMP dimensions")
+        return self
 
     @model_validator(mode="after")
     def _basis_size(self) -> SkillCreate:

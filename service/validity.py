@@ -8,7 +8,7 @@ The paper's validity test passes where every trial succeeds (``valid``).
 from __future__ import annotations
 
 import datetime as dt
-from typing import Any
+from typing import Annotated, Any
 
 from pydantic import BaseModel, Field, model_validator
 from sqlalchemy import select
@@ -17,7 +17,8 @@ from sqlalchemy.orm import Session
 from service.errors import invalid, not_found
 from service.models import ModelVersion, Skill, ValidityEvaluation
 from service.repository import get_skill, get_version, spec_of
-from service.schemas import Finite, Method, Strict
+from service.schemas import Finite, Method, Strict, TaskValue
+from service.types import ParameterName, SkillName, VersionNumber
 
 MAX_TRIALS = 10_000
 MAX_RESULTS = 1_000
@@ -27,7 +28,8 @@ MAX_SEED = 2**63  # BIGINT
 class ValidityResult(Strict):
     """The test at one task: ``successes`` of ``trials`` perturbed rollouts succeeded."""
 
-    task: dict[str, Finite | list[Finite]] = Field(examples=[{"length": 0.40}])
+    task: dict[ParameterName, TaskValue | list[TaskValue]] = Field(
+        examples=[{"length": 0.40}], max_length=8)
     trials: int = Field(ge=1, le=MAX_TRIALS, strict=True,
                         description="perturbed rollouts tried (perturbations 0..trials-1)")
     successes: int = Field(ge=0, strict=True)
@@ -41,8 +43,10 @@ class ValidityResult(Strict):
 
 
 class ValidityCreate(Strict):
-    skill: str | None = Field(default=None, description="default: the service's default skill")
-    version: int = Field(ge=1, strict=True, description="the model version tested")
+    skill: SkillName | None = Field(default=None,
+                                    description="default: the service's default skill")
+    version: Annotated[VersionNumber, Field(strict=True)] = Field(
+        description="the model version tested")
     method: Method = Field(default="model", description="how the tested policies were predicted")
     seed: int = Field(ge=0, lt=MAX_SEED, strict=True,
                       description="perturbation stream of the trials (held out from learning)")

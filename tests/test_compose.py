@@ -134,9 +134,11 @@ def run_service_cli(argv: list[str], env: dict[str, str]) -> dict:
                                                                         settings=s)),
               mock.patch.object(cli, "_serve", lambda s, w, *_: seen.update(
                   command="serve", settings=s, workers=w) or 0)):
-            cli.main(argv)
+            code = cli.main(argv)
     finally:
         patch.stop()
+    if code:  # refused before migrate or serve was reached, e.g. a setting that does not validate
+        raise RuntimeError(f"gpdmp-service exited with {code}")
     return seen
 
 

@@ -32,6 +32,9 @@ class ServiceError(RuntimeError):
         self.status = status
         self.detail = detail
 
+    def __reduce__(self):  # picklable, so it crosses process pools (the experiments) intact
+        return type(self), (self.status, self.detail)
+
 
 class ServiceClient:
     """Thin synchronous client: ``ServiceClient("http://127.0.0.1:8000", token=None)``."""
@@ -39,7 +42,11 @@ class ServiceClient:
     def __init__(self, base_url: str, token: str | None = None, timeout: float = 30.0,
                  retry_for: float = 0.0) -> None:
         headers = {"Authorization": f"Bearer {token}"} if token else {}
-        self._http = httpx.Client(base_url=base_url, headers=headers, timeout=timeout)
+        # Idle connections are dropped after 1 s, before the server's keep-alive timeout
+        # (GPDMP_TIMEOUT_KEEP_ALIVE_S, 5 s) closes them: a heartbeat every 5 s would otherwise
+        # often go out on a connection the server is closing at that moment.
+        self._http = httpx.Client(base_url=base_url, headers=headers, timeout=timeout,
+                                  limits=httpx.Limits(keepalive_expiry=1.0))
         self.base_url = base_url
         self.retry_for = retry_for
 

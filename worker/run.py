@@ -236,6 +236,11 @@ class Worker:
             if exc.status == 409:  # cancelled meanwhile, or the lease expired and was reclaimed
                 log.warning("job %d: result refused: %s", job_id, exc.detail)
                 return "cancelled" if "cancelled" in str(exc.detail) else "lease lost"
+            if 400 <= exc.status < 500:  # e.g. a weight beyond the skill's limit: a rerun of
+                # the same seed would learn the same primitive and be refused again
+                self._fail(job_id, token, f"the service refused the primitive: {exc.detail}",
+                           retryable=False, progress=final)
+                return "failed"
             raise
         version = done["model_version"]
         log.info("completed job %d: %d rollouts (+%d stop-test), reward %.3f -> primitive %d, "

@@ -15,6 +15,7 @@ from service.db import ReadSession, WriteTransaction
 from service.errors import not_found
 from service.models import Job, Skill, utcnow
 from service.repository import get_skill
+from service.routes import created
 from service.schemas import (
     HeartbeatAnswer,
     JobClaim,
@@ -59,10 +60,7 @@ def submit_job(
     max_attempts = _settings(request).job_max_attempts
     answer, replayed = write(lambda session: jobs.submit(
         session, body, idempotency_key, max_attempts=max_attempts, now=utcnow()))
-    headers = {"Location": f"/jobs/{answer['id']}"}
-    if replayed:
-        headers["Idempotent-Replayed"] = "true"
-    return JSONResponse(status_code=202, content=answer, headers=headers)
+    return created(202, answer, f"/jobs/{answer['id']}", replayed)
 
 
 @router.get("", response_model=JobPage)

@@ -19,6 +19,7 @@ from service.repository import (
     retract_primitive,
     spec_of,
 )
+from service.routes import created
 from service.schemas import PrimitiveCreate, PrimitiveOut, PrimitivePage, PrimitiveWrite, Source
 from service.types import DbInt, RowId, SkillName, exists_in_db_range, query_number, safe_text
 
@@ -50,10 +51,7 @@ def add_primitive(
     nothing new; the same key with a different body is refused (422).
     """
     answer, replayed = write(lambda session: insert_primitive(session, body, idempotency_key))
-    headers = {"Location": f"/primitives/{answer['primitive']['id']}"}
-    if replayed:
-        headers["Idempotent-Replayed"] = "true"
-    return JSONResponse(status_code=201, content=answer, headers=headers)
+    return created(201, answer, f"/primitives/{answer['primitive']['id']}", replayed)
 
 
 @router.get("", response_model=PrimitivePage)

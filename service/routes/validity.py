@@ -8,7 +8,9 @@ from fastapi import APIRouter, Query
 from fastapi.responses import JSONResponse
 
 from service.db import ReadSession, WriteTransaction
+from service.errors import not_found
 from service.schemas import Method
+from service.types import DbInt, RowId, SkillName, VersionNumber, exists_in_db_range
 from service.validity import (
     ValidityCreate,
     ValidityOut,
@@ -35,10 +37,10 @@ def add_validity(body: ValidityCreate, write: WriteTransaction) -> JSONResponse:
             responses={404: {"description": "unknown skill or model version"}})
 def list_validity(
     session: ReadSession,
-    skill: str | None = None,
-    version: Annotated[int | None, Query(ge=1, description="default: every version")] = None,
+    skill: SkillName | None = None,
+    version: Annotated[VersionNumber | None, Query(description="default: every version")] = None,
     method: Method | None = None,
-    after: Annotated[int | None, Query(ge=0, description="keyset cursor: next_after")] = None,
+    after: Annotated[DbInt | None, Query(description="keyset cursor: next_after")] = None,
     limit: Annotated[int, Query(ge=1, le=500)] = 100,
 ) -> ValidityPage:
     """A skill's validity evaluations in id order, of one model version or of all."""
@@ -47,5 +49,7 @@ def list_validity(
 
 @router.get("/{evaluation_id}", response_model=ValidityOut,
             responses={404: {"description": "unknown validity evaluation"}})
-def read_validity(evaluation_id: int, session: ReadSession) -> ValidityOut:
+def read_validity(evaluation_id: RowId, session: ReadSession) -> ValidityOut:
+    if not exists_in_db_range(evaluation_id):
+        raise not_found(f"validity evaluation {evaluation_id}")
     return read_evaluation(session, evaluation_id)

@@ -33,7 +33,10 @@ def _unavailable(reason: str):
     pytest.skip(f"browser tests need Chromium: {reason}")
 
 
-@pytest.fixture(scope="session")
+# Module scope, not session: Playwright's sync API keeps an asyncio loop running in the main
+# thread while it is open, and later tests that call asyncio.run (tests/service/test_load.py)
+# would find it there.
+@pytest.fixture(scope="module")
 def browser():
     try:
         from playwright.sync_api import sync_playwright

@@ -54,7 +54,10 @@ def test_many_concurrent_clients_get_answers_and_no_5xx(database_url, start_serv
     async def run() -> tuple[list[int], list[str]]:
         statuses: list[int] = []
         failures: list[str] = []
-        limits = httpx.Limits(max_connections=N_CLIENTS)
+        # The client drops idle connections before the server's keep-alive timeout (5 s) does:
+        # otherwise, on a loaded machine, a request can go out on a connection the server is
+        # closing at that moment (a ReadError that no server could prevent).
+        limits = httpx.Limits(max_connections=N_CLIENTS, keepalive_expiry=2.0)
         async with httpx.AsyncClient(base_url=server.url, timeout=DEADLINE_S,
                                      limits=limits) as http:
             start = asyncio.Event()
