@@ -161,6 +161,11 @@ def test_nul_in_skill_text_is_422(client, where):
     ({"selection": {"max_order": 2.5}}, ["body", "selection", "max_order"]),
     ({"selection": {"max_order": 11}}, ["body", "selection", "max_order"]),
     ({"selection": {"admissible": "any"}}, ["body", "selection", "admissible"]),
+    ({"selection": {"noise_scale": "replicates"}}, ["body", "selection"]),
+    ({"selection": {"replicate_scale": [1.0]}}, ["body", "selection"]),
+    ({"selection": {"noise_scale": "replicates", "replicate_scale": [0.0]}},
+     ["body", "selection", "replicate_scale", 0]),
+    ({"selection": {"noise_scale": "replicates", "replicate_scale": [1.0, 2.0]}}, ["body"]),
     ({"selection": {"colour": 1}}, ["body", "selection", "colour"]),
     ({"dmp__n_kernels": 1000, "dmp__duration": 99.99, "dmp__dt": 0.001}, ["body", "dmp"]),
     ({"dmp__dims": [f"d{i}" for i in range(10_000)], "dmp__start": [0.0] * 10_000,
@@ -179,6 +184,19 @@ def test_skill_limits_are_422_and_nothing_stored(client, changes, loc):
         body["selection"] = changes["selection"]
     _refused(client.post("/skills", json=body), 422, loc)
     assert _skill_names(client) == ["ball-in-cup"]
+
+
+def test_a_skill_with_replicate_noise_scales_fits(client, primitive_body):
+    """s fixed beforehand, one per DMP dimension (the experiments' second arm)."""
+    body = _skill(selection={"noise_scale": "replicates", "replicate_scale": [0.5]})
+    assert client.post("/skills", json=body).status_code == 201
+    rng = np.random.default_rng(1)
+    for distance in (0.2, 0.5, 0.8):
+        primitive = {"skill": "reach", "task": {"distance": distance},
+                     "weights": {"x": rng.normal(size=5).tolist()}}
+        assert client.post("/primitives", json=primitive).status_code == 201
+    model = client.get("/model", params={"skill": "reach"}).json()
+    assert model["noise_scale"] == {"x": 0.5}
 
 
 def test_a_skill_at_the_limits_is_accepted_and_predicts(client):
