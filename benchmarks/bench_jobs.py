@@ -6,7 +6,7 @@ Run: ``python -m benchmarks jobs`` (3-5 minutes, by the load). Results: benchmar
 
 1. Jobs per minute: a real ``gpdmp-service serve`` on a fresh SQLite file (worker.demo's
    local_service) and 1, then 2, real ``gpdmp-worker run`` processes; the same JOBS jobs each
-   time (learn l = 0.37 m from the demonstration, seeds 0..JOBS-1, at most MAX_ROLLOUTS
+   time (learn l = LENGTH m from the demonstration, seeds 0..JOBS-1, at most MAX_ROLLOUTS
    rollouts), all queued at once; from the first job's creation to the last one's end, by the
    service's clock.
 2. Service cost per job, from those runs: each worker times its own requests
@@ -41,8 +41,10 @@ from benchmarks._env import write_results
 from benchmarks.bench_service import REPO, postgres_schema, start_server
 
 JOBS = 8
-LENGTH = 0.37
-MAX_ROLLOUTS = 60
+# At the default level (C17) the imitated demonstration already succeeds at 0.37 m (the job
+# would end after PoWER's 11 initial rollouts, no learning); at 0.42 m it needs PoWER.
+LENGTH = 0.42
+MAX_ROLLOUTS = 100
 WORKER_COUNTS = (1, 2)
 REPEATS = 3  # interleaved 1, 2, 1, 2, ...: the shared machine's load drifts between runs
 CLAIMERS = 8
