@@ -34,27 +34,26 @@ from gpdmp.selection import CRITERIA, SelectionSettings, select_orders
 RESULTS = os.path.join(os.path.dirname(__file__), "results")
 
 
-def median_time(fn: Callable[[], object], repeats: int = 15) -> float:
-    """Median wall time of fn() in seconds (one warm-up call first)."""
+def _times(fn: Callable[[], object], repeats: int) -> list[float]:
+    """Wall times of ``repeats`` calls of fn() in seconds, after one warm-up call."""
     fn()
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)
-    return float(np.median(times))
+    return times
+
+
+def median_time(fn: Callable[[], object], repeats: int = 15) -> float:
+    """Median wall time of fn() in seconds (one warm-up call first)."""
+    return float(np.median(_times(fn, repeats)))
 
 
 def best_time(fn: Callable[[], object], repeats: int = 15) -> float:
     """Shortest wall time of fn() in seconds over `repeats` calls (one warm-up call first): on
     a shared machine the least disturbed call is the closest to the code's own cost."""
-    fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.min(times))
+    return float(np.min(_times(fn, repeats)))
 
 
 def round_robin(fns: dict[str, Callable[[], object]], repeats: int = 21) -> dict[str, float]:
