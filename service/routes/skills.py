@@ -11,7 +11,7 @@ from sqlalchemy.orm import Session
 
 from service.db import ReadSession, WriteTransaction
 from service.errors import conflict, encodable
-from service.models import Primitive, Skill
+from service.models import Job, Primitive, Skill
 from service.repository import get_skill
 from service.schemas import SkillCreate, SkillOut
 from service.skills import create_skill
@@ -73,6 +73,9 @@ def _delete_skill(session: Session, name: str) -> None:
     if session.scalar(select(exists().where(Primitive.skill_id == skill.id))):
         raise conflict(f"skill '{name}' holds primitives (retracted ones count: they are kept "
                        "for audit); only a skill without primitives can be deleted")
+    if session.scalar(select(exists().where(Job.skill_id == skill.id))):
+        raise conflict(f"skill '{name}' has learning jobs (ended ones count: they are kept "
+                       "with their learning curves); only a skill without jobs can be deleted")
     session.delete(skill)
     try:
         session.commit()

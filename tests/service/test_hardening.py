@@ -274,6 +274,17 @@ def test_a_skill_without_primitives_can_be_deleted_and_recreated(client, primiti
     assert _skill_names(client) == ["reach"]
 
 
+def test_a_skill_with_learning_jobs_is_not_deleted(client):
+    assert client.post("/skills", json=_skill()).status_code == 201
+    job = client.post("/jobs", json={"skill": "reach", "task": {"distance": 0.5},
+                                     "init": "demonstration"}).json()
+    client.post(f"/jobs/{job['id']}/cancel")
+    response = client.delete("/skills/reach")
+    assert response.status_code == 409 and "learning jobs" in response.json()["detail"]
+    assert client.get(f"/jobs/{job['id']}").json()["status"] == "cancelled"
+    assert "reach" in _skill_names(client)
+
+
 # ---- HTTP hygiene ------------------------------------------------------------------------------
 
 def test_range_filters_in_the_wrong_order_are_422(client):

@@ -34,6 +34,12 @@ WORKERS = ("w0", "w1", "w2")
 CLOCK = [dt.datetime(2026, 1, 1, tzinfo=dt.UTC)]
 
 
+def test_the_transition_table_never_leaves_an_ended_state():
+    assert all(src not in jobs.ENDED for src, _ in jobs.TRANSITIONS)
+    reachable = {dst for _, dst in jobs.TRANSITIONS}
+    assert reachable == {jobs.QUEUED, jobs.RUNNING, *jobs.ENDED}
+
+
 def _refused(call) -> bool:
     """Run ``call``; True if the queue refused it with a 409."""
     try:
