@@ -205,6 +205,8 @@ class Worker:
             start, start_version = self._start(job, plugin)
             environment.check_config(start.config)
         except (ServiceError, ValueError) as exc:
+            if isinstance(exc, ServiceError) and exc.status >= 500:
+                raise  # the service is in trouble, not the job: the attempt is retried
             # Nothing to start from (409: no primitives yet) or a policy this environment
             # cannot run: a retry would meet the same, so the job ends here.
             error = exc.detail if isinstance(exc, ServiceError) else str(exc)
