@@ -41,6 +41,7 @@ from service.repository import (
     primitive_out,
     remember_key,
     replay,
+    skill_by_id,
     spec_of,
     version_summary,
 )
@@ -121,6 +122,7 @@ def job_out(job: Job, skill_name: str, *, full_curve: bool = True) -> JobOut:
 
 def skill_name(session: Session, job: Job) -> str:
     return session.scalar(select(Skill.name).where(Skill.id == job.skill_id))
+
 
 
 # ---- the user's side ----------------------------------------------------------------------------
@@ -289,7 +291,7 @@ def complete(session: Session, job_id: int, body: JobComplete, *, now: dt.dateti
         return answer
     if job.status != RUNNING:
         raise conflict(f"job {job_id} is {job.status}: its result is not stored")
-    skill = get_skill(session, skill_name(session, job), lock=True)
+    skill = skill_by_id(session, job.skill_id, lock=True)
     progress = _progress(body.progress)
     added = add_primitive(session, skill, job.task, body.weights, source="learned",
                           reward=body.reward, rollouts=body.progress.rollouts, job_id=job.id)
@@ -309,11 +311,11 @@ def complete(session: Session, job_id: int, body: JobComplete, *, now: dt.dateti
 
 
 def _done_answer(session: Session, job: Job) -> dict[str, Any]:
-    name = skill_name(session, job)
+    skill = skill_by_id(session, job.skill_id)
     primitive = session.get(Primitive, job.primitive_id)
-    version = get_version(session, spec_of(get_skill(session, name)), job.model_version)
-    return JobDone(job=job_out(job, name), primitive=primitive_out(primitive, name),
-                   model_version=version_summary(version, name)).model_dump(mode="json")
+    version = get_version(session, skill, job.model_version)
+    return JobDone(job=job_out(job, skill.name), primitive=primitive_out(primitive, skill.name),
+                   model_version=version_summary(version, skill.name)).model_dump(mode="json")
 
 
 def fail(session: Session, job_id: int, body: JobFail, *, now: dt.datetime) -> JobOut:

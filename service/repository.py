@@ -58,6 +58,12 @@ def get_skill(session: Session, name: str | None, *, lock: bool = False) -> Skil
     return skill
 
 
+def skill_by_id(session: Session, skill_id: int, *, lock: bool = False) -> Skill:
+    """The skill a stored row refers to; ``lock`` as in `get_skill`."""
+    query = select(Skill).where(Skill.id == skill_id)
+    return session.scalar(query.with_for_update() if lock else query)
+
+
 def current_skill(session: Session, name: str | None) -> tuple[SkillSpec, int]:
     """The skill's spec and current model version with one narrow indexed read (hot path)."""
     name = name or DEFAULT_SKILL
@@ -235,7 +241,7 @@ def retract_primitive(session: Session, primitive_id: int, reason: str | None) -
     primitive = session.get(Primitive, primitive_id)
     if primitive is None:
         raise not_found(f"primitive {primitive_id}")
-    skill = session.scalar(select(Skill).where(Skill.id == primitive.skill_id).with_for_update())
+    skill = skill_by_id(session, primitive.skill_id, lock=True)
     session.refresh(primitive)  # re-read under the lock
     if primitive.retracted_at is not None:
         answer = _answer(primitive, get_version(session, skill, skill.current_version),

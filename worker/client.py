@@ -9,6 +9,7 @@ claims that were not answered expire, completes with the same lease return the s
 
 from __future__ import annotations
 
+import itertools
 import logging
 import random
 import time
@@ -61,7 +62,7 @@ class ServiceClient:
 
     def _request(self, method: str, path: str, **kwargs: Any) -> httpx.Response:
         deadline = time.monotonic() + self.retry_for
-        for attempt in range(1_000_000):
+        for attempt in itertools.count():
             try:
                 response = self._http.request(method, path, **kwargs)
                 if response.status_code not in RETRY_STATUS or time.monotonic() > deadline:
@@ -75,7 +76,6 @@ class ServiceClient:
             pause = random.uniform(0, min(BACKOFF_CAP, BACKOFF_BASE * 2 ** min(attempt, 10)))
             log.warning("%s %s failed (%s); retrying in %.1f s", method, path, reason, pause)
             time.sleep(min(pause, max(0.0, deadline - time.monotonic()) + 0.01))
-        raise AssertionError("unreachable")
 
     def _call(self, method: str, path: str, **kwargs: Any) -> Any:
         response = self._request(method, path, **kwargs)

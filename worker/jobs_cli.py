@@ -260,9 +260,12 @@ def _status(args) -> int:
             progress = job["progress"] or {}
             best = progress.get("best")
             init = job["init"] if job["init"] != "model" else f"model/{job['method']}"
-            tail = (f"primitive {job['primitive_id']} (v{job['model_version']})"
-                    if job["status"] == "done" else (job["error"] or "").splitlines()[0][:40]
-                    if job["status"] in ENDED else job["worker"] or "")
+            if job["status"] == "done":
+                tail = f"primitive {job['primitive_id']} (v{job['model_version']})"
+            elif job["status"] in ENDED:  # the first line of the error (a traceback follows)
+                tail = (job["error"] or "").partition("\n")[0][:40]
+            else:
+                tail = job["worker"] or ""
             print(f"{job['id']:>5} {job['status']:<9} {str(job['task']):<18} {init:<13} "
                   f"{job['attempts']:>4}/{job['max_attempts']:<3} "
                   f"{progress.get('rollouts', 0):>8} "

@@ -18,6 +18,7 @@ the loop ends. A crash leaves the lease to expire; the service then queues the j
 from __future__ import annotations
 
 import logging
+import os
 import socket
 import threading
 import traceback
@@ -41,8 +42,6 @@ class _Abort(Exception):
 
 
 def default_name() -> str:
-    import os
-
     return f"{socket.gethostname()}-{os.getpid()}"
 
 

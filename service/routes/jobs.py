@@ -87,7 +87,7 @@ def list_jobs(
 
 @router.get("/{job_id}", response_model=JobOut, responses=_UNKNOWN)
 def read_job(job_id: RowId, session: ReadSession) -> JobOut:
-    job = session.get(Job, job_id) if exists_in_db_range(job_id) else None
+    job = session.get(Job, _known(job_id))
     if job is None:
         raise not_found(f"job {job_id}")
     return jobs.job_out(job, jobs.skill_name(session, job))
