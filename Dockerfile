@@ -11,19 +11,22 @@ ENV PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1 \
     PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1
 COPY pyproject.toml README.md ./
 # Empty packages first, so the dependency layer is rebuilt only when pyproject.toml changes, not
-# on every source edit; the editable install points at /app/<package>, which the sources fill.
-RUN mkdir gpdmp service worker \
- && touch gpdmp/__init__.py service/__init__.py worker/__init__.py
+# on every source edit. Each stage then installs the real sources over them as a plain (not
+# editable) install: migrations, assets and the dashboard are package data of the wheel.
+RUN mkdir gpdmp service worker migrations assets \
+ && touch gpdmp/__init__.py service/__init__.py worker/__init__.py \
+          migrations/__init__.py assets/__init__.py \
+ && mkdir service/routes worker/sim worker/experiments \
+ && touch service/routes/__init__.py worker/sim/__init__.py worker/experiments/__init__.py
 
 FROM source AS service
-# Editable (-e): migrations/ and assets/skills/ are read from the source tree beside service/
-# (service.migrate, service.skills), which a plain wheel install would not ship.
-RUN pip install -e '.[service,postgres]'
+RUN pip install '.[service,postgres]'
 COPY gpdmp gpdmp
 COPY service service
 COPY worker worker
 COPY migrations migrations
 COPY assets assets
+RUN pip install --no-deps --force-reinstall . && rm -rf /app/build
 RUN useradd --system --uid 10001 gpdmp && mkdir /data && chown gpdmp /data
 USER gpdmp
 # The default SQLite file lives here when GPDMP_DATABASE_URL is not set (single container).
@@ -35,11 +38,13 @@ EXPOSE 8000
 CMD ["gpdmp-service", "serve", "--host", "0.0.0.0", "--port", "8000"]
 
 FROM source AS worker
-# Editable for the same reason: assets/ (the MJCF model, the demonstration, the skills).
-RUN pip install -e '.[worker]'
+RUN pip install '.[worker]'
 COPY gpdmp gpdmp
+COPY service service
 COPY worker worker
+COPY migrations migrations
 COPY assets assets
+RUN pip install --no-deps --force-reinstall . && rm -rf /app/build
 RUN useradd --system --uid 10001 gpdmp
 USER gpdmp
 # No display and no rendering: MuJoCo skips its OpenGL backends, matplotlib writes files only.

@@ -1,11 +1,11 @@
-# The two commands a fresh clone needs:  `make demo`  and  `make test`.
+# The two commands a fresh clone needs:  `make main-job`  and  `make test`.
 # Everything is installed into ./.venv from PyPI; nothing has to be installed by hand.
 PYTHON ?= python3
 VENV   ?= .venv
 BIN     = $(VENV)/bin
 STAMP   = $(VENV)/.installed
 
-.PHONY: demo test lint bench clean
+.PHONY: main-job test lint bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -13,8 +13,8 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-demo: $(STAMP)
-	$(BIN)/python -m worker.demo
+main-job: $(STAMP)
+	$(BIN)/python -m gpdmp.worker.main_job
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -24,19 +24,17 @@ the same files).
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
+from gpdmp.worker.sim.evaluate import Evaluator
+from gpdmp.worker.sim.reward import crossing
+from gpdmp.worker.task import BallInCupTask
 from scipy.interpolate import CubicSpline
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from gpdmp.dmp import imitate
 
-from gpdmp.dmp import imitate  # noqa: E402
-from worker.sim.evaluate import Evaluator  # noqa: E402
-from worker.sim.reward import crossing  # noqa: E402
-from worker.task import BallInCupTask  # noqa: E402
+HERE = Path(__file__).resolve().parent  # writes beside itself: the repository's assets/
 
 LENGTH = 0.37
 DT = 0.002            # 500 Hz
@@ -45,8 +43,8 @@ DURATION = 2.4        # s recorded (the person holds the cup still at the end)
 KNOTS = np.arange(0.0, MOVE + 1e-9, 0.4)
 SEED = 7
 MAX_SPEED, MAX_ACC = 2.0, 30.0
-OUT_CSV = ROOT / "assets" / "demonstration.csv"
-OUT_JSON = ROOT / "assets" / "demonstration.json"
+OUT_CSV = HERE / "demonstration.csv"
+OUT_JSON = HERE / "demonstration.json"
 
 
 def paths(theta: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

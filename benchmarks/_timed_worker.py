@@ -1,7 +1,7 @@
 """``gpdmp-worker`` with every service request timed, for the jobs benchmark.
 
 ``python -m benchmarks._timed_worker TIMINGS.jsonl run --service URL ...`` runs the real
-``worker.cli.main`` on the remaining arguments; the only change is a wrapper around
+``gpdmp.worker.cli.main`` on the remaining arguments; the only change is a wrapper around
 ``ServiceClient._request`` that appends one JSON line per request (method, path, status, wall
 start, duration in ms, thread, and for a successful claim the job id) to TIMINGS.jsonl. Times
 are the worker's round trips over loopback: the service's cost as the worker pays it.
@@ -17,7 +17,7 @@ import time
 
 
 def _install(out_path: str) -> None:
-    from worker.client import ServiceClient
+    from gpdmp.worker.client import ServiceClient
 
     original = ServiceClient._request
     out = open(out_path, "a", buffering=1)  # line-buffered, open as long as the process
@@ -41,6 +41,6 @@ def _install(out_path: str) -> None:
 
 if __name__ == "__main__":
     _install(sys.argv[1])
-    from worker.cli import main
+    from gpdmp.worker.cli import main
 
     raise SystemExit(main(sys.argv[2:]))

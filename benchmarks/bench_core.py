@@ -12,7 +12,6 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from benchmarks._env import write_results
-from gpdmp.demo import synthetic_demonstration
 from gpdmp.dmp import (
     DMP,
     _linear_responses,
@@ -30,6 +29,7 @@ from gpdmp.power import (
     power,
 )
 from gpdmp.selection import CRITERIA, SelectionSettings, select_orders
+from gpdmp.tour import synthetic_demonstration
 
 RESULTS = os.path.join(os.path.dirname(__file__), "results")
 

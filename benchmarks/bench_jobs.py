@@ -4,7 +4,7 @@ double claims, on SQLite and PostgreSQL.
 
 Run: ``python -m benchmarks jobs`` (3-5 minutes, by the load). Results: benchmarks/results/jobs.md.
 
-1. Jobs per minute: a real ``gpdmp-service serve`` on a fresh SQLite file (worker.demo's
+1. Jobs per minute: a real ``gpdmp-service serve`` on a fresh SQLite file (gpdmp.worker.main_job's
    local_service) and 1, then 2, real ``gpdmp-worker run`` processes; the same JOBS jobs each
    time (learn l = LENGTH m from the demonstration, seeds 0..JOBS-1, at most MAX_ROLLOUTS
    rollouts), all queued at once; from the first job's creation to the last one's end, by the
@@ -107,8 +107,8 @@ def _time(stamp: str) -> float:
 
 def run_jobs(workers: int) -> dict:
     """Queue the JOBS jobs on a fresh service with ``workers`` workers; times and costs."""
-    from worker.client import ServiceClient
-    from worker.demo import local_service
+    from gpdmp.worker.client import ServiceClient
+    from gpdmp.worker.main_job import local_service
 
     load = os.getloadavg()[0]  # other users of this machine: the runs' noise
     with tempfile.TemporaryDirectory() as tmp_name:
@@ -151,7 +151,7 @@ def job_costs(records: list[dict], ids: list[int]) -> list[dict]:
         if not ends:
             continue
         end = ends[0]
-        # The start heartbeat runs on the learning thread (worker.run); the others beside it.
+        # The start heartbeat runs on the learning thread (gpdmp.worker.run); the others beside it.
         inline = sum(r["ms"] for r in beats if not r["thread"].startswith("heartbeat-"))
         compute = (end["start"] - claim["start"]) * 1e3 - claim["ms"] - inline
         service = claim["ms"] + sum(r["ms"] for r in beats) + end["ms"]
@@ -274,7 +274,7 @@ def main() -> None:
     if schema:
         url, drop = schema
         try:
-            from service.migrate import upgrade
+            from gpdmp.service.migrate import upgrade
 
             upgrade(url)  # PostgreSQL: migrations are a separate step
             results.append(claims("PostgreSQL", {"GPDMP_DATABASE_URL": url}, url))

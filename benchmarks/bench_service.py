@@ -254,7 +254,8 @@ def start_server(env_extra: dict[str, str]) -> tuple[subprocess.Popen, str]:
     env.pop("GPDMP_API_TOKEN", None)
     env.update(env_extra)
     proc = subprocess.Popen(
-        [sys.executable, "-m", "service", "serve", "--port", str(port), "--log-level", "warning"],
+        [sys.executable, "-m", "gpdmp.service", "serve", "--port", str(port),
+         "--log-level", "warning"],
         env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )
     base = f"http://127.0.0.1:{port}"
@@ -316,7 +317,7 @@ def core_fit_ms(k: int, rng: np.random.Generator, repeats: int = 5) -> float:
     """The numerical core alone (select orders + fit) on K primitives, in this process."""
     from gpdmp.selection import SelectionSettings, fit_global_model
 
-    try:  # the server runs BLAS single-threaded (service.cli); measure the core the same way
+    try:  # the server runs BLAS single-threaded (gpdmp.service.cli); measure the core the same way
         from threadpoolctl import threadpool_limits
     except ImportError:
         threadpool_limits = None
@@ -390,7 +391,7 @@ def main() -> None:
     if schema:
         url, drop = schema
         try:
-            from service.migrate import upgrade
+            from gpdmp.service.migrate import upgrade
 
             upgrade(url)  # PostgreSQL: migrations are a separate step
             print("PostgreSQL:", flush=True)

@@ -2,7 +2,7 @@
 
 Run with ``python -m benchmarks sim``; writes ``benchmarks/results/sim.md`` and PNG figures
 ``benchmarks/results/sim_*.png``. About 3-6 minutes on 2 cores. Verdicts are held out
-(``worker.experiments.common``): success rates on perturbation streams no learner saw.
+(``gpdmp.worker.experiments.common``): success rates on perturbation streams no learner saw.
 """
 
 from __future__ import annotations
@@ -16,16 +16,16 @@ from pathlib import Path
 import mujoco
 import mujoco.rollout
 import numpy as np
+from gpdmp.worker import plots
+from gpdmp.worker.experiments.common import VALID_RATE, sweep, valid_range
+from gpdmp.worker.learn import MAX_ROLLOUTS, imitate_demonstration, learn, load_demonstration
+from gpdmp.worker.sim import perturb
+from gpdmp.worker.sim.levels import DEFAULT_LEVEL
+from gpdmp.worker.sim.model import BALL, RIM, STATE
+from gpdmp.worker.sim.reward import SETTLE_FRACTION
+from gpdmp.worker.task import N_VALIDITY, BallInCupTask
 
 from benchmarks._env import write_results
-from worker import plots
-from worker.experiments.common import VALID_RATE, sweep, valid_range
-from worker.learn import MAX_ROLLOUTS, imitate_demonstration, learn, load_demonstration
-from worker.sim import perturb
-from worker.sim.levels import DEFAULT_LEVEL
-from worker.sim.model import BALL, RIM, STATE
-from worker.sim.reward import SETTLE_FRACTION
-from worker.task import N_VALIDITY, BallInCupTask
 
 RESULTS = Path(__file__).resolve().parent / "results"
 LENGTH = 0.37
@@ -160,7 +160,8 @@ def learning(task: BallInCupTask, dmp) -> tuple[str, list]:
         f"{task.evaluate(dmp.config, dmp.weights[None], LENGTH).returns[0]:.3f}) at "
         f"l = {LENGTH} m. PoWER: 11 initial rollouts, 1 per iteration, best-10 importance "
         f"sampling, exploration std 2.5 cm (cup position) at beta = 1; every exploration rollout "
-        f"is perturbed. Stopping rule (worker.learn): after an update whose exploration rollout "
+        f"is perturbed. Stopping rule (gpdmp.worker.learn): after an update whose exploration "
+        f"rollout "
         f"succeeded, {N_VALIDITY} perturbed rollouts of the mean on fresh draws (each used "
         f"once), ending at the first failure; after a failed test of c rollouts the next waits "
         f"c exploration rollouts. 'exploration' counts PoWER's rollouts (11 initial included), "

@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 from alembic import context
+from gpdmp.service.db import WRITE_OPTION, is_sqlite, make_engine
+from gpdmp.service.models import Base
 from sqlalchemy import Connection, text
-
-from service.db import WRITE_OPTION, is_sqlite, make_engine
-from service.models import Base
 
 config = context.config
 target_metadata = Base.metadata
@@ -16,7 +15,7 @@ def _database_url() -> str:
     url = config.get_main_option("sqlalchemy.url")
     if url:
         return url
-    from service.config import Settings
+    from gpdmp.service.config import Settings
 
     return Settings().resolved_database_url
 

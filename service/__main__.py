@@ -1,5 +1,5 @@
-"""``python -m service migrate|serve``: the same as the ``gpdmp-service`` command."""
+"""``python -m gpdmp.service migrate|serve``: the same as the ``gpdmp-service`` command."""
 
-from service.cli import main
+from gpdmp.service.cli import main
 
 raise SystemExit(main())

@@ -14,25 +14,24 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from gpdmp.service import jobs
+from gpdmp.service.auth import BearerToken
+from gpdmp.service.config import Settings, is_loopback
+from gpdmp.service.db import make_engine, read_session, write_session
+from gpdmp.service.errors import encodable, validation_details
+from gpdmp.service.fitting import STACKS
+from gpdmp.service.limits import BodySizeLimit
+from gpdmp.service.migrate import check_schema
+from gpdmp.service.models import Job, utcnow
+from gpdmp.service.prediction import PREDICTORS, clear_caches
+from gpdmp.service.routes import health, model, predict, primitives, skills, ui, validity
+from gpdmp.service.routes import jobs as job_routes
+from gpdmp.service.schemas import ErrorMessage, FieldErrors
+from gpdmp.service.skills import ensure_default_skills
 from sqlalchemy import Engine, select
 from sqlalchemy.exc import OperationalError, SQLAlchemyError
 from sqlalchemy.exc import TimeoutError as PoolTimeout
 from starlette.exceptions import HTTPException
-
-from service import jobs
-from service.auth import BearerToken
-from service.config import Settings, is_loopback
-from service.db import make_engine, read_session, write_session
-from service.errors import encodable, validation_details
-from service.fitting import STACKS
-from service.limits import BodySizeLimit
-from service.migrate import check_schema
-from service.models import Job, utcnow
-from service.prediction import PREDICTORS, clear_caches
-from service.routes import health, model, predict, primitives, skills, ui, validity
-from service.routes import jobs as job_routes
-from service.schemas import ErrorMessage, FieldErrors
-from service.skills import ensure_default_skills
 
 log = logging.getLogger("gpdmp.service")
 
@@ -91,8 +90,8 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
         check_bind(settings)
         # Every endpoint that touches the database is sync, so it runs in this thread pool, and
         # requests beyond queue for a thread. The connection pool has one connection per thread
-        # beyond those the read sessions may hold (service.db._get_read_session): no thread ever
-        # waits for a connection that only a queued request could give back.
+        # beyond those the read sessions may hold (gpdmp.service.db._get_read_session): no thread
+        # ever waits for a connection that only a queued request could give back.
         anyio.to_thread.current_default_thread_limiter().total_tokens = settings.threads
         app.state.read_sessions = anyio.Semaphore(settings.read_sessions)
         own_engine = engine is None

@@ -6,15 +6,14 @@ import argparse
 import os
 import sys
 
+from gpdmp.service.config import Settings
 from pydantic import ValidationError
-
-from service.config import Settings
 
 
 def _migrate(settings: Settings) -> None:
-    from service.db import make_engine, write_session
-    from service.migrate import upgrade
-    from service.skills import ensure_default_skills
+    from gpdmp.service.db import make_engine, write_session
+    from gpdmp.service.migrate import upgrade
+    from gpdmp.service.skills import ensure_default_skills
 
     url = settings.resolved_database_url
     upgrade(url)
@@ -34,10 +33,9 @@ def _safe(url: str) -> str:
 
 def _serve(settings: Settings, workers: int, log_level: str, access_log: bool) -> int:
     import uvicorn
-
-    from service.app import InsecureBind, check_bind
-    from service.db import is_sqlite
-    from service.limits import HeadTimeoutH11Protocol
+    from gpdmp.service.app import InsecureBind, check_bind
+    from gpdmp.service.db import is_sqlite
+    from gpdmp.service.limits import HeadTimeoutH11Protocol
 
     try:
         check_bind(settings)
@@ -52,7 +50,8 @@ def _serve(settings: Settings, workers: int, log_level: str, access_log: bool) -
     os.environ["GPDMP_HOST"], os.environ["GPDMP_PORT"] = settings.host, str(settings.port)
     os.environ["GPDMP_DATABASE_URL"] = settings.resolved_database_url
     os.environ["GPDMP_TIMEOUT_REQUEST_HEAD_S"] = str(settings.timeout_request_head_s)
-    uvicorn.run("service.app:create_app", factory=True, host=settings.host, port=settings.port,
+    uvicorn.run("gpdmp.service.app:create_app", factory=True, host=settings.host,
+                port=settings.port,
                 workers=workers, log_level=log_level, access_log=access_log,
                 # What idle, slow or too many clients may hold (service/config.py, README).
                 http=HeadTimeoutH11Protocol, limit_concurrency=settings.limit_concurrency,

@@ -102,7 +102,7 @@ async def _get_read_session(request: Request) -> AsyncIterator[Session]:
     40 threads and 40 connections that froze the server (issue 8). Hence at most
     ``app.state.read_sessions`` sessions live at once (requests beyond wait here, on the event
     loop, without a thread), and the pool holds that many connections plus one per thread
-    (service.app): a thread never waits for a connection. Closing (a rollback: I/O) runs in a
+    (gpdmp.service.app): a thread never waits for a connection. Closing (a rollback: I/O) runs in a
     thread that waits for no thread-pool token. Nothing touches the pool on the event loop.
     """
     async with request.app.state.read_sessions:

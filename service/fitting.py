@@ -9,12 +9,12 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from gpdmp.service.models import Primitive
+from gpdmp.service.skills import SkillSpec
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from gpdmp.selection import SelectionSettings, fit_global_model
-from service.models import Primitive
-from service.skills import SkillSpec
 
 
 @dataclass(frozen=True)

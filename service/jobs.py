@@ -16,7 +16,7 @@ same answer without a second primitive.
 
 Claiming: PostgreSQL locks the chosen row with ``FOR UPDATE SKIP LOCKED`` (concurrent claimers
 take different jobs without waiting for each other); SQLite's write transaction begins
-IMMEDIATE (service.db), which serialises claimers on the database lock.
+IMMEDIATE (gpdmp.service.db), which serialises claimers on the database lock.
 
 Each function takes ``now`` so that tests can drive the clock; the routes pass the wall clock.
 """
@@ -29,12 +29,9 @@ import secrets
 from dataclasses import dataclass
 from typing import Any
 
-from sqlalchemy import select
-from sqlalchemy.orm import Session
-
-from service.errors import conflict, invalid, not_found
-from service.models import Job, Primitive, Skill
-from service.repository import (
+from gpdmp.service.errors import conflict, invalid, not_found
+from gpdmp.service.models import Job, Primitive, Skill
+from gpdmp.service.repository import (
     add_primitive,
     get_skill,
     get_version,
@@ -45,7 +42,7 @@ from service.repository import (
     spec_of,
     version_summary,
 )
-from service.schemas import (
+from gpdmp.service.schemas import (
     HeartbeatAnswer,
     JobComplete,
     JobCreate,
@@ -55,6 +52,8 @@ from service.schemas import (
     JobOut,
     JobProgress,
 )
+from sqlalchemy import select
+from sqlalchemy.orm import Session
 
 QUEUED, RUNNING, DONE, FAILED, DEAD, CANCELLED = (
     "queued", "running", "done", "failed", "dead", "cancelled")

@@ -59,7 +59,7 @@ class BodySizeLimit:
 
 @cache
 def _head_timeout() -> float:
-    from service.config import Settings
+    from gpdmp.service.config import Settings
 
     return Settings().timeout_request_head_s
 

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+from importlib.resources import files
 from pathlib import Path
 
 from alembic import command
 from alembic.config import Config
 
-MIGRATIONS_DIR = Path(__file__).resolve().parent.parent / "migrations"
+# Package data (gpdmp.migrations), so a wheel installed anywhere migrates the same way.
+MIGRATIONS_DIR = Path(str(files("gpdmp.migrations")))
 
 
 def alembic_config(database_url: str) -> Config:

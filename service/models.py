@@ -146,7 +146,7 @@ class IdempotencyKey(Base):
 class Job(Base):
     """A queued learning job: learn the primitive of one task, claimed by one worker at a time.
 
-    ``status`` moves only along ``service.jobs.TRANSITIONS``. A claim hands the worker a lease
+    ``status`` moves only along ``gpdmp.service.jobs.TRANSITIONS``. A claim hands the worker a lease
     (a random token, stored here only as its SHA-256, and an expiry): every later call of that
     worker must present it, so a worker whose lease expired and was reclaimed cannot touch the
     job any more (fencing).

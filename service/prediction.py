@@ -8,17 +8,17 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from gpdmp.service.errors import conflict, invalid
+from gpdmp.service.fitting import STACKS
+from gpdmp.service.models import ModelVersion
+from gpdmp.service.repository import clear_specs, get_version
+from gpdmp.service.schemas import Prediction
+from gpdmp.service.skills import SkillSpec
 from sqlalchemy.orm import Session
 
 from gpdmp.baselines import make_estimator
 from gpdmp.dmp import DMP
 from gpdmp.model import PolynomialModel
-from service.errors import conflict, invalid
-from service.fitting import STACKS
-from service.models import ModelVersion
-from service.repository import clear_specs, get_version
-from service.schemas import Prediction
-from service.skills import SkillSpec
 
 
 @dataclass(frozen=True)

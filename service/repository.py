@@ -8,14 +8,13 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from gpdmp.service.errors import invalid, not_found
+from gpdmp.service.fitting import STACKS, Stack, refit
+from gpdmp.service.models import IdempotencyKey, ModelVersion, Primitive, Skill, utcnow
+from gpdmp.service.schemas import ModelVersionSummary, PrimitiveCreate, PrimitiveOut, PrimitiveWrite
+from gpdmp.service.skills import DEFAULT_SKILL, SkillSpec
 from sqlalchemy import select, text
 from sqlalchemy.orm import Session
-
-from service.errors import invalid, not_found
-from service.fitting import STACKS, Stack, refit
-from service.models import IdempotencyKey, ModelVersion, Primitive, Skill, utcnow
-from service.schemas import ModelVersionSummary, PrimitiveCreate, PrimitiveOut, PrimitiveWrite
-from service.skills import DEFAULT_SKILL, SkillSpec
 
 _SPECS: dict[int, SkillSpec] = {}
 _CURRENT = text("SELECT id, current_version, created_at FROM skills WHERE name = :name").columns(
@@ -197,7 +196,7 @@ def insert_primitive(session: Session, body: PrimitiveCreate,
                      idempotency_key: str | None) -> tuple[dict[str, Any], bool]:
     """Store a primitive, refit, record the new model version; commit. -> (answer, replayed).
 
-    ``session`` must be a write session (service.db.write_session); everything happens in its
+    ``session`` must be a write session (gpdmp.service.db.write_session); everything happens in its
     single transaction, so a version is fitted on exactly the primitives committed before it.
     """
     skill = get_skill(session, body.skill, lock=True)

@@ -6,6 +6,13 @@ import datetime as dt
 import math
 from typing import Annotated, Any, Literal
 
+from gpdmp.service.types import (
+    DbInt,
+    DimensionName,
+    ParameterName,
+    SkillName,
+    safe_text,
+)
 from pydantic import (
     BaseModel,
     ConfigDict,
@@ -16,13 +23,6 @@ from pydantic import (
 )
 
 from gpdmp.selection import ADMISSIBILITY, CRITERIA
-from service.types import (
-    DbInt,
-    DimensionName,
-    ParameterName,
-    SkillName,
-    safe_text,
-)
 
 Source = Literal["demonstration", "learned", "manual"]
 Method = Literal["model", "lwr", "gpr", "nearest"]

@@ -8,21 +8,21 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
-from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
+from gpdmp.service.errors import invalid
+from gpdmp.service.models import Skill
+from gpdmp.service.schemas import TASK_ABS_MAX, SkillCreate, TaskParameter
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
+from gpdmp import assets
 from gpdmp.dmp import DMPConfig
 from gpdmp.selection import SelectionSettings
-from service.errors import invalid
-from service.models import Skill
-from service.schemas import TASK_ABS_MAX, SkillCreate, TaskParameter
 
-SKILLS_DIR = Path(__file__).resolve().parent.parent / "assets" / "skills"
+SKILLS_DIR = assets.path("skills")
 DEFAULT_SKILL = "ball-in-cup"
 T = TypeVar("T")
 

@@ -14,7 +14,7 @@ endpoints) instead of a bare ``int`` or ``str``:
 - ``SkillName``, ``ParameterName``, ``DimensionName``: identifiers with length limits.
 - ``query_number(name, raw)``: a finite number from a query parameter parsed by hand.
 
-A refused value is a 422 naming the field and the reason (service.errors.validation_details
+A refused value is a 422 naming the field and the reason (gpdmp.service.errors.validation_details
 never echoes what cannot be encoded).
 """
 
@@ -24,9 +24,8 @@ import math
 from typing import Annotated
 
 from fastapi import Path
+from gpdmp.service.errors import invalid
 from pydantic import Field, StringConstraints
-
-from service.errors import invalid
 
 # PostgreSQL's INTEGER is 32-bit (SQLite's 64-bit): the narrower backend sets the range.
 DB_INT_MAX = 2**31 - 1

@@ -10,15 +10,14 @@ from __future__ import annotations
 import datetime as dt
 from typing import Annotated, Any
 
+from gpdmp.service.errors import invalid, not_found
+from gpdmp.service.models import ModelVersion, Skill, ValidityEvaluation
+from gpdmp.service.repository import get_skill, get_version, spec_of
+from gpdmp.service.schemas import Finite, Method, Strict, TaskValue
+from gpdmp.service.types import ParameterName, SkillName, VersionNumber
 from pydantic import BaseModel, Field, model_validator
 from sqlalchemy import select
 from sqlalchemy.orm import Session
-
-from service.errors import invalid, not_found
-from service.models import ModelVersion, Skill, ValidityEvaluation
-from service.repository import get_skill, get_version, spec_of
-from service.schemas import Finite, Method, Strict, TaskValue
-from service.types import ParameterName, SkillName, VersionNumber
 
 MAX_TRIALS = 10_000
 MAX_RESULTS = 1_000

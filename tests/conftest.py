@@ -15,10 +15,9 @@ def serving(database_url: str, **settings) -> Iterator[str]:
     """uvicorn on a free loopback port, in a thread, on ``database_url`` (migrated here) ->
     the base URL. One at a time per process: the service's caches are per process."""
     import uvicorn
-
-    from service.app import create_app
-    from service.config import Settings
-    from service.migrate import upgrade
+    from gpdmp.service.app import create_app
+    from gpdmp.service.config import Settings
+    from gpdmp.service.migrate import upgrade
 
     upgrade(database_url)
     app = create_app(Settings(database_url=database_url, **settings))

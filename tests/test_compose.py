@@ -1,7 +1,8 @@
 """Static checks of docker-compose.yml, deploy/nginx.conf and the Dockerfile (no Docker here).
 
-Each compose service's command goes through the real command-line code (``service.cli.main``
-with its migrate/serve steps replaced, ``worker.cli._parser`` and ``worker.jobs_cli._client``)
+Each compose service's command goes through the real command-line code
+(``gpdmp.service.cli.main`` with its migrate/serve steps replaced, ``gpdmp.worker.cli._parser``
+and ``gpdmp.worker.jobs_cli._client``)
 with exactly the environment the compose file gives it; ports and URLs are followed from the
 workers through nginx to the API; the start order is checked; and every module an image runs
 may import only what that image's extras declare. ``problems`` lists every inconsistency, and
@@ -28,7 +29,7 @@ import yaml
 REPO = Path(__file__).resolve().parents[1]
 TOKEN = "compose-test-token"
 HOST_ENV = {"GPDMP_API_TOKEN": TOKEN}  # what .env holds in a deployment
-FIRST_PARTY = {"gpdmp", "service", "worker", "migrations"}
+FIRST_PARTY = {"gpdmp"}  # the one import name of the distribution (service, worker inside)
 NGINX_RESOLVE_SINCE = (1, 27, 3)  # `server ... resolve` in open-source nginx
 
 
@@ -90,13 +91,13 @@ def nginx_facts(text: str) -> dict:
 
 
 def dockerfile_stages(text: str) -> dict[str, dict]:
-    """Stage name -> the extras its ``pip install -e '.[...]'`` installs and its GPDMP_* ENV."""
+    """Stage name -> the extras its ``pip install '.[...]'`` installs and its GPDMP_* ENV."""
     stages: dict[str, dict] = {}
     current = None
     for line in text.replace("\\\n", " ").splitlines():
         if match := re.match(r"FROM\s+\S+\s+AS\s+(\w+)", line, re.I):
             current = stages.setdefault(match[1], {"extras": set(), "env": set()})
-        elif current is not None and (match := re.search(r"pip install -e '\.\[([^\]]*)\]'", line)):
+        elif current is not None and (match := re.search(r"pip install '\.\[([^\]]*)\]'", line)):
             current["extras"] |= {e.strip() for e in match[1].split(",")}
         elif current is not None and line.startswith("ENV "):
             current["env"] |= set(re.findall(r"\b(GPDMP_\w+)=", line))
@@ -123,9 +124,9 @@ def _isolated_env(env: dict[str, str]):
 
 
 def run_service_cli(argv: list[str], env: dict[str, str]) -> dict:
-    """``gpdmp-service`` with ``argv`` through service.cli.main, migrate and serve replaced:
+    """``gpdmp-service`` with ``argv`` through gpdmp.service.cli.main, migrate and serve replaced:
     what they would have been called with. SystemExit for arguments argparse refuses."""
-    from service import cli
+    from gpdmp.service import cli
 
     seen: dict = {}
     patch = _isolated_env(env)
@@ -144,9 +145,9 @@ def run_service_cli(argv: list[str], env: dict[str, str]) -> dict:
 
 def run_worker_cli(argv: list[str], env: dict[str, str]) -> dict:
     """``gpdmp-worker`` with ``argv`` through worker.cli's parser, and the URL and token its
-    client would use (worker.jobs_cli._client, the code path of every job command)."""
-    from worker import jobs_cli
-    from worker.cli import _parser
+    client would use (gpdmp.worker.jobs_cli._client, the code path of every job command)."""
+    from gpdmp.worker import jobs_cli
+    from gpdmp.worker.cli import _parser
 
     patch = _isolated_env(env)
     try:
@@ -162,8 +163,8 @@ def run_worker_cli(argv: list[str], env: dict[str, str]) -> dict:
 
 
 def setting_names(program: str) -> set[str]:
-    from service.config import Settings
-    from worker.jobs_cli import WorkerSettings
+    from gpdmp.service.config import Settings
+    from gpdmp.worker.jobs_cli import WorkerSettings
 
     cls = {"gpdmp-service": Settings, "gpdmp-worker": WorkerSettings}[program]
     prefix = cls.model_config["env_prefix"]
@@ -208,6 +209,19 @@ def imported_distributions(folders: list[str]) -> dict[str, set[str]]:
                     if top in sys.stdlib_module_names or top in FIRST_PARTY or top == "__future__":
                         continue
                     found[top] = {_requirement_name(d) for d in provides.get(top, [top])}
+    return found
+
+
+def first_party_imports(folders: list[str]) -> set[str]:
+    """Every ``gpdmp.*`` module imported (also inside functions) by the .py files of ``folders``."""
+    found: set[str] = set()
+    for folder in folders:
+        for path in (REPO / folder).rglob("*.py"):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, ast.Import):
+                    found |= {a.name for a in node.names if a.name.startswith("gpdmp")}
+                elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                    found |= {node.module} if node.module.startswith("gpdmp") else set()
     return found
 
 
@@ -292,7 +306,7 @@ def problems(compose: dict, nginx_text: str, dockerfile_text: str) -> list[str]:
         found.append("the service image does not install the [postgres] extra its URL needs")
 
     # The API: every interface, with a token (else it refuses to start), no host port.
-    from service.app import InsecureBind, check_bind
+    from gpdmp.service.app import InsecureBind, check_bind
 
     settings = api["settings"]
     if settings.host != "0.0.0.0":
@@ -475,6 +489,13 @@ def test_each_image_imports_only_what_its_extras_declare(files, image, folders, 
 def test_the_service_image_needs_no_mujoco():
     assert "mujoco" not in imported_distributions(["gpdmp", "service", "migrations"])
     assert "mujoco" in imported_distributions(["worker"])  # the check sees imports at all
+
+
+def test_the_service_image_imports_no_worker_code():
+    """The service image ships gpdmp.worker's files (one wheel) but not its dependencies."""
+    imports = first_party_imports(["gpdmp", "service", "migrations"])
+    assert {m for m in imports if m.startswith("gpdmp.worker")} == set()
+    assert "gpdmp.service.db" in imports  # the scan sees them (migrations/env.py)
 
 
 def test_interpolation_as_compose_does_it():

@@ -1,5 +1,5 @@
-"""``python -m worker ...``: the same command line as ``gpdmp-worker``."""
+"""``python -m gpdmp.worker ...``: the same command line as ``gpdmp-worker``."""
 
-from worker.cli import main
+from gpdmp.worker.cli import main
 
 raise SystemExit(main())

@@ -1,9 +1,9 @@
 """Command line of the gpdmp worker: ``learn`` one ball-in-cup primitive here, or ``run``,
-``submit``, ``status`` and ``cancel`` learning jobs of a service (``worker.jobs_cli``).
+``submit``, ``status`` and ``cancel`` learning jobs of a service (``gpdmp.worker.jobs_cli``).
 
 Exit codes of ``learn``: 0 learned (success and valid), 2 bad input (nothing simulated), 3
 rollout cap reached before success and validity (the primitive is written anyway, marked not
-converged). The job commands' codes are in ``worker.jobs_cli``.
+converged). The job commands' codes are in ``gpdmp.worker.jobs_cli``.
 
 Example::
 
@@ -53,8 +53,8 @@ def _parser() -> argparse.ArgumentParser:
     learn.add_argument("--plot", type=Path, default=None, metavar="DIR",
                        help="write learning-curve and trajectory PNGs into DIR")
     learn.add_argument("--quiet", action="store_true", help="no progress bar")
-    from worker import jobs_cli, validate  # light: heavy imports happen in their run()
-    from worker.experiments import cli as experiments_cli
+    from gpdmp.worker import jobs_cli, validate  # light: heavy imports happen in their run()
+    from gpdmp.worker.experiments import cli as experiments_cli
 
     jobs_cli.add_parsers(sub)
     experiments_cli.add_parser(sub)
@@ -74,9 +74,9 @@ def _validated(args: argparse.Namespace, check_config: Callable[[DMPConfig], Non
     Everything is checked before any simulation starts, the output places included: an
     unwritable --out or --plot would otherwise fail only after the whole learning run.
     """
-    from worker.learn import imitate_demonstration, load_primitive
-    from worker.sim.model import check_length
-    from worker.task import check_seed
+    from gpdmp.worker.learn import imitate_demonstration, load_primitive
+    from gpdmp.worker.sim.model import check_length
+    from gpdmp.worker.task import check_seed
 
     length = check_length(args.length)
     try:
@@ -109,7 +109,7 @@ def _validated(args: argparse.Namespace, check_config: Callable[[DMPConfig], Non
 
 def _learn(args: argparse.Namespace) -> int:
     # Heavy imports here so that --help and argument errors stay instant.
-    from worker.task import BallInCupTask
+    from gpdmp.worker.task import BallInCupTask
 
     task = BallInCupTask()  # a thread pool, nothing simulated: validation needs its timestep
     try:
@@ -120,7 +120,7 @@ def _learn(args: argparse.Namespace) -> int:
         learned = learn_with_progress(task, dmp, length, seed=args.seed,
                                       max_rollouts=args.max_rollouts, quiet=args.quiet)
         if args.plot is not None:
-            from worker import plots
+            from gpdmp.worker import plots
 
             plots.primitive_figures(task, dmp, learned, args.plot)
     finally:
@@ -141,10 +141,10 @@ def _learn(args: argparse.Namespace) -> int:
 
 def learn_with_progress(task, dmp, length: float, *, seed: int, max_rollouts: int,
                         quiet: bool = False):
-    """`worker.learn.learn` with a progress bar on stderr (rollouts, current and best return)."""
+    """`gpdmp.worker.learn.learn` with a progress bar on stderr (rollouts, current and best
+    return)."""
+    from gpdmp.worker.learn import learn
     from tqdm import tqdm
-
-    from worker.learn import learn
 
     bar = tqdm(total=max_rollouts, unit="rollout", disable=quiet, file=sys.stderr,
                desc=f"PoWER l={length:.3f} m")
@@ -162,7 +162,7 @@ def learn_with_progress(task, dmp, length: float, *, seed: int, max_rollouts: in
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``gpdmp-worker`` and ``python -m worker``; returns the exit code."""
+    """Entry point of ``gpdmp-worker`` and ``python -m gpdmp.worker``; returns the exit code."""
     args = _parser().parse_args(argv)
     # One line per event (claims, completions, failures, retries) on stderr, with the time.
     logging.basicConfig(level=logging.INFO, stream=sys.stderr,
@@ -171,14 +171,14 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "learn":
         return _learn(args)
     if args.command == "experiment":
-        from worker.experiments import cli as experiments_cli
+        from gpdmp.worker.experiments import cli as experiments_cli
 
         return experiments_cli.run(args)
     if args.command == "validate":
-        from worker import validate
+        from gpdmp.worker import validate
 
         return validate.run(args)
-    from worker import jobs_cli
+    from gpdmp.worker import jobs_cli
 
     return jobs_cli.run(args)
 

@@ -1,9 +1,9 @@
 """The one interface between the worker and its robot: environments, found by skill name.
 
-The queue, the learner (``worker.learn.learn``) and the service never touch a simulator
+The queue, the learner (``gpdmp.worker.learn.learn``) and the service never touch a simulator
 directly; they see an :class:`Environment` that rolls out P weight sets at a task parameter
 and reports returns and successes, plus the validity test. The MuJoCo ball-in-a-cup
-(``worker.task.BallInCupTask``) is the built-in one, registered for the skill
+(``gpdmp.worker.task.BallInCupTask``) is the built-in one, registered for the skill
 ``ball-in-cup``. A lab plugs in its own robot or simulator without touching the worker loop by
 publishing an entry point in the group ``gpdmp.environments`` named after its skill, whose
 object is a callable returning an :class:`EnvironmentPlugin`::
@@ -35,11 +35,11 @@ class Rollouts(Protocol):
 
 
 class Environment(Protocol):
-    """What ``worker.learn.learn`` needs of a robot or simulator.
+    """What ``gpdmp.worker.learn.learn`` needs of a robot or simulator.
 
     ``value`` is the skill's task parameter (ball-in-cup: the string length in m). The learner
     rolls out its exploration on stream ``seed``, its stopping test on stream
-    ``worker.task.STOP_STREAM_BASE + seed`` (each draw once) and the final check unperturbed;
+    ``gpdmp.worker.task.STOP_STREAM_BASE + seed`` (each draw once) and the final check unperturbed;
     a real robot may ignore the streams (its perturbations are real). Optional: a simulator's
     ``evaluator.n_unstable`` (rollouts it could not simulate) and ``level.name`` are reported
     when present.
@@ -78,8 +78,8 @@ class EnvironmentPlugin:
 
 def ball_in_cup() -> EnvironmentPlugin:
     """The built-in MuJoCo ball-in-a-cup (string length l in m)."""
-    from worker.learn import imitate_demonstration
-    from worker.task import BallInCupTask
+    from gpdmp.worker.learn import imitate_demonstration
+    from gpdmp.worker.task import BallInCupTask
 
     return EnvironmentPlugin(make=BallInCupTask, demonstration=imitate_demonstration,
                              task_value=lambda task: float(task["length"]))

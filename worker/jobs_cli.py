@@ -103,7 +103,7 @@ def add_parsers(sub) -> None:
 
 
 def _client(args, **options):
-    from worker.client import ServiceClient
+    from gpdmp.worker.client import ServiceClient
 
     settings = WorkerSettings()
     return ServiceClient(args.service or settings.service_url,
@@ -113,8 +113,7 @@ def _client(args, **options):
 def run(args: argparse.Namespace) -> int:
     """Dispatch one of this module's commands; the exit code."""
     import httpx
-
-    from worker.client import ServiceError
+    from gpdmp.worker.client import ServiceError
 
     try:
         command = {"run": _run, "submit": _submit, "status": _status, "cancel": _cancel}
@@ -132,8 +131,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args) -> int:
-    from worker import environment
-    from worker.run import Worker, default_name
+    from gpdmp.worker import environment
+    from gpdmp.worker.run import Worker, default_name
 
     extra = {}
     for item in args.environment:

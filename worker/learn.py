@@ -33,14 +33,15 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+from gpdmp.worker.sim.model import check_length
+from gpdmp.worker.task import DIMS, N_VALIDITY, STOP_STREAM_BASE, BallInCupTask, check_seed
 
+from gpdmp import assets
 from gpdmp.dmp import DMP, DMPConfig, imitate
 from gpdmp.power import PowerConfig, exploration_gamma, power
-from worker.sim.model import ASSETS, check_length
-from worker.task import DIMS, N_VALIDITY, STOP_STREAM_BASE, BallInCupTask, check_seed
 
 SKILL = "ball-in-cup"
-DEMONSTRATION = ASSETS / "demonstration.csv"
+DEMONSTRATION = assets.path("demonstration.csv")
 N_KERNELS = 55
 POSITION_STD = 0.025  # m: largest cup-position std of the exploration at beta = 1 (notes)
 MAX_ROLLOUTS = 400
@@ -243,7 +244,7 @@ def learn(task: BallInCupTask, dmp: DMP, length: float, *, seed: int = 0,
 
 def _unstable(task) -> int:
     # Rollouts the simulator could not simulate. Only a simulator counts them: another
-    # environment plugin (worker.environment), e.g. a real robot, need not have the counter.
+    # environment plugin (gpdmp.worker.environment), e.g. a real robot, need not have the counter.
     return int(getattr(getattr(task, "evaluator", None), "n_unstable", 0))
 
 

@@ -12,13 +12,13 @@ matplotlib.use("Agg")  # files only; never needs a display
 
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-
-from worker.sim.evaluate import Result  # noqa: E402
+from gpdmp.worker.sim.evaluate import Result  # noqa: E402
 
 if TYPE_CHECKING:
+    from gpdmp.worker.learn import Learned
+    from gpdmp.worker.task import BallInCupTask
+
     from gpdmp.dmp import DMP
-    from worker.learn import Learned
-    from worker.task import BallInCupTask
 
 
 def learning_curves(curves: Sequence[Sequence[tuple[int, float, float]]], path: str | Path,

@@ -1,12 +1,12 @@
 """The worker loop: claim a job, fetch its starting policy, learn, heartbeat, post the result.
 
 One :class:`Worker` per process (``gpdmp-worker run``). It needs the service's URL and token,
-nothing else: every step goes over HTTP (``worker.client``). Per job:
+nothing else: every step goes over HTTP (``gpdmp.worker.client``). Per job:
 
 1. ``POST /jobs/claim`` (only skills this worker has an environment for) -> a job and a lease;
 2. the starting policy: the global model's prediction (``GET /predict`` with the job's
    method), the nearest stored primitive (``method=nearest``), or the skill's demonstration;
-3. PoWER in the environment (``worker.learn.learn``); a heartbeat thread extends the lease
+3. PoWER in the environment (``gpdmp.worker.learn.learn``); a heartbeat thread extends the lease
    every ``heartbeat_seconds`` with the progress so far and hears of a cancellation;
 4. ``POST /jobs/{id}/complete`` with the primitive when it converged, else ``fail``.
 
@@ -26,9 +26,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from gpdmp.worker.client import ServiceClient, ServiceError
+from gpdmp.worker.environment import Environments
+
 from gpdmp.dmp import DMP
-from worker.client import ServiceClient, ServiceError
-from worker.environment import Environments
 
 log = logging.getLogger("gpdmp.worker")
 
@@ -195,7 +196,7 @@ class Worker:
 
     def _learn_and_report(self, job: dict, token: str, beat: _Heartbeat, on_rollout,
                           progress: _Progress) -> str:
-        from worker.learn import learn
+        from gpdmp.worker.learn import learn
 
         job_id, skill = job["id"], job["skill"]
         plugin = self.environments.plugin(skill)
@@ -277,7 +278,7 @@ class Worker:
             log.warning("job %d: could not report the failure: %s", job_id, exc)
 
     def _plot(self, environment, start: DMP, learned) -> None:
-        from worker import plots
+        from gpdmp.worker import plots
 
         try:
             self.plot_dir.mkdir(parents=True, exist_ok=True)

@@ -1,7 +1,7 @@
 """The ball-in-cup skill as a learning task: DMP weights in, returns, successes, validity out.
 
 Glues the numerical core's DMP (``gpdmp.dmp.rollout_batch``) to the simulation
-(``worker.sim.evaluate.Evaluator``): the DMP's position and velocity at every sim step are the
+(``gpdmp.worker.sim.evaluate.Evaluator``): the DMP's position and velocity at every sim step are the
 actuator controls, one DMP step per sim step. After the DMP's duration the cup is brought to
 rest (velocity decaying with time constant ``STOP_TIME``) and held for ``hold`` seconds in all,
 so the ball can settle before success is judged. The hold is not the DMP integrated past its
@@ -15,12 +15,12 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+from gpdmp.worker.sim import perturb
+from gpdmp.worker.sim.evaluate import Evaluator, Result
+from gpdmp.worker.sim.levels import Level, get_level
+from gpdmp.worker.sim.model import CupSpec
 
 from gpdmp.dmp import DMPConfig, rollout_batch
-from worker.sim import perturb
-from worker.sim.evaluate import Evaluator, Result
-from worker.sim.levels import Level, get_level
-from worker.sim.model import CupSpec
 
 HOLD = 0.6            # s the cup is held still after the DMP (the last 10 % lie inside it)
 STOP_TIME = 0.05      # s time constant of the cup's stop at the start of the hold
@@ -29,7 +29,7 @@ N_VALIDITY = 10       # the paper's validity test: this many consecutive perturb
 # different numbers never share a draw:
 # - exploration of learning seed s: stream s, s in [0, 2**32);
 # - the stopping test of learning seed s: stream STOP_STREAM_BASE + s, each draw used once
-#   (worker.learn), so the learner cannot fit a fixed set;
+#   (gpdmp.worker.learn), so the learner cannot fit a fixed set;
 # - held-out verdicts (validity ranges, success rates): streams HELDOUT_STREAM_BASE + k, never
 #   seen by any learner;
 # - VALIDITY_SEED: the fixed legacy validity stream (`validity`), kept for the simulation
@@ -88,7 +88,7 @@ class BallInCupTask:
     hold : float
         Seconds the cup is held at the DMP goal after the DMP's duration.
     level : str or None
-        Calibration level (``worker.sim.levels``; None = ``DEFAULT_LEVEL``), which supplies
+        Calibration level (``gpdmp.worker.sim.levels``; None = ``DEFAULT_LEVEL``), which supplies
         ``spec`` and ``perturbation`` where they are not given.
     """
 

@@ -6,9 +6,9 @@ perturbations (one batched evaluator call per length) and the successes are post
 service (``POST /model/validity``), which stores them against the version.
 
 Held-out perturbations: stream ``HELD_OUT_SEED`` (2**42, the first of the held-out verdict
-streams ``worker.task.HELDOUT_STREAM_BASE + k``). Learning never draws from them: exploration of
-seed s uses stream s in [0, 2**32), the learner's stopping test stream
-``worker.task.STOP_STREAM_BASE + s`` (2**41 + s). Trials are perturbations 0..trials-1 of that
+streams ``gpdmp.worker.task.HELDOUT_STREAM_BASE + k``). Learning never draws from them:
+exploration of seed s uses stream s in [0, 2**32), the learner's stopping test stream
+``gpdmp.worker.task.STOP_STREAM_BASE + s`` (2**41 + s). Trials are perturbations 0..trials-1 of that
 stream, so every version and method is tested on the same perturbations.
 
 Example::
@@ -116,9 +116,9 @@ def run(args: argparse.Namespace) -> int:
         return _fail(f"--trials must be in [1, {MAX_TRIALS}], got {args.trials}")
     if args.seed < 0:
         return _fail(f"--seed must be >= 0, got {args.seed}")
-    from worker.client import ServiceClient, ServiceError
-    from worker.sim.model import check_length
-    from worker.task import BallInCupTask
+    from gpdmp.worker.client import ServiceClient, ServiceError
+    from gpdmp.worker.sim.model import check_length
+    from gpdmp.worker.task import BallInCupTask
 
     try:
         for length in lengths:

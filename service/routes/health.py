@@ -5,11 +5,10 @@ from __future__ import annotations
 import anyio
 from fastapi import APIRouter, Request
 from fastapi.responses import JSONResponse
+from gpdmp.service.db import read_session
+from gpdmp.service.schemas import Health
 from sqlalchemy import text
 from sqlalchemy.exc import SQLAlchemyError
-
-from service.db import read_session
-from service.schemas import Health
 
 router = APIRouter(tags=["health"])
 PATH = "/health"  # the one endpoint a token never guards
@@ -17,7 +16,7 @@ PATH = "/health"  # the one endpoint a token never guards
 
 # Threads of /health's own: under load the shared thread pool has a queue, and a liveness check
 # waiting in it would report the queue, not the database. The connection pool keeps as many
-# connections beyond the shared pool's threads (service.app), so the check rarely waits.
+# connections beyond the shared pool's threads (gpdmp.service.app), so the check rarely waits.
 THREADS = 2
 
 

@@ -8,15 +8,13 @@ from typing import Annotated
 
 from fastapi import APIRouter, Header, Query, Request, Response
 from fastapi.responses import JSONResponse
-from sqlalchemy import select
-
-from service import jobs
-from service.db import ReadSession, WriteTransaction
-from service.errors import not_found
-from service.models import Job, Skill, utcnow
-from service.repository import get_skill
-from service.routes import created
-from service.schemas import (
+from gpdmp.service import jobs
+from gpdmp.service.db import ReadSession, WriteTransaction
+from gpdmp.service.errors import not_found
+from gpdmp.service.models import Job, Skill, utcnow
+from gpdmp.service.repository import get_skill
+from gpdmp.service.routes import created
+from gpdmp.service.schemas import (
     HeartbeatAnswer,
     JobClaim,
     JobComplete,
@@ -29,7 +27,8 @@ from service.schemas import (
     JobStatus,
     Lease,
 )
-from service.types import DbInt, RowId, SkillName, exists_in_db_range, safe_text
+from gpdmp.service.types import DbInt, RowId, SkillName, exists_in_db_range, safe_text
+from sqlalchemy import select
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
 _CONFLICT = {409: {"description": "not the current lease, or the job has ended"}}

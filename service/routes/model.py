@@ -5,15 +5,14 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import APIRouter, Query
+from gpdmp.service.db import ReadSession
+from gpdmp.service.errors import conflict
+from gpdmp.service.models import ModelVersion
+from gpdmp.service.repository import get_skill, get_version, spec_of, version_summary
+from gpdmp.service.schemas import ModelHistory, ModelOut
+from gpdmp.service.types import DbInt, SkillName, VersionNumber
 from sqlalchemy import select
 from sqlalchemy.orm import load_only
-
-from service.db import ReadSession
-from service.errors import conflict
-from service.models import ModelVersion
-from service.repository import get_skill, get_version, spec_of, version_summary
-from service.schemas import ModelHistory, ModelOut
-from service.types import DbInt, SkillName, VersionNumber
 
 router = APIRouter(prefix="/model", tags=["model"])
 SUMMARY_COLUMNS = ("version", "cause", "primitive_id", "n_primitives", "orders", "created_at")

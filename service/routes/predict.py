@@ -5,14 +5,13 @@ from __future__ import annotations
 from typing import get_args
 
 from fastapi import APIRouter, Request, Response
+from gpdmp.service.db import read_session
+from gpdmp.service.errors import invalid
+from gpdmp.service.prediction import predict
+from gpdmp.service.repository import current_skill
+from gpdmp.service.schemas import PREDICT_OPTIONS, TASK_ABS_MAX, Method, Prediction
+from gpdmp.service.types import DB_INT_MAX, SkillName, VersionNumber, query_number
 from pydantic import TypeAdapter, ValidationError
-
-from service.db import read_session
-from service.errors import invalid
-from service.prediction import predict
-from service.repository import current_skill
-from service.schemas import PREDICT_OPTIONS, TASK_ABS_MAX, Method, Prediction
-from service.types import DB_INT_MAX, SkillName, VersionNumber, query_number
 
 router = APIRouter(tags=["predict"])
 METHODS = get_args(Method)

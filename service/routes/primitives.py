@@ -7,21 +7,26 @@ from typing import Annotated
 
 from fastapi import APIRouter, Header, Query, Request
 from fastapi.responses import JSONResponse
-from sqlalchemy import select
-
-from service.db import ReadSession, WriteTransaction
-from service.errors import invalid, not_found
-from service.models import Primitive, Skill
-from service.repository import (
+from gpdmp.service.db import ReadSession, WriteTransaction
+from gpdmp.service.errors import invalid, not_found
+from gpdmp.service.models import Primitive, Skill
+from gpdmp.service.repository import (
     get_skill,
     insert_primitive,
     primitive_out,
     retract_primitive,
     spec_of,
 )
-from service.routes import created
-from service.schemas import PrimitiveCreate, PrimitiveOut, PrimitivePage, PrimitiveWrite, Source
-from service.types import DbInt, RowId, SkillName, exists_in_db_range, query_number, safe_text
+from gpdmp.service.routes import created
+from gpdmp.service.schemas import (
+    PrimitiveCreate,
+    PrimitiveOut,
+    PrimitivePage,
+    PrimitiveWrite,
+    Source,
+)
+from gpdmp.service.types import DbInt, RowId, SkillName, exists_in_db_range, query_number, safe_text
+from sqlalchemy import select
 
 router = APIRouter(prefix="/primitives", tags=["primitives"])
 _RANGE = re.compile(r"^([a-z][a-z0-9_]*)_(min|max)$")

@@ -5,17 +5,16 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import APIRouter, Path, Response
+from gpdmp.service.db import ReadSession, WriteTransaction
+from gpdmp.service.errors import conflict, encodable
+from gpdmp.service.models import Job, Primitive, Skill
+from gpdmp.service.repository import get_skill
+from gpdmp.service.schemas import SkillCreate, SkillOut
+from gpdmp.service.skills import create_skill
+from gpdmp.service.types import SkillName
 from sqlalchemy import exists, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
-
-from service.db import ReadSession, WriteTransaction
-from service.errors import conflict, encodable
-from service.models import Job, Primitive, Skill
-from service.repository import get_skill
-from service.schemas import SkillCreate, SkillOut
-from service.skills import create_skill
-from service.types import SkillName
 
 router = APIRouter(prefix="/skills", tags=["skills"])
 NameInPath = Annotated[SkillName, Path(description="the skill's name")]

@@ -8,6 +8,7 @@ from a CDN and renders an empty page offline.
 
 from __future__ import annotations
 
+from importlib.resources import files
 from pathlib import Path
 
 from fastapi import APIRouter, FastAPI
@@ -15,7 +16,7 @@ from fastapi.openapi.docs import get_swagger_ui_html
 from fastapi.responses import HTMLResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
 
-STATIC_DIR = Path(__file__).resolve().parent.parent / "static"
+STATIC_DIR = Path(str(files("gpdmp.service") / "static"))
 UI_PATH = "/ui"
 DOCS_PATH = "/docs"
 _SWAGGER = f"{UI_PATH}/vendor/swagger-ui"

@@ -6,12 +6,11 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query
 from fastapi.responses import JSONResponse
-
-from service.db import ReadSession, WriteTransaction
-from service.errors import not_found
-from service.schemas import Method
-from service.types import DbInt, RowId, SkillName, VersionNumber, exists_in_db_range
-from service.validity import (
+from gpdmp.service.db import ReadSession, WriteTransaction
+from gpdmp.service.errors import not_found
+from gpdmp.service.schemas import Method
+from gpdmp.service.types import DbInt, RowId, SkillName, VersionNumber, exists_in_db_range
+from gpdmp.service.validity import (
     ValidityCreate,
     ValidityOut,
     ValidityPage,

@@ -52,7 +52,7 @@ def test_job_from_the_page_is_cancelled_or_runs_to_done(live_server, open_page, 
 
     job_id = _queue(page, "0.37", "demonstration")
     log = open(tmp_path / "worker.log", "wb")  # noqa: SIM115 (closed below)
-    worker = subprocess.Popen([sys.executable, "-m", "worker", "run", "--service", url,
+    worker = subprocess.Popen([sys.executable, "-m", "gpdmp.worker", "run", "--service", url,
                                "--once"], stdout=log, stderr=subprocess.STDOUT, cwd=REPO)
     try:
         page.wait_for_selector(f"#jobs tr[data-job-id='{job_id}'][data-status='done']",

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from gpdmp import DMP, DMPConfig, imitate, rollout_batch
-from gpdmp.demo import synthetic_demonstration
 from gpdmp.dmp import _fit_trajectory, _response_map, integrate
+from gpdmp.tour import synthetic_demonstration
 
 
 def demo():

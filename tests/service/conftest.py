@@ -15,10 +15,9 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
+from gpdmp.service.prediction import clear_caches
 from sqlalchemy import create_engine, text
 from sqlalchemy.engine import make_url
-
-from service.prediction import clear_caches
 
 REPO = Path(__file__).resolve().parents[2]
 PG_URL = os.environ.get("GPDMP_TEST_POSTGRES_URL")
@@ -83,7 +82,7 @@ def database_url(request, tmp_path) -> Iterator[str]:
 
 @pytest.fixture
 def migrated_url(database_url) -> str:
-    from service.migrate import upgrade
+    from gpdmp.service.migrate import upgrade
 
     upgrade(database_url)
     return database_url
@@ -101,8 +100,8 @@ def test_client_class():
 @pytest.fixture
 def make_client(migrated_url, test_client_class):
     """Factory of in-process clients (lifespan run) on the migrated database."""
-    from service.app import create_app
-    from service.config import Settings
+    from gpdmp.service.app import create_app
+    from gpdmp.service.config import Settings
 
     clients = []
 
@@ -154,7 +153,7 @@ def free_port() -> int:
 
 
 class Server:
-    """``python -m service serve`` in a subprocess, on a free loopback port."""
+    """``python -m gpdmp.service serve`` in a subprocess, on a free loopback port."""
 
     def __init__(self, env: dict[str, str], cwd: Path) -> None:
         self.port = free_port()
@@ -166,7 +165,7 @@ class Server:
     def start(self, timeout: float = 30.0) -> Server:
         self.log = open(self.cwd / f"server-{self.port}.log", "ab")  # noqa: SIM115
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "service", "serve", "--port", str(self.port),
+            [sys.executable, "-m", "gpdmp.service", "serve", "--port", str(self.port),
              "--log-level", "warning"],
             env=self.env, cwd=self.cwd, stdout=self.log, stderr=subprocess.STDOUT,
         )

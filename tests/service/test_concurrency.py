@@ -7,8 +7,7 @@ from collections.abc import Callable
 
 import httpx
 import numpy as np
-
-from service.migrate import upgrade
+from gpdmp.service.migrate import upgrade
 
 N_SERVERS = 3
 N_CLIENTS = 6

@@ -6,10 +6,9 @@ import sqlite3
 import threading
 
 import pytest
+from gpdmp.service.db import make_engine, read_session, write_session
+from gpdmp.service.migrate import upgrade
 from sqlalchemy import create_engine, text
-
-from service.db import make_engine, read_session, write_session
-from service.migrate import upgrade
 
 
 @pytest.fixture
@@ -84,7 +83,7 @@ def test_postgres_writers_of_one_skill_queue_on_its_row_lock(make_client, migrat
                                                              primitive_body, monkeypatch):
     if migrated_url.startswith("sqlite"):
         pytest.skip("PostgreSQL row lock (SQLite: BEGIN IMMEDIATE, tested above)")
-    from service import repository
+    from gpdmp.service import repository
 
     fits: list[int] = []  # K of every refit
     refit = repository.refit

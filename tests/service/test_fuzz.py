@@ -22,8 +22,7 @@ import subprocess
 import sys
 
 import httpx
-
-from service.migrate import upgrade
+from gpdmp.service.migrate import upgrade
 
 MAX_EXAMPLES = int(os.environ.get("GPDMP_FUZZ_EXAMPLES", "40"))
 SEED = os.environ.get("GPDMP_FUZZ_SEED", "8")

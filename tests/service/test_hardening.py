@@ -11,12 +11,11 @@ import json
 
 import numpy as np
 import pytest
-
-from service.cli import main as cli_main
-from service.config import Settings
-from service.fitting import StackCache
-from service.prediction import PredictorCache, approx_nbytes
-from service.schemas import DEFAULT_MAX_ABS_WEIGHT
+from gpdmp.service.cli import main as cli_main
+from gpdmp.service.config import Settings
+from gpdmp.service.fitting import StackCache
+from gpdmp.service.prediction import PredictorCache, approx_nbytes
+from gpdmp.service.schemas import DEFAULT_MAX_ABS_WEIGHT
 
 BIG = 2**63  # beyond every database integer
 SKILL = {
@@ -320,7 +319,7 @@ def test_empty_token_means_no_token():
 # ---- memory: caches sized in bytes -------------------------------------------------------------
 
 def test_predictor_cache_is_bounded_in_bytes():
-    from service.prediction import Predictor
+    from gpdmp.service.prediction import Predictor
 
     cache = PredictorCache(max_bytes=3 * 8000)
     for version in range(1, 10):
@@ -336,7 +335,7 @@ def test_predictor_cache_is_bounded_in_bytes():
 
 
 def test_stack_cache_is_bounded_in_bytes():
-    from service.fitting import Stack
+    from gpdmp.service.fitting import Stack
 
     spec = type("Spec", (), {"id": 1})()  # remember() needs nothing of a SkillSpec but its id
     cache = StackCache(max_bytes=10 * 8 * 6)  # ten rows of 1 task value + 5 weights
@@ -352,8 +351,8 @@ def test_a_skill_stored_with_a_lone_surrogate_before_the_fix_can_be_listed_and_d
         make_client, database_url):
     if not database_url.startswith("sqlite"):
         pytest.skip("only SQLite stored such rows (PostgreSQL refused them with a 500)")
-    from service.db import write_session
-    from service.models import Skill
+    from gpdmp.service.db import write_session
+    from gpdmp.service.models import Skill
 
     client = make_client()
     with write_session(client.app.state.engine) as session:

@@ -1,5 +1,5 @@
 """Learning jobs end to end: real uvicorn servers (SQLite file or PostgreSQL), real worker
-processes (`python -m worker run`) learning in real MuJoCo, talking HTTP. Each failure case
+processes (`python -m gpdmp.worker run`) learning in real MuJoCo, talking HTTP. Each failure case
 checks that nothing is lost or stored twice: exactly one primitive per done job, none for the
 others, one model version per stored primitive."""
 
@@ -14,8 +14,7 @@ from pathlib import Path
 
 import httpx
 import pytest
-
-from service.migrate import upgrade
+from gpdmp.service.migrate import upgrade
 
 PLUGINS = Path(__file__).resolve().parent / "plugins"
 QUICK = {"task": {"length": 0.37}, "init": "demonstration", "max_rollouts": 150}
@@ -41,7 +40,7 @@ class Workers:
             env["GPDMP_API_TOKEN"] = token
         log = open(self.tmp_path / f"worker-{name}.log", "ab")  # noqa: SIM115 (closed by Popen's end)
         proc = subprocess.Popen(
-            [sys.executable, "-m", "worker", "run", "--service", url, "--name", name,
+            [sys.executable, "-m", "gpdmp.worker", "run", "--service", url, "--name", name,
              "--poll", "0.2", "--heartbeat", "0.5", "--retry-for", "60", *extra],
             env=env, stdout=log, stderr=subprocess.STDOUT)
         self.procs[name] = proc
@@ -245,7 +244,7 @@ def test_two_services_two_workers_each_on_postgres(serve, workers):
 
 
 def cli(*args: str, env: dict[str, str]) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "worker", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "gpdmp.worker", *args], capture_output=True,
                           text=True, timeout=300, env={**os.environ, **env})
 
 

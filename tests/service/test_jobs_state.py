@@ -15,17 +15,16 @@ import threading
 import httpx
 import pytest
 from fastapi import HTTPException
+from gpdmp.service import jobs
+from gpdmp.service.db import make_engine, read_session, write_session
+from gpdmp.service.migrate import upgrade
+from gpdmp.service.models import Job, Primitive, Skill
+from gpdmp.service.schemas import JobComplete, JobCreate, JobFail, JobHeartbeat
+from gpdmp.service.skills import ensure_default_skills
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, invariant, precondition, rule
 from sqlalchemy import func, select
-
-from service import jobs
-from service.db import make_engine, read_session, write_session
-from service.migrate import upgrade
-from service.models import Job, Primitive, Skill
-from service.schemas import JobComplete, JobCreate, JobFail, JobHeartbeat
-from service.skills import ensure_default_skills
 
 LEASE = 10.0  # s
 WORKERS = ("w0", "w1", "w2")

@@ -13,8 +13,7 @@ import time
 
 import httpx
 import numpy as np
-
-from service.migrate import upgrade
+from gpdmp.service.migrate import upgrade
 
 N_CLIENTS = 100
 PER_CLIENT = 6

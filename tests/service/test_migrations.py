@@ -10,12 +10,11 @@ import pytest
 import sqlalchemy as sa
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
-
-from service.app import create_app
-from service.config import Settings
-from service.db import make_engine
-from service.migrate import current_revision, downgrade, head_revision, upgrade
-from service.models import Base
+from gpdmp.service.app import create_app
+from gpdmp.service.config import Settings
+from gpdmp.service.db import make_engine
+from gpdmp.service.migrate import current_revision, downgrade, head_revision, upgrade
+from gpdmp.service.models import Base
 
 TABLES = {"skills", "primitives", "model_versions", "idempotency_keys"}
 
@@ -48,7 +47,7 @@ def test_migrate_command_from_any_cwd_creates_default_skill(tmp_path):
     env = {**os.environ, "GPDMP_DATA_DIR": str(data)}
     env.pop("GPDMP_DATABASE_URL", None)
     for _ in range(2):  # a second run is a no-op
-        result = subprocess.run([sys.executable, "-m", "service", "migrate"], cwd=tmp_path,
+        result = subprocess.run([sys.executable, "-m", "gpdmp.service", "migrate"], cwd=tmp_path,
                                 env=env, capture_output=True, text=True, timeout=120)
         assert result.returncode == 0, result.stderr
     assert "created skills ['ball-in-cup']" not in result.stdout

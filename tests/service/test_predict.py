@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from service.prediction import PREDICTORS, PredictorCache
+from gpdmp.service.prediction import PREDICTORS, PredictorCache
 
 
 @pytest.fixture

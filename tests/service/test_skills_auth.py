@@ -6,11 +6,10 @@ import copy
 
 import numpy as np
 import pytest
-
-from service.app import InsecureBind, check_bind, create_app
-from service.cli import main as cli_main
-from service.config import Settings, is_loopback
-from service.db import make_engine
+from gpdmp.service.app import InsecureBind, check_bind, create_app
+from gpdmp.service.cli import main as cli_main
+from gpdmp.service.config import Settings, is_loopback
+from gpdmp.service.db import make_engine
 
 PLANAR = {
     "name": "planar-reach",

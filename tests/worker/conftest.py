@@ -1,8 +1,7 @@
 """Shared fixtures of the worker tests: one ball-in-cup task (thread pool) per session."""
 
 import pytest
-
-from worker.task import BallInCupTask
+from gpdmp.worker.task import BallInCupTask
 
 
 @pytest.fixture(scope="session")

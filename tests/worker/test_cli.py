@@ -1,4 +1,4 @@
-"""``gpdmp-worker learn`` / ``python -m worker learn``: bad input fails early and clearly."""
+"""``gpdmp-worker learn`` / ``python -m gpdmp.worker learn``: bad input fails early and clearly."""
 
 import json
 import re
@@ -6,10 +6,9 @@ import subprocess
 import sys
 
 import pytest
-
-from worker.cli import _parser, main
-from worker.learn import MAX_ROLLOUTS, imitate_demonstration
-from worker.sim.evaluate import Evaluator
+from gpdmp.worker.cli import _parser, main
+from gpdmp.worker.learn import MAX_ROLLOUTS, imitate_demonstration
+from gpdmp.worker.sim.evaluate import Evaluator
 
 
 @pytest.mark.parametrize("length", ["0", "-0.37", "nan", "12"])
@@ -92,9 +91,10 @@ def test_bad_input_is_rejected_before_any_simulation(case, message, tmp_path, mo
 def test_python_m_worker_learns_and_writes_the_primitive(tmp_path):
     out = tmp_path / "p.json"
     proc = subprocess.run(
-        [sys.executable, "-m", "worker", "learn", "--length", "0.37", "--init", "demonstration",
-         "--seed", "3", "--max-rollouts", "30", "--out", str(out), "--plot", str(tmp_path),
-         "--quiet"], capture_output=True, text=True, timeout=120)
+        [sys.executable, "-m", "gpdmp.worker", "learn", "--length", "0.37",
+         "--init", "demonstration", "--seed", "3", "--max-rollouts", "30",
+         "--out", str(out), "--plot", str(tmp_path), "--quiet"],
+        capture_output=True, text=True, timeout=120)
     assert proc.returncode in (0, 3), proc.stderr
     d = json.loads(out.read_text())
     assert d["task"] == {"length": 0.37}
@@ -122,8 +122,8 @@ def test_rollout_cap_exits_3_and_still_writes_the_primitive(tmp_path, capsys):
 
 
 def test_bad_input_in_a_subprocess_has_no_traceback():
-    proc = subprocess.run([sys.executable, "-m", "worker", "learn", "--length", "-1", "--init",
-                           "demonstration"], capture_output=True, text=True, timeout=60)
+    proc = subprocess.run([sys.executable, "-m", "gpdmp.worker", "learn", "--length", "-1",
+                           "--init", "demonstration"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr and "length" in proc.stderr
 

@@ -3,11 +3,10 @@
 import mujoco
 import numpy as np
 import pytest
-
-from worker.learn import imitate_demonstration
-from worker.sim import perturb
-from worker.sim.evaluate import Evaluator
-from worker.sim.model import CupSpec
+from gpdmp.worker.learn import imitate_demonstration
+from gpdmp.worker.sim import perturb
+from gpdmp.worker.sim.evaluate import Evaluator
+from gpdmp.worker.sim.model import CupSpec
 
 
 @pytest.fixture(scope="module")

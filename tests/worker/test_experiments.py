@@ -4,10 +4,9 @@ checked for structure and basic sanity; plus the protocol helpers."""
 import json
 
 import pytest
-
-from worker.cli import main
-from worker.experiments.common import VALID_RATE, grid, range_stats, valid_range
-from worker.experiments.report import PAPER_FIGURES
+from gpdmp.worker.cli import main
+from gpdmp.worker.experiments.common import VALID_RATE, grid, range_stats, valid_range
+from gpdmp.worker.experiments.report import PAPER_FIGURES
 
 PNG = b"\x89PNG\r\n\x1a\n"
 

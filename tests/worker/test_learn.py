@@ -4,9 +4,8 @@ import json
 
 import numpy as np
 import pytest
-
-from worker.learn import imitate_demonstration, learn, load_demonstration, load_primitive
-from worker.task import (
+from gpdmp.worker.learn import imitate_demonstration, learn, load_demonstration, load_primitive
+from gpdmp.worker.task import (
     HELDOUT_STREAM_BASE,
     N_VALIDITY,
     STOP_STREAM_BASE,

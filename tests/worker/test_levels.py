@@ -1,10 +1,9 @@
 """Calibration levels: named, frozen, the default is the chosen one, today's S1 kept."""
 
 import pytest
-
-from worker.sim import perturb
-from worker.sim.levels import DEFAULT_LEVEL, LEVELS, get_level
-from worker.task import BallInCupTask
+from gpdmp.worker.sim import perturb
+from gpdmp.worker.sim.levels import DEFAULT_LEVEL, LEVELS, get_level
+from gpdmp.worker.task import BallInCupTask
 
 
 def test_s1_is_the_precalibration_task():

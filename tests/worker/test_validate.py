@@ -5,12 +5,11 @@ from __future__ import annotations
 import httpx
 import numpy as np
 import pytest
-
-from worker.cli import main
-from worker.client import ServiceClient
-from worker.learn import imitate_demonstration
-from worker.task import HELDOUT_STREAM_BASE, MAX_SEED, STOP_STREAM_BASE
-from worker.validate import HELD_OUT_SEED, parse_lengths
+from gpdmp.worker.cli import main
+from gpdmp.worker.client import ServiceClient
+from gpdmp.worker.learn import imitate_demonstration
+from gpdmp.worker.task import HELDOUT_STREAM_BASE, MAX_SEED, STOP_STREAM_BASE
+from gpdmp.worker.validate import HELD_OUT_SEED, parse_lengths
 
 
 def test_held_out_stream_is_no_learning_stream():

@@ -1,7 +1,7 @@
 """The paper's Section IV through the real system (issue 9, part 2): one function per claim.
 
 Per seed (PoWER seed = exploration stream; stop-test stream ``STOP_STREAM_BASE + seed``;
-verdicts on held-out streams only, ``worker.experiments.common``), a local service on a
+verdicts on held-out streams only, ``gpdmp.worker.experiments.common``), a local service on a
 temporary SQLite file stores the primitives, refits and serves the predictions, as the main
 job does; the learner runs in-process. Three skills share the bundled ball-in-cup definition
 and differ only in their database or selection setting:
@@ -31,13 +31,14 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+from gpdmp.worker.experiments.common import grid, learned_summary, n_valid, sweep, valid_range
 
-from worker.experiments.common import grid, learned_summary, n_valid, sweep, valid_range
+from gpdmp import assets
 
 SKILL = "ball-in-cup"
 REPLICATES = "ball-in-cup-replicates"
 NONINCREMENTAL = "ball-in-cup-nonincremental"
-SKILL_FILE = Path(__file__).resolve().parents[2] / "assets" / "skills" / "ball-in-cup.json"
+SKILL_FILE = assets.path("skills", "ball-in-cup.json")
 BASE, SEQUENCE, ADDED = 0.37, (0.34, 0.33), 0.40
 EXTRAPOLATE = 0.45
 # Limits a Fig. 7 trajectory is judged against. The paper gives none for its KUKA LBR 4+;
@@ -78,8 +79,8 @@ class Settings:
 
 def learn_base(seed: int, settings: Settings) -> dict:
     """0.37 m from the imitated demonstration; its weights and the run's summary."""
-    from worker.learn import imitate_demonstration, learn
-    from worker.task import BallInCupTask
+    from gpdmp.worker.learn import imitate_demonstration, learn
+    from gpdmp.worker.task import BallInCupTask
 
     task = BallInCupTask(level=settings.level, nthread=1)
     try:
@@ -117,7 +118,7 @@ class _Run:
         self.learned_040: dict = {}   # method -> Learned at 0.40 m (speedup -> selection)
 
     def learn(self, start, length: float):
-        from worker.learn import learn
+        from gpdmp.worker.learn import learn
 
         t0 = time.perf_counter()
         out = learn(self.task, start, length, seed=self.seed, max_rollouts=self.settings.cap,
@@ -231,9 +232,9 @@ def _skill_variants(replicate_scale: list[float]) -> list[dict]:
 
 def run_seed(seed: int, settings: Settings, base: dict, replicate_scale: list[float]) -> dict:
     """All four experiments for one seed; a plain dict."""
-    from worker.client import ServiceClient
-    from worker.demo import local_service
-    from worker.task import BallInCupTask
+    from gpdmp.worker.client import ServiceClient
+    from gpdmp.worker.main_job import local_service
+    from gpdmp.worker.task import BallInCupTask
 
     t0 = time.perf_counter()
     task = BallInCupTask(level=settings.level, nthread=1)
@@ -407,8 +408,9 @@ def paper(settings: Settings) -> dict:
     from concurrent.futures import ProcessPoolExecutor
     from multiprocessing import get_context
 
+    from gpdmp.worker.sim.levels import get_level
+
     from gpdmp.selection import replicate_noise_scale
-    from worker.sim.levels import get_level
 
     if len(settings.seeds) < 2:
         raise ValueError("the experiments need at least 2 seeds (medians, replicate s)")

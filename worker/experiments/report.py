@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from collections import Counter
 
-from worker.experiments.common import stats
+from gpdmp.worker.experiments.common import stats
 
 PAPER_FIGURES = {"fig3": "fig3_incremental_validity.png", "fig4": "fig4_learning.png",
                  "fig5": "fig5_selection_incremental.png",

@@ -16,11 +16,9 @@ import os
 import mujoco
 import mujoco.rollout
 import numpy as np
-from threadpoolctl import threadpool_limits
-
-from worker.sim import perturb, reward
-from worker.sim.levels import get_level
-from worker.sim.model import (
+from gpdmp.worker.sim import perturb, reward
+from gpdmp.worker.sim.levels import get_level
+from gpdmp.worker.sim.model import (
     BALL,
     BALL_QPOS,
     BALL_QVEL,
@@ -32,6 +30,7 @@ from worker.sim.model import (
     CupSpec,
     load_model,
 )
+from threadpoolctl import threadpool_limits
 
 log = logging.getLogger(__name__)
 
@@ -112,7 +111,7 @@ class Evaluator:
     ----------
     spec : CupSpec or None
         Cup, ball and actuator parameters; its ``length`` is only the default length
-        (None: the cup of ``worker.sim.levels.DEFAULT_LEVEL``).
+        (None: the cup of ``gpdmp.worker.sim.levels.DEFAULT_LEVEL``).
     perturbation : perturb.Perturbation or None
         Magnitudes used when a rollout is given a perturbation seed (None: the default
         level's).

@@ -11,12 +11,12 @@ import dataclasses
 import functools
 import math
 import string
-from pathlib import Path
 
 import mujoco
 
-ASSETS = Path(__file__).resolve().parents[2] / "assets"
-TEMPLATE = ASSETS / "ball_in_cup.xml"
+from gpdmp import assets
+
+TEMPLATE = assets.path("ball_in_cup.xml")
 
 # A string shorter than the cup or longer than an arm's reach is not this task: reject early.
 MIN_LENGTH = 0.10

@@ -10,8 +10,8 @@ from __future__ import annotations
 import os
 import time
 
-from worker.environment import EnvironmentPlugin, ball_in_cup
-from worker.task import BallInCupTask
+from gpdmp.worker.environment import EnvironmentPlugin, ball_in_cup
+from gpdmp.worker.task import BallInCupTask
 
 DELAY = float(os.environ.get("GPDMP_TEST_ROLLOUT_DELAY", "0.05"))  # s per rollout
 

@@ -1,7 +1,7 @@
 """The main job on the embedded default: a local service on SQLite, a local worker process, and
 the paper's incremental sequence through the job queue.
 
-``python -m worker.demo`` (what ``make demo`` runs):
+``python -m gpdmp.worker.main_job`` (what ``make main-job`` runs):
 
 1. starts ``gpdmp-service serve`` on a free loopback port over the default SQLite file
    (``data/gpdmp.sqlite3``; the service migrates it itself) and one worker process
@@ -13,7 +13,7 @@ the paper's incremental sequence through the job queue.
    refits and reselects the model on every insert;
 3. ends with the database's primitives, the orders of every model version and the model's
    prediction for an unseen length; writes each primitive's JSON and the worker's figures
-   under ``out/demo/``; stops the worker and the service.
+   under ``out/main-job/``; stops the worker and the service.
 
 Running it again resumes: lengths the database already holds are not learned again, and a job
 still queued or running for a length (an interrupted run) is followed instead of queued twice.
@@ -33,8 +33,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
-
-from worker.client import ServiceClient, ServiceError
+from gpdmp.worker.client import ServiceClient, ServiceError
 
 SKILL = "ball-in-cup"
 SEQUENCE = (0.37, 0.34, 0.33, 0.40)
@@ -77,12 +76,12 @@ def _stop(proc: subprocess.Popen, timeout: float = 30.0) -> None:
 
 @contextlib.contextmanager
 def local_service(data_dir: Path, startup_timeout: float = 60.0) -> Iterator[str]:
-    """Run ``python -m service serve`` on SQLite in ``data_dir``; yield its base URL."""
+    """Run ``python -m gpdmp.service serve`` on SQLite in ``data_dir``; yield its base URL."""
     port = _free_port()
     env = {**os.environ, "GPDMP_DATA_DIR": str(data_dir)}
     env.pop("GPDMP_DATABASE_URL", None)           # the embedded default, whatever the shell has
     env.pop("GPDMP_API_TOKEN", None)
-    proc = subprocess.Popen([sys.executable, "-m", "service", "serve", "--host", "127.0.0.1",
+    proc = subprocess.Popen([sys.executable, "-m", "gpdmp.service", "serve", "--host", "127.0.0.1",
                              "--port", str(port), "--log-level", "warning"], env=env)
     url = f"http://127.0.0.1:{port}"
     try:
@@ -96,9 +95,9 @@ def local_service(data_dir: Path, startup_timeout: float = 60.0) -> Iterator[str
 def local_worker(url: str, log_path: Path, *, name: str = "local-worker",
                  plot_dir: Path | None = None, extra: tuple[str, ...] = ()
                  ) -> Iterator[subprocess.Popen]:
-    """Run ``python -m worker run --service URL`` in a subprocess, logging to ``log_path``;
+    """Run ``python -m gpdmp.worker run --service URL`` in a subprocess, logging to ``log_path``;
     stopped with SIGTERM (it hands a running job back) when the block ends."""
-    command = [sys.executable, "-m", "worker", "run", "--service", url, "--name", name,
+    command = [sys.executable, "-m", "gpdmp.worker", "run", "--service", url, "--name", name,
                "--poll", "0.5", *extra]
     if plot_dir is not None:
         command += ["--plot", str(plot_dir)]
@@ -124,7 +123,7 @@ def _job_for(client: ServiceClient, length: float) -> dict | None:
 def run_sequence(client: ServiceClient, out: Path, *, seed: int, max_rollouts: int,
                  quiet: bool = False) -> list[dict]:
     """Queue the sequence one job at a time and follow each; the jobs that ran."""
-    from worker.jobs_cli import follow
+    from gpdmp.worker.jobs_cli import follow
 
     ran = []
     for i, length in enumerate(SEQUENCE):
@@ -179,19 +178,19 @@ def summary(client: ServiceClient) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m worker.demo", description=__doc__.split(
-        "\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m gpdmp.worker.main_job",
+                                     description=__doc__.split("\n")[0])
     parser.add_argument("--data-dir", type=Path, default=Path("data"),
                         help="directory of the SQLite database (default ./data)")
-    parser.add_argument("--out", type=Path, default=Path("out/demo"),
-                        help="where primitive JSONs and figures go (default ./out/demo)")
+    parser.add_argument("--out", type=Path, default=Path("out/main-job"),
+                        help="where primitive JSONs and figures go (default ./out/main-job)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--max-rollouts", type=int, default=400)
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     args = parser.parse_args(argv)
 
-    from worker.learn import imitate_demonstration
-    from worker.task import check_seed
+    from gpdmp.worker.learn import imitate_demonstration
+    from gpdmp.worker.task import check_seed
 
     try:
         check_seed(args.seed)
@@ -210,7 +209,7 @@ def main(argv: list[str] | None = None) -> int:
                 raise RuntimeError(f"the service's {SKILL} DMP config differs from the "
                                    "imitated demonstration's")
             log = data_dir / "worker.log"
-            with local_worker(url, log, name="demo-worker", plot_dir=args.out.resolve()):
+            with local_worker(url, log, name="main-job-worker", plot_dir=args.out.resolve()):
                 print(f"worker process started (log: {log})")
                 ran = run_sequence(client, args.out, seed=args.seed,
                                    max_rollouts=args.max_rollouts, quiet=args.quiet)
@@ -218,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"\nfigures and primitive JSONs in {args.out}/; try "
                   f"`gpdmp-service serve` and http://127.0.0.1:8000/docs")
     except (ServiceError, RuntimeError, httpx.HTTPError) as exc:
-        print(f"demo: {exc}", file=sys.stderr)
+        print(f"main job: {exc}", file=sys.stderr)
         return 1
     return 0 if all(job["status"] == "done" for job in ran) else 3
 

@@ -10,9 +10,9 @@ import sys
 import pytest
 
 
-def run_demo(tmp_path):
+def run_main_job(tmp_path):
     return subprocess.run(
-        [sys.executable, "-m", "worker.demo", "--data-dir", str(tmp_path / "data"),
+        [sys.executable, "-m", "gpdmp.worker.main_job", "--data-dir", str(tmp_path / "data"),
          "--out", str(tmp_path / "out")],
         capture_output=True, text=True, timeout=300)
 
@@ -27,7 +27,7 @@ def stored(tmp_path):
 
 
 def test_main_job_learns_stores_and_is_idempotent(tmp_path):
-    first = run_demo(tmp_path)
+    first = run_main_job(tmp_path)
     assert first.returncode == 0, first.stderr[-2000:]
     assert "model v4" in first.stdout and "prediction for unseen l = 0.36 m" in first.stdout
     prims, versions, jobs = stored(tmp_path)
@@ -44,13 +44,13 @@ def test_main_job_learns_stores_and_is_idempotent(tmp_path):
         f"primitive_l{cm}cm_seed0.json" for cm in (33, 34, 37, 40)]
     assert len(list((tmp_path / "out").glob("*.png"))) == 8
 
-    again = run_demo(tmp_path)
+    again = run_main_job(tmp_path)
     assert again.returncode == 0, again.stderr[-2000:]
     assert stored(tmp_path) == (prims, versions, jobs)  # nothing queued or stored again
 
 
 def test_bad_arguments_fail_before_the_service_starts(tmp_path, capsys):
-    from worker.demo import main
+    from gpdmp.worker.main_job import main
 
     for argv in (["--seed", "-1"], ["--max-rollouts", "0"]):
         with pytest.raises(SystemExit) as exit_info:

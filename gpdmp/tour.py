@@ -1,6 +1,6 @@
 """A tour of the numerical core on synthetic data: imitate, fit a global model, select orders.
 
-Run with ``python -m gpdmp.demo``. It prints the reproduction error of both imitation methods and
+Run with ``python -m gpdmp.tour``. It prints the reproduction error of both imitation methods and
 the model-selection table for a database of synthetic primitives whose y weights depend
 quadratically on the string length and whose z weights do not depend on it.
 """
