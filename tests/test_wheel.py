@@ -119,6 +119,12 @@ def test_installed_modules_come_from_the_wheel(venv, tmp_path):
         assert Path(line).is_relative_to(venv) and Path(line).exists(), line
 
 
+def test_the_core_tour_runs_from_the_wheel(venv, tmp_path):
+    toured = _run(venv, tmp_path, "gpdmp-tour")
+    assert toured.returncode == 0, toured.stderr
+    assert "modified BIC per order" in toured.stdout
+
+
 def test_migrate_serve_predict_and_learn_from_the_wheel(venv, tmp_path):
     env = {**os.environ, "GPDMP_DATA_DIR": str(tmp_path / "data")}
     env.pop("GPDMP_DATABASE_URL", None)
@@ -143,8 +149,8 @@ def test_migrate_serve_predict_and_learn_from_the_wheel(venv, tmp_path):
         assert created.status_code == 201, created.text
         predicted = httpx.get(f"{url}/predict", params={"length": 0.40}, timeout=30)
         assert predicted.status_code == 200, predicted.text
-        predicted = predicted.json()["weights"]
-        assert {d: len(w) for d, w in predicted.items()} == {"y": 55, "z": 55}
+        served = predicted.json()["weights"]
+        assert {d: len(w) for d, w in served.items()} == {"y": 55, "z": 55}
 
 
 @contextlib.contextmanager
