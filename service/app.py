@@ -24,9 +24,19 @@ from gpdmp.service.limits import BodySizeLimit
 from gpdmp.service.migrate import check_schema
 from gpdmp.service.models import Job, utcnow
 from gpdmp.service.prediction import PREDICTORS, clear_caches
-from gpdmp.service.routes import health, model, predict, primitives, skills, ui, validity
+from gpdmp.service.routes import (
+    RETRY_AFTER,
+    error,
+    health,
+    model,
+    predict,
+    primitives,
+    skills,
+    ui,
+    validity,
+)
 from gpdmp.service.routes import jobs as job_routes
-from gpdmp.service.schemas import ErrorMessage, FieldErrors
+from gpdmp.service.schemas import ErrorMessage
 from gpdmp.service.skills import ensure_default_skills
 from sqlalchemy import Engine, select
 from sqlalchemy.exc import OperationalError, SQLAlchemyError
@@ -36,14 +46,16 @@ from starlette.exceptions import HTTPException
 log = logging.getLogger("gpdmp.service")
 
 
-# Answers any endpoint may give, in the OpenAPI document so that clients (and the fuzz test) know.
+# Answers any operation may give beside its own (service/routes/__init__.py), in the OpenAPI
+# document so that clients (generated ones, and the fuzz test) know them and their bodies. 401
+# only with a token (app.py adds it). /health has its own 503 (a Health body) and no token.
+BODY_TOO_LARGE = error(413, "body larger than GPDMP_MAX_BODY_BYTES")
 COMMON_RESPONSES = {
-    400: {"model": FieldErrors, "description": "unparseable body (e.g. not UTF-8)"},
-    404: {"model": ErrorMessage, "description": "unknown skill, primitive or model version"},
-    413: {"model": FieldErrors, "description": "body larger than GPDMP_MAX_BODY_BYTES"},
-    422: {"model": FieldErrors, "description": "invalid input: the field and the reason"},
-    503: {"model": ErrorMessage, "description": "database busy or unreachable; retry"},
+    **BODY_TOO_LARGE,
+    503: {"model": ErrorMessage, "description": "database busy or unreachable; retry",
+          "headers": RETRY_AFTER},
 }
+UNAUTHORISED = error(401, "missing or wrong bearer token")
 
 
 class InsecureBind(RuntimeError):
@@ -126,8 +138,6 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
         "(Hazara & Kyrki 2017) is refitted and reselected on every change.",
         version="0.1.0",
         lifespan=lifespan,
-        responses={**COMMON_RESPONSES, **({401: {"model": ErrorMessage, "description":
-                   "missing or wrong bearer token"}} if settings.token else {})},
         # /docs is served by routes.ui with local Swagger UI assets (the default loads them from
         # a CDN); ReDoc would need a CDN too and is not served.
         docs_url=None,
@@ -166,6 +176,9 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
         return JSONResponse(status_code=503, headers={"Retry-After": "1"},
                             content={"detail": "database busy or unreachable; retry"})
 
-    for module in (health, primitives, predict, model, validity, skills, job_routes):
-        app.include_router(module.router)
+    # /health is never guarded and answers its own 503; the body limit runs before it too.
+    app.include_router(health.router, responses=BODY_TOO_LARGE)
+    common = {**COMMON_RESPONSES, **(UNAUTHORISED if settings.token else {})}
+    for module in (primitives, predict, model, validity, skills, job_routes):
+        app.include_router(module.router, responses=common)
     return app

@@ -6,6 +6,7 @@ import anyio
 from fastapi import APIRouter, Request
 from fastapi.responses import JSONResponse
 from gpdmp.service.db import read_session
+from gpdmp.service.routes import RETRY_AFTER
 from gpdmp.service.schemas import Health
 from sqlalchemy import text
 from sqlalchemy.exc import SQLAlchemyError
@@ -30,7 +31,9 @@ def _check(engine) -> JSONResponse:
     return JSONResponse({"status": "ok", "database": "ok"})
 
 
-@router.get(PATH, response_model=Health, responses={503: {"model": Health}})
+@router.get(PATH, response_model=Health, operation_id="health",
+            responses={503: {"model": Health, "description": "the database is unreachable",
+                             "headers": RETRY_AFTER}})
 async def health(request: Request):
     # In a thread: a pool checkout must never block the event loop.
     return await anyio.to_thread.run_sync(_check, request.app.state.engine,

@@ -13,7 +13,7 @@ from gpdmp.service.db import ReadSession, WriteTransaction
 from gpdmp.service.errors import not_found
 from gpdmp.service.models import Job, Skill, utcnow
 from gpdmp.service.repository import get_skill
-from gpdmp.service.routes import created
+from gpdmp.service.routes import INVALID, WITH_BODY, created, error, location
 from gpdmp.service.schemas import (
     HeartbeatAnswer,
     JobClaim,
@@ -31,8 +31,8 @@ from gpdmp.service.types import DbInt, RowId, SkillName, exists_in_db_range, saf
 from sqlalchemy import select
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
-_CONFLICT = {409: {"description": "not the current lease, or the job has ended"}}
-_UNKNOWN = {404: {"description": "unknown job"}}
+_CONFLICT = error(409, "not the current lease, or the job has ended")
+_UNKNOWN = error(404, "unknown job")
 
 
 def _settings(request: Request):
@@ -46,8 +46,8 @@ def _known(job_id: int) -> int:
     return job_id
 
 
-@router.post("", status_code=202, response_model=JobOut,
-             responses={404: {"description": "unknown skill"}})
+@router.post("", status_code=202, response_model=JobOut, operation_id="submit_job",
+             responses={**WITH_BODY, **error(404, "unknown skill"), 202: location("queued")})
 def submit_job(
     body: JobCreate,
     request: Request,
@@ -62,7 +62,8 @@ def submit_job(
     return created(202, answer, f"/jobs/{answer['id']}", replayed)
 
 
-@router.get("", response_model=JobPage)
+@router.get("", response_model=JobPage, operation_id="list_jobs",
+            responses={**INVALID, **error(404, "unknown skill")})
 def list_jobs(
     session: ReadSession,
     status: JobStatus | None = None,
@@ -84,7 +85,8 @@ def list_jobs(
     return JobPage(items=items, next_after=items[-1].id if len(rows) > limit else None)
 
 
-@router.get("/{job_id}", response_model=JobOut, responses=_UNKNOWN)
+@router.get("/{job_id}", response_model=JobOut, operation_id="get_job",
+            responses={**INVALID, **_UNKNOWN})
 def read_job(job_id: RowId, session: ReadSession) -> JobOut:
     job = session.get(Job, _known(job_id))
     if job is None:
@@ -92,16 +94,17 @@ def read_job(job_id: RowId, session: ReadSession) -> JobOut:
     return jobs.job_out(job, jobs.skill_name(session, job))
 
 
-@router.post("/{job_id}/cancel", response_model=JobOut,
-             responses={**_UNKNOWN, 409: {"description": "the job has already ended"}})
+@router.post("/{job_id}/cancel", response_model=JobOut, operation_id="cancel_job",
+             responses={**INVALID, **_UNKNOWN, **error(409, "the job has already ended")})
 def cancel_job(job_id: RowId, write: WriteTransaction) -> JobOut:
     """Cancel a queued or running job; its worker stops at its next heartbeat."""
     _known(job_id)
     return write(lambda session: jobs.cancel(session, job_id, now=utcnow()))
 
 
-@router.post("/claim", response_model=Lease,
-             responses={204: {"description": "no job is queued"}})
+@router.post("/claim", response_model=Lease, operation_id="claim_job",
+             responses={**WITH_BODY, 200: {"description": "the claimed job and its lease"},
+                        204: {"description": "no job is queued"}})
 def claim_job(body: JobClaim, request: Request, write: WriteTransaction) -> Response:
     """Claim the oldest queued job: 200 with the job and a lease, 204 when nothing is queued."""
     lease_seconds = _settings(request).job_lease_seconds
@@ -121,8 +124,8 @@ def claim_job(body: JobClaim, request: Request, write: WriteTransaction) -> Resp
     return Response(content=lease.model_dump_json(), media_type="application/json")
 
 
-@router.post("/{job_id}/heartbeat", response_model=HeartbeatAnswer,
-             responses={**_UNKNOWN, **_CONFLICT})
+@router.post("/{job_id}/heartbeat", response_model=HeartbeatAnswer, operation_id="heartbeat_job",
+             responses={**WITH_BODY, **_UNKNOWN, **_CONFLICT})
 def heartbeat_job(job_id: RowId, body: JobHeartbeat, request: Request,
                   write: WriteTransaction) -> HeartbeatAnswer:
     """Extend the lease and report progress; ``cancelled: true`` tells the worker to stop."""
@@ -132,8 +135,8 @@ def heartbeat_job(job_id: RowId, body: JobHeartbeat, request: Request,
                                                 lease_seconds=lease_seconds, now=utcnow()))
 
 
-@router.post("/{job_id}/complete", response_model=JobDone,
-             responses={**_UNKNOWN, **_CONFLICT})
+@router.post("/{job_id}/complete", response_model=JobDone, operation_id="complete_job",
+             responses={**WITH_BODY, **_UNKNOWN, **_CONFLICT})
 def complete_job(job_id: RowId, body: JobComplete, write: WriteTransaction) -> JSONResponse:
     """Store the learned primitive (with ``job_id``), refit, and mark the job done, atomically.
     A repeat with the same lease returns the same primitive and stores nothing."""
@@ -142,7 +145,8 @@ def complete_job(job_id: RowId, body: JobComplete, write: WriteTransaction) -> J
                                                             now=utcnow())))
 
 
-@router.post("/{job_id}/fail", response_model=JobOut, responses={**_UNKNOWN, **_CONFLICT})
+@router.post("/{job_id}/fail", response_model=JobOut, operation_id="fail_job",
+             responses={**WITH_BODY, **_UNKNOWN, **_CONFLICT})
 def fail_job(job_id: RowId, body: JobFail, write: WriteTransaction) -> JobOut:
     """Report a failed attempt: retried while attempts remain (``retryable``), else ended."""
     _known(job_id)

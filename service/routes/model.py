@@ -9,6 +9,7 @@ from gpdmp.service.db import ReadSession
 from gpdmp.service.errors import conflict
 from gpdmp.service.models import ModelVersion
 from gpdmp.service.repository import get_skill, get_version, spec_of, version_summary
+from gpdmp.service.routes import INVALID, error
 from gpdmp.service.schemas import ModelHistory, ModelOut
 from gpdmp.service.types import DbInt, SkillName, VersionNumber
 from sqlalchemy import select
@@ -18,9 +19,9 @@ router = APIRouter(prefix="/model", tags=["model"])
 SUMMARY_COLUMNS = ("version", "cause", "primitive_id", "n_primitives", "orders", "created_at")
 
 
-@router.get("", response_model=ModelOut, responses={
-    404: {"description": "unknown skill or model version"},
-    409: {"description": "the skill has no model version yet"},
+@router.get("", response_model=ModelOut, operation_id="get_model", responses={
+    **INVALID, **error(404, "unknown skill or model version"),
+    **error(409, "the skill has no model version yet"),
 })
 def read_model(
     session: ReadSession,
@@ -49,7 +50,8 @@ def read_model(
     )
 
 
-@router.get("/history", response_model=ModelHistory)
+@router.get("/history", response_model=ModelHistory, operation_id="get_model_history",
+            responses={**INVALID, **error(404, "unknown skill")})
 def model_history(
     session: ReadSession,
     skill: SkillName | None = None,

@@ -9,6 +9,7 @@ from gpdmp.service.db import read_session
 from gpdmp.service.errors import invalid
 from gpdmp.service.prediction import predict
 from gpdmp.service.repository import current_skill
+from gpdmp.service.routes import INVALID, error
 from gpdmp.service.schemas import PREDICT_OPTIONS, TASK_ABS_MAX, Method, Prediction
 from gpdmp.service.types import DB_INT_MAX, SkillName, VersionNumber, query_number
 from pydantic import TypeAdapter, ValidationError
@@ -62,9 +63,11 @@ def _task(query) -> dict[str, float | list[float]]:
     return task
 
 
+# 422 declared by hand: FastAPI adds its default only to routes with declared parameters.
 @router.get("/predict", response_model=Prediction, openapi_extra={"parameters": _PARAMETERS},
-            responses={404: {"description": "unknown skill or model version"},
-                       409: {"description": "the skill has no primitives yet"}})
+            operation_id="predict",
+            responses={**INVALID, **error(404, "unknown skill or model version"),
+                       **error(409, "the skill has no primitives yet (or too many for gpr)")})
 def predict_weights(request: Request) -> Response:
     """Weights for a task: ``?length=0.40[&skill=][&method=][&version=][&include=trajectory]``.
 

@@ -17,7 +17,7 @@ from gpdmp.service.repository import (
     retract_primitive,
     spec_of,
 )
-from gpdmp.service.routes import created
+from gpdmp.service.routes import INVALID, WITH_BODY, created, error, location
 from gpdmp.service.schemas import (
     PrimitiveCreate,
     PrimitiveOut,
@@ -38,12 +38,13 @@ _PRIMITIVE = "#/paths/~1primitives~1{primitive_id}"
 _ID = {"primitive_id": "$response.body#/primitive/id"}
 
 
-@router.post("", status_code=201, response_model=PrimitiveWrite, responses={
-    404: {"description": "unknown skill"},
+@router.post("", status_code=201, response_model=PrimitiveWrite, operation_id="add_primitive",
+             responses={
+    **WITH_BODY, **error(404, "unknown skill"),
     # OpenAPI links: what a client (and the stateful fuzz test) can do with the answer.
-    201: {"links": {"ReadPrimitive": {"operationRef": f"{_PRIMITIVE}/get", "parameters": _ID},
-                    "RetractPrimitive": {"operationRef": f"{_PRIMITIVE}/delete",
-                                         "parameters": _ID}}},
+    201: location("stored; the primitive and the model version it made", links={
+        "ReadPrimitive": {"operationRef": f"{_PRIMITIVE}/get", "parameters": _ID},
+        "RetractPrimitive": {"operationRef": f"{_PRIMITIVE}/delete", "parameters": _ID}}),
 })
 def add_primitive(
     body: PrimitiveCreate,
@@ -59,7 +60,8 @@ def add_primitive(
     return created(201, answer, f"/primitives/{answer['primitive']['id']}", replayed)
 
 
-@router.get("", response_model=PrimitivePage)
+@router.get("", response_model=PrimitivePage, operation_id="list_primitives",
+            responses={**INVALID, **error(404, "unknown skill")})
 def list_primitives(
     request: Request,
     session: ReadSession,
@@ -105,8 +107,8 @@ def list_primitives(
     return PrimitivePage(items=items, next_after=items[-1].id if len(rows) > limit else None)
 
 
-@router.get("/{primitive_id}", response_model=PrimitiveOut,
-            responses={404: {"description": "unknown primitive"}})
+@router.get("/{primitive_id}", response_model=PrimitiveOut, operation_id="get_primitive",
+            responses={**INVALID, **error(404, "unknown primitive")})
 def read_primitive(primitive_id: RowId, session: ReadSession) -> PrimitiveOut:
     if not exists_in_db_range(primitive_id):
         raise not_found(f"primitive {primitive_id}")
@@ -117,7 +119,8 @@ def read_primitive(primitive_id: RowId, session: ReadSession) -> PrimitiveOut:
 
 
 @router.delete("/{primitive_id}", response_model=PrimitiveWrite,
-               responses={404: {"description": "unknown primitive"}})
+               operation_id="retract_primitive",
+               responses={**INVALID, **error(404, "unknown primitive")})
 def retract(
     primitive_id: RowId,
     write: WriteTransaction,

@@ -9,6 +9,7 @@ from gpdmp.service.db import ReadSession, WriteTransaction
 from gpdmp.service.errors import conflict, encodable
 from gpdmp.service.models import Job, Primitive, Skill
 from gpdmp.service.repository import get_skill
+from gpdmp.service.routes import INVALID, WITH_BODY, error
 from gpdmp.service.schemas import SkillCreate, SkillOut
 from gpdmp.service.skills import create_skill
 from gpdmp.service.types import SkillName
@@ -40,12 +41,13 @@ def skill_out(skill: Skill) -> SkillOut:
                     current_version=skill.current_version, created_at=skill.created_at)
 
 
-@router.get("", response_model=list[SkillOut])
+@router.get("", response_model=list[SkillOut], operation_id="list_skills")
 def list_skills(session: ReadSession) -> list[SkillOut]:
     return [skill_out(s) for s in session.scalars(select(Skill).order_by(Skill.name))]
 
 
-@router.get("/{name}", response_model=SkillOut, responses={404: {"description": "unknown skill"}})
+@router.get("/{name}", response_model=SkillOut, operation_id="get_skill",
+            responses={**INVALID, **error(404, "unknown skill")})
 def read_skill(name: NameInPath, session: ReadSession) -> SkillOut:
     return skill_out(get_skill(session, name))
 
@@ -54,8 +56,8 @@ _SKILL = "#/paths/~1skills~1{name}"
 _NAME = {"name": "$response.body#/name"}
 
 
-@router.post("", status_code=201, response_model=SkillOut, responses={
-    409: {"description": "a skill of that name exists"},
+@router.post("", status_code=201, response_model=SkillOut, operation_id="add_skill", responses={
+    **WITH_BODY, **error(409, "a skill of that name exists"),
     # OpenAPI links: what a client (and the stateful fuzz test) can do with the answer.
     201: {"links": {"ReadSkill": {"operationRef": f"{_SKILL}/get", "parameters": _NAME},
                     "DeleteSkill": {"operationRef": f"{_SKILL}/delete", "parameters": _NAME}}},
@@ -83,9 +85,10 @@ def _delete_skill(session: Session, name: str) -> None:
         raise conflict(f"skill '{name}' is still referred to: {exc.orig}") from None
 
 
-@router.delete("/{name}", status_code=204, response_class=Response, responses={
-    404: {"description": "unknown skill"},
-    409: {"description": "the skill holds primitives (or something else refers to it)"},
+@router.delete("/{name}", status_code=204, response_class=Response, operation_id="delete_skill",
+                responses={
+    **INVALID, **error(404, "unknown skill"),
+    **error(409, "the skill holds primitives or learning jobs (or something else refers to it)"),
 })
 def delete_skill(name: NameInPath, write: WriteTransaction) -> Response:
     """Remove a skill created by mistake; only while it holds no primitive (retracted

@@ -8,6 +8,7 @@ from fastapi import APIRouter, Query
 from fastapi.responses import JSONResponse
 from gpdmp.service.db import ReadSession, WriteTransaction
 from gpdmp.service.errors import not_found
+from gpdmp.service.routes import INVALID, WITH_BODY, error, location
 from gpdmp.service.schemas import Method
 from gpdmp.service.types import DbInt, RowId, SkillName, VersionNumber, exists_in_db_range
 from gpdmp.service.validity import (
@@ -22,8 +23,9 @@ from gpdmp.service.validity import (
 router = APIRouter(prefix="/model/validity", tags=["model"])
 
 
-@router.post("", status_code=201, response_model=ValidityOut,
-             responses={404: {"description": "unknown skill or model version"}})
+@router.post("", status_code=201, response_model=ValidityOut, operation_id="add_validity",
+             responses={**WITH_BODY, **error(404, "unknown skill or model version"),
+                        201: location("stored")})
 def add_validity(body: ValidityCreate, write: WriteTransaction) -> JSONResponse:
     """Store where a model version (predicting with ``method``) was tested valid: per task,
     ``successes`` of ``trials`` perturbed rollouts on perturbation stream ``seed``."""
@@ -32,8 +34,8 @@ def add_validity(body: ValidityCreate, write: WriteTransaction) -> JSONResponse:
                         headers={"Location": f"/model/validity/{out.id}"})
 
 
-@router.get("", response_model=ValidityPage,
-            responses={404: {"description": "unknown skill or model version"}})
+@router.get("", response_model=ValidityPage, operation_id="list_validity",
+            responses={**INVALID, **error(404, "unknown skill or model version")})
 def list_validity(
     session: ReadSession,
     skill: SkillName | None = None,
@@ -46,8 +48,8 @@ def list_validity(
     return list_evaluations(session, skill, version, method, after, limit)
 
 
-@router.get("/{evaluation_id}", response_model=ValidityOut,
-            responses={404: {"description": "unknown validity evaluation"}})
+@router.get("/{evaluation_id}", response_model=ValidityOut, operation_id="get_validity",
+            responses={**INVALID, **error(404, "unknown validity evaluation")})
 def read_validity(evaluation_id: RowId, session: ReadSession) -> ValidityOut:
     if not exists_in_db_range(evaluation_id):
         raise not_found(f"validity evaluation {evaluation_id}")
