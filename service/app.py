@@ -36,7 +36,6 @@ from gpdmp.service.routes import (
     validity,
 )
 from gpdmp.service.routes import jobs as job_routes
-from gpdmp.service.schemas import ErrorMessage
 from gpdmp.service.skills import ensure_default_skills
 from sqlalchemy import Engine, select
 from sqlalchemy.exc import OperationalError, SQLAlchemyError
@@ -47,15 +46,16 @@ log = logging.getLogger("gpdmp.service")
 
 
 # Answers any operation may give beside its own (service/routes/__init__.py), in the OpenAPI
-# document so that clients (generated ones, and the fuzz test) know them and their bodies. 401
-# only with a token (app.py adds it). /health has its own 503 (a Health body) and no token.
+# document so that clients (generated ones, and the fuzz test) know them and their bodies; 401
+# only when the service has a token (create_app). /health has its own 503 (a Health body) and
+# is never guarded.
 BODY_TOO_LARGE = error(413, "body larger than GPDMP_MAX_BODY_BYTES")
 COMMON_RESPONSES = {
     **BODY_TOO_LARGE,
-    503: {"model": ErrorMessage, "description": "database busy or unreachable; retry",
-          "headers": RETRY_AFTER},
+    **error(503, "database busy or unreachable; retry", headers=RETRY_AFTER),
 }
-UNAUTHORISED = error(401, "missing or wrong bearer token")
+UNAUTHORISED = error(401, "missing or wrong bearer token", headers={"WWW-Authenticate": {
+    "description": "Bearer", "required": True, "schema": {"type": "string"}}})
 
 
 class InsecureBind(RuntimeError):

@@ -28,12 +28,12 @@ def created(status_code: int, content: dict[str, Any], location: str,
 _FIELD_ERRORS = frozenset({400, 413, 422})
 
 
-def error(status: int, description: str) -> dict[int, dict[str, Any]]:
-    """One error answer for a route's ``responses=``, with its real body model. A route's entry
-    replaces the app's entry for the same status whole (FastAPI merges shallowly), so the model
-    is always given here, never a bare description."""
+def error(status: int, description: str, **extra: Any) -> dict[int, dict[str, Any]]:
+    """One error answer for a route's ``responses=``, with its real body model (and ``extra``,
+    e.g. ``headers``). A route's entry replaces the app's entry for the same status whole
+    (FastAPI merges shallowly), so the model is always given here, never a bare description."""
     model = FieldErrors if status in _FIELD_ERRORS else ErrorMessage
-    return {status: {"model": model, "description": description}}
+    return {status: {"model": model, "description": description, **extra}}
 
 
 def location(description: str, **extra: Any) -> dict[str, Any]:

@@ -108,7 +108,9 @@ def test_401_is_declared_where_a_token_guards(tmp_path):
         guarded = operation["operationId"] != "health"  # /health stays open
         assert ("401" in operation["responses"]) == guarded, key
         if guarded:
-            assert _body_schema(operation["responses"]["401"]) == ERROR_MESSAGE, key
+            unauthorised = operation["responses"]["401"]
+            assert _body_schema(unauthorised) == ERROR_MESSAGE, key
+            assert unauthorised["headers"]["WWW-Authenticate"]["required"], key
 
 
 def _check_against_document(document: dict, method: str, path: str, response) -> None:
