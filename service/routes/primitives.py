@@ -40,12 +40,13 @@ _ID = {"primitive_id": "$response.body#/primitive/id"}
 
 @router.post("", status_code=201, response_model=PrimitiveWrite, operation_id="add_primitive",
              responses={
-    **WITH_BODY, **error(404, "unknown skill"),
-    # OpenAPI links: what a client (and the stateful fuzz test) can do with the answer.
-    201: location("stored; the primitive and the model version it made", links={
-        "ReadPrimitive": {"operationRef": f"{_PRIMITIVE}/get", "parameters": _ID},
-        "RetractPrimitive": {"operationRef": f"{_PRIMITIVE}/delete", "parameters": _ID}}),
-})
+                 **WITH_BODY, **error(404, "unknown skill"),
+                 # OpenAPI links: what a client (and the stateful fuzz test) can do with it.
+                 201: location("stored; the primitive and the model version it made", links={
+                     "ReadPrimitive": {"operationRef": f"{_PRIMITIVE}/get", "parameters": _ID},
+                     "RetractPrimitive": {"operationRef": f"{_PRIMITIVE}/delete",
+                                          "parameters": _ID}}),
+             })
 def add_primitive(
     body: PrimitiveCreate,
     write: WriteTransaction,

@@ -86,10 +86,9 @@ def _delete_skill(session: Session, name: str) -> None:
 
 
 @router.delete("/{name}", status_code=204, response_class=Response, operation_id="delete_skill",
-                responses={
-    **INVALID, **error(404, "unknown skill"),
-    **error(409, "the skill holds primitives or learning jobs (or something else refers to it)"),
-})
+                responses={**INVALID, **error(404, "unknown skill"), **error(
+                    409, "the skill holds primitives or learning jobs (or something else "
+                    "refers to it)")})
 def delete_skill(name: NameInPath, write: WriteTransaction) -> Response:
     """Remove a skill created by mistake; only while it holds no primitive (retracted
     primitives count: they stay stored for audit)."""
