@@ -9,22 +9,35 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Sequence
-from typing import Any
+from typing import Protocol, Self
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 
 from gpdmp.model import Normalizer, as_tasks, as_weights
 
-__all__ = ["GPR", "LWR", "METHODS", "NearestNeighbour", "make_estimator"]
+__all__ = ["GPR", "LWR", "METHODS", "Estimator", "NearestNeighbour", "make_estimator"]
+
+
+class Estimator(Protocol):
+    """What `make_estimator` returns: `PolynomialModel` and the baselines below satisfy it.
+
+    ``fit(tasks [K, P], weights [K, D, N])`` returns the fitted estimator itself;
+    ``predict(tasks [M, P])`` returns weights [M, D, N]. A 1-D ``tasks`` is K (M) scalars.
+    """
+
+    def fit(self, tasks: ArrayLike, weights: ArrayLike) -> Self: ...
+
+    def predict(self, tasks: ArrayLike) -> NDArray[np.float64]: ...
 
 
 class _Base:
     """Shared input handling: store normalised tasks [K, P] and flat targets [K, D*N]."""
 
-    def _store(self, tasks: Any, weights: Any) -> tuple[np.ndarray, np.ndarray]:
+    def _store(self, tasks: ArrayLike, weights: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         x = as_tasks(tasks)
         w = as_weights(weights, x.shape[0])
         self.normalizer_ = Normalizer.fit(x)
@@ -33,7 +46,7 @@ class _Base:
         self.y_ = w.reshape(w.shape[0], -1)
         return self.x_, self.y_
 
-    def _query(self, tasks: Any) -> np.ndarray:
+    def _query(self, tasks: ArrayLike) -> np.ndarray:
         x = as_tasks(tasks)
         if x.shape[1] != self.x_.shape[1]:
             raise ValueError(f"fitted on {self.x_.shape[1]} task parameter(s), got {x.shape[1]}")
@@ -49,11 +62,11 @@ class NearestNeighbour(_Base):
     Distance is Euclidean in normalised task coordinates; ties go to the earlier primitive.
     """
 
-    def fit(self, tasks: Any, weights: Any) -> NearestNeighbour:
+    def fit(self, tasks: ArrayLike, weights: ArrayLike) -> NearestNeighbour:
         self._store(tasks, weights)
         return self
 
-    def predict(self, tasks: Any) -> np.ndarray:
+    def predict(self, tasks: ArrayLike) -> NDArray[np.float64]:
         q = self._query(tasks)
         dist = np.sum((q[:, None, :] - self.x_[None]) ** 2, axis=2)
         return self._shape(self.y_[np.argmin(dist, axis=1)])
@@ -92,7 +105,7 @@ class LWR(_Base):
             out[i] = np.concatenate([[1.0], q]) @ beta
         return out
 
-    def fit(self, tasks: Any, weights: Any) -> LWR:
+    def fit(self, tasks: ArrayLike, weights: ArrayLike) -> LWR:
         x, y = self._store(tasks, weights)
         if self.bandwidth is not None:
             self.bandwidth_ = float(self.bandwidth)
@@ -110,7 +123,7 @@ class LWR(_Base):
             self.bandwidth_ = float(self.bandwidth_grid[int(np.argmin(errors))])
         return self
 
-    def predict(self, tasks: Any) -> np.ndarray:
+    def predict(self, tasks: ArrayLike) -> NDArray[np.float64]:
         return self._shape(self._predict_at(self._query(tasks), self.x_, self.y_,
                                             self.bandwidth_))
 
@@ -128,7 +141,7 @@ class GPR(_Base):
         self.n_restarts = n_restarts
         self.random_state = random_state
 
-    def fit(self, tasks: Any, weights: Any) -> GPR:
+    def fit(self, tasks: ArrayLike, weights: ArrayLike) -> GPR:
         x, y = self._store(tasks, weights)
         kernel = (ConstantKernel(1.0, (1e-3, 1e3)) * RBF(1.0, (1e-2, 1e2))
                   + WhiteKernel(1e-2, (1e-8, 1e1)))
@@ -141,14 +154,14 @@ class GPR(_Base):
             self.gp_.fit(x, y)
         return self
 
-    def predict(self, tasks: Any) -> np.ndarray:
+    def predict(self, tasks: ArrayLike) -> NDArray[np.float64]:
         return self._shape(np.atleast_2d(self.gp_.predict(self._query(tasks))))
 
 
 METHODS = ("model", "lwr", "gpr", "nearest")
 
 
-def make_estimator(method: str, orders: Sequence[int] | None = None):
+def make_estimator(method: str, orders: Sequence[int] | None = None) -> Estimator:
     """An unfitted estimator by name: "model" needs `orders`; "lwr", "gpr", "nearest"."""
     from gpdmp.model import PolynomialModel
 

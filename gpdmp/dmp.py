@@ -188,7 +188,8 @@ def forcing_basis(config: DMPConfig, t: np.ndarray) -> np.ndarray:
 
 
 @lru_cache(maxsize=32)
-def _zoh_matrices(duration: float, dt: float, alpha_x: float, beta_x: float):
+def _zoh_matrices(duration: float, dt: float, alpha_x: float, beta_x: float
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """Exact discretisation of s' = A s + b u, s = [x, v], u held constant over dt.
 
     Returns (Ad [2, 2], bd [2], arow [2], binv) with acceleration a = arow . s + binv * u.
@@ -248,7 +249,8 @@ def _map_for_timing(duration: float, dt: float, n_kernels: int, alpha_x: float, 
     return resp
 
 
-def _linear_responses(config: DMPConfig, n_steps: int):
+def _linear_responses(config: DMPConfig, n_steps: int
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Unit responses of the transform system on the time grid (views of ``_response_map``).
 
     Returns (t [T], start_resp [3, T], goal_resp [3, T], kernel_resp [3, T, N]) such that for

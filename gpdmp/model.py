@@ -12,18 +12,19 @@ model unchanged. V is found by least squares (eq. 13 via QR/lstsq, never an expl
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 __all__ = ["Normalizer", "PolynomialModel", "as_tasks", "as_weights", "design_matrix",
            "monomial_exponents"]
 
 
-def as_tasks(tasks: Any) -> np.ndarray:
+def as_tasks(tasks: ArrayLike) -> NDArray[np.float64]:
     """Task parameters as a float array [K, P]; a 1-D input is K scalar task parameters."""
     x = np.asarray(tasks, dtype=float)
     if x.ndim == 0:
@@ -37,7 +38,7 @@ def as_tasks(tasks: Any) -> np.ndarray:
     return x
 
 
-def as_weights(weights: Any, n_samples: int) -> np.ndarray:
+def as_weights(weights: ArrayLike, n_samples: int) -> NDArray[np.float64]:
     """Weights as a float array [K, D, N], checked against K."""
     w = np.asarray(weights, dtype=float)
     if w.ndim != 3 or w.shape[0] != n_samples:
@@ -52,7 +53,8 @@ def monomial_exponents(n_params: int, order: int) -> np.ndarray:
     """Exponents of every monomial of total degree <= order, [J, P], ordered by degree."""
     # Generated directly (J rows), in the order that filtering all (deg + 1)^P tuples by their
     # degree gives; that filter took minutes for P = 16 at order 2 (43 M tuples).
-    def exact(total: int, n: int):  # exponent tuples of length n summing to total, ascending
+    # exponent tuples of length n summing to total, ascending
+    def exact(total: int, n: int) -> Iterator[tuple[int, ...]]:
         if n == 1:
             yield (total,)
             return
@@ -116,7 +118,7 @@ class PolynomialModel:
         if any(p < 0 for p in self.orders):
             raise ValueError(f"orders must be >= 0, got {self.orders}")
 
-    def fit(self, tasks: Any, weights: Any) -> PolynomialModel:
+    def fit(self, tasks: ArrayLike, weights: ArrayLike) -> PolynomialModel:
         """Least-squares fit of V per dimension (eq. 13). tasks [K, P], weights [K, D, N]."""
         x = as_tasks(tasks)
         w = as_weights(weights, x.shape[0])
@@ -134,7 +136,7 @@ class PolynomialModel:
             self.coef_.append(v)
         return self
 
-    def predict(self, tasks: Any) -> np.ndarray:
+    def predict(self, tasks: ArrayLike) -> NDArray[np.float64]:
         """Predicted weights w(l) = V^T phi(l) (eq. 8): tasks [M, P] -> [M, D, N]."""
         x = as_tasks(tasks)
         if x.shape[1] != self.n_params_:

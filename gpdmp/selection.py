@@ -180,7 +180,7 @@ def _largest_mle_eig(resid: np.ndarray) -> float:
     return float(np.linalg.eigvalsh(gram / k)[-1])
 
 
-def _fits(xn: np.ndarray, w: np.ndarray, order: int):
+def _fits(xn: np.ndarray, w: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray]:
     """Residuals [K, D, N] and hat-matrix diagonal [K] of the order-p least-squares fit."""
     phi = design_matrix(xn, order)
     q, r = np.linalg.qr(phi)
@@ -222,6 +222,7 @@ def select_orders(tasks: Any, weights: Any, settings: SelectionSettings | None =
 
     # Noise scale s per dimension for the modified BIC.
     if settings.noise_scale == "replicates":
+        assert settings.replicate_scale is not None  # SelectionSettings.__post_init__ checks it
         if len(settings.replicate_scale) != n_dims:
             raise ValueError(f"replicate_scale has {len(settings.replicate_scale)} values for "
                              f"{n_dims} dimensions")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import threading
 from collections import OrderedDict
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
@@ -16,7 +17,7 @@ from gpdmp.service.schemas import Prediction
 from gpdmp.service.skills import SkillSpec
 from sqlalchemy.orm import Session
 
-from gpdmp.baselines import make_estimator
+from gpdmp.baselines import Estimator, make_estimator
 from gpdmp.dmp import DMP
 from gpdmp.model import PolynomialModel
 
@@ -25,7 +26,7 @@ from gpdmp.model import PolynomialModel
 class Predictor:
     """A fitted estimator of one model version and what a prediction reports beside it."""
 
-    estimator: Any  # PolynomialModel or a gpdmp.baselines estimator: predict([M, P]) -> [M, D, N]
+    estimator: Estimator  # PolynomialModel or a baseline: predict([M, P]) -> [M, D, N]
     orders: dict[str, int] | None  # the global model's orders; None for a baseline
     bounds: np.ndarray  # [P, 2]: range of the primitives fitted on
 
@@ -38,6 +39,7 @@ def approx_nbytes(obj: Any, depth: int = 4) -> int:
         return obj.nbytes
     if depth == 0:
         return 0
+    items: Iterable[Any]
     if isinstance(obj, dict):
         items = obj.values()
     elif isinstance(obj, list | tuple):
