@@ -39,17 +39,20 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal, get_args
 
 import numpy as np
 
 from gpdmp.model import Normalizer, PolynomialModel, as_tasks, as_weights, design_matrix
 
-__all__ = ["CRITERIA", "NOISE_SCALES", "Selection", "SelectionSettings", "admissible_orders",
-           "fit_global_model", "replicate_noise_scale", "select_orders"]
+__all__ = ["CRITERIA", "NOISE_SCALES", "Admissibility", "Criterion", "Selection",
+           "SelectionSettings", "admissible_orders", "fit_global_model", "replicate_noise_scale",
+           "select_orders"]
 
-CRITERIA = ("modified_bic", "aic", "bic", "aicc", "loo")
-ADMISSIBILITY = ("j_below_k", "j_at_most_k")
+Criterion = Literal["modified_bic", "aic", "bic", "aicc", "loo"]
+Admissibility = Literal["j_below_k", "j_at_most_k"]
+CRITERIA: tuple[Criterion, ...] = get_args(Criterion)
+ADMISSIBILITY: tuple[Admissibility, ...] = get_args(Admissibility)
 NOISE_SCALES = ("linear_mle", "replicates")
 
 

@@ -6,6 +6,7 @@ import asyncio
 import contextlib
 import logging
 from contextlib import asynccontextmanager
+from typing import Any
 
 import anyio
 import anyio.to_thread
@@ -37,7 +38,7 @@ log = logging.getLogger("gpdmp.service")
 
 
 # Answers any endpoint may give, in the OpenAPI document so that clients (and the fuzz test) know.
-COMMON_RESPONSES = {
+COMMON_RESPONSES: dict[int | str, dict[str, Any]] = {
     400: {"model": FieldErrors, "description": "unparseable body (e.g. not UTF-8)"},
     404: {"model": ErrorMessage, "description": "unknown skill, primitive or model version"},
     413: {"model": FieldErrors, "description": "body larger than GPDMP_MAX_BODY_BYTES"},
@@ -140,8 +141,8 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
         # Added last, so it runs first: no body of an unauthenticated request is read. The docs
         # and the dashboard's files stay readable (a browser cannot send the header for them);
         # they hold no data.
-        open_paths = {health.PATH, app.openapi_url, *static_paths}
-        app.add_middleware(BearerToken, token=settings.token, open_paths=open_paths - {None})
+        open_paths = {p for p in (health.PATH, app.openapi_url, *static_paths) if p is not None}
+        app.add_middleware(BearerToken, token=settings.token, open_paths=open_paths)
 
     @app.exception_handler(RequestValidationError)
     async def _invalid(_request: Request, exc: RequestValidationError) -> JSONResponse:

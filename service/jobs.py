@@ -120,7 +120,7 @@ def job_out(job: Job, skill_name: str, *, full_curve: bool = True) -> JobOut:
 
 
 def skill_name(session: Session, job: Job) -> str:
-    return session.scalar(select(Skill.name).where(Skill.id == job.skill_id))
+    return session.execute(select(Skill.name).where(Skill.id == job.skill_id)).scalar_one()
 
 
 
@@ -301,18 +301,21 @@ def complete(session: Session, job_id: int, body: JobComplete, *, now: dt.dateti
     job.lease_expires_at = None  # the lease hash stays: it identifies a repeated complete
     job.error = None
     session.flush()
-    answer = JobDone(job=job_out(job, skill.name),
-                     primitive=primitive_out(added.primitive, skill.name),
-                     model_version=version_summary(added.version, skill.name))
+    done = JobDone(job=job_out(job, skill.name),
+                   primitive=primitive_out(added.primitive, skill.name),
+                   model_version=version_summary(added.version, skill.name))
     session.commit()
     added.remember()
-    return answer.model_dump(mode="json")
+    return done.model_dump(mode="json")
 
 
 def _done_answer(session: Session, job: Job) -> dict[str, Any]:
     skill = skill_by_id(session, job.skill_id)
-    primitive = session.get(Primitive, job.primitive_id)
+    # A done job has both (set with its status in `complete`).
+    assert job.primitive_id is not None and job.model_version is not None
+    primitive = session.get_one(Primitive, job.primitive_id)
     version = get_version(session, skill, job.model_version)
+    assert version is not None  # version >= 1: the job added a primitive
     return JobDone(job=job_out(job, skill.name), primitive=primitive_out(primitive, skill.name),
                    model_version=version_summary(version, skill.name)).model_dump(mode="json")
 

@@ -101,7 +101,7 @@ class HeadTimeoutH11Protocol(H11Protocol):
         if self.cycle is not cycle:  # a request head arrived: it runs without the timer
             self._disarm()
 
-    def connection_made(self, transport) -> None:  # type: ignore[override]
+    def connection_made(self, transport) -> None:
         super().connection_made(transport)
         self._arm()
 

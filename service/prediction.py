@@ -6,14 +6,14 @@ import threading
 from collections import OrderedDict
 from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from gpdmp.service.errors import conflict, invalid
 from gpdmp.service.fitting import STACKS
 from gpdmp.service.models import ModelVersion
 from gpdmp.service.repository import clear_specs, get_version
-from gpdmp.service.schemas import Prediction
+from gpdmp.service.schemas import Method, Prediction
 from gpdmp.service.skills import SkillSpec
 from sqlalchemy.orm import Session
 
@@ -131,7 +131,9 @@ class PredictorCache:
             raise conflict(f"the gpr baseline is limited to {max_gpr} primitives "
                            f"(GPDMP_MAX_GPR_PRIMITIVES); model version {version} has "
                            f"{row.n_primitives}")
+        estimator: Estimator
         if method == "model":
+            assert row.model is not None  # a version with primitives has a fitted model
             estimator = PolynomialModel.from_dict(row.model)
         else:
             stack = STACKS.stack(session, skill, list(row.primitive_ids))
@@ -176,7 +178,7 @@ def predict(session: Session, spec: SkillSpec, version: int, task: np.ndarray, *
         model_version=version,
         extrapolation=bool(np.any(task < lo) or np.any(task > hi)),
         in_valid_range=spec.in_valid_range(task),
-        method=method,
+        method=cast(Method, method),  # checked against METHODS by the route
     )
     if trajectory:
         with np.errstate(over="ignore", invalid="ignore"):

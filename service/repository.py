@@ -60,7 +60,7 @@ def get_skill(session: Session, name: str | None, *, lock: bool = False) -> Skil
 def skill_by_id(session: Session, skill_id: int, *, lock: bool = False) -> Skill:
     """The skill a stored row refers to; ``lock`` as in `get_skill`."""
     query = select(Skill).where(Skill.id == skill_id)
-    return session.scalar(query.with_for_update() if lock else query)
+    return session.execute(query.with_for_update() if lock else query).scalar_one()
 
 
 def current_skill(session: Session, name: str | None) -> tuple[SkillSpec, int]:
@@ -70,7 +70,7 @@ def current_skill(session: Session, name: str | None) -> tuple[SkillSpec, int]:
     row = session.execute(_CURRENT, {"name": name}).first()
     if row is None:
         raise not_found(f"skill '{name}'")
-    spec = _cached_spec(row.id, name, row.created_at) or spec_of(session.get(Skill, row.id))
+    spec = _cached_spec(row.id, name, row.created_at) or spec_of(session.get_one(Skill, row.id))
     return spec, row.current_version
 
 
@@ -116,10 +116,10 @@ def _answer(primitive: Primitive, version: ModelVersion | None, skill_name: str)
 def _current_ids(session: Session, skill: Skill) -> list[int]:
     if skill.current_version == 0:
         return []
-    return list(session.scalar(
+    return list(session.execute(
         select(ModelVersion.primitive_ids).where(ModelVersion.skill_id == skill.id,
                                                  ModelVersion.version == skill.current_version)
-    ))
+    ).scalar_one())
 
 
 def _new_version(session: Session, skill: Skill, stack: Stack, cause: str,

@@ -22,7 +22,7 @@ from pydantic import (
     model_validator,
 )
 
-from gpdmp.selection import ADMISSIBILITY, CRITERIA
+from gpdmp.selection import Admissibility, Criterion
 
 Source = Literal["demonstration", "learned", "manual"]
 Method = Literal["model", "lwr", "gpr", "nearest"]
@@ -59,10 +59,10 @@ class TaskParameter(Strict):
     """One task parameter of a skill, e.g. the string length in metres."""
 
     name: ParameterName
-    unit: safe_text(16) = ""
+    unit: Annotated[str, safe_text(16)] = ""
     size: int = Field(default=1, ge=1, le=MAX_TASK_SIZE, strict=True,
                       description="1 = scalar, >1 = vector")
-    description: safe_text(500) = ""
+    description: Annotated[str, safe_text(500)] = ""
     valid: Bounds | None = Field(
         default=None,
         description="Range the skill is expected to work in (informational; predict reports it).",
@@ -124,9 +124,9 @@ class DMPDefinition(Strict):
 class SelectionDefinition(Strict):
     """gpdmp.selection.SelectionSettings as a dict; every option type- and range-checked."""
 
-    criterion: Literal[CRITERIA] = "modified_bic"
+    criterion: Criterion = "modified_bic"
     max_order: int = Field(default=4, ge=0, le=10, strict=True)
-    admissible: Literal[ADMISSIBILITY] = "j_below_k"
+    admissible: Admissibility = "j_below_k"
     noise_scale: (Literal["linear_mle", "replicates"]
                   | Annotated[Finite, Field(ge=1e-12, le=1e12)]) = Field(
         default="linear_mle", description="'linear_mle' (s from the linear fit), 'replicates' "
@@ -146,7 +146,7 @@ class SelectionDefinition(Strict):
 
 class SkillCreate(Strict):
     name: SkillName
-    description: safe_text(2000) = ""
+    description: Annotated[str, safe_text(2000)] = ""
     task: list[TaskParameter] = Field(min_length=1, max_length=8)
     dmp: DMPDefinition
     selection: SelectionDefinition = Field(default_factory=SelectionDefinition)
@@ -208,7 +208,7 @@ class PrimitiveCreate(Strict):
     source: Source = "manual"
     reward: Finite | None = None
     rollouts: Annotated[DbInt, Field(strict=True)] | None = None
-    client_ref: safe_text(128) | None = Field(
+    client_ref: Annotated[str, safe_text(128)] | None = Field(
         default=None, description="a reference of the client's own; not interpreted")
 
 
@@ -407,7 +407,7 @@ class JobComplete(Strict):
 
 class JobFail(Strict):
     lease_token: LeaseToken
-    error: safe_text(4000) = Field(min_length=1)
+    error: Annotated[str, safe_text(4000)] = Field(min_length=1)
     retryable: bool = True
     release: bool = Field(default=False, description="hand the job back (e.g. the worker is "
                           "shutting down): queued again, and this attempt does not count")

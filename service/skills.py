@@ -93,7 +93,7 @@ class SkillSpec:
             i += p.size
         return out
 
-    def parse_task(self, task: dict[str, Any], loc: tuple[str, ...]) -> np.ndarray:
+    def parse_task(self, task: dict[str, Any], loc: tuple[str | int, ...]) -> np.ndarray:
         """Task dict -> flattened vector [P], or a 422 naming the parameter and the reason."""
         extra = sorted(set(task) - {p.name for p in self.params})
         if extra:

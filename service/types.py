@@ -8,9 +8,9 @@ endpoints) instead of a bare ``int`` or ``str``:
 - ``RowId`` (path parameter): a row id. A well-formed integer outside 1 .. 2^31 - 1 cannot be
   an id, so call ``exists_in_db_range(value)`` and answer 404 when it is false (a non-integer
   is 422 as usual); the OpenAPI document states the range.
-- ``SafeStr`` / ``safe_text(max_length)``: free text without NUL (PostgreSQL cannot store it,
-  SQLite can: both backends must behave alike) and without lone UTF-16 surrogates (no response
-  could encode them); always give a length limit.
+- ``SafeStr`` / ``Annotated[str, safe_text(max_length)]``: free text without NUL (PostgreSQL
+  cannot store it, SQLite can: both backends must behave alike) and without lone UTF-16
+  surrogates (no response could encode them); always give a length limit.
 - ``SkillName``, ``ParameterName``, ``DimensionName``: identifiers with length limits.
 - ``query_number(name, raw)``: a finite number from a query parameter parsed by hand.
 
@@ -47,9 +47,10 @@ NO_NUL = r"^[^\x00]*$"
 SafeStr = Annotated[str, StringConstraints(pattern=NO_NUL)]
 
 
-def safe_text(max_length: int):
-    """SafeStr of at most ``max_length`` characters."""
-    return Annotated[str, StringConstraints(pattern=NO_NUL, max_length=max_length)]
+def safe_text(max_length: int) -> StringConstraints:
+    """SafeStr's constraint with at most ``max_length`` characters, used as
+    ``Annotated[str, safe_text(max_length)]`` (a call is no type to a type checker)."""
+    return StringConstraints(pattern=NO_NUL, max_length=max_length)
 
 
 SkillName = Annotated[str, StringConstraints(pattern=r"^[a-z0-9][a-z0-9_-]{0,63}$")]

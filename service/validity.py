@@ -86,6 +86,7 @@ def add_evaluation(session: Session, body: ValidityCreate) -> ValidityOut:
     422 for a task the skill refuses or one tried twice in the same evaluation."""
     skill = get_skill(session, body.skill)
     version = get_version(session, skill, body.version)
+    assert version is not None  # body.version >= 1 (VersionNumber)
     spec = spec_of(skill)
     results, seen = [], set()
     for i, result in enumerate(body.results):

@@ -76,6 +76,7 @@ class ServiceClient:
             pause = random.uniform(0, min(BACKOFF_CAP, BACKOFF_BASE * 2 ** min(attempt, 10)))
             log.warning("%s %s failed (%s); retrying in %.1f s", method, path, reason, pause)
             time.sleep(min(pause, max(0.0, deadline - time.monotonic()) + 0.01))
+        raise AssertionError("unreachable: itertools.count() does not end")
 
     def _call(self, method: str, path: str, **kwargs: Any) -> Any:
         response = self._request(method, path, **kwargs)

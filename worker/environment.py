@@ -16,6 +16,7 @@ or, for one run, ``gpdmp-worker run --environment pouring=mylab.pouring:plugin``
 
 from __future__ import annotations
 
+import functools
 import importlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -106,7 +107,7 @@ def available(extra: Mapping[str, str] | None = None) -> dict[str, Callable[[], 
     for point in entry_points(group=ENTRY_POINT_GROUP):
         found[point.name] = point.load
     for name, spec in (extra or {}).items():
-        found[name] = (lambda s=spec: load_object(s))
+        found[name] = functools.partial(load_object, spec)
     return found
 
 

@@ -33,8 +33,9 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+from gpdmp.worker.environment import Environment
 from gpdmp.worker.sim.model import check_length
-from gpdmp.worker.task import DIMS, N_VALIDITY, STOP_STREAM_BASE, BallInCupTask, check_seed
+from gpdmp.worker.task import DIMS, N_VALIDITY, STOP_STREAM_BASE, check_seed
 
 from gpdmp import assets
 from gpdmp.dmp import DMP, DMPConfig, imitate
@@ -77,8 +78,8 @@ class Learned:
         Rollouts MuJoCo could not simulate (scored 0, reported).
     stop_tests : int
         Stopping tests run (passed or failed).
-    level : str
-        Calibration level of the task it was learned in.
+    level : str or None
+        Calibration level of the task it was learned in (None: the environment has none).
     """
 
     config: DMPConfig
@@ -94,7 +95,7 @@ class Learned:
     seed: int
     unstable: int = 0
     stop_tests: int = 0
-    level: str = ""
+    level: str | None = ""
 
     @property
     def total_rollouts(self) -> int:
@@ -178,7 +179,7 @@ def load_primitive(path: str | Path) -> DMP:
     return DMP(config, weights)
 
 
-def learn(task: BallInCupTask, dmp: DMP, length: float, *, seed: int = 0,
+def learn(task: Environment, dmp: DMP, length: float, *, seed: int = 0,
           max_rollouts: int = MAX_ROLLOUTS, position_std: float = POSITION_STD,
           progress: Callable[[dict], None] | None = None) -> Learned:
     """Run PoWER from ``dmp`` at string length ``length`` (m) until it passes the stopping test.
@@ -237,7 +238,7 @@ def learn(task: BallInCupTask, dmp: DMP, length: float, *, seed: int = 0,
     converged = result.stopped_by == "stop"
     return Learned(config, result.theta, length, float(nominal.returns[0]),
                    bool(nominal.successes[0]), converged, result.n_rollouts, test.rollouts,
-                   converged, [tuple(c) for c in result.curve], seed,
+                   converged, list(result.curve), seed,
                    _unstable(task) - unstable_before, test.n_tests,
                    getattr(getattr(task, "level", None), "name", None))
 
@@ -251,7 +252,7 @@ def _unstable(task) -> int:
 class _StopTest:
     """The stopping rule of the module docstring; called by PoWER with each updated mean."""
 
-    def __init__(self, task: BallInCupTask, config: DMPConfig, length: float,
+    def __init__(self, task: Environment, config: DMPConfig, length: float,
                  seed: int) -> None:
         self.task, self.config, self.length = task, config, length
         self.stream = STOP_STREAM_BASE + seed

@@ -280,6 +280,7 @@ class Worker:
     def _plot(self, environment, start: DMP, learned) -> None:
         from gpdmp.worker import plots
 
+        assert self.plot_dir is not None  # called only with a plot directory
         try:
             self.plot_dir.mkdir(parents=True, exist_ok=True)
             plots.primitive_figures(environment, start, learned, self.plot_dir)

@@ -4,7 +4,7 @@ pick the clock and the settings, and answer."""
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Header, Query, Request, Response
 from fastapi.responses import JSONResponse
@@ -31,8 +31,9 @@ from gpdmp.service.types import DbInt, RowId, SkillName, exists_in_db_range, saf
 from sqlalchemy import select
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
-_CONFLICT = {409: {"description": "not the current lease, or the job has ended"}}
-_UNKNOWN = {404: {"description": "unknown job"}}
+_CONFLICT: dict[int | str, dict[str, Any]] = {
+    409: {"description": "not the current lease, or the job has ended"}}
+_UNKNOWN: dict[int | str, dict[str, Any]] = {404: {"description": "unknown job"}}
 
 
 def _settings(request: Request):
@@ -52,7 +53,7 @@ def submit_job(
     body: JobCreate,
     request: Request,
     write: WriteTransaction,
-    idempotency_key: Annotated[safe_text(200) | None, Header()] = None,
+    idempotency_key: Annotated[Annotated[str, safe_text(200)] | None, Header()] = None,
 ) -> JSONResponse:
     """Queue a learning job. A repeat with the same ``Idempotency-Key`` returns the first job
     and queues nothing new; the same key with a different body is refused (422)."""

@@ -48,7 +48,7 @@ _ID = {"primitive_id": "$response.body#/primitive/id"}
 def add_primitive(
     body: PrimitiveCreate,
     write: WriteTransaction,
-    idempotency_key: Annotated[safe_text(200) | None, Header()] = None,
+    idempotency_key: Annotated[Annotated[str, safe_text(200)] | None, Header()] = None,
 ) -> JSONResponse:
     """Store a primitive, refit and reselect the skill's model, answer with the new version.
 
@@ -79,7 +79,7 @@ def list_primitives(
         query = query.where(Primitive.skill_id == skills[0].id)
     filters = [(n, raw) for n, raw in request.query_params.items() if n not in _LIST_PARAMS]
     if filters:  # the names a range filter may use: every skill's scalar task parameters
-        skills = skills or session.scalars(select(Skill))
+        skills = skills or list(session.scalars(select(Skill)))
         scalar_names = {p.name for s in skills for p in spec_of(s).params if p.size == 1}
     bounds: dict[str, dict[str, float]] = {}
     for name, raw in filters:
@@ -121,7 +121,7 @@ def read_primitive(primitive_id: RowId, session: ReadSession) -> PrimitiveOut:
 def retract(
     primitive_id: RowId,
     write: WriteTransaction,
-    reason: Annotated[safe_text(500) | None, Query()] = None,
+    reason: Annotated[Annotated[str, safe_text(500)] | None, Query()] = None,
 ) -> JSONResponse:
     """Retract a primitive: it stays stored for audit but no model version uses it any more.
 

@@ -85,7 +85,7 @@ def learned_summary(out: Learned, wall: float | None = None) -> dict:
 def stats(values: Sequence[float | None]) -> dict:
     """Median and range of numbers (None entries, e.g. 'no valid range', are counted apart)."""
     vals = [float(v) for v in values if v is not None]
-    out = {"n": len(values), "n_missing": len(values) - len(vals)}
+    out: dict[str, float] = {"n": len(values), "n_missing": len(values) - len(vals)}
     if vals:
         out.update(median=statistics.median(vals), min=min(vals), max=max(vals))
     return out
