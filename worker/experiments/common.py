@@ -47,7 +47,8 @@ def sweep(task: BallInCupTask, config, weights: np.ndarray, lengths: Sequence[fl
 def valid_range(result: dict, at: float | None = None) -> list[float] | None:
     """[lo, hi] (m): the contiguous valid run containing ``at`` (None = the widest run)."""
     lengths, valid = result["lengths"], result["valid"]
-    runs, i = [], 0
+    runs: list[tuple[float, float]] = []
+    i = 0
     while i < len(valid):
         if valid[i]:
             j = i
@@ -61,7 +62,8 @@ def valid_range(result: dict, at: float | None = None) -> list[float] | None:
         runs = [r for r in runs if r[0] - 1e-9 <= at <= r[1] + 1e-9]
     if not runs:
         return None
-    return list(max(runs, key=lambda r: r[1] - r[0]))
+    widest = max(runs, key=lambda r: r[1] - r[0])
+    return list(widest)
 
 
 def n_valid(result: dict) -> int:

@@ -29,6 +29,7 @@ import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from gpdmp.worker.experiments.common import grid, learned_summary, n_valid, sweep, valid_range
@@ -244,7 +245,7 @@ def run_seed(seed: int, settings: Settings, base: dict, replicate_scale: list[fl
             for definition in _skill_variants(replicate_scale):
                 client.create_skill(definition)
             run = _Run(seed, settings, task, client, replicate_scale)
-            out = {"seed": seed, "learning": {"0.37": base["run"]}}
+            out: dict[str, Any] = {"seed": seed, "learning": {"0.37": base["run"]}}
             for skill in (SKILL, REPLICATES, NONINCREMENTAL):
                 run.store(skill, BASE, np.asarray(base["weights"]), base["run"]["nominal_return"],
                           base["run"]["total_rollouts"])
@@ -313,7 +314,7 @@ def speedup(run: _Run) -> dict:
 
 def selection(run: _Run, out: dict) -> dict:
     """IV-D / Figs. 5-6: after adding 0.40, the incremental and the non-incremental database."""
-    res = {}
+    res: dict[str, Any] = {}
     learned = run.learned_040
     if ADDED not in run.settings.targets:
         start = run.start(SKILL, ADDED)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from typing import Any
 
 from gpdmp.worker.experiments.common import stats
 
@@ -66,7 +67,8 @@ def _orders_text(orders: list) -> str:
     return ", ".join(f"Y {o[0]} Z {o[1]}: {n}" for o, n in c.most_common())
 
 
-def _model(state: dict, name: str) -> dict | None:
+def _model(state: dict, name: str) -> Any:
+    # Any: the model's JSON object, or None if the run did not judge it (most callers index it)
     return state["models"].get(name)
 
 
@@ -121,7 +123,7 @@ def summarize(raw: dict) -> dict:
                "; see the K = 3 note: with s from the linear fit its cost is 3 + 2 ln 3 for "
                "any data"), orders=orders, ranges=rng)
     # Higher orders and LWR at K = 3.
-    sts = [_stage(s, 3) for s in seeds if _stage(s, 3)]
+    sts = [st for st in (_stage(s, 3) for s in seeds) if st]
     if sts:
         zero_n = [_model(st["state"], "order_0")["n_valid"] for st in sts]
         better = {p: sum(_model(st["state"], f"order_{p}")["n_valid"] > zero_n[i]
@@ -147,7 +149,7 @@ def summarize(raw: dict) -> dict:
 
     # ---- IV-C: rollouts to convergence, Fig. 4 ------------------------------------------
     targets = sorted({t for s in seeds for t in s["speedup"]["targets"]}, key=float)
-    per_target = {}
+    per_target: dict[str, dict[str, dict[str, Any]]] = {}
     wins = total_pairs = 0
     for t in targets:
         m = _learning(seeds, t, "model")
@@ -160,14 +162,15 @@ def summarize(raw: dict) -> dict:
             total_pairs += 1
             wins += a < b
     if "0.40" in per_target:
-        m, nn = per_target["0.40"]["model"], per_target["0.40"]["nearest"]
-        ratio = (stats(nn["exploration"])["median"] / max(1.0, stats(m["exploration"])["median"]))
+        mod, near = per_target["0.40"]["model"], per_target["0.40"]["nearest"]
+        ratio = (stats(near["exploration"])["median"]
+                 / max(1.0, stats(mod["exploration"])["median"]))
         row("IV-C: learning 0.40 m from the model ({33, 34, 37}) vs from the 0.37 m policy: "
             "exploration rollouts, 11 initial included",
             "18 vs 97 (5.4x)",
-            f"{_num_text(m['exploration'], cap, m['capped'])} vs "
-            f"{_num_text(nn['exploration'], cap, nn['capped'])} ({ratio:.1f}x); with stop-test "
-            f"rollouts: {_num_text(m['total'])} vs {_num_text(nn['total'])}",
+            f"{_num_text(mod['exploration'], cap, mod['capped'])} vs "
+            f"{_num_text(near['exploration'], cap, near['capped'])} ({ratio:.1f}x); with "
+            f"stop-test rollouts: {_num_text(mod['total'])} vs {_num_text(near['total'])}",
             "reproduced" if ratio >= 3 else "partly" if ratio > 1.2 else "not",
             "verdict on the ratio of medians (>= 3x reproduced, > 1.2x partly); the paper's "
             "absolute 97 is the calibration target",
@@ -273,6 +276,7 @@ def summarize(raw: dict) -> dict:
 
     # ---- criteria and the K = 3 fact -----------------------------------------------------
     criteria = {}
+    dbs: list[Any]
     for label, dbs in (("incremental K=3", [(_stage(s, 3) or {}).get("state") for s in seeds]),
                        ("incremental K=4", inc), ("nonincremental K=4", non)):
         dbs = [d for d in dbs if d]
