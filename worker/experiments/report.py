@@ -123,28 +123,28 @@ def summarize(raw: dict) -> dict:
                "; see the K = 3 note: with s from the linear fit its cost is 3 + 2 ln 3 for "
                "any data"), orders=orders, ranges=rng)
     # Higher orders and LWR at K = 3.
-    sts = [st for st in (_stage(s, 3) for s in seeds) if st]
-    if sts:
-        zero_n = [_model(st["state"], "order_0")["n_valid"] for st in sts]
+    k3 = [st for st in (_stage(s, 3) for s in seeds) if st]
+    if k3:
+        zero_n = [_model(st["state"], "order_0")["n_valid"] for st in k3]
         better = {p: sum(_model(st["state"], f"order_{p}")["n_valid"] > zero_n[i]
-                         for i, st in enumerate(sts) if _model(st["state"], f"order_{p}"))
+                         for i, st in enumerate(k3) if _model(st["state"], f"order_{p}"))
                   for p in (1, 2)}
         row("IV-B: with K = 3, higher orders do not extend the valid range beyond order 0's "
             "(the paper's selected model)", "orders 1-4 no better than order 0",
             f"seeds where order 1 / order 2 has more valid lengths than order 0: "
-            f"{better[1]} / {better[2]} of {len(sts)} (order 0: {_num_text(zero_n)} valid "
+            f"{better[1]} / {better[2]} of {len(k3)} (order 0: {_num_text(zero_n)} valid "
             f"lengths; orders 3-4 need J <= K: not fitted)",
             "reproduced" if not any(better.values()) else "partly" if max(better.values())
-            <= len(sts) / 2 else "not",
+            <= len(k3) / 2 else "not",
             "counted per seed on the held-out sweep; more than half the seeds = not", better=better)
-        lwr = [_model(st["state"], "lwr") for st in sts]
+        lwr = [_model(st["state"], "lwr") for st in k3]
         at = {x: sum(m["valid"][m["lengths"].index(x)] for m in lwr if x in m["lengths"])
               for x in (0.32, 0.37, 0.38)}
         row("IV-B: LWR (K = 3) extrapolates to 32 cm but loses 37-38 cm",
             "valid at 32, not at 37-38",
             f"LWR valid at 32 / 37 / 38 cm in {at[0.32]} / {at[0.37]} / {at[0.38]} of "
-            f"{len(sts)} seeds; range {_range_text([m['range'] for m in lwr])}",
-            "reproduced" if at[0.32] > len(sts) / 2 and at[0.37] < len(sts) / 2 else "not",
+            f"{len(k3)} seeds; range {_range_text([m['range'] for m in lwr])}",
+            "reproduced" if at[0.32] > len(k3) / 2 and at[0.37] < len(k3) / 2 else "not",
             "majority of seeds decides", valid_at=at)
 
     # ---- IV-C: rollouts to convergence, Fig. 4 ------------------------------------------
