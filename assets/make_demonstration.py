@@ -68,6 +68,7 @@ def search_teacher(ev: Evaluator, t: np.ndarray, rng: np.random.Generator) -> np
         theta = mean + std * rng.standard_normal((64, *n))
         pos, vel, acc = paths(theta, t)
         res = ev.simulate(LENGTH, pos, vel, traces=True)
+        assert res.ball is not None and res.rim is not None  # traces=True
         crossed, _, _ = crossing(res.ball, res.rim)
         height = (res.ball[..., 2] - res.rim[..., 2]).max(axis=1)
         score = np.where(crossed, res.returns + res.successes, np.clip(height, -1, 0))
@@ -93,6 +94,7 @@ def main() -> None:
     teacher = search_teacher(ev, t_roll, rng)
     teacher_pos = paths(teacher[None], t)[0][0]
     res = ev.simulate(LENGTH, *paths(teacher[None], t_roll)[:2], traces=True)
+    assert res.ball is not None and res.rim is not None  # traces=True
     t_catch = float(np.nanmin(crossing(res.ball, res.rim)[1]) * DT)
     bump = np.exp(-0.5 * ((t - t_catch) / 0.25) ** 2)
     tremor = 3e-4 * np.sin(2 * np.pi * 9.0 * t[:, None] + rng.uniform(0, 2 * np.pi, 2))

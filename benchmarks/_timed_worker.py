@@ -36,7 +36,7 @@ def _install(out_path: str) -> None:
             out.write(json.dumps(record) + "\n")
         return response
 
-    ServiceClient._request = timed
+    ServiceClient._request = timed  # type: ignore[method-assign]  # wrapped on purpose: timing
 
 
 if __name__ == "__main__":

@@ -3,10 +3,12 @@ the model-selection accuracy study. Writes benchmarks/results/core.md and core_*
 
 from __future__ import annotations
 
+import functools
 import importlib.metadata as _md
 import os
 import time
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -124,7 +126,7 @@ def bench_imitation() -> tuple[str, dict]:
     from movement_primitives.dmp import DMP as MPDMP
 
     t, pos = synthetic_demonstration(duration=2.0, rate=500.0)
-    rows = {}
+    rows: dict[str, dict[str, Any]] = {}
 
     def mp_fit():
         d = MPDMP(n_dims=2, execution_time=2.0, dt=0.002, n_weights_per_dim=55)
@@ -151,7 +153,7 @@ def bench_imitation() -> tuple[str, dict]:
 
         fits[label], repros[label] = fit_cold, repro_cold
         rows[label] = dict(
-            fit_warm=best_time(lambda m=method: imitate(t, pos, dims=("y", "z"), method=m)),
+            fit_warm=best_time(functools.partial(imitate, t, pos, dims=("y", "z"), method=method)),
             repro_warm=best_time(dmp.rollout),
             rmse=rmse(dmp.rollout().pos, pos), weights=dmp.weights, config=dmp.config)
     for key, fns, repeats in (("fit", fits, 21), ("repro", repros, 9)):

@@ -25,6 +25,7 @@ import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import AnyStr, TypedDict
 
 import httpx
 import numpy as np
@@ -59,12 +60,29 @@ def _ensure_wrk() -> str | None:
 _UNITS = {"us": 1e-3, "ms": 1.0, "s": 1e3}
 
 
+class Load(TypedDict):
+    """One load run: requests/s, latency quantiles (ms), non-2xx answers, wrk's socket errors."""
+
+    rps: float
+    p50: float
+    p99: float
+    bad: float
+    socket_errors: str
+
+
+def _found(match: re.Match[AnyStr] | None) -> re.Match[AnyStr]:
+    """A match in output of a known format; its absence is a bug of the benchmark."""
+    if match is None:
+        raise RuntimeError("unexpected output format")
+    return match
+
+
 def _ms(text: str) -> float:
-    number, unit = re.fullmatch(r"([\d.]+)(us|ms|s)", text).groups()
+    number, unit = _found(re.fullmatch(r"([\d.]+)(us|ms|s)", text)).groups()
     return float(number) * _UNITS[unit]
 
 
-def run_wrk(wrk: str, url: str, seconds: int) -> dict[str, float]:
+def run_wrk(wrk: str, url: str, seconds: int) -> Load:
     out = subprocess.run(
         [wrk, "-t1", f"-c{CONNECTIONS}", f"-d{seconds}s", "--latency", url],
         capture_output=True, text=True, check=True,
@@ -72,15 +90,15 @@ def run_wrk(wrk: str, url: str, seconds: int) -> dict[str, float]:
     non_2xx = re.search(r"Non-2xx or 3xx responses: (\d+)", out)
     errors = re.search(r"Socket errors: .*", out)
     return {
-        "rps": float(re.search(r"Requests/sec:\s+([\d.]+)", out).group(1)),
-        "p50": _ms(re.search(r"\s50%\s+(\S+)", out).group(1)),
-        "p99": _ms(re.search(r"\s99%\s+(\S+)", out).group(1)),
+        "rps": float(_found(re.search(r"Requests/sec:\s+([\d.]+)", out)).group(1)),
+        "p50": _ms(_found(re.search(r"\s50%\s+(\S+)", out)).group(1)),
+        "p99": _ms(_found(re.search(r"\s99%\s+(\S+)", out)).group(1)),
         "bad": float(non_2xx.group(1)) if non_2xx else 0.0,
         "socket_errors": errors.group(0) if errors else "",
     }
 
 
-async def _load_async(host: str, port: int, path: str, seconds: float) -> dict[str, float]:
+async def _load_async(host: str, port: int, path: str, seconds: float) -> Load:
     """Minimal HTTP/1.1 keep-alive load: CONNECTIONS connections, one request in flight each."""
     request = f"GET {path} HTTP/1.1\r\nHost: {host}:{port}\r\n\r\n".encode()
     latencies: list[float] = []
@@ -94,7 +112,7 @@ async def _load_async(host: str, port: int, path: str, seconds: float) -> dict[s
             start = time.perf_counter()
             writer.write(request)
             head = await reader.readuntil(b"\r\n\r\n")
-            length = int(re.search(rb"(?i)content-length:\s*(\d+)", head).group(1))
+            length = int(_found(re.search(rb"(?i)content-length:\s*(\d+)", head)).group(1))
             await reader.readexactly(length)
             latencies.append((time.perf_counter() - start) * 1e3)
             bad += not head.startswith(b"HTTP/1.1 2")
@@ -108,7 +126,7 @@ async def _load_async(host: str, port: int, path: str, seconds: float) -> dict[s
             "bad": float(bad), "socket_errors": ""}
 
 
-def run_load(wrk: str | None, base: str, path: str, seconds: int) -> dict[str, float]:
+def run_load(wrk: str | None, base: str, path: str, seconds: int) -> Load:
     if wrk:
         return run_wrk(wrk, base + path, seconds)
     host, port = base.removeprefix("http://").split(":")
@@ -157,7 +175,7 @@ async def _mixed_load_async(host: str, port: int, n_clients: int, seconds: float
         start = time.perf_counter()
         writer.write(request)
         head = await reader.readuntil(b"\r\n\r\n")
-        length = int(re.search(rb"(?i)content-length:\s*(\d+)", head).group(1))
+        length = int(_found(re.search(rb"(?i)content-length:\s*(\d+)", head)).group(1))
         await reader.readexactly(length)
         return head, (time.perf_counter() - start) * 1e3
 
@@ -362,7 +380,7 @@ def measure(env: dict[str, str], wrk: str | None, rng: np.random.Generator) -> d
                 http.get("/predict", params={"length": 0.4}).raise_for_status()  # warm cache
                 result["unloaded"][level] = {p: single_connection_ms(http, p) for p in PATHS}
                 print(f"  K = {k}: load ...", flush=True)
-                runs: dict[str, list[dict[str, float]]] = {p: [] for p in PATHS}
+                runs: dict[str, list[Load]] = {p: [] for p in PATHS}
                 # Interleaved, two runs each: the machine is shared and drifts between runs.
                 for _ in range(2):
                     for path in PATHS:
@@ -411,7 +429,7 @@ def main() -> None:
     print(f"wrote {path}")
 
 
-def _merge(runs: list[dict[str, float]]) -> dict[str, float]:
+def _merge(runs: list[Load]) -> dict[str, float]:
     return {"rps": statistics.mean(r["rps"] for r in runs),
             "p50": statistics.mean(r["p50"] for r in runs),
             "p99": max(r["p99"] for r in runs),

@@ -96,6 +96,7 @@ def speed(task: BallInCupTask, config, weights: np.ndarray) -> str:
                            n_loop, repeats=2)["loop"]
         _, sens_bare = pool.rollout(model, datas, state0, ctrl)
     res = task.evaluate(config, weights, LENGTH, traces=True)
+    assert res.ball is not None and res.rim is not None  # traces=True
     identical = bool(np.array_equal(res.ball, sens_bare[:, :, BALL])
                      and np.array_equal(res.rim, sens_bare[:, :, RIM]))
     loop_identical = bool(np.array_equal(_python_loop(model, state0[:n_loop], ctrl[:n_loop]),
@@ -314,6 +315,7 @@ def _physics_facts(task: BallInCupTask, dmp, runs: list) -> str:
     """Tracking error, string stretch, ball sinking on landing, speeds, actuator force."""
     weights = np.stack([dmp.weights] + [r.weights for r in runs])
     res = task.evaluate(runs[0].config, weights, LENGTH, traces=True)
+    assert res.ball is not None and res.rim is not None  # traces=True
     pos, vel = task.controls(runs[0].config, weights)
     err = np.abs(res.rim[:, :, 1:] - pos).max()
     spec = task.evaluator.spec

@@ -30,7 +30,8 @@ def grid(lo: float, hi: float, step: float) -> list[float]:
     return [round(lo + i * step, 4) for i in range(n + 1)]
 
 
-def sweep(task: BallInCupTask, config, weights: np.ndarray, lengths: Sequence[float], *,
+def sweep(task: BallInCupTask, config, weights: np.ndarray,
+          lengths: Sequence[float] | np.ndarray, *,
           streams: int, draws: int) -> dict:
     """Held-out success rates of one policy ``weights [2, N]`` at each length (m)."""
     rates, passes = [], []
