@@ -5,7 +5,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager
 
 import pytest
 
@@ -39,7 +39,7 @@ def serving(database_url: str, **settings) -> Iterator[str]:
 
 
 @pytest.fixture(scope="session")
-def serve() -> Callable[..., contextmanager]:
+def serve() -> Callable[..., AbstractContextManager[str]]:
     """`serving` for fixtures of wider scope than ``live_server``."""
     return serving
 
@@ -47,7 +47,7 @@ def serve() -> Callable[..., contextmanager]:
 @pytest.fixture
 def live_server(tmp_path) -> Iterator[Callable[..., str]]:
     """``live_server(**settings)`` -> base URL of a real server on a fresh SQLite file."""
-    with_servers = []
+    with_servers: list[AbstractContextManager[str]] = []
 
     def start(**settings) -> str:
         context = serving(f"sqlite:///{tmp_path / f'live{len(with_servers)}.sqlite3'}",

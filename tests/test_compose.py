@@ -165,14 +165,19 @@ def run_worker_cli(argv: list[str], env: dict[str, str]) -> dict:
 def setting_names(program: str) -> set[str]:
     from gpdmp.service.config import Settings
     from gpdmp.worker.jobs_cli import WorkerSettings
+    from pydantic_settings import BaseSettings
 
-    cls = {"gpdmp-service": Settings, "gpdmp-worker": WorkerSettings}[program]
+    classes: dict[str, type[BaseSettings]] = {"gpdmp-service": Settings,
+                                              "gpdmp-worker": WorkerSettings}
+    cls = classes[program]
     prefix = cls.model_config["env_prefix"]
     return {prefix + name.upper() for name in cls.model_fields}
 
 
 def _requirement_name(requirement: str) -> str:
-    return re.sub(r"[-_.]+", "-", re.match(r"[A-Za-z0-9._-]+", requirement)[0]).lower()
+    name = re.match(r"[A-Za-z0-9._-]+", requirement)
+    assert name is not None, requirement
+    return re.sub(r"[-_.]+", "-", name[0]).lower()
 
 
 def declared(extras: set[str]) -> set[str]:

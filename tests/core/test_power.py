@@ -94,7 +94,7 @@ def test_final_evaluation_can_be_left_to_the_caller():
 
 
 def test_stop_hook_and_progress_callback():
-    seen = []
+    seen: list[dict] = []
 
     def evaluate(w):
         return np.full(len(w), 0.5)

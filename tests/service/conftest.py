@@ -27,6 +27,7 @@ BACKENDS = ["sqlite", pytest.param("postgres", marks=pytest.mark.postgres)]
 
 def _postgres_reachable() -> str | None:
     """None if the test server answers, else the reason."""
+    assert PG_URL is not None  # asked only when it is set
     try:
         engine = create_engine(PG_URL)
         with engine.connect() as connection:

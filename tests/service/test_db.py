@@ -87,8 +87,12 @@ def test_postgres_writers_of_one_skill_queue_on_its_row_lock(make_client, migrat
 
     fits: list[int] = []  # K of every refit
     refit = repository.refit
-    monkeypatch.setattr(repository, "refit",
-                        lambda spec, stack: fits.append(len(stack.ids)) or refit(spec, stack))
+
+    def counted_refit(spec, stack):
+        fits.append(len(stack.ids))
+        return refit(spec, stack)
+
+    monkeypatch.setattr(repository, "refit", counted_refit)
     client = make_client()
     other = create_engine(migrated_url)
     statuses: list[int] = []

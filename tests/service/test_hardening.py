@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import copy
 import json
+from typing import Any
 
 import numpy as np
 import pytest
@@ -40,7 +41,7 @@ def _refused(response, status: int, loc: list) -> dict:
 def _skill(**changes) -> dict:
     body = copy.deepcopy(SKILL)
     for path, value in changes.items():
-        target = body
+        target: Any = body
         *parents, last = path.split("__")
         for key in parents:
             target = target[int(key) if key.isdigit() else key]
@@ -323,14 +324,16 @@ def test_predictor_cache_is_bounded_in_bytes():
 
     cache = PredictorCache(max_bytes=3 * 8000)
     for version in range(1, 10):
-        predictor = Predictor(estimator={"coef": [np.zeros(1000)]}, orders=None,
+        # A stand-in for an estimator: only the bytes it holds count here.
+        predictor = Predictor(estimator={"coef": [np.zeros(1000)]},  # type: ignore[arg-type]
+                              orders=None,
                               bounds=np.zeros((1, 2)))
         assert approx_nbytes(predictor) == 8016
         cache._put((1, version, "model"), predictor)
         assert cache.nbytes <= cache.max_bytes
     assert list(cache._entries) == [(1, v, "model") for v in (8, 9)]  # least recently used out
-    cache._put((1, 99, "model"), Predictor(estimator=np.zeros(10_000), orders=None,
-                                           bounds=np.zeros((1, 2))))
+    cache._put((1, 99, "model"), Predictor(estimator=np.zeros(10_000),  # type: ignore[arg-type]
+                                           orders=None, bounds=np.zeros((1, 2))))
     assert (1, 99, "model") not in cache._entries  # larger than the budget: not kept
 
 

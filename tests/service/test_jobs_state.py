@@ -63,14 +63,16 @@ def queue_machine(engine, weights: dict[str, list[float]]):
 
         def _row(self, job_id: int) -> Job:
             with read_session(engine) as session:
-                return session.get(Job, job_id)
+                return session.get_one(Job, job_id)
 
         def _current(self, worker: str) -> bool:
             """Is the lease this worker holds the job's current, unexpired one?"""
             job_id, token = self.held[worker]
             row = self._row(job_id)
-            return (row.status == jobs.RUNNING and row.lease_token_hash == jobs.token_hash(token)
-                    and self.now <= row.lease_expires_at)
+            if row.status != jobs.RUNNING or row.lease_token_hash != jobs.token_hash(token):
+                return False
+            assert row.lease_expires_at is not None  # a running job has a lease
+            return self.now <= row.lease_expires_at
 
         @rule()
         def submit(self) -> None:

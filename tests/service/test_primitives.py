@@ -42,12 +42,12 @@ def test_list_filters_and_keyset_pagination(client, primitive_body):
     assert seen == lengths
     window = client.get("/primitives", params={"length_min": 0.34, "length_max": 0.40}).json()
     assert [p["task"]["length"] for p in window["items"]] == [0.35, 0.37, 0.39]
-    for params, field, reason in [({"lenght_min": 0.3}, "lenght_min", "unknown parameter"),
-                                  ({"length_min": "x"}, "length_min", "finite number"),
-                                  ({"length_max": "nan"}, "length_max", "finite number"),
-                                  ({"length_min": "-inf"}, "length_min", "finite number")]:
-        response = client.get("/primitives", params=params)
-        assert response.status_code == 422, params
+    for bad, field, reason in [({"lenght_min": 0.3}, "lenght_min", "unknown parameter"),
+                               ({"length_min": "x"}, "length_min", "finite number"),
+                               ({"length_max": "nan"}, "length_max", "finite number"),
+                               ({"length_min": "-inf"}, "length_min", "finite number")]:
+        response = client.get("/primitives", params=bad)
+        assert response.status_code == 422, bad
         detail = response.json()["detail"][0]
         assert detail["loc"] == ["query", field] and reason in detail["msg"], detail
     assert client.get("/primitives", params={"skill": "nope"}).status_code == 404
