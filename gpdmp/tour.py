@@ -14,7 +14,8 @@ from gpdmp.power import CorrelatedNoise
 from gpdmp.selection import CRITERIA, fit_global_model
 
 
-def synthetic_demonstration(duration: float = 2.0, rate: float = 500.0):
+def synthetic_demonstration(duration: float = 2.0, rate: float = 500.0
+                            ) -> tuple[np.ndarray, np.ndarray]:
     """A smooth 2-D reaching-and-swinging motion that starts and ends at rest: t [T], pos [T, 2]."""
     t = np.arange(int(duration * rate) + 1) / rate
     s = t / duration
