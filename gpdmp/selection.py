@@ -42,6 +42,7 @@ from dataclasses import dataclass
 from typing import Any, Literal, get_args
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from gpdmp.model import Normalizer, PolynomialModel, as_tasks, as_weights, design_matrix
 
@@ -108,7 +109,7 @@ class SelectionSettings:
         return cls(**d)
 
 
-def replicate_noise_scale(replicates: Any) -> tuple[float, ...]:
+def replicate_noise_scale(replicates: ArrayLike) -> tuple[float, ...]:
     """s per dimension from R >= 2 primitives learned at one task parameter, [R, D, N].
 
     s_d = largest eigenvalue of the replicates' sample covariance about their mean,
@@ -197,7 +198,7 @@ def _fits(xn: np.ndarray, w: np.ndarray, order: int) -> tuple[np.ndarray, np.nda
     return resid.reshape(w.shape), np.sum(q**2, axis=1)
 
 
-def select_orders(tasks: Any, weights: Any, settings: SelectionSettings | None = None,
+def select_orders(tasks: ArrayLike, weights: ArrayLike, settings: SelectionSettings | None = None,
                   criteria: tuple[str, ...] = CRITERIA) -> Selection:
     """Score every admissible order of every dimension with every criterion in `criteria`.
 
@@ -273,7 +274,8 @@ def select_orders(tasks: Any, weights: Any, settings: SelectionSettings | None =
                      noise_scale=tuple(scales), n_samples=k)
 
 
-def fit_global_model(tasks: Any, weights: Any, settings: SelectionSettings | None = None,
+def fit_global_model(tasks: ArrayLike, weights: ArrayLike,
+                     settings: SelectionSettings | None = None,
                      criteria: tuple[str, ...] = CRITERIA) -> tuple[PolynomialModel, Selection]:
     """Select the order per dimension, then fit the global model at those orders."""
     selection = select_orders(tasks, weights, settings, criteria)
