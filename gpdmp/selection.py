@@ -39,17 +39,21 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal, get_args
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from gpdmp.model import Normalizer, PolynomialModel, as_tasks, as_weights, design_matrix
 
-__all__ = ["CRITERIA", "NOISE_SCALES", "Selection", "SelectionSettings", "admissible_orders",
-           "fit_global_model", "replicate_noise_scale", "select_orders"]
+__all__ = ["CRITERIA", "NOISE_SCALES", "Admissibility", "Criterion", "Selection",
+           "SelectionSettings", "admissible_orders", "fit_global_model", "replicate_noise_scale",
+           "select_orders"]
 
-CRITERIA = ("modified_bic", "aic", "bic", "aicc", "loo")
-ADMISSIBILITY = ("j_below_k", "j_at_most_k")
+Criterion = Literal["modified_bic", "aic", "bic", "aicc", "loo"]
+Admissibility = Literal["j_below_k", "j_at_most_k"]
+CRITERIA: tuple[Criterion, ...] = get_args(Criterion)
+ADMISSIBILITY: tuple[Admissibility, ...] = get_args(Admissibility)
 NOISE_SCALES = ("linear_mle", "replicates")
 
 
@@ -105,7 +109,7 @@ class SelectionSettings:
         return cls(**d)
 
 
-def replicate_noise_scale(replicates: Any) -> tuple[float, ...]:
+def replicate_noise_scale(replicates: ArrayLike) -> tuple[float, ...]:
     """s per dimension from R >= 2 primitives learned at one task parameter, [R, D, N].
 
     s_d = largest eigenvalue of the replicates' sample covariance about their mean,
@@ -180,7 +184,7 @@ def _largest_mle_eig(resid: np.ndarray) -> float:
     return float(np.linalg.eigvalsh(gram / k)[-1])
 
 
-def _fits(xn: np.ndarray, w: np.ndarray, order: int):
+def _fits(xn: np.ndarray, w: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray]:
     """Residuals [K, D, N] and hat-matrix diagonal [K] of the order-p least-squares fit."""
     phi = design_matrix(xn, order)
     q, r = np.linalg.qr(phi)
@@ -194,7 +198,7 @@ def _fits(xn: np.ndarray, w: np.ndarray, order: int):
     return resid.reshape(w.shape), np.sum(q**2, axis=1)
 
 
-def select_orders(tasks: Any, weights: Any, settings: SelectionSettings | None = None,
+def select_orders(tasks: ArrayLike, weights: ArrayLike, settings: SelectionSettings | None = None,
                   criteria: tuple[str, ...] = CRITERIA) -> Selection:
     """Score every admissible order of every dimension with every criterion in `criteria`.
 
@@ -222,6 +226,7 @@ def select_orders(tasks: Any, weights: Any, settings: SelectionSettings | None =
 
     # Noise scale s per dimension for the modified BIC.
     if settings.noise_scale == "replicates":
+        assert settings.replicate_scale is not None  # SelectionSettings.__post_init__ checks it
         if len(settings.replicate_scale) != n_dims:
             raise ValueError(f"replicate_scale has {len(settings.replicate_scale)} values for "
                              f"{n_dims} dimensions")
@@ -269,7 +274,8 @@ def select_orders(tasks: Any, weights: Any, settings: SelectionSettings | None =
                      noise_scale=tuple(scales), n_samples=k)
 
 
-def fit_global_model(tasks: Any, weights: Any, settings: SelectionSettings | None = None,
+def fit_global_model(tasks: ArrayLike, weights: ArrayLike,
+                     settings: SelectionSettings | None = None,
                      criteria: tuple[str, ...] = CRITERIA) -> tuple[PolynomialModel, Selection]:
     """Select the order per dimension, then fit the global model at those orders."""
     selection = select_orders(tasks, weights, settings, criteria)

@@ -150,8 +150,8 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
         # Added last, so it runs first: no body of an unauthenticated request is read. The docs
         # and the dashboard's files stay readable (a browser cannot send the header for them);
         # they hold no data.
-        open_paths = {health.PATH, app.openapi_url, *static_paths}
-        app.add_middleware(BearerToken, token=settings.token, open_paths=open_paths - {None})
+        open_paths = {p for p in (health.PATH, app.openapi_url, *static_paths) if p is not None}
+        app.add_middleware(BearerToken, token=settings.token, open_paths=open_paths)
 
     @app.exception_handler(RequestValidationError)
     async def _invalid(_request: Request, exc: RequestValidationError) -> JSONResponse:

@@ -4,19 +4,20 @@ from __future__ import annotations
 
 import threading
 from collections import OrderedDict
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from gpdmp.service.errors import conflict, invalid
 from gpdmp.service.fitting import STACKS
 from gpdmp.service.models import ModelVersion
 from gpdmp.service.repository import clear_specs, get_version
-from gpdmp.service.schemas import Prediction
+from gpdmp.service.schemas import Method, Prediction
 from gpdmp.service.skills import SkillSpec
 from sqlalchemy.orm import Session
 
-from gpdmp.baselines import make_estimator
+from gpdmp.baselines import Estimator, make_estimator
 from gpdmp.dmp import DMP
 from gpdmp.model import PolynomialModel
 
@@ -25,7 +26,7 @@ from gpdmp.model import PolynomialModel
 class Predictor:
     """A fitted estimator of one model version and what a prediction reports beside it."""
 
-    estimator: Any  # PolynomialModel or a gpdmp.baselines estimator: predict([M, P]) -> [M, D, N]
+    estimator: Estimator  # PolynomialModel or a baseline: predict([M, P]) -> [M, D, N]
     orders: dict[str, int] | None  # the global model's orders; None for a baseline
     bounds: np.ndarray  # [P, 2]: range of the primitives fitted on
 
@@ -38,6 +39,7 @@ def approx_nbytes(obj: Any, depth: int = 4) -> int:
         return obj.nbytes
     if depth == 0:
         return 0
+    items: Iterable[Any]
     if isinstance(obj, dict):
         items = obj.values()
     elif isinstance(obj, list | tuple):
@@ -129,7 +131,9 @@ class PredictorCache:
             raise conflict(f"the gpr baseline is limited to {max_gpr} primitives "
                            f"(GPDMP_MAX_GPR_PRIMITIVES); model version {version} has "
                            f"{row.n_primitives}")
+        estimator: Estimator
         if method == "model":
+            assert row.model is not None  # a version with primitives has a fitted model
             estimator = PolynomialModel.from_dict(row.model)
         else:
             stack = STACKS.stack(session, skill, list(row.primitive_ids))
@@ -174,7 +178,7 @@ def predict(session: Session, spec: SkillSpec, version: int, task: np.ndarray, *
         model_version=version,
         extrapolation=bool(np.any(task < lo) or np.any(task > hi)),
         in_valid_range=spec.in_valid_range(task),
-        method=method,
+        method=cast(Method, method),  # checked against METHODS by the route
     )
     if trajectory:
         with np.errstate(over="ignore", invalid="ignore"):

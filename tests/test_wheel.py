@@ -164,7 +164,7 @@ def _serving(venv: Path, cwd: Path, env: dict):
     try:
         deadline = time.monotonic() + 60
         while True:
-            assert proc.poll() is None, proc.stderr.read()
+            assert proc.poll() is None, proc.communicate()[1]
             try:
                 if httpx.get(f"{url}/health", timeout=2).status_code == 200:
                     break

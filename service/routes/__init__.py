@@ -26,9 +26,11 @@ def created(status_code: int, content: dict[str, Any], location: str,
 # Answers whose body is a list of field errors (errors.validation_details, limits._detail, the
 # 400 handler in app.py); every other error body is {"detail": "<message>"}.
 _FIELD_ERRORS = frozenset({400, 413, 422})
+# What FastAPI takes as ``responses=``: status code -> OpenAPI response object.
+Responses = dict[int | str, dict[str, Any]]
 
 
-def error(status: int, description: str, **extra: Any) -> dict[int, dict[str, Any]]:
+def error(status: int, description: str, **extra: Any) -> Responses:
     """One error answer for a route's ``responses=``, with its real body model (and ``extra``,
     e.g. ``headers``). A route's entry replaces the app's entry for the same status whole
     (FastAPI merges shallowly), so the model is always given here, never a bare description."""
@@ -51,4 +53,4 @@ RETRY_AFTER = {"Retry-After": {"description": "seconds to wait before retrying",
 # shape the service sends (errors.validation_details: input is echoed only when safe to encode).
 INVALID = error(422, "invalid input: the field and the reason")
 # Any operation with a body: also a 400 when the body cannot be decoded (e.g. not UTF-8).
-WITH_BODY = {**error(400, "unparseable body (e.g. not UTF-8)"), **INVALID}
+WITH_BODY: Responses = {**error(400, "unparseable body (e.g. not UTF-8)"), **INVALID}

@@ -52,7 +52,7 @@ def submit_job(
     body: JobCreate,
     request: Request,
     write: WriteTransaction,
-    idempotency_key: Annotated[safe_text(200) | None, Header()] = None,
+    idempotency_key: Annotated[Annotated[str, safe_text(200)] | None, Header()] = None,
 ) -> JSONResponse:
     """Queue a learning job. A repeat with the same ``Idempotency-Key`` returns the first job
     and queues nothing new; the same key with a different body is refused (422)."""

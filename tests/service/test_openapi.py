@@ -12,6 +12,7 @@ the same for whatever schemathesis generates, test_generated_client.py with a ge
 from __future__ import annotations
 
 import re
+from typing import Any
 
 from gpdmp.service import schemas
 from gpdmp.service.app import create_app
@@ -118,6 +119,7 @@ def _check_against_document(document: dict, method: str, path: str, response) ->
     declared = _operations(document)[f"{method} {path}"]["responses"]
     assert str(response.status_code) in declared, (path, response.status_code, response.text)
     schema = _body_schema(declared[str(response.status_code)])
+    assert schema is not None, (path, response.status_code)  # every answer declares its body
     # the model the declared schema was made from (#/components/schemas/<name>)
     model = getattr(schemas, schema["$ref"].rsplit("/", 1)[1])
     model.model_validate(response.json())
@@ -126,7 +128,7 @@ def test_real_error_answers_match_the_declared_bodies(make_client, primitive_bod
     client = make_client(max_body_bytes=20_000, api_token="s3cret-token")
     document = client.app.openapi()
     auth = {"Authorization": "Bearer s3cret-token"}
-    cases = [
+    cases: list[tuple[str, str, str, dict[str, Any]]] = [
         # (method, path as in the document, request path, keyword arguments)
         ("GET", "/predict", "/predict?length=0.4", {}),                        # 401
         ("GET", "/predict", "/predict?length=0.4", {"headers": auth}),         # 409, none stored

@@ -30,7 +30,8 @@ def grid(lo: float, hi: float, step: float) -> list[float]:
     return [round(lo + i * step, 4) for i in range(n + 1)]
 
 
-def sweep(task: BallInCupTask, config, weights: np.ndarray, lengths: Sequence[float], *,
+def sweep(task: BallInCupTask, config, weights: np.ndarray,
+          lengths: Sequence[float] | np.ndarray, *,
           streams: int, draws: int) -> dict:
     """Held-out success rates of one policy ``weights [2, N]`` at each length (m)."""
     rates, passes = [], []
@@ -47,7 +48,8 @@ def sweep(task: BallInCupTask, config, weights: np.ndarray, lengths: Sequence[fl
 def valid_range(result: dict, at: float | None = None) -> list[float] | None:
     """[lo, hi] (m): the contiguous valid run containing ``at`` (None = the widest run)."""
     lengths, valid = result["lengths"], result["valid"]
-    runs, i = [], 0
+    runs: list[tuple[float, float]] = []
+    i = 0
     while i < len(valid):
         if valid[i]:
             j = i
@@ -61,7 +63,8 @@ def valid_range(result: dict, at: float | None = None) -> list[float] | None:
         runs = [r for r in runs if r[0] - 1e-9 <= at <= r[1] + 1e-9]
     if not runs:
         return None
-    return list(max(runs, key=lambda r: r[1] - r[0]))
+    widest = max(runs, key=lambda r: r[1] - r[0])
+    return list(widest)
 
 
 def n_valid(result: dict) -> int:
@@ -85,7 +88,7 @@ def learned_summary(out: Learned, wall: float | None = None) -> dict:
 def stats(values: Sequence[float | None]) -> dict:
     """Median and range of numbers (None entries, e.g. 'no valid range', are counted apart)."""
     vals = [float(v) for v in values if v is not None]
-    out = {"n": len(values), "n_missing": len(values) - len(vals)}
+    out: dict[str, float] = {"n": len(values), "n_missing": len(values) - len(vals)}
     if vals:
         out.update(median=statistics.median(vals), min=min(vals), max=max(vals))
     return out
