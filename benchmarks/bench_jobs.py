@@ -4,7 +4,7 @@ double claims, on SQLite and PostgreSQL.
 
 Run: ``python -m benchmarks jobs`` (3-5 minutes, by the load). Results: benchmarks/results/jobs.md.
 
-1. Jobs per minute: a real ``gpdmp-service serve`` on a fresh SQLite file (gpdmp.worker.main_job's
+1. Jobs per minute: a real ``gpdmp-service serve`` on a fresh SQLite file (gpdmp.worker.local's
    local_service) and 1, then 2, real ``gpdmp-worker run`` processes; the same JOBS jobs each
    time (learn l = LENGTH m from the demonstration, seeds 0..JOBS-1, at most MAX_ROLLOUTS
    rollouts), all queued at once; from the first job's creation to the last one's end, by the
@@ -36,9 +36,10 @@ from pathlib import Path
 
 import httpx
 import numpy as np
+from gpdmp.worker.local import LocalService
 
 from benchmarks._env import write_results
-from benchmarks.bench_service import REPO, postgres_schema, start_server
+from benchmarks.bench_service import REPO, postgres_schema
 
 JOBS = 8
 # At the default level (C17) the imitated demonstration already succeeds at 0.37 m (the job
@@ -108,7 +109,7 @@ def _time(stamp: str) -> float:
 def run_jobs(workers: int) -> dict:
     """Queue the JOBS jobs on a fresh service with ``workers`` workers; times and costs."""
     from gpdmp.worker.client import ServiceClient
-    from gpdmp.worker.main_job import local_service
+    from gpdmp.worker.local import local_service
 
     load = os.getloadavg()[0]  # other users of this machine: the runs' noise
     with tempfile.TemporaryDirectory() as tmp_name:
@@ -243,16 +244,12 @@ def check_claims(url: str, claimed: list[tuple[int, str]]) -> dict:
 
 def claims(database: str, env: dict[str, str], url: str) -> dict:
     # Two server processes, as two replicas would be; an hour's lease: nothing expires.
-    proc, base = start_server({**env, "GPDMP_WORKERS": "2", "GPDMP_JOB_LEASE_SECONDS": "3600"})
-    try:
+    with LocalService({**env, "GPDMP_WORKERS": "2", "GPDMP_JOB_LEASE_SECONDS": "3600"}) as server:
         print(f"  {database}: queueing {CLAIM_JOBS} jobs ...", flush=True)
-        _submit_many(base, CLAIM_JOBS)
-        solo = claim_round(base, 1, SOLO_CLAIMS)
+        _submit_many(server.url, CLAIM_JOBS)
+        solo = claim_round(server.url, 1, SOLO_CLAIMS)
         print(f"  {database}: {CLAIMERS} claimers ...", flush=True)
-        many = claim_round(base, CLAIMERS, None)
-    finally:
-        proc.terminate()
-        proc.wait(timeout=30)
+        many = claim_round(server.url, CLAIMERS, None)
     check = check_claims(url, solo["claimed"] + many["claimed"])
     return {"database": database, "solo": solo, "many": many, "check": check}
 

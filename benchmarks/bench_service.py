@@ -17,10 +17,8 @@ import math
 import os
 import re
 import shutil
-import socket
 import statistics
 import subprocess
-import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -28,6 +26,7 @@ from pathlib import Path
 
 import httpx
 import numpy as np
+from gpdmp.worker.local import LocalService
 
 from benchmarks._env import write_results
 
@@ -226,48 +225,15 @@ def synchronous_cost(tmp: Path, rng: np.random.Generator) -> dict[str, list[floa
     for round_ in range(SYNC_ROUNDS):
         for mode in times:
             data = tmp / f"sync-{mode}-{round_}"
-            proc, base = start_server({"GPDMP_DATA_DIR": str(data),
-                                       "GPDMP_SQLITE_SYNCHRONOUS": mode})
-            try:
-                with httpx.Client(base_url=base, timeout=60) as http:
-                    for _ in range(10):  # warm-up: caches, first versions
-                        insert(http, rng)
-                    times[mode] += [insert(http, rng) for _ in range(SYNC_INSERTS // SYNC_ROUNDS)]
-            finally:
-                proc.terminate()
-                proc.wait(timeout=30)
+            with LocalService({"GPDMP_DATA_DIR": str(data), "GPDMP_SQLITE_SYNCHRONOUS": mode}
+                              ) as server, httpx.Client(base_url=server.url, timeout=60) as http:
+                for _ in range(10):  # warm-up: caches, first versions
+                    insert(http, rng)
+                times[mode] += [insert(http, rng) for _ in range(SYNC_INSERTS // SYNC_ROUNDS)]
     return times
 
 
 # ---- server and data ----------------------------------------------------------------------------
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def start_server(env_extra: dict[str, str]) -> tuple[subprocess.Popen, str]:
-    port = _free_port()
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
-    env.pop("GPDMP_DATABASE_URL", None)
-    env.pop("GPDMP_API_TOKEN", None)
-    env.update(env_extra)
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "gpdmp.service", "serve", "--port", str(port),
-         "--log-level", "warning"],
-        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-    )
-    base = f"http://127.0.0.1:{port}"
-    for _ in range(300):
-        try:
-            if httpx.get(base + "/health", timeout=1).status_code == 200:
-                return proc, base
-        except httpx.HTTPError:
-            time.sleep(0.1)
-    proc.kill()
-    raise RuntimeError("server did not start")
-
 
 def postgres_schema() -> tuple[str, Callable[[], None]] | None:
     """A fresh schema on GPDMP_BENCH_POSTGRES_URL (or the tests' URL) and its cleanup, or None."""
@@ -347,8 +313,8 @@ def single_connection_ms(http: httpx.Client, path: str, n: int = 200) -> float:
 def measure(env: dict[str, str], wrk: str | None, rng: np.random.Generator) -> dict:
     """Fill one server's database up to each K, time inserts there, then load-test."""
     result: dict = {"inserts": {}, "loads": {}, "unloaded": {}, "fits": {}, "mixed": {}}
-    proc, base = start_server(env)
-    try:
+    with LocalService(env) as server:
+        base = server.url
         with httpx.Client(base_url=base, timeout=60) as http:
             k = 0
             for level in K_LEVELS:
@@ -370,9 +336,6 @@ def measure(env: dict[str, str], wrk: str | None, rng: np.random.Generator) -> d
                 result["loads"][level] = {p: _merge(r) for p, r in runs.items()}
             print(f"  K = {k}: mixed load, {MIX_CLIENTS} clients ...", flush=True)
             result["mixed"] = mixed_load(base, rng)
-    finally:
-        proc.terminate()
-        proc.wait(timeout=30)
     return result
 
 

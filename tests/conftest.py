@@ -3,17 +3,18 @@
 from __future__ import annotations
 
 import threading
-import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
 import pytest
+from gpdmp.worker.local import LOOPBACK, free_port, wait_healthy
 
 
 @contextmanager
 def serving(database_url: str, **settings) -> Iterator[str]:
     """uvicorn on a free loopback port, in a thread, on ``database_url`` (migrated here) ->
-    the base URL. One at a time per process: the service's caches are per process."""
+    the base URL once /health answers. One at a time per process: the service's caches are per
+    process. (`gpdmp.worker.local.LocalService` starts a server in a subprocess.)"""
     import uvicorn
     from gpdmp.service.app import create_app
     from gpdmp.service.config import Settings
@@ -21,18 +22,15 @@ def serving(database_url: str, **settings) -> Iterator[str]:
 
     upgrade(database_url)
     app = create_app(Settings(database_url=database_url, **settings))
-    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=0, log_level="warning",
+    port = free_port()
+    server = uvicorn.Server(uvicorn.Config(app, host=LOOPBACK, port=port, log_level="warning",
                                            lifespan="on"))
     thread = threading.Thread(target=server.run, name="uvicorn", daemon=True)
     thread.start()
-    deadline = time.monotonic() + 30
-    while not server.started:
-        if not thread.is_alive() or time.monotonic() > deadline:
-            raise RuntimeError("uvicorn did not start")
-        time.sleep(0.02)
-    port = server.servers[0].sockets[0].getsockname()[1]
+    url = f"http://{LOOPBACK}:{port}"
     try:
-        yield f"http://127.0.0.1:{port}"
+        wait_healthy(url, 30.0, gone=lambda: None if thread.is_alive() else "its thread ended")
+        yield url
     finally:
         server.should_exit = True
         thread.join(timeout=10)

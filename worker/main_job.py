@@ -4,8 +4,8 @@ the paper's incremental sequence through the job queue.
 ``python -m gpdmp.worker.main_job`` (what ``make main-job`` runs):
 
 1. starts ``gpdmp-service serve`` on a free loopback port over the default SQLite file
-   (``data/gpdmp.sqlite3``; the service migrates it itself) and one worker process
-   (``gpdmp-worker run``) pointed at it by URL;
+   (``data/gpdmp.sqlite3``; the service migrates it itself; its log: ``data/service.log``) and
+   one worker process (``gpdmp-worker run``) pointed at it by URL;
 2. queues the paper's sequence one job at a time, each once the previous one has ended:
    0.37 m from the demonstration, then 0.34, 0.33 and 0.40 m, each starting from the global
    model's prediction (``init: model``); follows each job's progress (rollouts, best return);
@@ -25,70 +25,18 @@ import argparse
 import contextlib
 import json
 import os
-import socket
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
 from gpdmp.worker.client import ServiceClient, ServiceError
+from gpdmp.worker.local import local_service, stop_process
 
 SKILL = "ball-in-cup"
 SEQUENCE = (0.37, 0.34, 0.33, 0.40)
 UNSEEN = 0.36
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def wait_healthy(url: str, proc: subprocess.Popen | None = None, timeout: float = 60.0) -> None:
-    """Poll ``url``/health until it answers 200 (RuntimeError if ``proc`` exits or time runs
-    out)."""
-    deadline = time.monotonic() + timeout
-    with ServiceClient(url, timeout=2.0) as probe:
-        while True:
-            if proc is not None and proc.poll() is not None:
-                raise RuntimeError(f"the service exited with code {proc.returncode}")
-            try:
-                probe.health()
-                return
-            except (httpx.HTTPError, ServiceError) as exc:
-                if time.monotonic() > deadline:
-                    raise RuntimeError(f"the service did not start in {timeout} s: "
-                                       f"{exc}") from None
-                time.sleep(0.2)
-
-
-def _stop(proc: subprocess.Popen, timeout: float = 30.0) -> None:
-    if proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-
-
-@contextlib.contextmanager
-def local_service(data_dir: Path, startup_timeout: float = 60.0) -> Iterator[str]:
-    """Run ``python -m gpdmp.service serve`` on SQLite in ``data_dir``; yield its base URL."""
-    port = _free_port()
-    env = {**os.environ, "GPDMP_DATA_DIR": str(data_dir)}
-    env.pop("GPDMP_DATABASE_URL", None)           # the embedded default, whatever the shell has
-    env.pop("GPDMP_API_TOKEN", None)
-    proc = subprocess.Popen([sys.executable, "-m", "gpdmp.service", "serve", "--host", "127.0.0.1",
-                             "--port", str(port), "--log-level", "warning"], env=env)
-    url = f"http://127.0.0.1:{port}"
-    try:
-        wait_healthy(url, proc, startup_timeout)
-        yield url
-    finally:
-        _stop(proc, timeout=10)
 
 
 @contextlib.contextmanager
@@ -108,7 +56,7 @@ def local_worker(url: str, log_path: Path, *, name: str = "local-worker",
         try:
             yield proc
         finally:
-            _stop(proc)
+            stop_process(proc, grace=30.0)
 
 
 def _job_for(client: ServiceClient, length: float) -> dict | None:
@@ -203,7 +151,8 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     try:
         with local_service(data_dir) as url, ServiceClient(url) as client:
-            print(f"service on {url}, database {data_dir / 'gpdmp.sqlite3'}")
+            print(f"service on {url}, database {data_dir / 'gpdmp.sqlite3'} "
+                  f"(log: {data_dir / 'service.log'})")
             if client.dmp_config(SKILL) != imitate_demonstration().config:
                 # Weights only mean something with the DMP config they were learned with.
                 raise RuntimeError(f"the service's {SKILL} DMP config differs from the "

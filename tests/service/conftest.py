@@ -3,23 +3,18 @@
 from __future__ import annotations
 
 import os
-import socket
-import subprocess
-import sys
-import time
 import uuid
 import warnings
 from collections.abc import Iterator
 from pathlib import Path
 
-import httpx
 import numpy as np
 import pytest
 from gpdmp.service.prediction import clear_caches
+from gpdmp.worker.local import LocalService, free_port
 from sqlalchemy import create_engine, text
 from sqlalchemy.engine import make_url
 
-REPO = Path(__file__).resolve().parents[2]
 PG_URL = os.environ.get("GPDMP_TEST_POSTGRES_URL")
 PG_REQUIRED = os.environ.get("GPDMP_REQUIRE_POSTGRES") == "1"
 BACKENDS = ["sqlite", pytest.param("postgres", marks=pytest.mark.postgres)]
@@ -146,70 +141,22 @@ def stored_state(client) -> tuple[int, int]:
 
 # ---- real servers -------------------------------------------------------------------------------
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class Server:
-    """``python -m gpdmp.service serve`` in a subprocess, on a free loopback port."""
-
-    def __init__(self, env: dict[str, str], cwd: Path) -> None:
-        self.port = free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        self.env = {**os.environ, **env, "PYTHONPATH": str(REPO)}
-        self.cwd = cwd
-        self.proc: subprocess.Popen | None = None
-
-    def start(self, timeout: float = 30.0) -> Server:
-        self.log = open(self.cwd / f"server-{self.port}.log", "ab")  # noqa: SIM115
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "gpdmp.service", "serve", "--port", str(self.port),
-             "--log-level", "warning"],
-            env=self.env, cwd=self.cwd, stdout=self.log, stderr=subprocess.STDOUT,
-        )
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if self.proc.poll() is not None:
-                raise RuntimeError(f"server exited with {self.proc.returncode}: {self.output()}")
-            try:
-                if httpx.get(self.url + "/health", timeout=1.0).status_code == 200:
-                    return self
-            except httpx.HTTPError:
-                pass
-            time.sleep(0.1)
-        self.stop()
-        raise RuntimeError(f"server did not start in {timeout} s: {self.output()}")
-
-    def output(self) -> str:
-        return (self.cwd / f"server-{self.port}.log").read_text(errors="replace")[-3000:]
-
-    def stop(self) -> None:
-        if self.proc and self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        self.proc = None
-        if getattr(self, "log", None):
-            self.log.close()
-
-
 @pytest.fixture
 def start_server(tmp_path):
-    servers: list[Server] = []
+    """``start_server(env)`` -> a started `LocalService` (``url``, ``port``, ``stop``, ``start``
+    again on the same port, ``output``), logging into the test's tmp_path; closed at the end."""
+    servers: list[LocalService] = []
 
-    def start(env: dict[str, str]) -> Server:
-        server = Server(env, tmp_path).start()
+    def start(env: dict[str, str]) -> LocalService:
+        port = free_port()
+        server = LocalService(env, cwd=tmp_path, port=port,
+                              log_path=tmp_path / f"server-{port}.log")
         servers.append(server)
-        return server
+        return server.start(timeout=30.0)
 
     yield start
     for server in servers:
-        server.stop()
+        server.close()
 
 
 @pytest.fixture(name="weights_for")

@@ -233,7 +233,7 @@ def _skill_variants(replicate_scale: list[float]) -> list[dict]:
 def run_seed(seed: int, settings: Settings, base: dict, replicate_scale: list[float]) -> dict:
     """All four experiments for one seed; a plain dict."""
     from gpdmp.worker.client import ServiceClient
-    from gpdmp.worker.main_job import local_service
+    from gpdmp.worker.local import local_service
     from gpdmp.worker.task import BallInCupTask
 
     t0 = time.perf_counter()
