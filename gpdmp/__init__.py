@@ -11,7 +11,9 @@ from gpdmp.dmp import (
     BatchTrajectory,
     DMPConfig,
     Trajectory,
+    WeightsError,
     imitate,
+    parse_weights,
     rollout_batch,
 )
 from gpdmp.model import PolynomialModel
@@ -23,5 +25,6 @@ __all__ = [
     "CorrelatedNoise",
     "DMPConfig", "NearestNeighbour", "PolynomialModel", "PowerConfig", "PowerResult",
     "Selection", "SelectionSettings", "Trajectory", "exploration_gamma", "fit_global_model",
-    "imitate", "make_estimator", "power", "rollout_batch", "select_orders",
+    "WeightsError", "imitate", "make_estimator", "parse_weights", "power", "rollout_batch",
+    "select_orders",
 ]

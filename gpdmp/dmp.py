@@ -31,6 +31,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import sys
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any
@@ -44,11 +46,13 @@ __all__ = [
     "BatchTrajectory",
     "DMPConfig",
     "Trajectory",
+    "WeightsError",
     "clear_caches",
     "forcing_basis",
     "imitate",
     "IMITATION_METHODS",
     "integrate",
+    "parse_weights",
     "rollout_batch",
 ]
 
@@ -327,6 +331,59 @@ def integrate(config: DMPConfig, weights: np.ndarray, n_steps: int | None = None
     return Trajectory(t=np.arange(n_steps) * config.dt, pos=pos, vel=vel, acc=acc)
 
 
+class WeightsError(ValueError):
+    """Weights that do not fit a DMP config: ``loc`` is the entry below the weights, ``(dim,)``
+    or ``(dim, index)`` (empty for the whole), ``reason`` what is wrong, ``value`` the input."""
+
+    def __init__(self, loc: tuple[str | int, ...], reason: str, value: Any = None) -> None:
+        super().__init__("weights" + "".join(f"[{k!r}]" for k in loc) + f": {reason}")
+        self.loc, self.reason, self.value = loc, reason, value
+
+
+def parse_weights(config: DMPConfig, weights: Any) -> np.ndarray:
+    """Weights as JSON holds them -> [D, N] floats in ``config.dims`` order.
+
+    ``weights`` is ``{dim: N numbers}`` with exactly the config's dims (what `DMP.to_dict`
+    writes) or a list of D such rows in dims order. Each value must be a number (int or float;
+    not a bool or a string, which numpy would convert) and finite. The first entry that is not
+    raises `WeightsError` (a ValueError) naming it.
+    """
+    dims, n = config.dims, config.n_kernels
+    if isinstance(weights, Mapping):
+        extra = sorted(str(k) for k in weights if k not in dims)
+        if extra:
+            raise WeightsError((extra[0],), f"unknown dimension; the dims are {list(dims)}")
+        for dim in dims:
+            if dim not in weights:
+                raise WeightsError((dim,), "dimension is missing")
+        rows = [weights[dim] for dim in dims]
+    elif isinstance(weights, Sequence | np.ndarray) and not isinstance(weights, str | bytes):
+        if len(weights) != len(dims):
+            raise WeightsError((), f"expected {len(dims)} rows (dims {list(dims)}), "
+                               f"got {len(weights)}")
+        rows = list(weights)
+    else:
+        raise WeightsError((), f"expected an object of the dims {list(dims)}", weights)
+    out = np.empty((len(dims), n))
+    for d, (dim, row) in enumerate(zip(dims, rows, strict=True)):
+        values = row.tolist() if isinstance(row, np.ndarray) else row
+        if not isinstance(values, list | tuple):
+            raise WeightsError((dim,), f"expected a list of {n} numbers", row)
+        if len(values) != n:
+            raise WeightsError((dim,), f"expected {n} weights, got {len(values)}")
+        for i, w in enumerate(values):
+            if isinstance(w, bool) or not isinstance(w, int | float):
+                raise WeightsError((dim, i), "must be a number", w)
+        try:
+            out[d] = values
+        except OverflowError:  # an int beyond float's range
+            out[d] = [w if abs(w) <= sys.float_info.max else math.inf for w in values]
+        bad = np.flatnonzero(~np.isfinite(out[d]))
+        if bad.size:
+            raise WeightsError((dim, int(bad[0])), "must be finite", values[bad[0]])
+    return out
+
+
 class DMP:
     """A DMP: configuration plus weights [D, N]."""
 
@@ -351,13 +408,7 @@ class DMP:
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> DMP:
         config = DMPConfig.from_dict(d["config"])
-        weights = d["weights"]
-        missing = [k for k in config.dims if k not in weights]
-        extra = [k for k in weights if k not in config.dims]
-        if missing or extra:
-            raise ValueError(f"weights must have exactly the dims {list(config.dims)}; "
-                             f"missing {missing}, extra {extra}")
-        return cls(config, np.array([weights[k] for k in config.dims], dtype=float))
+        return cls(config, parse_weights(config, d["weights"]))
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict())

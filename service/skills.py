@@ -19,7 +19,7 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from gpdmp import assets
-from gpdmp.dmp import DMPConfig
+from gpdmp.dmp import DMPConfig, WeightsError, parse_weights
 from gpdmp.selection import SelectionSettings
 
 SKILLS_DIR = assets.path("skills")
@@ -129,25 +129,20 @@ class SkillSpec:
         return {d: row.tolist() for d, row in zip(self.dims, rows, strict=True)}
 
     def parse_weights(self, weights: dict[str, list[float]], loc: tuple[str, ...]) -> np.ndarray:
-        """Weights dict -> [D, N] in the skill's dimension order, or a 422 (the values are
-        finite already: schemas.Finite refuses NaN, infinity and overflowing numbers; here
-        they must lie within the skill's max_abs_weight)."""
-        extra = sorted(set(weights) - set(self.dims))
-        if extra:
-            raise invalid((*loc, extra[0]), f"unknown dimension; skill has {list(self.dims)}")
-        rows = []
-        for dim in self.dims:
-            if dim not in weights:
-                raise invalid((*loc, dim), "dimension is missing")
-            row = weights[dim]
-            if len(row) != self.n_kernels:
-                raise invalid((*loc, dim), f"expected {self.n_kernels} weights, got {len(row)}")
-            for i, w in enumerate(row):
-                if abs(w) > self.max_abs_weight:
-                    raise invalid((*loc, dim, i), f"|weight| above the skill's max_abs_weight "
-                                  f"{self.max_abs_weight:g}", w)
-            rows.append(row)
-        return np.asarray(rows, dtype=float)
+        """Weights dict -> [D, N] in the skill's dimension order (the core's
+        `gpdmp.dmp.parse_weights`), each within the skill's max_abs_weight; else a 422 naming
+        the dimension or the weight (schemas.Finite has refused NaN, infinity and overflowing
+        numbers already)."""
+        try:
+            rows = parse_weights(self.config, weights)
+        except WeightsError as exc:
+            raise invalid((*loc, *exc.loc), exc.reason, exc.value) from None
+        above = np.argwhere(np.abs(rows) > self.max_abs_weight)
+        if above.size:
+            d, i = (int(k) for k in above[0])
+            raise invalid((*loc, self.dims[d], i), f"|weight| above the skill's max_abs_weight "
+                          f"{self.max_abs_weight:g}", float(rows[d, i]))
+        return rows
 
 
 def validate_definition(body: SkillCreate) -> None:

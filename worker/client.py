@@ -16,9 +16,8 @@ import time
 from typing import Any
 
 import httpx
-import numpy as np
 
-from gpdmp.dmp import DMP, DMPConfig
+from gpdmp.dmp import DMP, DMPConfig, parse_weights
 
 log = logging.getLogger("gpdmp.worker")
 RETRY_STATUS = frozenset({502, 503, 504})
@@ -128,8 +127,7 @@ class ServiceClient:
         skill's DMP config if the caller has it already (else it is fetched)."""
         pred = self.predict(skill, task, method)
         config = config if config is not None else self.dmp_config(skill)
-        weights = np.array([pred["weights"][d] for d in config.dims], dtype=float)
-        return DMP(config, weights), pred
+        return DMP(config, parse_weights(config, pred["weights"])), pred
 
     def model(self, skill: str, version: int | None = None) -> dict:
         params = {"skill": skill} if version is None else {"skill": skill, "version": version}

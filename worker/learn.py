@@ -37,7 +37,7 @@ from gpdmp.worker.sim.model import check_length
 from gpdmp.worker.task import DIMS, N_VALIDITY, STOP_STREAM_BASE, BallInCupTask, check_seed
 
 from gpdmp import assets
-from gpdmp.dmp import DMP, DMPConfig, imitate
+from gpdmp.dmp import DMP, DMPConfig, imitate, parse_weights
 from gpdmp.power import PowerConfig, exploration_gamma, power
 
 SKILL = "ball-in-cup"
@@ -159,22 +159,11 @@ def load_primitive(path: str | Path) -> DMP:
     d = d.get("dmp", d)
     try:
         config = DMPConfig.from_dict(d["config"])
-        raw = d["weights"]
         # The core writes weights per dimension name; a plain [D, N] list is accepted too.
-        rows = [raw[k] for k in config.dims] if isinstance(raw, dict) else raw
-        # Strict numbers, as the service takes them: numpy would read "1.5" and true as floats.
-        if not all(isinstance(v, int | float) and not isinstance(v, bool)
-                   for row in rows for v in row):
-            raise ValueError("weights must be JSON numbers")
-        weights = np.asarray(rows, dtype=float)
+        weights = parse_weights(config, d["weights"])
     except (KeyError, TypeError, ValueError) as exc:
-        raise ValueError(f"init file {path} is not a primitive (DMP config + weights): "
-                         f"{exc!r}") from None
-    if weights.shape != (config.n_dims, config.n_kernels):
-        raise ValueError(f"init file {path}: weights have shape {list(weights.shape)}, expected "
-                         f"[{config.n_dims}, {config.n_kernels}] from its DMP config")
-    if not np.all(np.isfinite(weights)):
-        raise ValueError(f"init file {path}: weights must be finite")
+        raise ValueError(f"init file {path} is not a primitive (a DMP config and weights of "
+                         f"shape [D, N] that fit it): {type(exc).__name__}: {exc}") from None
     return DMP(config, weights)
 
 

@@ -120,6 +120,8 @@ def run(args: argparse.Namespace) -> int:
     from gpdmp.worker.sim.model import check_length
     from gpdmp.worker.task import BallInCupTask
 
+    from gpdmp.dmp import parse_weights
+
     try:
         for length in lengths:
             check_length(length)
@@ -130,12 +132,11 @@ def run(args: argparse.Namespace) -> int:
             # Pinned: an insert while we measure must not mix two versions in one evaluation.
             version = client.model(args.skill, args.version)["version"]
             config = client.dmp_config(args.skill)
-            dims = config.dims
 
-            def weights_at(length: float) -> list[list[float]]:
+            def weights_at(length: float):  # -> [D, N]
                 pred = client.predict(args.skill, {"length": length}, args.method,
                                       version=version)
-                return [pred["weights"][d] for d in dims]
+                return parse_weights(config, pred["weights"])
 
             task = BallInCupTask()
             try:

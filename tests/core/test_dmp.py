@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from gpdmp import DMP, DMPConfig, imitate, rollout_batch
+from gpdmp import DMP, DMPConfig, WeightsError, imitate, parse_weights, rollout_batch
 from gpdmp.dmp import _fit_trajectory, _response_map, integrate
 from gpdmp.tour import synthetic_demonstration
 
@@ -133,6 +133,36 @@ def test_bad_weights_are_rejected(bad):
     cfg = DMPConfig(dims=("y", "z"), duration=1.0, start=(0, 0), goal=(1, 1))
     with pytest.raises(ValueError):
         DMP(cfg, bad)
+
+
+SMALL = DMPConfig(dims=("y", "z"), duration=1.0, start=(0, 0), goal=(1, 1), n_kernels=3)
+
+
+def test_parse_weights_orders_by_dims_and_takes_rows_too():
+    expected = np.array([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]])
+    assert np.array_equal(parse_weights(SMALL, {"z": [4, 5, 6.0], "y": [1.0, 2, 3]}), expected)
+    assert np.array_equal(parse_weights(SMALL, expected.tolist()), expected)
+    assert np.array_equal(parse_weights(SMALL, expected), expected)
+
+
+@pytest.mark.parametrize("weights, loc, reason", [
+    ({"y": [1, 2, 3]}, ("z",), "dimension is missing"),
+    ({"y": [1, 2, 3], "z": [1, 2, 3], "x": [1, 2, 3]}, ("x",), "unknown dimension"),
+    ({"y": [1, 2], "z": [1, 2, 3]}, ("y",), "expected 3 weights, got 2"),
+    ({"y": "123", "z": [1, 2, 3]}, ("y",), "expected a list of 3 numbers"),
+    ({"y": [1, 2, 3], "z": [1, True, 3]}, ("z", 1), "must be a number"),
+    ({"y": [1, "2", 3], "z": [1, 2, 3]}, ("y", 1), "must be a number"),
+    ({"y": [1, 2, 3], "z": [1, 2, float("nan")]}, ("z", 2), "must be finite"),
+    ({"y": [1, 2, 10**400], "z": [1, 2, 3]}, ("y", 2), "must be finite"),
+    ([[1, 2, 3]], (), "expected 2 rows"),
+    (None, (), "expected an object"),
+])
+def test_parse_weights_names_the_first_bad_entry(weights, loc, reason):
+    with pytest.raises(WeightsError, match=reason) as caught:
+        parse_weights(SMALL, weights)
+    assert caught.value.loc == loc
+    with pytest.raises(ValueError, match=reason):  # the same checks for a primitive's JSON
+        DMP.from_dict({"config": SMALL.to_dict(), "weights": weights})
 
 
 def test_bad_config_is_rejected():

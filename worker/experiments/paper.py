@@ -34,6 +34,7 @@ import numpy as np
 from gpdmp.worker.experiments.common import grid, learned_summary, n_valid, sweep, valid_range
 
 from gpdmp import assets
+from gpdmp.dmp import parse_weights
 
 SKILL = "ball-in-cup"
 REPLICATES = "ball-in-cup-replicates"
@@ -144,7 +145,7 @@ class _Run:
         """Stored task lengths [K] and weights [K, 2, N] of ``skill``."""
         items = self.client.primitives(skill)
         lengths = np.array([p["task"]["length"] for p in items])
-        weights = np.array([[p["weights"][d] for d in self.config.dims] for p in items])
+        weights = np.array([parse_weights(self.config, p["weights"]) for p in items])
         return lengths, weights
 
     def judge(self, predict: Callable[[float], np.ndarray], db_lengths: np.ndarray) -> dict:
