@@ -16,6 +16,7 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 
+from gpdmp.constants import METHODS
 from gpdmp.model import Normalizer, as_tasks, as_weights
 
 __all__ = ["GPR", "LWR", "METHODS", "NearestNeighbour", "make_estimator"]
@@ -144,8 +145,6 @@ class GPR(_Base):
     def predict(self, tasks: Any) -> np.ndarray:
         return self._shape(np.atleast_2d(self.gp_.predict(self._query(tasks))))
 
-
-METHODS = ("model", "lwr", "gpr", "nearest")
 
 
 def make_estimator(method: str, orders: Sequence[int] | None = None):

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
+from gpdmp.constants import MAX_ROLLOUTS
 from gpdmp.dmp import DMPConfig, _linear_responses
 
 __all__ = ["CorrelatedNoise", "PowerConfig", "PowerResult", "control_cost",
@@ -131,7 +132,7 @@ class PowerConfig:
     n_initial: int = 11
     n_best: int = 10
     batch_size: int = 1
-    max_rollouts: int = 400
+    max_rollouts: int = MAX_ROLLOUTS
     gamma: float | tuple[float, ...] = 1.0
     beta_max: float = 1.0
     h: tuple[float, ...] = (0.0, 1.0)

@@ -12,9 +12,11 @@ from gpdmp.service.errors import invalid, not_found
 from gpdmp.service.fitting import STACKS, Stack, refit
 from gpdmp.service.models import IdempotencyKey, ModelVersion, Primitive, Skill, utcnow
 from gpdmp.service.schemas import ModelVersionSummary, PrimitiveCreate, PrimitiveOut, PrimitiveWrite
-from gpdmp.service.skills import DEFAULT_SKILL, SkillSpec
+from gpdmp.service.skills import SkillSpec
 from sqlalchemy import select, text
 from sqlalchemy.orm import Session
+
+from gpdmp.constants import DEFAULT_SKILL
 
 _SPECS: dict[int, SkillSpec] = {}
 _CURRENT = text("SELECT id, current_version, created_at FROM skills WHERE name = :name").columns(

@@ -22,10 +22,11 @@ from pydantic import (
     model_validator,
 )
 
+from gpdmp.constants import JOB_INITS, MAX_JOB_ROLLOUTS, MAX_ROLLOUTS, METHODS
 from gpdmp.selection import ADMISSIBILITY, CRITERIA
 
 Source = Literal["demonstration", "learned", "manual"]
-Method = Literal["model", "lwr", "gpr", "nearest"]
+Method = Literal[METHODS]
 # Query parameters of GET /predict beside the task's own: no task parameter may take these names.
 PREDICT_OPTIONS = frozenset({"skill", "method", "version", "include"})
 # strict: "0.37" or true are not numbers here (lax mode would convert them).
@@ -289,8 +290,7 @@ class Health(BaseModel):
 # ---- learning jobs ------------------------------------------------------------------------------
 
 JobStatus = Literal["queued", "running", "done", "failed", "dead", "cancelled"]
-JobInit = Literal["model", "nearest", "demonstration"]
-MAX_JOB_ROLLOUTS = 10_000
+JobInit = Literal[JOB_INITS]
 Seed = Annotated[int, Field(ge=0, lt=2**32, strict=True)]
 # What claim hands out (secrets.token_urlsafe); anything else cannot be a lease.
 LeaseToken = Annotated[str, StringConstraints(min_length=1, max_length=200,
@@ -307,7 +307,7 @@ class JobCreate(Strict):
         "`method`), the nearest stored primitive, or the skill's demonstration")
     method: Method = Field(default="model", description="estimator of /predict when init=model")
     seed: Seed = 0
-    max_rollouts: int = Field(default=400, ge=1, le=MAX_JOB_ROLLOUTS, strict=True,
+    max_rollouts: int = Field(default=MAX_ROLLOUTS, ge=1, le=MAX_JOB_ROLLOUTS, strict=True,
                               description="cap on exploration rollouts")
 
     @model_validator(mode="after")

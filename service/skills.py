@@ -23,7 +23,6 @@ from gpdmp.dmp import DMPConfig, WeightsError, parse_weights
 from gpdmp.selection import SelectionSettings
 
 SKILLS_DIR = assets.path("skills")
-DEFAULT_SKILL = "ball-in-cup"
 T = TypeVar("T")
 
 

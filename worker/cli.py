@@ -22,6 +22,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from gpdmp.constants import MAX_ROLLOUTS
+
 if TYPE_CHECKING:
     from gpdmp.dmp import DMP, DMPConfig
 
@@ -46,7 +48,7 @@ def _parser() -> argparse.ArgumentParser:
                             "or a primitive JSON as --out writes it")
     learn.add_argument("--seed", type=int, default=0,
                        help="seed of exploration and perturbations (default %(default)s)")
-    learn.add_argument("--max-rollouts", type=int, default=400,
+    learn.add_argument("--max-rollouts", type=int, default=MAX_ROLLOUTS,
                        help="cap on PoWER exploration rollouts (default %(default)s)")
     learn.add_argument("--out", type=Path, default=None,
                        help="write the learned primitive JSON here (default: stdout)")

@@ -17,6 +17,7 @@ from typing import Any
 
 import httpx
 
+from gpdmp.constants import MAX_ROLLOUTS
 from gpdmp.dmp import DMP, DMPConfig, parse_weights
 
 log = logging.getLogger("gpdmp.worker")
@@ -158,7 +159,7 @@ class ServiceClient:
     # ---- learning jobs: the user's side ------------------------------------------------------
 
     def submit_job(self, task: dict, *, skill: str | None = None, init: str = "model",
-                   method: str = "model", seed: int = 0, max_rollouts: int = 400,
+                   method: str = "model", seed: int = 0, max_rollouts: int = MAX_ROLLOUTS,
                    idempotency_key: str | None = None) -> dict:
         """Queue a learning job (``POST /jobs``); returns the job."""
         body = {"task": task, "init": init, "method": method, "seed": seed,

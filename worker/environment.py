@@ -24,6 +24,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from gpdmp.constants import DEFAULT_SKILL
 from gpdmp.dmp import DMP, DMPConfig
 
 ENTRY_POINT_GROUP = "gpdmp.environments"
@@ -85,7 +86,7 @@ def ball_in_cup() -> EnvironmentPlugin:
                              task_value=lambda task: float(task["length"]))
 
 
-BUILTIN: dict[str, Callable[[], EnvironmentPlugin]] = {"ball-in-cup": ball_in_cup}
+BUILTIN: dict[str, Callable[[], EnvironmentPlugin]] = {DEFAULT_SKILL: ball_in_cup}
 
 
 def load_object(spec: str) -> Any:

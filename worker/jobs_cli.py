@@ -19,12 +19,12 @@ from pathlib import Path
 from pydantic import SecretStr
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from gpdmp.constants import JOB_INITS, MAX_ROLLOUTS, METHODS
+
 EXIT_SERVICE = 1
 EXIT_BAD_INPUT = 2
 EXIT_NO_PRIMITIVE = 3
 ENDED = ("done", "failed", "dead", "cancelled")
-INITS = ("model", "nearest", "demonstration")
-METHODS = ("model", "lwr", "gpr", "nearest")
 STATUSES = ("queued", "running", *ENDED)
 
 
@@ -82,12 +82,12 @@ def add_parsers(sub) -> None:
     submit.add_argument("--task", action="append", default=[], metavar="NAME=VALUE",
                         help="a task parameter of another skill (repeatable)")
     submit.add_argument("--skill", help="skill (default: the service's default skill)")
-    submit.add_argument("--init", choices=INITS, default="model",
+    submit.add_argument("--init", choices=JOB_INITS, default="model",
                         help="starting policy (default %(default)s)")
     submit.add_argument("--method", choices=METHODS, default="model",
                         help="estimator of the prediction when --init model (default model)")
     submit.add_argument("--seed", type=int, default=0)
-    submit.add_argument("--max-rollouts", type=int, default=400)
+    submit.add_argument("--max-rollouts", type=int, default=MAX_ROLLOUTS)
     submit.add_argument("--wait", action="store_true",
                         help="follow the job with a progress bar until it ends")
 

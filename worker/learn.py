@@ -37,14 +37,13 @@ from gpdmp.worker.sim.model import check_length
 from gpdmp.worker.task import DIMS, N_VALIDITY, STOP_STREAM_BASE, BallInCupTask, check_seed
 
 from gpdmp import assets
+from gpdmp.constants import DEFAULT_SKILL, MAX_ROLLOUTS
 from gpdmp.dmp import DMP, DMPConfig, imitate, parse_weights
 from gpdmp.power import PowerConfig, exploration_gamma, power
 
-SKILL = "ball-in-cup"
 DEMONSTRATION = assets.path("demonstration.csv")
 N_KERNELS = 55
 POSITION_STD = 0.025  # m: largest cup-position std of the exploration at beta = 1 (notes)
-MAX_ROLLOUTS = 400
 
 
 @dataclasses.dataclass
@@ -109,7 +108,7 @@ class Learned:
     def to_dict(self) -> dict:
         """The primitive JSON written by ``gpdmp-worker learn --out``."""
         return {
-            "skill": SKILL,
+            "skill": DEFAULT_SKILL,
             "task": {"length": self.length},
             "dmp": DMP(self.config, self.weights).to_dict(),
             "reward": self.reward,

@@ -34,7 +34,9 @@ import httpx
 from gpdmp.worker.client import ServiceClient, ServiceError
 from gpdmp.worker.local import local_service, stop_process
 
-SKILL = "ball-in-cup"
+from gpdmp.constants import DEFAULT_SKILL, MAX_JOB_ROLLOUTS, MAX_ROLLOUTS
+
+SKILL = DEFAULT_SKILL
 SEQUENCE = (0.37, 0.34, 0.33, 0.40)
 UNSEEN = 0.36
 
@@ -133,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("out/main-job"),
                         help="where primitive JSONs and figures go (default ./out/main-job)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--max-rollouts", type=int, default=400)
+    parser.add_argument("--max-rollouts", type=int, default=MAX_ROLLOUTS)
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     args = parser.parse_args(argv)
 
@@ -144,8 +146,8 @@ def main(argv: list[str] | None = None) -> int:
         check_seed(args.seed)
     except ValueError as exc:
         parser.error(f"--seed: {exc}")
-    if not 1 <= args.max_rollouts <= 10_000:
-        parser.error(f"--max-rollouts must be in [1, 10000], got {args.max_rollouts}")
+    if not 1 <= args.max_rollouts <= MAX_JOB_ROLLOUTS:
+        parser.error(f"--max-rollouts must be in [1, {MAX_JOB_ROLLOUTS}], got {args.max_rollouts}")
     data_dir = args.data_dir.resolve()
     data_dir.mkdir(parents=True, exist_ok=True)
     args.out.mkdir(parents=True, exist_ok=True)

@@ -23,11 +23,12 @@ import math
 import os
 import sys
 
+from gpdmp.constants import DEFAULT_SKILL, METHODS
+
 HELD_OUT_SEED = 2**42  # = worker.task.HELDOUT_STREAM_BASE (not imported: MuJoCo is heavy)
 DEFAULT_TRIALS = 10  # the paper's validity test: 10 consecutive perturbed successes
 MAX_TRIALS = 10_000  # the service's limit per task
 MAX_LENGTHS = 1_000  # the service's limit per evaluation
-METHODS = ("model", "lwr", "gpr", "nearest")
 EXIT_BAD_INPUT = 2
 
 
@@ -63,7 +64,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         help="service URL (default: $GPDMP_SERVICE_URL or %(default)s)")
     parser.add_argument("--token", default=os.environ.get("GPDMP_API_TOKEN"),
                         help="API token (default: $GPDMP_API_TOKEN)")
-    parser.add_argument("--skill", default="ball-in-cup", help="default %(default)s")
+    parser.add_argument("--skill", default=DEFAULT_SKILL, help="default %(default)s")
     parser.add_argument("--version", type=int, default=None,
                         help="model version to test (default: the current one)")
     parser.add_argument("--method", choices=METHODS, default="model",

@@ -36,8 +36,10 @@ from gpdmp.worker.experiments.common import (
     valid_range,
 )
 
+from gpdmp.constants import MAX_ROLLOUTS
+
 SEEDS = (100, 101, 102)
-CAP = 400
+CAP = MAX_ROLLOUTS
 PAPER_RANGE = (0.35, 0.38)
 PAPER_ROLLOUTS_040 = 97
 LENGTHS = grid(0.32, 0.42, 0.01)

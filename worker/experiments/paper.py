@@ -34,12 +34,13 @@ import numpy as np
 from gpdmp.worker.experiments.common import grid, learned_summary, n_valid, sweep, valid_range
 
 from gpdmp import assets
+from gpdmp.constants import DEFAULT_SKILL, MAX_ROLLOUTS
 from gpdmp.dmp import parse_weights
 
-SKILL = "ball-in-cup"
-REPLICATES = "ball-in-cup-replicates"
-NONINCREMENTAL = "ball-in-cup-nonincremental"
-SKILL_FILE = assets.path("skills", "ball-in-cup.json")
+SKILL = DEFAULT_SKILL
+REPLICATES = f"{SKILL}-replicates"
+NONINCREMENTAL = f"{SKILL}-nonincremental"
+SKILL_FILE = assets.path("skills", f"{SKILL}.json")
 BASE, SEQUENCE, ADDED = 0.37, (0.34, 0.33), 0.40
 EXTRAPOLATE = 0.45
 # Limits a Fig. 7 trajectory is judged against. The paper gives none for its KUKA LBR 4+;
@@ -59,7 +60,7 @@ class Settings:
     streams: int = 3
     draws: int = 10
     targets: tuple[float, ...] = (0.38, 0.39, 0.40, 0.41, 0.42, 0.30, 0.31, 0.32)
-    cap: int = 400
+    cap: int = MAX_ROLLOUTS
     workers: int = 2
     quick: bool = False
 
