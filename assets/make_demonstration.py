@@ -32,6 +32,7 @@ from gpdmp.worker.sim.reward import crossing
 from gpdmp.worker.task import BallInCupTask
 from scipy.interpolate import CubicSpline
 
+from gpdmp.constants import DEFAULT_SKILL
 from gpdmp.dmp import imitate
 
 HERE = Path(__file__).resolve().parent  # writes beside itself: the repository's assets/
@@ -119,7 +120,7 @@ def main() -> None:
     np.savetxt(OUT_CSV, np.column_stack([t, demo]), delimiter=",", header="t,y,z",
                comments="", fmt="%.6f")
     meta = {
-        "skill": "ball-in-cup",
+        "skill": DEFAULT_SKILL,
         "length": LENGTH,
         "synthetic": True,
         "how": __doc__[__doc__.index("There is no robot"):].strip(),
