@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import httpx
 import numpy as np
+import pytest
+from gpdmp.worker.local import LocalService, free_port, wait_healthy
 
 
 def test_restart_keeps_data_and_serves_the_same_version(start_server, tmp_path, primitive_body):
@@ -42,3 +44,16 @@ def test_token_protected_server(start_server, tmp_path, primitive_body):
         assert http.post("/primitives", json=primitive_body(0.37)).status_code == 401
         auth = {"Authorization": "Bearer tok"}
         assert http.post("/primitives", json=primitive_body(0.37), headers=auth).status_code == 201
+
+
+def test_a_server_that_exits_at_start_says_why(tmp_path):
+    service = LocalService({"GPDMP_DATA_DIR": str(tmp_path), "GPDMP_API_TOKEN": " "})
+    with pytest.raises(RuntimeError, match=r"(?s)ended before it answered \(exit code 2\).*"
+                                           r"GPDMP_API_TOKEN"), service:
+        pass
+    assert not service.running and not service.log_path.exists()  # closed: its log removed
+
+
+def test_waiting_for_a_server_that_never_answers_has_a_deadline():
+    with pytest.raises(RuntimeError, match="did not answer /health with 200 within 0.3 s"):
+        wait_healthy(f"http://127.0.0.1:{free_port()}", 0.3, output=lambda: "")
