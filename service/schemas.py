@@ -22,10 +22,10 @@ from pydantic import (
     model_validator,
 )
 
+from gpdmp.constants import MAX_JOB_ROLLOUTS, MAX_ROLLOUTS, JobInit, Method
 from gpdmp.selection import Admissibility, Criterion
 
 Source = Literal["demonstration", "learned", "manual"]
-Method = Literal["model", "lwr", "gpr", "nearest"]
 # Query parameters of GET /predict beside the task's own: no task parameter may take these names.
 PREDICT_OPTIONS = frozenset({"skill", "method", "version", "include"})
 # strict: "0.37" or true are not numbers here (lax mode would convert them).
@@ -289,8 +289,6 @@ class Health(BaseModel):
 # ---- learning jobs ------------------------------------------------------------------------------
 
 JobStatus = Literal["queued", "running", "done", "failed", "dead", "cancelled"]
-JobInit = Literal["model", "nearest", "demonstration"]
-MAX_JOB_ROLLOUTS = 10_000
 Seed = Annotated[int, Field(ge=0, lt=2**32, strict=True)]
 # What claim hands out (secrets.token_urlsafe); anything else cannot be a lease.
 LeaseToken = Annotated[str, StringConstraints(min_length=1, max_length=200,
@@ -307,7 +305,7 @@ class JobCreate(Strict):
         "`method`), the nearest stored primitive, or the skill's demonstration")
     method: Method = Field(default="model", description="estimator of /predict when init=model")
     seed: Seed = 0
-    max_rollouts: int = Field(default=400, ge=1, le=MAX_JOB_ROLLOUTS, strict=True,
+    max_rollouts: int = Field(default=MAX_ROLLOUTS, ge=1, le=MAX_JOB_ROLLOUTS, strict=True,
                               description="cap on exploration rollouts")
 
     @model_validator(mode="after")

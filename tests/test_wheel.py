@@ -11,21 +11,19 @@ our own files: packages, package data, entry points.
 from __future__ import annotations
 
 import ast
-import contextlib
 import json
 import os
 import shutil
-import socket
 import subprocess
 import sys
 import sysconfig
-import time
 import tomllib
 import zipfile
 from pathlib import Path
 
 import httpx
 import pytest
+from gpdmp.worker.local import LocalService
 
 REPO = Path(__file__).resolve().parents[1]
 PYPROJECT = tomllib.loads((REPO / "pyproject.toml").read_text())
@@ -140,7 +138,9 @@ def test_migrate_serve_predict_and_learn_from_the_wheel(venv, tmp_path):
     weights = primitive["dmp"]["weights"]
     assert set(weights) == {"y", "z"}
 
-    with _serving(venv, tmp_path, env) as url:
+    program = [str(venv / "bin" / "gpdmp-service")]
+    with LocalService(env, cwd=tmp_path, program=program) as service:
+        url = service.url
         index = httpx.get(f"{url}/ui/", timeout=10)
         assert index.status_code == 200 and "<html" in index.text.lower()  # static package data
         body = {"skill": "ball-in-cup", "task": {"length": 0.37},
@@ -151,30 +151,6 @@ def test_migrate_serve_predict_and_learn_from_the_wheel(venv, tmp_path):
         assert predicted.status_code == 200, predicted.text
         served = predicted.json()["weights"]
         assert {d: len(w) for d, w in served.items()} == {"y": 55, "z": 55}
-
-
-@contextlib.contextmanager
-def _serving(venv: Path, cwd: Path, env: dict):
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        port = probe.getsockname()[1]
-    proc = subprocess.Popen([str(venv / "bin" / "gpdmp-service"), "serve", "--port", str(port)],
-                            cwd=cwd, env=env, stderr=subprocess.PIPE, text=True)
-    url = f"http://127.0.0.1:{port}"
-    try:
-        deadline = time.monotonic() + 60
-        while True:
-            assert proc.poll() is None, proc.communicate()[1]
-            try:
-                if httpx.get(f"{url}/health", timeout=2).status_code == 200:
-                    break
-            except httpx.TransportError:
-                assert time.monotonic() < deadline, "the service did not answer /health in 60 s"
-                time.sleep(0.2)
-        yield url
-    finally:
-        proc.terminate()
-        proc.wait(timeout=30)
 
 
 def test_the_tests_import_the_package_by_its_one_name():

@@ -16,9 +16,9 @@ import time
 from typing import Any
 
 import httpx
-import numpy as np
 
-from gpdmp.dmp import DMP, DMPConfig
+from gpdmp.constants import MAX_ROLLOUTS
+from gpdmp.dmp import DMP, DMPConfig, parse_weights
 
 log = logging.getLogger("gpdmp.worker")
 RETRY_STATUS = frozenset({502, 503, 504})
@@ -129,8 +129,7 @@ class ServiceClient:
         skill's DMP config if the caller has it already (else it is fetched)."""
         pred = self.predict(skill, task, method)
         config = config if config is not None else self.dmp_config(skill)
-        weights = np.array([pred["weights"][d] for d in config.dims], dtype=float)
-        return DMP(config, weights), pred
+        return DMP(config, parse_weights(config, pred["weights"])), pred
 
     def model(self, skill: str, version: int | None = None) -> dict:
         params = {"skill": skill} if version is None else {"skill": skill, "version": version}
@@ -161,7 +160,7 @@ class ServiceClient:
     # ---- learning jobs: the user's side ------------------------------------------------------
 
     def submit_job(self, task: dict, *, skill: str | None = None, init: str = "model",
-                   method: str = "model", seed: int = 0, max_rollouts: int = 400,
+                   method: str = "model", seed: int = 0, max_rollouts: int = MAX_ROLLOUTS,
                    idempotency_key: str | None = None) -> dict:
         """Queue a learning job (``POST /jobs``); returns the job."""
         body = {"task": task, "init": init, "method": method, "seed": seed,

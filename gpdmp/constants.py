@@ -1,0 +1,26 @@
+"""Names and limits the core, the service and the worker share, each defined here once.
+
+Only ``typing`` is imported, so any side reads them cheaply: the worker's command line takes
+its defaults from here without loading the simulator (``import gpdmp`` itself still loads the
+numerical core).
+"""
+
+from typing import Literal, get_args
+
+# The skill bundled in assets/skills/: what the service creates on migration and answers for
+# requests that name no skill; what the worker's learning, main job and experiments use.
+DEFAULT_SKILL = "ball-in-cup"
+
+# Default cap on PoWER's exploration rollouts of one learning run (a job, `gpdmp-worker learn`,
+# the experiments); the service refuses a job asking for more than MAX_JOB_ROLLOUTS.
+MAX_ROLLOUTS = 400
+MAX_JOB_ROLLOUTS = 10_000
+
+# Estimators of a prediction: the global parametric model and the baselines (gpdmp.baselines).
+# The Literal is the definition (type checkers cannot read a Literal built from a tuple).
+Method = Literal["model", "lwr", "gpr", "nearest"]
+METHODS: tuple[Method, ...] = get_args(Method)
+# Starting policies of a learning job: the model's prediction (with a method), the nearest
+# stored primitive, or the skill's demonstration.
+JobInit = Literal["model", "nearest", "demonstration"]
+JOB_INITS: tuple[JobInit, ...] = get_args(JobInit)
