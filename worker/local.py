@@ -84,9 +84,9 @@ class LocalService:
 
     ``program`` is the command line up to ``serve`` (another interpreter, or an installed
     ``gpdmp-service``). ``env`` is added to this process's environment, less ``NOT_INHERITED``;
-    ``args`` go to ``serve``. Its stdout and stderr are appended to ``log_path`` (default: a temporary file
-    that ``close`` removes); ``output()`` is their tail. ``start`` may follow ``stop`` (a
-    restart on the same port). As a context manager: started on entry, closed on exit.
+    ``args`` go to ``serve``. Its stdout and stderr are appended to ``log_path`` (default: a
+    temporary file that ``close`` removes); ``output()`` is their tail. ``start`` may follow
+    ``stop`` (a restart on the same port). As a context manager: started on entry, closed on exit.
     """
 
     def __init__(self, env: Mapping[str, str] | None = None, *, args: Sequence[str] = (),
