@@ -16,14 +16,13 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from gpdmp.service import jobs
 from gpdmp.service.auth import BearerToken
+from gpdmp.service.caches import Caches
 from gpdmp.service.config import Settings, is_loopback
 from gpdmp.service.db import make_engine, read_session, write_session
 from gpdmp.service.errors import encodable, validation_details
-from gpdmp.service.fitting import STACKS
 from gpdmp.service.limits import BodySizeLimit
 from gpdmp.service.migrate import check_schema
 from gpdmp.service.models import Job, utcnow
-from gpdmp.service.prediction import PREDICTORS, clear_caches
 from gpdmp.service.routes import health, model, predict, primitives, skills, ui, validity
 from gpdmp.service.routes import jobs as job_routes
 from gpdmp.service.schemas import ErrorMessage, FieldErrors
@@ -100,10 +99,6 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
             max_connections=settings.threads + settings.read_sessions + health.THREADS,
             pool_timeout_s=settings.pool_timeout_s, sqlite_synchronous=settings.sqlite_synchronous)
         app.state.health_limiter = anyio.CapacityLimiter(health.THREADS)
-        # The per-process caches are keyed by database ids: start from empty for this database.
-        clear_caches()
-        STACKS.max_bytes, PREDICTORS.max_bytes = (settings.stack_cache_bytes,
-                                                  settings.predictor_cache_bytes)
         try:
             check_schema(app.state.engine)
             created = ensure_default_skills(lambda: write_session(app.state.engine))
@@ -134,6 +129,9 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
         redoc_url=None,
     )
     app.state.settings = settings
+    # Keyed by database ids, so owned by this application (its database), never shared with
+    # another one in the process; the routes get it as a dependency (gpdmp.service.caches).
+    app.state.caches = Caches.from_settings(settings)
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
     static_paths = ui.install(app)
     if settings.token is not None:

@@ -1,4 +1,4 @@
-"""Refitting a skill's global model with the numerical core, with a per-process cache of weights."""
+"""Refitting a skill's global model with the numerical core, with a cache of primitive weights."""
 
 from __future__ import annotations
 
@@ -35,7 +35,8 @@ class Fit:
 
 
 class StackCache:
-    """Primitives are immutable, so their arrays can be cached per process by id.
+    """Primitives are immutable, so their arrays can be cached by id (one cache per database:
+    gpdmp.service.caches).
 
     The last stack per skill is kept too: an insert then costs one append instead of K row loads
     (at K = 1000 loading and decoding every row's JSON costs more than the fit itself).
@@ -112,14 +113,6 @@ class StackCache:
             self._bytes += stack.tasks.nbytes + stack.weights.nbytes
             self._evict()
 
-    def clear(self) -> None:
-        with self._lock:
-            self._rows.clear()
-            self._last.clear()
-            self._bytes = 0
-
-
-STACKS = StackCache()
 
 
 def _finite(value: float) -> float | None:

@@ -27,7 +27,7 @@ import datetime as dt
 import hashlib
 import secrets
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from gpdmp.service.errors import conflict, invalid, not_found
 from gpdmp.service.models import Job, Primitive, Skill
@@ -54,6 +54,9 @@ from gpdmp.service.schemas import (
 )
 from sqlalchemy import select
 from sqlalchemy.orm import Session
+
+if TYPE_CHECKING:
+    from gpdmp.service.caches import Caches
 
 QUEUED, RUNNING, DONE, FAILED, DEAD, CANCELLED = (
     "queued", "running", "done", "failed", "dead", "cancelled")
@@ -126,7 +129,7 @@ def skill_name(session: Session, job: Job) -> str:
 
 # ---- the user's side ----------------------------------------------------------------------------
 
-def submit(session: Session, body: JobCreate, idempotency_key: str | None, *,
+def submit(session: Session, caches: Caches, body: JobCreate, idempotency_key: str | None, *,
            max_attempts: int, now: dt.datetime) -> tuple[dict[str, Any], bool]:
     """Queue a job; commit. -> (answer, replayed). The task is checked against the skill here,
     so a job that cannot be stored later is never queued."""
@@ -135,7 +138,7 @@ def submit(session: Session, body: JobCreate, idempotency_key: str | None, *,
                             {**body.model_dump(mode="json"), "skill": skill.name})
     if stored is not None:
         return stored, True
-    spec = spec_of(skill)
+    spec = spec_of(caches, skill)
     vector = spec.parse_task(body.task, ("body", "task"))
     job = Job(skill_id=skill.id, task=spec.task_dict(vector), init=body.init, method=body.method,
               seed=body.seed, max_rollouts=body.max_rollouts, status=None, attempts=0,
@@ -276,8 +279,8 @@ def heartbeat(session: Session, job_id: int, body: JobHeartbeat, *, lease_second
     return answer
 
 
-def complete(session: Session, job_id: int, body: JobComplete, *, now: dt.datetime
-             ) -> dict[str, Any]:
+def complete(session: Session, caches: Caches, job_id: int, body: JobComplete, *,
+             now: dt.datetime) -> dict[str, Any]:
     """Store the learned primitive with ``job_id``, refit, mark the job done: one transaction.
 
     Repeated with the same lease (a retry after a lost answer) it returns the first answer and
@@ -292,7 +295,7 @@ def complete(session: Session, job_id: int, body: JobComplete, *, now: dt.dateti
         raise conflict(f"job {job_id} is {job.status}: its result is not stored")
     skill = skill_by_id(session, job.skill_id, lock=True)
     progress = _progress(body.progress)
-    added = add_primitive(session, skill, job.task, body.weights, source="learned",
+    added = add_primitive(session, caches, skill, job.task, body.weights, source="learned",
                           reward=body.reward, rollouts=body.progress.rollouts, job_id=job.id)
     _move(job, DONE, "complete", now)
     job.progress = progress
@@ -305,7 +308,7 @@ def complete(session: Session, job_id: int, body: JobComplete, *, now: dt.dateti
                      primitive=primitive_out(added.primitive, skill.name),
                      model_version=version_summary(added.version, skill.name))
     session.commit()
-    added.remember()
+    added.remember(caches)
     return answer.model_dump(mode="json")
 
 

@@ -1,20 +1,23 @@
-"""Predictions from stored model versions, cached per process and keyed by version."""
+"""Predictions from stored model versions, cached (gpdmp.service.caches) and keyed by version."""
 
 from __future__ import annotations
 
 import threading
 from collections import OrderedDict
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from gpdmp.service.errors import conflict, invalid
-from gpdmp.service.fitting import STACKS
+from gpdmp.service.fitting import StackCache
 from gpdmp.service.models import ModelVersion
-from gpdmp.service.repository import clear_specs, get_version
+from gpdmp.service.repository import get_version
 from gpdmp.service.schemas import Prediction
 from gpdmp.service.skills import SkillSpec
 from sqlalchemy.orm import Session
+
+if TYPE_CHECKING:
+    from gpdmp.service.caches import Caches
 
 from gpdmp.baselines import make_estimator
 from gpdmp.dmp import DMP
@@ -55,10 +58,12 @@ class PredictorCache:
     A version never changes once written, so an entry never goes stale: a new version is a new
     key. The current version is looked up per request (one indexed row), so every process serves
     the newest model as soon as it is committed, whoever wrote it. An entry larger than the
-    whole budget is used for its request and not kept.
+    whole budget is used for its request and not kept. The baselines are fitted on ``stacks``
+    (the stack cache of the same database).
     """
 
-    def __init__(self, max_bytes: int = 256 * 2**20) -> None:
+    def __init__(self, stacks: StackCache, max_bytes: int = 256 * 2**20) -> None:
+        self.stacks = stacks
         self.max_bytes = max_bytes
         self._lock = threading.Lock()
         self._entries: OrderedDict[tuple[int, int, str], tuple[Predictor, int]] = OrderedDict()
@@ -110,13 +115,7 @@ class PredictorCache:
                 _, (_, dropped) = self._entries.popitem(last=False)
                 self._bytes -= dropped
 
-    def clear(self) -> None:
-        with self._lock:
-            self._entries.clear()
-            self._bytes = 0
-
-    @staticmethod
-    def _build(session: Session, skill: SkillSpec, version: int, method: str,
+    def _build(self, session: Session, skill: SkillSpec, version: int, method: str,
                max_gpr: int) -> Predictor:
         row: ModelVersion | None = get_version(session, skill, version)
         if row is None or row.n_primitives == 0:
@@ -132,20 +131,10 @@ class PredictorCache:
         if method == "model":
             estimator = PolynomialModel.from_dict(row.model)
         else:
-            stack = STACKS.stack(session, skill, list(row.primitive_ids))
+            stack = self.stacks.stack(session, skill, list(row.primitive_ids))
             estimator = make_estimator(method).fit(stack.tasks, stack.weights)
         return Predictor(estimator=estimator, orders=row.orders if method == "model" else None,
                          bounds=np.asarray(row.task_bounds, float))
-
-
-PREDICTORS = PredictorCache()
-
-
-def clear_caches() -> None:
-    """Forget every per-process cache; they are keyed by database ids (one database/process)."""
-    STACKS.clear()
-    PREDICTORS.clear()
-    clear_specs()
 
 
 def _check_finite(values: np.ndarray, spec: SkillSpec) -> None:
@@ -156,10 +145,10 @@ def _check_finite(values: np.ndarray, spec: SkillSpec) -> None:
                       "finite (too far outside the range of the fitted primitives)")
 
 
-def predict(session: Session, spec: SkillSpec, version: int, task: np.ndarray, *, method: str,
-            trajectory: bool, max_gpr: int) -> Prediction:
+def predict(session: Session, caches: Caches, spec: SkillSpec, version: int, task: np.ndarray, *,
+            method: str, trajectory: bool, max_gpr: int) -> Prediction:
     """Weights [D, N] for ``task`` [P] from model version ``version`` (409 while it is 0)."""
-    predictor = PREDICTORS.get(session, spec, version, method, max_gpr=max_gpr)
+    predictor = caches.predictors.get(session, spec, version, method, max_gpr=max_gpr)
     with np.errstate(over="ignore", invalid="ignore"):  # checked: _check_finite
         weights = predictor.estimator.predict(task[None])[0]  # [D, N]
     _check_finite(weights, spec)

@@ -5,41 +5,27 @@ from __future__ import annotations
 import hashlib
 import json
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from gpdmp.service.errors import invalid, not_found
-from gpdmp.service.fitting import STACKS, Stack, refit
+from gpdmp.service.fitting import Stack, refit
 from gpdmp.service.models import IdempotencyKey, ModelVersion, Primitive, Skill, utcnow
 from gpdmp.service.schemas import ModelVersionSummary, PrimitiveCreate, PrimitiveOut, PrimitiveWrite
 from gpdmp.service.skills import DEFAULT_SKILL, SkillSpec
 from sqlalchemy import select, text
 from sqlalchemy.orm import Session
 
-_SPECS: dict[int, SkillSpec] = {}
+if TYPE_CHECKING:
+    from gpdmp.service.caches import Caches
+
 _CURRENT = text("SELECT id, current_version, created_at FROM skills WHERE name = :name").columns(
     Skill.id, Skill.current_version, Skill.created_at)  # typed: created_at as aware UTC
 
 
-def clear_specs() -> None:
-    _SPECS.clear()
-
-
-def _cached_spec(skill_id: int, name: str, created_at: object) -> SkillSpec | None:
-    # A deleted skill's id can be reused on SQLite (by a skill of the same name, even): the
-    # creation time tells the two apart.
-    spec = _SPECS.get(skill_id)
-    if spec is not None and spec.name == name and spec.created_at == created_at:
-        return spec
-    return None
-
-
-def spec_of(skill: Skill) -> SkillSpec:
-    """Skills never change after creation, so their parsed spec is cached per process."""
-    spec = _cached_spec(skill.id, skill.name, skill.created_at)
-    if spec is None:
-        spec = _SPECS[skill.id] = SkillSpec.of(skill)
-    return spec
+def spec_of(caches: Caches, skill: Skill) -> SkillSpec:
+    """Skills never change after creation, so their parsed spec is cached (``caches.specs``)."""
+    return caches.specs.of(skill)
 
 
 def get_skill(session: Session, name: str | None, *, lock: bool = False) -> Skill:
@@ -63,14 +49,15 @@ def skill_by_id(session: Session, skill_id: int, *, lock: bool = False) -> Skill
     return session.scalar(query.with_for_update() if lock else query)
 
 
-def current_skill(session: Session, name: str | None) -> tuple[SkillSpec, int]:
+def current_skill(session: Session, caches: Caches, name: str | None) -> tuple[SkillSpec, int]:
     """The skill's spec and current model version with one narrow indexed read (hot path)."""
     name = name or DEFAULT_SKILL
     # Plain SQL: building and cache-keying an ORM select costs more than the indexed read.
     row = session.execute(_CURRENT, {"name": name}).first()
     if row is None:
         raise not_found(f"skill '{name}'")
-    spec = _cached_spec(row.id, name, row.created_at) or spec_of(session.get(Skill, row.id))
+    spec = (caches.specs.cached(row.id, name, row.created_at)
+            or caches.specs.of(session.get(Skill, row.id)))
     return spec, row.current_version
 
 
@@ -122,9 +109,8 @@ def _current_ids(session: Session, skill: Skill) -> list[int]:
     ))
 
 
-def _new_version(session: Session, skill: Skill, stack: Stack, cause: str,
+def _new_version(session: Session, spec: SkillSpec, skill: Skill, stack: Stack, cause: str,
                  primitive_id: int) -> ModelVersion:
-    spec = spec_of(skill)
     fit = refit(spec, stack)
     skill.current_version += 1
     row = ModelVersion(
@@ -163,18 +149,18 @@ class Added:
     def answer(self, skill_name: str) -> dict[str, Any]:
         return _answer(self.primitive, self.version, skill_name)
 
-    def remember(self) -> None:
-        STACKS.remember(self.spec, self.stack, {self.primitive.id: self.row})
+    def remember(self, caches: Caches) -> None:
+        caches.stacks.remember(self.spec, self.stack, {self.primitive.id: self.row})
 
 
-def add_primitive(session: Session, skill: Skill, task: dict[str, Any],
+def add_primitive(session: Session, caches: Caches, skill: Skill, task: dict[str, Any],
                   weights: dict[str, list[float]], *, loc: tuple[str, ...] = ("body",),
                   source: str, reward: float | None, rollouts: int | None,
                   client_ref: str | None = None, job_id: int | None = None) -> Added:
     """Check and store a primitive of ``skill`` (locked by the caller), refit, add the new model
     version; flush, do not commit. The one insert path of POST /primitives and of a completed
     job, so both store, refit and version alike."""
-    spec = spec_of(skill)
+    spec = spec_of(caches, skill)
     vector = spec.parse_task(task, (*loc, "task"))
     matrix = spec.parse_weights(weights, (*loc, "weights"))
     primitive = Primitive(
@@ -183,16 +169,16 @@ def add_primitive(session: Session, skill: Skill, task: dict[str, Any],
     )
     session.add(primitive)
     session.flush()
-    before = STACKS.stack(session, spec, _current_ids(session, skill))  # [K, P], [K, D, N]
+    before = caches.stacks.stack(session, spec, _current_ids(session, skill))  # [K, P], [K, D, N]
     stack = Stack(ids=(*before.ids, primitive.id),
                   tasks=np.concatenate([before.tasks, vector[None]]),
                   weights=np.concatenate([before.weights, matrix[None]]))
-    version = _new_version(session, skill, stack, "insert", primitive.id)
+    version = _new_version(session, spec, skill, stack, "insert", primitive.id)
     session.flush()
     return Added(primitive, version, spec, stack, (vector, matrix))
 
 
-def insert_primitive(session: Session, body: PrimitiveCreate,
+def insert_primitive(session: Session, caches: Caches, body: PrimitiveCreate,
                      idempotency_key: str | None) -> tuple[dict[str, Any], bool]:
     """Store a primitive, refit, record the new model version; commit. -> (answer, replayed).
 
@@ -204,12 +190,12 @@ def insert_primitive(session: Session, body: PrimitiveCreate,
                             {**body.model_dump(mode="json"), "skill": skill.name})
     if stored is not None:
         return stored, True
-    added = add_primitive(session, skill, body.task, body.weights, source=body.source,
+    added = add_primitive(session, caches, skill, body.task, body.weights, source=body.source,
                           reward=body.reward, rollouts=body.rollouts, client_ref=body.client_ref)
     response = added.answer(skill.name)
     remember_key(session, idempotency_key, "POST /primitives", digest, 201, response)
     session.commit()
-    added.remember()
+    added.remember(caches)
     return response, False
 
 
@@ -235,7 +221,8 @@ def remember_key(session: Session, key: str | None, endpoint: str, digest: str |
                                    status_code=status_code, response=response))
 
 
-def retract_primitive(session: Session, primitive_id: int, reason: str | None) -> dict[str, Any]:
+def retract_primitive(session: Session, caches: Caches, primitive_id: int,
+                      reason: str | None) -> dict[str, Any]:
     """Retract (never delete) a primitive and refit without it; commit. Idempotent."""
     primitive = session.get(Primitive, primitive_id)
     if primitive is None:
@@ -247,14 +234,14 @@ def retract_primitive(session: Session, primitive_id: int, reason: str | None) -
                          skill.name)
         session.rollback()
         return answer
-    spec = spec_of(skill)
+    spec = spec_of(caches, skill)
     primitive.retracted_at = utcnow()
     primitive.retracted_reason = reason
     ids = [i for i in _current_ids(session, skill) if i != primitive_id]
-    stack = STACKS.stack(session, spec, ids)
-    version = _new_version(session, skill, stack, "retract", primitive_id)
+    stack = caches.stacks.stack(session, spec, ids)
+    version = _new_version(session, spec, skill, stack, "retract", primitive_id)
     session.flush()
     answer = _answer(primitive, version, skill.name)
     session.commit()
-    STACKS.remember(spec, stack)
+    caches.stacks.remember(spec, stack)
     return answer

@@ -8,7 +8,7 @@ The paper's validity test passes where every trial succeeds (``valid``).
 from __future__ import annotations
 
 import datetime as dt
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 from gpdmp.service.errors import invalid, not_found
 from gpdmp.service.models import ModelVersion, Skill, ValidityEvaluation
@@ -18,6 +18,9 @@ from gpdmp.service.types import ParameterName, SkillName, VersionNumber
 from pydantic import BaseModel, Field, model_validator
 from sqlalchemy import select
 from sqlalchemy.orm import Session
+
+if TYPE_CHECKING:
+    from gpdmp.service.caches import Caches
 
 MAX_TRIALS = 10_000
 MAX_RESULTS = 1_000
@@ -81,12 +84,12 @@ def validity_out(row: ValidityEvaluation, version: int, skill_name: str) -> Vali
                        seed=row.seed, results=results, created_at=row.created_at)
 
 
-def add_evaluation(session: Session, body: ValidityCreate) -> ValidityOut:
+def add_evaluation(session: Session, caches: Caches, body: ValidityCreate) -> ValidityOut:
     """Store one evaluation of an existing model version; commit. 404 for an unknown version,
     422 for a task the skill refuses or one tried twice in the same evaluation."""
     skill = get_skill(session, body.skill)
     version = get_version(session, skill, body.version)
-    spec = spec_of(skill)
+    spec = spec_of(caches, skill)
     results, seen = [], set()
     for i, result in enumerate(body.results):
         loc = ("body", "results", i, "task")

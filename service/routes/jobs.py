@@ -9,6 +9,7 @@ from typing import Annotated
 from fastapi import APIRouter, Header, Query, Request, Response
 from fastapi.responses import JSONResponse
 from gpdmp.service import jobs
+from gpdmp.service.caches import AppCaches
 from gpdmp.service.db import ReadSession, WriteTransaction
 from gpdmp.service.errors import not_found
 from gpdmp.service.models import Job, Skill, utcnow
@@ -52,13 +53,14 @@ def submit_job(
     body: JobCreate,
     request: Request,
     write: WriteTransaction,
+    caches: AppCaches,
     idempotency_key: Annotated[safe_text(200) | None, Header()] = None,
 ) -> JSONResponse:
     """Queue a learning job. A repeat with the same ``Idempotency-Key`` returns the first job
     and queues nothing new; the same key with a different body is refused (422)."""
     max_attempts = _settings(request).job_max_attempts
     answer, replayed = write(lambda session: jobs.submit(
-        session, body, idempotency_key, max_attempts=max_attempts, now=utcnow()))
+        session, caches, body, idempotency_key, max_attempts=max_attempts, now=utcnow()))
     return created(202, answer, f"/jobs/{answer['id']}", replayed)
 
 
@@ -134,11 +136,12 @@ def heartbeat_job(job_id: RowId, body: JobHeartbeat, request: Request,
 
 @router.post("/{job_id}/complete", response_model=JobDone,
              responses={**_UNKNOWN, **_CONFLICT})
-def complete_job(job_id: RowId, body: JobComplete, write: WriteTransaction) -> JSONResponse:
+def complete_job(job_id: RowId, body: JobComplete, write: WriteTransaction,
+                 caches: AppCaches) -> JSONResponse:
     """Store the learned primitive (with ``job_id``), refit, and mark the job done, atomically.
     A repeat with the same lease returns the same primitive and stores nothing."""
     _known(job_id)
-    return JSONResponse(write(lambda session: jobs.complete(session, job_id, body,
+    return JSONResponse(write(lambda session: jobs.complete(session, caches, job_id, body,
                                                             now=utcnow())))
 
 

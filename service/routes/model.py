@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import APIRouter, Query
+from gpdmp.service.caches import AppCaches
 from gpdmp.service.db import ReadSession
 from gpdmp.service.errors import conflict
 from gpdmp.service.models import ModelVersion
@@ -24,6 +25,7 @@ SUMMARY_COLUMNS = ("version", "cause", "primitive_id", "n_primitives", "orders",
 })
 def read_model(
     session: ReadSession,
+    caches: AppCaches,
     skill: SkillName | None = None,
     version: Annotated[VersionNumber | None, Query(description="default: current version")] = None,
 ) -> ModelOut:
@@ -36,7 +38,7 @@ def read_model(
         raise conflict(f"skill '{row_skill.name}' has no model version yet: POST /primitives first")
     fit = row.fit or {}
     # Per task parameter [lo, hi]; a vector parameter gets one [lo, hi] per component.
-    bounds = spec_of(row_skill).unflatten(row.task_bounds) if row.task_bounds else None
+    bounds = spec_of(caches, row_skill).unflatten(row.task_bounds) if row.task_bounds else None
     return ModelOut(
         **version_summary(row, row_skill.name).model_dump(),
         primitive_ids=row.primitive_ids,

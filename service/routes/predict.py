@@ -86,10 +86,12 @@ def predict_weights(request: Request) -> Response:
     # generator dependency cost ~12 % of /predict's throughput under load (measured), and this
     # is the hot path. /health does the same.
     with read_session(request.app.state.engine) as session:
-        spec, current = current_skill(session, skill)
+        caches = request.app.state.caches  # not a dependency either, for the same reason
+        spec, current = current_skill(session, caches, skill)
         vector = spec.parse_task(_task(query), ("query",))
         number = current if version is None else version
-        result = predict(session, spec, number, vector, method=method, trajectory=trajectory,
+        result = predict(session, caches, spec, number, vector, method=method,
+                         trajectory=trajectory,
                          max_gpr=request.app.state.settings.max_gpr_primitives)
     # Serialised by pydantic-core directly: jsonable_encoder on 110 floats costs more than the
     # prediction itself.

@@ -7,6 +7,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Header, Query, Request
 from fastapi.responses import JSONResponse
+from gpdmp.service.caches import AppCaches
 from gpdmp.service.db import ReadSession, WriteTransaction
 from gpdmp.service.errors import invalid, not_found
 from gpdmp.service.models import Primitive, Skill
@@ -48,6 +49,7 @@ _ID = {"primitive_id": "$response.body#/primitive/id"}
 def add_primitive(
     body: PrimitiveCreate,
     write: WriteTransaction,
+    caches: AppCaches,
     idempotency_key: Annotated[safe_text(200) | None, Header()] = None,
 ) -> JSONResponse:
     """Store a primitive, refit and reselect the skill's model, answer with the new version.
@@ -55,7 +57,8 @@ def add_primitive(
     A repeat with the same ``Idempotency-Key`` header returns the first answer and stores
     nothing new; the same key with a different body is refused (422).
     """
-    answer, replayed = write(lambda session: insert_primitive(session, body, idempotency_key))
+    answer, replayed = write(
+        lambda session: insert_primitive(session, caches, body, idempotency_key))
     return created(201, answer, f"/primitives/{answer['primitive']['id']}", replayed)
 
 
@@ -63,6 +66,7 @@ def add_primitive(
 def list_primitives(
     request: Request,
     session: ReadSession,
+    caches: AppCaches,
     skill: SkillName | None = None,
     source: Source | None = None,
     include_retracted: bool = False,
@@ -80,7 +84,7 @@ def list_primitives(
     filters = [(n, raw) for n, raw in request.query_params.items() if n not in _LIST_PARAMS]
     if filters:  # the names a range filter may use: every skill's scalar task parameters
         skills = skills or session.scalars(select(Skill))
-        scalar_names = {p.name for s in skills for p in spec_of(s).params if p.size == 1}
+        scalar_names = {p.name for s in skills for p in spec_of(caches, s).params if p.size == 1}
     bounds: dict[str, dict[str, float]] = {}
     for name, raw in filters:
         match = _RANGE.match(name)
@@ -121,6 +125,7 @@ def read_primitive(primitive_id: RowId, session: ReadSession) -> PrimitiveOut:
 def retract(
     primitive_id: RowId,
     write: WriteTransaction,
+    caches: AppCaches,
     reason: Annotated[safe_text(500) | None, Query()] = None,
 ) -> JSONResponse:
     """Retract a primitive: it stays stored for audit but no model version uses it any more.
@@ -129,4 +134,5 @@ def retract(
     """
     if not exists_in_db_range(primitive_id):
         raise not_found(f"primitive {primitive_id}")
-    return JSONResponse(write(lambda session: retract_primitive(session, primitive_id, reason)))
+    return JSONResponse(write(
+        lambda session: retract_primitive(session, caches, primitive_id, reason)))

@@ -6,6 +6,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query
 from fastapi.responses import JSONResponse
+from gpdmp.service.caches import AppCaches
 from gpdmp.service.db import ReadSession, WriteTransaction
 from gpdmp.service.errors import not_found
 from gpdmp.service.schemas import Method
@@ -24,10 +25,10 @@ router = APIRouter(prefix="/model/validity", tags=["model"])
 
 @router.post("", status_code=201, response_model=ValidityOut,
              responses={404: {"description": "unknown skill or model version"}})
-def add_validity(body: ValidityCreate, write: WriteTransaction) -> JSONResponse:
+def add_validity(body: ValidityCreate, write: WriteTransaction, caches: AppCaches) -> JSONResponse:
     """Store where a model version (predicting with ``method``) was tested valid: per task,
     ``successes`` of ``trials`` perturbed rollouts on perturbation stream ``seed``."""
-    out = write(lambda session: add_evaluation(session, body))
+    out = write(lambda session: add_evaluation(session, caches, body))
     return JSONResponse(status_code=201, content=out.model_dump(mode="json"),
                         headers={"Location": f"/model/validity/{out.id}"})
 

@@ -15,7 +15,6 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
-from gpdmp.service.prediction import clear_caches
 from sqlalchemy import create_engine, text
 from sqlalchemy.engine import make_url
 
@@ -63,7 +62,6 @@ def _schema_url(base: str, schema: str) -> str:
 @pytest.fixture(params=BACKENDS)
 def database_url(request, tmp_path) -> Iterator[str]:
     """An empty database: a fresh SQLite file, or a fresh PostgreSQL schema dropped afterwards."""
-    clear_caches()
     if request.param == "sqlite":
         yield f"sqlite:///{tmp_path / 'gpdmp.sqlite3'}"
         return

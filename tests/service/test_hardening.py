@@ -321,7 +321,7 @@ def test_empty_token_means_no_token():
 def test_predictor_cache_is_bounded_in_bytes():
     from gpdmp.service.prediction import Predictor
 
-    cache = PredictorCache(max_bytes=3 * 8000)
+    cache = PredictorCache(StackCache(), max_bytes=3 * 8000)
     for version in range(1, 10):
         predictor = Predictor(estimator={"coef": [np.zeros(1000)]}, orders=None,
                               bounds=np.zeros((1, 2)))

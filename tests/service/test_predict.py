@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from gpdmp.service.prediction import PREDICTORS, PredictorCache
+from gpdmp.service.prediction import PredictorCache
 
 
 @pytest.fixture
@@ -83,12 +83,11 @@ def test_predictors_are_built_once_per_version(filled, primitive_body, monkeypat
     builds = []
     build = PredictorCache._build
 
-    def counting(session, skill, version, method, max_gpr):
+    def counting(self, session, skill, version, method, max_gpr):
         builds.append((version, method))
-        return build(session, skill, version, method, max_gpr)
+        return build(self, session, skill, version, method, max_gpr)
 
-    monkeypatch.setattr(PredictorCache, "_build", staticmethod(counting))
-    PREDICTORS.clear()
+    monkeypatch.setattr(PredictorCache, "_build", counting)
     before = [filled.get("/predict", params={"length": x}).json() for x in (0.36, 0.38, 0.36)]
     assert builds == [(5, "model")]  # not recomputed per request
     assert before[0] == before[2] and before[0]["model_version"] == 5
@@ -123,3 +122,37 @@ def test_bad_query_is_422_naming_the_field_and_reason(filled, params, field, rea
 def test_unknown_skill_and_method(filled):
     assert filled.get("/predict", params={"length": 0.4, "skill": "nope"}).status_code == 404
     assert filled.get("/predict", params={"length": 0.4, "method": "svm"}).status_code == 422
+
+
+def test_two_apps_in_one_process_keep_their_own_caches(tmp_path, test_client_class,
+                                                       weights_for):
+    """Two databases whose skill, primitive and version ids collide: each app answers from its
+    own rows (a cache shared by the process would serve the first app's predictor, or its
+    stacked weights for a baseline, to the second)."""
+    from gpdmp.service.app import create_app
+    from gpdmp.service.config import Settings
+    from gpdmp.service.migrate import upgrade
+
+    urls = [f"sqlite:///{tmp_path / name}.sqlite3" for name in ("a", "b")]
+    for url in urls:
+        upgrade(url)
+    apps = [create_app(Settings(database_url=url)) for url in urls]
+    assert apps[0].state.caches is not apps[1].state.caches
+    with test_client_class(apps[0]) as a, test_client_class(apps[1]) as b:
+        for client, scale in ((a, 1.0), (b, 3.0)):
+            for length in (0.31, 0.35, 0.40):
+                weights = {d: [scale * w for w in ws] for d, ws in weights_for(length).items()}
+                answer = client.post("/primitives", json={
+                    "task": {"length": length}, "weights": weights, "source": "learned"})
+                assert answer.status_code == 201
+        ids = [[p["id"] for p in c.get("/primitives").json()["items"]] for c in (a, b)]
+        assert ids[0] == ids[1]  # the ids collide
+        for method in ("model", "nearest"):
+            predictions = []
+            for client in (a, b, a):  # a first fills its caches; b must not see them
+                answer = client.get("/predict", params={"length": 0.35, "method": method})
+                assert answer.status_code == 200 and answer.json()["model_version"] == 3
+                predictions.append(np.asarray(answer.json()["weights"]["y"]))
+            np.testing.assert_allclose(predictions[1], 3.0 * predictions[0], rtol=1e-6,
+                                       atol=1e-6)
+            np.testing.assert_array_equal(predictions[2], predictions[0])
