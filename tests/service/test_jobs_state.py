@@ -16,6 +16,7 @@ import httpx
 import pytest
 from fastapi import HTTPException
 from gpdmp.service import jobs
+from gpdmp.service.caches import Caches
 from gpdmp.service.db import make_engine, read_session, write_session
 from gpdmp.service.migrate import upgrade
 from gpdmp.service.models import Job, Primitive, Skill
@@ -50,6 +51,8 @@ def _refused(call) -> bool:
 
 
 def queue_machine(engine, weights: dict[str, list[float]]):
+    caches = Caches()  # the database's, as its app would own them
+
     class Queue(RuleBasedStateMachine):
         def __init__(self) -> None:
             super().__init__()
@@ -76,7 +79,7 @@ def queue_machine(engine, weights: dict[str, list[float]]):
         def submit(self) -> None:
             body = JobCreate(task={"length": 0.40}, init="demonstration")
             with write_session(engine) as session:
-                answer, _ = jobs.submit(session, body, None, max_attempts=3, now=self.now)
+                answer, _ = jobs.submit(session, caches, body, None, max_attempts=3, now=self.now)
             self.ids.append(answer["id"])
 
         @rule(worker=st.sampled_from(WORKERS))
@@ -119,7 +122,8 @@ def queue_machine(engine, weights: dict[str, list[float]]):
             body = JobComplete(lease_token=token, weights=weights, reward=0.9,
                                progress={"rollouts": 20})
             with write_session(engine) as session:
-                refused = _refused(lambda: jobs.complete(session, job_id, body, now=self.now))
+                refused = _refused(lambda: jobs.complete(session, caches, job_id, body,
+                                                         now=self.now))
             assert refused != expected
 
         @precondition(lambda self: self.held)
