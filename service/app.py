@@ -23,6 +23,7 @@ from gpdmp.service.errors import encodable, validation_details
 from gpdmp.service.limits import BodySizeLimit
 from gpdmp.service.migrate import check_schema
 from gpdmp.service.models import Job, utcnow
+from gpdmp.service.request_id import RequestId
 from gpdmp.service.routes import health, model, predict, primitives, skills, ui, validity
 from gpdmp.service.routes import jobs as job_routes
 from gpdmp.service.schemas import ErrorMessage, FieldErrors
@@ -31,6 +32,8 @@ from sqlalchemy import Engine, select
 from sqlalchemy.exc import OperationalError, SQLAlchemyError
 from sqlalchemy.exc import TimeoutError as PoolTimeout
 from starlette.exceptions import HTTPException
+
+from gpdmp.logfmt import event
 
 log = logging.getLogger("gpdmp.service")
 
@@ -74,10 +77,10 @@ async def _reaper(engine: Engine, interval: float) -> None:
         await asyncio.sleep(interval)
         try:
             count = await run_in_threadpool(reap_expired_leases, engine)
-            if count:
-                log.info("requeued or buried %d jobs whose lease expired", count)
+            if count:  # each job's line is gpdmp.service.jobs' job_expire
+                event(log, "reap", expired=count)
         except SQLAlchemyError as exc:  # a busy or unreachable database: try again later
-            log.warning("lease reaper: %s", exc)
+            event(log, "reap_failed", logging.WARNING, error=str(exc))
 
 
 def create_app(settings: Settings | None = None, engine: Engine | None = None) -> FastAPI:
@@ -103,7 +106,7 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
             check_schema(app.state.engine)
             created = ensure_default_skills(lambda: write_session(app.state.engine))
             if created:
-                log.info("created skills %s", created)
+                event(log, "skills_created", skills=created)
             reaper = asyncio.create_task(_reaper(app.state.engine, settings.job_reap_seconds))
             try:
                 yield
@@ -140,6 +143,9 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
         # they hold no data.
         open_paths = {health.PATH, app.openapi_url, *static_paths}
         app.add_middleware(BearerToken, token=settings.token, open_paths=open_paths - {None})
+    # Added after everything, so it runs before everything: every answer (a 401 or a 413 of the
+    # middlewares above included) carries X-Request-ID, and every line logged for it.
+    app.add_middleware(RequestId)
 
     @app.exception_handler(RequestValidationError)
     async def _invalid(_request: Request, exc: RequestValidationError) -> JSONResponse:
@@ -160,7 +166,7 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
     @app.exception_handler(PoolTimeout)
     async def _database_unavailable(_request: Request, exc: Exception) -> JSONResponse:
         # Locked or unreachable database, or no pool connection within pool_timeout_s.
-        log.warning("database error: %s", exc)
+        event(log, "database_unavailable", logging.WARNING, error=str(exc))
         return JSONResponse(status_code=503, headers={"Retry-After": "1"},
                             content={"detail": "database busy or unreachable; retry"})
 

@@ -31,6 +31,25 @@ def _safe(url: str) -> str:
     return make_url(url).render_as_string(hide_password=True)
 
 
+LOG_LEVELS = ("critical", "error", "warning", "info", "debug", "trace")  # uvicorn's
+
+
+def log_config(level: str) -> dict:
+    """uvicorn's logging configuration in this project's format (gpdmp.logfmt): its own lines,
+    the access log (``event=access``, with the request id) and the application's ``gpdmp.*``
+    lines at ``level``, on stderr beside uvicorn's (the access log stays on stdout)."""
+    import copy
+
+    from uvicorn.config import LOGGING_CONFIG, TRACE_LOG_LEVEL
+
+    config = copy.deepcopy(LOGGING_CONFIG)
+    for name in config["formatters"]:
+        config["formatters"][name] = {"()": "gpdmp.logfmt.LogfmtFormatter"}
+    numeric = TRACE_LOG_LEVEL if level == "trace" else level.upper()
+    config["loggers"]["gpdmp"] = {"handlers": ["default"], "level": numeric, "propagate": False}
+    return config
+
+
 def _serve(settings: Settings, workers: int, log_level: str, access_log: bool) -> int:
     import uvicorn
     from gpdmp.service.app import InsecureBind, check_bind
@@ -53,6 +72,7 @@ def _serve(settings: Settings, workers: int, log_level: str, access_log: bool) -
     uvicorn.run("gpdmp.service.app:create_app", factory=True, host=settings.host,
                 port=settings.port,
                 workers=workers, log_level=log_level, access_log=access_log,
+                log_config=log_config(log_level),
                 # What idle, slow or too many clients may hold (service/config.py, README).
                 http=HeadTimeoutH11Protocol, limit_concurrency=settings.limit_concurrency,
                 timeout_keep_alive=settings.timeout_keep_alive_s, backlog=settings.backlog)
@@ -74,7 +94,8 @@ def main(argv: list[str] | None = None) -> int:
     serve.add_argument("--host", help="bind address (default GPDMP_HOST or 127.0.0.1)")
     serve.add_argument("--port", type=int, help="port (default GPDMP_PORT or 8000)")
     serve.add_argument("--workers", type=int, default=None, help="uvicorn worker processes")
-    serve.add_argument("--log-level", default="info")
+    serve.add_argument("--log-level", default="info", choices=LOG_LEVELS,
+                       help="uvicorn's and the service's own lines (default info)")
     serve.add_argument("--access-log", action="store_true", help="log every request")
     args = parser.parse_args(argv)
 

@@ -25,7 +25,9 @@ from __future__ import annotations
 
 import datetime as dt
 import hashlib
+import logging
 import secrets
+import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -35,6 +37,7 @@ from gpdmp.service.repository import (
     add_primitive,
     get_skill,
     get_version,
+    log_version,
     primitive_out,
     remember_key,
     replay,
@@ -55,8 +58,12 @@ from gpdmp.service.schemas import (
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from gpdmp.logfmt import event
+
 if TYPE_CHECKING:
     from gpdmp.service.caches import Caches
+
+log = logging.getLogger(__name__)
 
 QUEUED, RUNNING, DONE, FAILED, DEAD, CANCELLED = (
     "queued", "running", "done", "failed", "dead", "cancelled")
@@ -74,6 +81,15 @@ TRANSITIONS: dict[tuple[str | None, str], frozenset[str]] = {
     (RUNNING, CANCELLED): frozenset({"cancel"}),
 }
 EXPIRED_ERROR = "lease expired: the worker stopped heartbeating"
+
+
+def _log(name: str, job: Job, skill: str, level: int = logging.INFO, **pairs: Any) -> None:
+    """One line per transition (``job_<event>``), with the state the job is left in."""
+    event(log, f"job_{name}", level, job=job.id, skill=skill, status=job.status, **pairs)
+
+
+def _first_line(error: str | None, limit: int = 200) -> str | None:
+    return None if error is None else error.partition("\n")[0][:limit]
 
 
 def _move(job: Job, to: str, event: str, now: dt.datetime) -> None:
@@ -149,6 +165,7 @@ def submit(session: Session, caches: Caches, body: JobCreate, idempotency_key: s
     answer = job_out(job, skill.name).model_dump(mode="json")
     remember_key(session, idempotency_key, "POST /jobs", digest, 202, answer)
     session.commit()
+    _log("submit", job, skill.name, init=job.init, method=job.method, seed=job.seed)
     return answer, False
 
 
@@ -166,6 +183,7 @@ def cancel(session: Session, job_id: int, *, now: dt.datetime) -> JobOut:
     job.error = "cancelled"
     answer = job_out(job, skill_name(session, job))
     session.commit()
+    _log("cancel", job, answer.skill, worker=job.worker)
     return answer
 
 
@@ -187,6 +205,9 @@ def expire(session: Session, now: dt.datetime, job_id: int | None = None) -> int
     count = 0
     for job in session.scalars(query.order_by(Job.id).with_for_update(skip_locked=True)):
         _end_attempt(job, "expire", EXPIRED_ERROR, retryable=True, now=now)
+        # Logged at the flush: every caller commits right after it.
+        _log("expire", job, skill_name(session, job), logging.WARNING, worker=job.worker,
+             attempts=job.attempts, max_attempts=job.max_attempts)
         count += 1
     session.flush()
     return count
@@ -229,6 +250,8 @@ def claim(session: Session, worker: str, skills: list[str] | None, *, lease_seco
     job.start_version = None
     answer = job_out(job, skill_name(session, job))
     session.commit()
+    _log("claim", job, answer.skill, worker=worker, attempts=job.attempts,
+         max_attempts=job.max_attempts)
     return Claimed(answer, token)
 
 
@@ -276,6 +299,9 @@ def heartbeat(session: Session, job_id: int, body: JobHeartbeat, *, lease_second
         job.start_version = body.start_version
     answer = HeartbeatAnswer(cancelled=False, lease_expires_at=job.lease_expires_at)
     session.commit()
+    if log.isEnabledFor(logging.DEBUG):  # a line per heartbeat only when asked for
+        rollouts = (job.progress or {}).get("rollouts")
+        _log("heartbeat", job, skill_name(session, job), logging.DEBUG, rollouts=rollouts)
     return answer
 
 
@@ -286,6 +312,7 @@ def complete(session: Session, caches: Caches, job_id: int, body: JobComplete, *
     Repeated with the same lease (a retry after a lost answer) it returns the first answer and
     stores nothing. A cancelled job's late complete is refused (409) and stores nothing.
     """
+    started = time.perf_counter()
     job = _leased(session, job_id, body.lease_token, now)
     if job.status == DONE:
         answer = _done_answer(session, job)
@@ -309,6 +336,10 @@ def complete(session: Session, caches: Caches, job_id: int, body: JobComplete, *
                      model_version=version_summary(added.version, skill.name))
     session.commit()
     added.remember(caches)
+    log_version("insert", skill.name, added.version, started=started, fit_ms=added.fit_ms,
+                source="learned", job=job.id)
+    _log("complete", job, skill.name, worker=job.worker, primitive=added.primitive.id,
+         version=added.version.version, rollouts=body.progress.rollouts, reward=body.reward)
     return answer.model_dump(mode="json")
 
 
@@ -340,6 +371,10 @@ def fail(session: Session, job_id: int, body: JobFail, *, now: dt.datetime) -> J
         _end_attempt(job, "fail", body.error, retryable=body.retryable, now=now)
     answer = job_out(job, skill_name(session, job))
     session.commit()
+    _log("release" if body.release else "fail", job, answer.skill,
+         logging.INFO if body.release else logging.WARNING, worker=job.worker,
+         retryable=body.retryable, attempts=job.attempts, max_attempts=job.max_attempts,
+         error=_first_line(body.error))
     return answer
 
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
+import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -16,9 +18,12 @@ from gpdmp.service.skills import DEFAULT_SKILL, SkillSpec
 from sqlalchemy import select, text
 from sqlalchemy.orm import Session
 
+from gpdmp.logfmt import event
+
 if TYPE_CHECKING:
     from gpdmp.service.caches import Caches
 
+log = logging.getLogger(__name__)
 _CURRENT = text("SELECT id, current_version, created_at FROM skills WHERE name = :name").columns(
     Skill.id, Skill.current_version, Skill.created_at)  # typed: created_at as aware UTC
 
@@ -110,8 +115,11 @@ def _current_ids(session: Session, skill: Skill) -> list[int]:
 
 
 def _new_version(session: Session, spec: SkillSpec, skill: Skill, stack: Stack, cause: str,
-                 primitive_id: int) -> ModelVersion:
+                 primitive_id: int) -> tuple[ModelVersion, float]:
+    """The new model version (added, not flushed) and how long its refit took (ms)."""
+    started = time.perf_counter()
     fit = refit(spec, stack)
+    fit_ms = (time.perf_counter() - started) * 1000
     skill.current_version += 1
     row = ModelVersion(
         skill_id=skill.id, version=skill.current_version, cause=cause,
@@ -120,7 +128,18 @@ def _new_version(session: Session, spec: SkillSpec, skill: Skill, stack: Stack, 
         task_bounds=fit.task_bounds,
     )
     session.add(row)
-    return row
+    return row, fit_ms
+
+
+def log_version(name: str, skill_name: str, version: ModelVersion, *, started: float,
+                fit_ms: float, **extra: Any) -> None:
+    """The one line of a committed write that refitted (an insert, a retraction): K, the orders
+    per dimension, the version, and the transaction's time (lock wait and commit included)
+    beside the refit's own (``fit_ms``). Logged after the commit: a rolled-back write never
+    appears."""
+    event(log, name, skill=skill_name, primitive=version.primitive_id, **extra,
+          K=version.n_primitives, orders=version.orders, version=version.version,
+          ms=round((time.perf_counter() - started) * 1000, 1), fit_ms=round(fit_ms, 1))
 
 
 def _request_hash(payload: dict[str, Any]) -> str:
@@ -145,6 +164,7 @@ class Added:
     spec: SkillSpec
     stack: Stack
     row: tuple[np.ndarray, np.ndarray]  # its task [P] and weights [D, N]
+    fit_ms: float  # the refit's time
 
     def answer(self, skill_name: str) -> dict[str, Any]:
         return _answer(self.primitive, self.version, skill_name)
@@ -173,9 +193,9 @@ def add_primitive(session: Session, caches: Caches, skill: Skill, task: dict[str
     stack = Stack(ids=(*before.ids, primitive.id),
                   tasks=np.concatenate([before.tasks, vector[None]]),
                   weights=np.concatenate([before.weights, matrix[None]]))
-    version = _new_version(session, spec, skill, stack, "insert", primitive.id)
+    version, fit_ms = _new_version(session, spec, skill, stack, "insert", primitive.id)
     session.flush()
-    return Added(primitive, version, spec, stack, (vector, matrix))
+    return Added(primitive, version, spec, stack, (vector, matrix), fit_ms)
 
 
 def insert_primitive(session: Session, caches: Caches, body: PrimitiveCreate,
@@ -185,6 +205,7 @@ def insert_primitive(session: Session, caches: Caches, body: PrimitiveCreate,
     ``session`` must be a write session (gpdmp.service.db.write_session); everything happens in its
     single transaction, so a version is fitted on exactly the primitives committed before it.
     """
+    started = time.perf_counter()
     skill = get_skill(session, body.skill, lock=True)
     stored, digest = replay(session, idempotency_key, "POST /primitives",
                             {**body.model_dump(mode="json"), "skill": skill.name})
@@ -196,6 +217,8 @@ def insert_primitive(session: Session, caches: Caches, body: PrimitiveCreate,
     remember_key(session, idempotency_key, "POST /primitives", digest, 201, response)
     session.commit()
     added.remember(caches)
+    log_version("insert", skill.name, added.version, started=started, fit_ms=added.fit_ms,
+                source=body.source)
     return response, False
 
 
@@ -224,6 +247,7 @@ def remember_key(session: Session, key: str | None, endpoint: str, digest: str |
 def retract_primitive(session: Session, caches: Caches, primitive_id: int,
                       reason: str | None) -> dict[str, Any]:
     """Retract (never delete) a primitive and refit without it; commit. Idempotent."""
+    started = time.perf_counter()
     primitive = session.get(Primitive, primitive_id)
     if primitive is None:
         raise not_found(f"primitive {primitive_id}")
@@ -239,9 +263,10 @@ def retract_primitive(session: Session, caches: Caches, primitive_id: int,
     primitive.retracted_reason = reason
     ids = [i for i in _current_ids(session, skill) if i != primitive_id]
     stack = caches.stacks.stack(session, spec, ids)
-    version = _new_version(session, spec, skill, stack, "retract", primitive_id)
+    version, fit_ms = _new_version(session, spec, skill, stack, "retract", primitive_id)
     session.flush()
     answer = _answer(primitive, version, skill.name)
     session.commit()
     caches.stacks.remember(spec, stack)
+    log_version("retract", skill.name, version, started=started, fit_ms=fit_ms)
     return answer

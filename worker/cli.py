@@ -59,6 +59,12 @@ def _parser() -> argparse.ArgumentParser:
     jobs_cli.add_parsers(sub)
     experiments_cli.add_parser(sub)
     validate.add_parser(sub)
+    from gpdmp.logfmt import LEVELS
+
+    for command in sub.choices.values():  # an option of every command: `run --log-level debug`
+        command.add_argument("--log-level", choices=LEVELS, default="info",
+                             help="lines at this level and above, on stderr (default info; "
+                                  "debug: run's progress at every heartbeat)")
     return parser
 
 
@@ -164,9 +170,11 @@ def learn_with_progress(task, dmp, length: float, *, seed: int, max_rollouts: in
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``gpdmp-worker`` and ``python -m gpdmp.worker``; returns the exit code."""
     args = _parser().parse_args(argv)
-    # One line per event (claims, completions, failures, retries) on stderr, with the time.
-    logging.basicConfig(level=logging.INFO, stream=sys.stderr,
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    from gpdmp import logfmt
+
+    # One line per event (claims, completions, failures, retries) on stderr, in the project's
+    # key=value format (gpdmp.logfmt), so that stdout stays the commands' output.
+    logfmt.configure(args.log_level, sys.stderr)
     logging.getLogger("httpx").setLevel(logging.WARNING)  # not a line per request
     if args.command == "learn":
         return _learn(args)

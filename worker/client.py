@@ -5,6 +5,10 @@ command line can print it as it is. With ``retry_for`` > 0 a lost connection, a 
 503/502/504 is retried with exponential backoff and full jitter for up to that many seconds
 (a worker rides out a restarting service; every call it retries is idempotent: heartbeats,
 claims that were not answered expire, completes with the same lease return the same answer).
+
+Every call sends a fresh ``X-Request-ID`` (its retries the same one), which the service logs
+on each of its lines for it; :attr:`ServiceClient.request_id` is the last one this thread sent,
+for the worker's own line about the call, so the two sides' lines can be matched.
 """
 
 from __future__ import annotations
@@ -12,13 +16,16 @@ from __future__ import annotations
 import itertools
 import logging
 import random
+import threading
 import time
+import uuid
 from typing import Any
 
 import httpx
 import numpy as np
 
 from gpdmp.dmp import DMP, DMPConfig
+from gpdmp.logfmt import event
 
 log = logging.getLogger("gpdmp.worker")
 RETRY_STATUS = frozenset({502, 503, 504})
@@ -50,6 +57,12 @@ class ServiceClient:
                                   limits=httpx.Limits(keepalive_expiry=1.0))
         self.base_url = base_url
         self.retry_for = retry_for
+        self._sent = threading.local()  # the heartbeat thread calls too
+
+    @property
+    def request_id(self) -> str | None:
+        """The ``X-Request-ID`` of this thread's last call."""
+        return getattr(self._sent, "request_id", None)
 
     def close(self) -> None:
         self._http.close()
@@ -62,6 +75,8 @@ class ServiceClient:
 
     def _request(self, method: str, path: str, **kwargs: Any) -> httpx.Response:
         deadline = time.monotonic() + self.retry_for
+        self._sent.request_id = request_id = uuid.uuid4().hex
+        kwargs["headers"] = {**(kwargs.get("headers") or {}), "X-Request-ID": request_id}
         for attempt in itertools.count():
             try:
                 response = self._http.request(method, path, **kwargs)
@@ -74,7 +89,8 @@ class ServiceClient:
                 reason = f"{type(exc).__name__}: {exc}"
             # Full jitter: many workers that lost the service at once do not return in step.
             pause = random.uniform(0, min(BACKOFF_CAP, BACKOFF_BASE * 2 ** min(attempt, 10)))
-            log.warning("%s %s failed (%s); retrying in %.1f s", method, path, reason, pause)
+            event(log, "retry", logging.WARNING, method=method, path=path, reason=reason,
+                  pause_s=round(pause, 1), request_id=request_id)
             time.sleep(min(pause, max(0.0, deadline - time.monotonic()) + 0.01))
 
     def _call(self, method: str, path: str, **kwargs: Any) -> Any:

@@ -19,6 +19,8 @@ from pathlib import Path
 from pydantic import SecretStr
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from gpdmp.logfmt import event
+
 EXIT_SERVICE = 1
 EXIT_BAD_INPUT = 2
 EXIT_NO_PRIMITIVE = 3
@@ -26,6 +28,7 @@ ENDED = ("done", "failed", "dead", "cancelled")
 INITS = ("model", "nearest", "demonstration")
 METHODS = ("model", "lwr", "gpr", "nearest")
 STATUSES = ("queued", "running", *ENDED)
+log = logging.getLogger("gpdmp.worker")
 
 
 class WorkerSettings(BaseSettings):
@@ -155,21 +158,19 @@ def _run(args) -> int:
                     heartbeat_seconds=args.heartbeat, plot_dir=args.plot)
 
     def _stop(signum, _frame) -> None:
-        logging.getLogger("gpdmp.worker").info(
-            "%s: finishing up (the current job is handed back)", signal.Signals(signum).name)
+        event(log, "worker_stopping", signal=signal.Signals(signum).name)
         worker.stop()
 
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
-    logging.getLogger("gpdmp.worker").info("worker %s on %s, skills %s", worker.name,
-                                           client.base_url, worker.skills)
+    event(log, "worker_start", worker=worker.name, service=client.base_url,
+          skills=worker.skills)
     try:
         count = worker.run(once=args.once)
     finally:
         environments.close()
         client.close()
-    logging.getLogger("gpdmp.worker").info("worker %s stopped after %d jobs", worker.name,
-                                           count)
+    event(log, "worker_stop", worker=worker.name, jobs=count)
     return 0
 
 

@@ -13,6 +13,10 @@ nothing else: every step goes over HTTP (``gpdmp.worker.client``). Per job:
 Stopping (SIGTERM/SIGINT, or :meth:`Worker.stop`): the current job is handed back at the
 learner's next rollout (``fail`` with ``release``: queued again, the attempt not counted) and
 the loop ends. A crash leaves the lease to expire; the service then queues the job again.
+
+Each step logs one line (gpdmp.logfmt): ``job_claim``, ``job_start``, ``job_progress`` per
+heartbeat (DEBUG), ``job_done`` or ``job_failed``/``job_released``, each with the
+``request_id`` of the call it reports, which the service's lines of that call carry too.
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ from gpdmp.worker.client import ServiceClient, ServiceError
 from gpdmp.worker.environment import Environments
 
 from gpdmp.dmp import DMP
+from gpdmp.logfmt import event
 
 log = logging.getLogger("gpdmp.worker")
 
@@ -97,6 +102,12 @@ class _Heartbeat(threading.Thread):
         except Exception as exc:  # noqa: BLE001 (the service unreachable beyond the retries)
             log.warning("job %d: heartbeat failed: %s", self.job_id, exc)
             return
+        if log.isEnabledFor(logging.DEBUG):
+            snapshot = self.progress.snapshot()
+            event(log, "job_progress", logging.DEBUG, job=self.job_id,
+                  rollouts=snapshot["rollouts"], reward=snapshot["return"],
+                  best=snapshot["best"], cancelled=answer["cancelled"],
+                  request_id=self.client.request_id)
         if answer["cancelled"]:
             self.abort = "cancelled"
 
@@ -166,9 +177,10 @@ class Worker:
         "lease lost"."""
         job, token = lease["job"], lease["lease_token"]
         job_id = job["id"]
-        log.info("claimed job %d: %s %s from %s (seed %d, attempt %d/%d)", job_id, job["skill"],
-                 job["task"], job["init"] if job["init"] != "model" else
-                 f"model/{job['method']}", job["seed"], job["attempts"], job["max_attempts"])
+        event(log, "job_claim", job=job_id, skill=job["skill"], task=job["task"],
+              init=job["init"] if job["init"] != "model" else f"model/{job['method']}",
+              seed=job["seed"], attempts=job["attempts"], max_attempts=job["max_attempts"],
+              worker=self.name, request_id=self.client.request_id)
         progress = _Progress()
         interval = self.heartbeat_seconds or min(5.0, float(lease["lease_seconds"]) / 4)
         beat = _Heartbeat(self.client, job_id, token, progress, interval)
@@ -186,7 +198,8 @@ class Worker:
         except _Abort as abort:
             outcome = self._aborted(job_id, token, abort.why)
         except Exception as exc:  # noqa: BLE001 (any error of one job must not kill the loop)
-            log.error("job %d failed: %s", job_id, exc)
+            event(log, "job_error", logging.ERROR, job=job_id, error=f"{type(exc).__name__}: {exc}",
+                  rollouts=progress.snapshot()["rollouts"])
             self._fail(job_id, token, f"{type(exc).__name__}: {exc}\n"
                        + traceback.format_exc(limit=5), retryable=True)
             outcome = "failed"
@@ -204,13 +217,16 @@ class Worker:
         try:
             start, start_version = self._start(job, plugin)
             environment.check_config(start.config)
+            event(log, "job_start", job=job_id, skill=skill, start_version=start_version,
+                  max_rollouts=job["max_rollouts"],
+                  # the prediction's call; the demonstration needs none
+                  request_id=None if start_version is None else self.client.request_id)
         except (ServiceError, ValueError) as exc:
             if isinstance(exc, ServiceError) and exc.status >= 500:
                 raise  # the service is in trouble, not the job: the attempt is retried
             # Nothing to start from (409: no primitives yet) or a policy this environment
             # cannot run: a retry would meet the same, so the job ends here.
             error = exc.detail if isinstance(exc, ServiceError) else str(exc)
-            log.error("job %d: no usable starting policy: %s", job_id, error)
             self._fail(job_id, token, f"no usable starting policy: {error}", retryable=False)
             return "failed"
         beat.start_version = start_version
@@ -228,26 +244,28 @@ class Worker:
         if not learned.converged:
             error = (f"not converged within {job['max_rollouts']} rollouts (final reward "
                      f"{learned.reward:.3f}, success {learned.success}, valid {learned.valid})")
-            log.warning("job %d: %s", job_id, error)
-            self._fail(job_id, token, error, retryable=False, progress=final)
+            self._fail(job_id, token, error, retryable=False, progress=final,
+                       reward=learned.reward)
             return "failed"
         try:
             done = self.client.complete(job_id, token, DMP(learned.config, learned.weights),
                                         reward=learned.reward, progress=final)
         except ServiceError as exc:
             if exc.status == 409:  # cancelled meanwhile, or the lease expired and was reclaimed
-                log.warning("job %d: result refused: %s", job_id, exc.detail)
+                event(log, "job_refused", logging.WARNING, job=job_id, status=exc.status,
+                      error=str(exc.detail), request_id=self.client.request_id)
                 return "cancelled" if "cancelled" in str(exc.detail) else "lease lost"
             if 400 <= exc.status < 500:  # e.g. a weight beyond the skill's limit: a rerun of
                 # the same seed would learn the same primitive and be refused again
                 self._fail(job_id, token, f"the service refused the primitive: {exc.detail}",
-                           retryable=False, progress=final)
+                           retryable=False, progress=final, reward=learned.reward)
                 return "failed"
             raise
         version = done["model_version"]
-        log.info("completed job %d: %d rollouts (+%d stop-test), reward %.3f -> primitive %d, "
-                 "model v%d orders %s", job_id, learned.rollouts, learned.check_rollouts,
-                 learned.reward, done["primitive"]["id"], version["version"], version["orders"])
+        event(log, "job_done", job=job_id, skill=skill, rollouts=learned.rollouts,
+              check_rollouts=learned.check_rollouts, reward=learned.reward,
+              primitive=done["primitive"]["id"], version=version["version"],
+              orders=version["orders"], request_id=self.client.request_id)
         return "done"
 
     def _start(self, job: dict, plugin) -> tuple[DMP, int | None]:
@@ -260,22 +278,25 @@ class Worker:
 
     def _aborted(self, job_id: int, token: str, why: str) -> str:
         if why == "stopping":
-            log.info("job %d: handing it back (worker stopping)", job_id)
             self._fail(job_id, token, "handed back: the worker stopped", release=True)
             return "released"
-        log.info("job %d: stopped learning (%s)", job_id, why)
+        event(log, "job_stopped", job=job_id, why=why)
         return why
 
     def _fail(self, job_id: int, token: str, error: str, *, retryable: bool = True,
-              release: bool = False, progress: dict | None = None) -> None:
+              release: bool = False, progress: dict | None = None,
+              reward: float | None = None) -> None:
         try:
             self.client.fail(job_id, token, error, retryable=retryable, release=release,
                              progress=progress)
-            log.info("failed job %d (%s): %s", job_id,
-                     "released" if release else "retryable" if retryable else "final",
-                     error.splitlines()[0])
+            event(log, "job_released" if release else "job_failed",
+                  logging.INFO if release else logging.WARNING, job=job_id,
+                  retryable=None if release else retryable, error=error.splitlines()[0],
+                  rollouts=(progress or {}).get("rollouts"), reward=reward,
+                  request_id=self.client.request_id)
         except Exception as exc:  # noqa: BLE001 (the lease then expires and the job is requeued)
-            log.warning("job %d: could not report the failure: %s", job_id, exc)
+            event(log, "job_fail_unreported", logging.WARNING, job=job_id, error=str(exc),
+                  request_id=self.client.request_id)
 
     def _plot(self, environment, start: DMP, learned) -> None:
         from gpdmp.worker import plots

@@ -133,7 +133,7 @@ def test_jobs_learn_store_and_feed_the_next_start(serve, workers):
         assert second["status"] == "done", second
         assert (second["start_version"], second["model_version"]) == (1, 2)
         assert_one_primitive_per_done_job(http)
-    assert "completed job 2" in workers.log("w1")
+    assert "event=job_done job=2 " in workers.log("w1")
 
 
 def test_killed_worker_job_is_reclaimed_and_stored_once(serve, workers):
@@ -174,7 +174,7 @@ def test_cancel_while_running_stores_nothing_and_the_worker_goes_on(serve, worke
         cancelled = http.get(f"/jobs/{job['id']}").json()
         assert cancelled["status"] == "cancelled" and cancelled["primitive_id"] is None
         assert [p["job_id"] for p in assert_one_primitive_per_done_job(http)] == [after["id"]]
-    assert f"job {job['id']}: stopped learning (cancelled)" in workers.log("w1")
+    assert f"event=job_stopped job={job['id']} why=cancelled" in workers.log("w1")
 
 
 def test_service_restart_while_a_worker_holds_a_job(serve, workers):
