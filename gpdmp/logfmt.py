@@ -59,9 +59,14 @@ def fields(**pairs: Any) -> str:
 
 
 def event(logger: logging.Logger, name: str, level: int = logging.INFO, **pairs: Any) -> None:
-    """Log event ``name`` with ``pairs`` as its fields (in this order, after the event)."""
+    """Log event ``name`` with ``pairs`` as its fields (in this order, after the event); the
+    current request id is taken now, not when a handler formats the record (perhaps later, in
+    another context)."""
     if logger.isEnabledFor(level):
-        logger.log(level, "%s", name, extra={"gpdmp_fields": {"event": name, **pairs}})
+        if pairs.get("request_id") is None:
+            pairs["request_id"] = REQUEST_ID.get()
+        logger.log(level, "%s", name, extra={"gpdmp_fields": {"event": name, **pairs}},
+                   stacklevel=2)
 
 
 class LogfmtFormatter(logging.Formatter):

@@ -153,8 +153,9 @@ def free_port() -> int:
 class Server:
     """``python -m gpdmp.service serve`` in a subprocess, on a free loopback port."""
 
-    def __init__(self, env: dict[str, str], cwd: Path) -> None:
+    def __init__(self, env: dict[str, str], cwd: Path, log_level: str = "warning") -> None:
         self.port = free_port()
+        self.log_level = log_level
         self.url = f"http://127.0.0.1:{self.port}"
         self.env = {**os.environ, **env, "PYTHONPATH": str(REPO)}
         self.cwd = cwd
@@ -164,7 +165,7 @@ class Server:
         self.log = open(self.cwd / f"server-{self.port}.log", "ab")  # noqa: SIM115
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "gpdmp.service", "serve", "--port", str(self.port),
-             "--log-level", "warning"],
+             "--log-level", self.log_level],
             env=self.env, cwd=self.cwd, stdout=self.log, stderr=subprocess.STDOUT,
         )
         deadline = time.monotonic() + timeout
@@ -200,8 +201,8 @@ class Server:
 def start_server(tmp_path):
     servers: list[Server] = []
 
-    def start(env: dict[str, str]) -> Server:
-        server = Server(env, tmp_path).start()
+    def start(env: dict[str, str], log_level: str = "warning") -> Server:
+        server = Server(env, tmp_path, log_level).start()
         servers.append(server)
         return server
 
