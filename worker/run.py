@@ -93,14 +93,17 @@ class _Heartbeat(threading.Thread):
                                            self.start_version)
         except ServiceError as exc:
             if exc.status in (404, 409):  # the lease expired and someone else may hold it
-                log.warning("job %d: heartbeat refused (%s): giving it up", self.job_id,
-                            exc.detail)
+                event(log, "job_heartbeat_refused", logging.WARNING, job=self.job_id,
+                      status=exc.status, error=str(exc.detail),
+                      request_id=self.client.request_id)
                 self.abort = "lease lost"
                 return
-            log.warning("job %d: heartbeat failed: %s", self.job_id, exc)
+            event(log, "job_heartbeat_failed", logging.WARNING, job=self.job_id, error=str(exc),
+                  request_id=self.client.request_id)
             return
         except Exception as exc:  # noqa: BLE001 (the service unreachable beyond the retries)
-            log.warning("job %d: heartbeat failed: %s", self.job_id, exc)
+            event(log, "job_heartbeat_failed", logging.WARNING, job=self.job_id, error=str(exc),
+                  request_id=self.client.request_id)
             return
         if log.isEnabledFor(logging.DEBUG):
             snapshot = self.progress.snapshot()
@@ -305,5 +308,5 @@ class Worker:
             self.plot_dir.mkdir(parents=True, exist_ok=True)
             plots.primitive_figures(environment, start, learned, self.plot_dir)
         except Exception as exc:  # noqa: BLE001 (a figure must never cost the result)
-            log.warning("figures of %s not written: %s", learned.tag, exc)
+            event(log, "plots_failed", logging.WARNING, tag=learned.tag, error=str(exc))
 
