@@ -190,7 +190,7 @@ def test_service_restart_while_a_worker_holds_a_job(serve, workers):
         done = wait_for(http, job["id"], ended)
         assert (done["status"], done["attempts"], done["worker"]) == ("done", 1, "w1")
         assert len(assert_one_primitive_per_done_job(http)) == 1
-    assert "retrying" in workers.log("w1")
+    assert "event=retry " in workers.log("w1")  # the worker rode it out
 
 
 def test_sigterm_hands_the_job_back_and_exits_0(serve, workers):
