@@ -16,14 +16,14 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from gpdmp.service import jobs
 from gpdmp.service.auth import BearerToken
+from gpdmp.service.caches import Caches
 from gpdmp.service.config import Settings, is_loopback
 from gpdmp.service.db import make_engine, read_session, write_session
 from gpdmp.service.errors import encodable, validation_details
-from gpdmp.service.fitting import STACKS
 from gpdmp.service.limits import BodySizeLimit
 from gpdmp.service.migrate import check_schema
 from gpdmp.service.models import Job, utcnow
-from gpdmp.service.prediction import PREDICTORS, clear_caches
+from gpdmp.service.request_id import RequestId
 from gpdmp.service.routes import (
     RETRY_AFTER,
     error,
@@ -41,6 +41,8 @@ from sqlalchemy import Engine, select
 from sqlalchemy.exc import OperationalError, SQLAlchemyError
 from sqlalchemy.exc import TimeoutError as PoolTimeout
 from starlette.exceptions import HTTPException
+
+from gpdmp.logfmt import event
 
 log = logging.getLogger("gpdmp.service")
 
@@ -87,10 +89,10 @@ async def _reaper(engine: Engine, interval: float) -> None:
         await asyncio.sleep(interval)
         try:
             count = await run_in_threadpool(reap_expired_leases, engine)
-            if count:
-                log.info("requeued or buried %d jobs whose lease expired", count)
+            if count:  # each job's line is gpdmp.service.jobs' job_expire
+                event(log, "reap", expired=count)
         except SQLAlchemyError as exc:  # a busy or unreachable database: try again later
-            log.warning("lease reaper: %s", exc)
+            event(log, "reap_failed", logging.WARNING, error=str(exc))
 
 
 def create_app(settings: Settings | None = None, engine: Engine | None = None) -> FastAPI:
@@ -112,15 +114,11 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
             max_connections=settings.threads + settings.read_sessions + health.THREADS,
             pool_timeout_s=settings.pool_timeout_s, sqlite_synchronous=settings.sqlite_synchronous)
         app.state.health_limiter = anyio.CapacityLimiter(health.THREADS)
-        # The per-process caches are keyed by database ids: start from empty for this database.
-        clear_caches()
-        STACKS.max_bytes, PREDICTORS.max_bytes = (settings.stack_cache_bytes,
-                                                  settings.predictor_cache_bytes)
         try:
             check_schema(app.state.engine)
             created = ensure_default_skills(lambda: write_session(app.state.engine))
             if created:
-                log.info("created skills %s", created)
+                event(log, "skills_created", skills=created)
             reaper = asyncio.create_task(_reaper(app.state.engine, settings.job_reap_seconds))
             try:
                 yield
@@ -144,6 +142,9 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
         redoc_url=None,
     )
     app.state.settings = settings
+    # Keyed by database ids, so owned by this application (its database), never shared with
+    # another one in the process; the routes get it as a dependency (gpdmp.service.caches).
+    app.state.caches = Caches.from_settings(settings)
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
     static_paths = ui.install(app)
     if settings.token is not None:
@@ -152,6 +153,9 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
         # they hold no data.
         open_paths = {p for p in (health.PATH, app.openapi_url, *static_paths) if p is not None}
         app.add_middleware(BearerToken, token=settings.token, open_paths=open_paths)
+    # Added after everything, so it runs before everything: every answer (a 401 or a 413 of the
+    # middlewares above included) carries X-Request-ID, and every line logged for it.
+    app.add_middleware(RequestId)
 
     @app.exception_handler(RequestValidationError)
     async def _invalid(_request: Request, exc: RequestValidationError) -> JSONResponse:
@@ -172,7 +176,7 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
     @app.exception_handler(PoolTimeout)
     async def _database_unavailable(_request: Request, exc: Exception) -> JSONResponse:
         # Locked or unreachable database, or no pool connection within pool_timeout_s.
-        log.warning("database error: %s", exc)
+        event(log, "database_unavailable", logging.WARNING, error=str(exc))
         return JSONResponse(status_code=503, headers={"Retry-After": "1"},
                             content={"detail": "database busy or unreachable; retry"})
 

@@ -25,9 +25,11 @@ from __future__ import annotations
 
 import datetime as dt
 import hashlib
+import logging
 import secrets
+import time
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from gpdmp.service.errors import conflict, invalid, not_found
 from gpdmp.service.models import Job, Primitive, Skill
@@ -35,6 +37,7 @@ from gpdmp.service.repository import (
     add_primitive,
     get_skill,
     get_version,
+    log_version,
     primitive_out,
     remember_key,
     replay,
@@ -55,6 +58,13 @@ from gpdmp.service.schemas import (
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from gpdmp.logfmt import event
+
+if TYPE_CHECKING:
+    from gpdmp.service.caches import Caches
+
+log = logging.getLogger(__name__)
+
 QUEUED, RUNNING, DONE, FAILED, DEAD, CANCELLED = (
     "queued", "running", "done", "failed", "dead", "cancelled")
 ENDED = frozenset({DONE, FAILED, DEAD, CANCELLED})
@@ -71,6 +81,15 @@ TRANSITIONS: dict[tuple[str | None, str], frozenset[str]] = {
     (RUNNING, CANCELLED): frozenset({"cancel"}),
 }
 EXPIRED_ERROR = "lease expired: the worker stopped heartbeating"
+
+
+def _log(name: str, job: Job, skill: str, level: int = logging.INFO, **pairs: Any) -> None:
+    """One line per transition (``job_<event>``), with the state the job is left in."""
+    event(log, f"job_{name}", level, job=job.id, skill=skill, status=job.status, **pairs)
+
+
+def _first_line(error: str | None, limit: int = 200) -> str | None:
+    return None if error is None else error.partition("\n")[0][:limit]
 
 
 def _move(job: Job, to: str, event: str, now: dt.datetime) -> None:
@@ -126,7 +145,7 @@ def skill_name(session: Session, job: Job) -> str:
 
 # ---- the user's side ----------------------------------------------------------------------------
 
-def submit(session: Session, body: JobCreate, idempotency_key: str | None, *,
+def submit(session: Session, caches: Caches, body: JobCreate, idempotency_key: str | None, *,
            max_attempts: int, now: dt.datetime) -> tuple[dict[str, Any], bool]:
     """Queue a job; commit. -> (answer, replayed). The task is checked against the skill here,
     so a job that cannot be stored later is never queued."""
@@ -135,7 +154,7 @@ def submit(session: Session, body: JobCreate, idempotency_key: str | None, *,
                             {**body.model_dump(mode="json"), "skill": skill.name})
     if stored is not None:
         return stored, True
-    spec = spec_of(skill)
+    spec = spec_of(caches, skill)
     vector = spec.parse_task(body.task, ("body", "task"))
     job = Job(skill_id=skill.id, task=spec.task_dict(vector), init=body.init, method=body.method,
               seed=body.seed, max_rollouts=body.max_rollouts, status=None, attempts=0,
@@ -146,6 +165,7 @@ def submit(session: Session, body: JobCreate, idempotency_key: str | None, *,
     answer = job_out(job, skill.name).model_dump(mode="json")
     remember_key(session, idempotency_key, "POST /jobs", digest, 202, answer)
     session.commit()
+    _log("submit", job, skill.name, init=job.init, method=job.method, seed=job.seed)
     return answer, False
 
 
@@ -163,6 +183,7 @@ def cancel(session: Session, job_id: int, *, now: dt.datetime) -> JobOut:
     job.error = "cancelled"
     answer = job_out(job, skill_name(session, job))
     session.commit()
+    _log("cancel", job, answer.skill, worker=job.worker)
     return answer
 
 
@@ -184,6 +205,9 @@ def expire(session: Session, now: dt.datetime, job_id: int | None = None) -> int
     count = 0
     for job in session.scalars(query.order_by(Job.id).with_for_update(skip_locked=True)):
         _end_attempt(job, "expire", EXPIRED_ERROR, retryable=True, now=now)
+        # Logged at the flush: every caller commits right after it.
+        _log("expire", job, skill_name(session, job), logging.WARNING, worker=job.worker,
+             attempts=job.attempts, max_attempts=job.max_attempts)
         count += 1
     session.flush()
     return count
@@ -226,6 +250,8 @@ def claim(session: Session, worker: str, skills: list[str] | None, *, lease_seco
     job.start_version = None
     answer = job_out(job, skill_name(session, job))
     session.commit()
+    _log("claim", job, answer.skill, worker=worker, attempts=job.attempts,
+         max_attempts=job.max_attempts)
     return Claimed(answer, token)
 
 
@@ -273,16 +299,20 @@ def heartbeat(session: Session, job_id: int, body: JobHeartbeat, *, lease_second
         job.start_version = body.start_version
     answer = HeartbeatAnswer(cancelled=False, lease_expires_at=job.lease_expires_at)
     session.commit()
+    if log.isEnabledFor(logging.DEBUG):  # a line per heartbeat only when asked for
+        rollouts = (job.progress or {}).get("rollouts")
+        _log("heartbeat", job, skill_name(session, job), logging.DEBUG, rollouts=rollouts)
     return answer
 
 
-def complete(session: Session, job_id: int, body: JobComplete, *, now: dt.datetime
-             ) -> dict[str, Any]:
+def complete(session: Session, caches: Caches, job_id: int, body: JobComplete, *,
+             now: dt.datetime) -> dict[str, Any]:
     """Store the learned primitive with ``job_id``, refit, mark the job done: one transaction.
 
     Repeated with the same lease (a retry after a lost answer) it returns the first answer and
     stores nothing. A cancelled job's late complete is refused (409) and stores nothing.
     """
+    started = time.perf_counter()
     job = _leased(session, job_id, body.lease_token, now)
     if job.status == DONE:
         answer = _done_answer(session, job)
@@ -292,7 +322,7 @@ def complete(session: Session, job_id: int, body: JobComplete, *, now: dt.dateti
         raise conflict(f"job {job_id} is {job.status}: its result is not stored")
     skill = skill_by_id(session, job.skill_id, lock=True)
     progress = _progress(body.progress)
-    added = add_primitive(session, skill, job.task, body.weights, source="learned",
+    added = add_primitive(session, caches, skill, job.task, body.weights, source="learned",
                           reward=body.reward, rollouts=body.progress.rollouts, job_id=job.id)
     _move(job, DONE, "complete", now)
     job.progress = progress
@@ -305,7 +335,11 @@ def complete(session: Session, job_id: int, body: JobComplete, *, now: dt.dateti
                    primitive=primitive_out(added.primitive, skill.name),
                    model_version=version_summary(added.version, skill.name))
     session.commit()
-    added.remember()
+    added.remember(caches)
+    log_version("insert", skill.name, added.version, started=started, fit_ms=added.fit_ms,
+                source="learned", job=job.id)
+    _log("complete", job, skill.name, worker=job.worker, primitive=added.primitive.id,
+         version=added.version.version, rollouts=body.progress.rollouts, reward=body.reward)
     return done.model_dump(mode="json")
 
 
@@ -340,6 +374,10 @@ def fail(session: Session, job_id: int, body: JobFail, *, now: dt.datetime) -> J
         _end_attempt(job, "fail", body.error, retryable=body.retryable, now=now)
     answer = job_out(job, skill_name(session, job))
     session.commit()
+    _log("release" if body.release else "fail", job, answer.skill,
+         logging.INFO if body.release else logging.WARNING, worker=job.worker,
+         retryable=body.retryable, attempts=job.attempts, max_attempts=job.max_attempts,
+         error=_first_line(body.error))
     return answer
 
 

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
+import time
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from gpdmp.service.errors import invalid, not_found
-from gpdmp.service.fitting import STACKS, Stack, refit
+from gpdmp.service.fitting import Stack, refit
 from gpdmp.service.models import IdempotencyKey, ModelVersion, Primitive, Skill, utcnow
 from gpdmp.service.schemas import ModelVersionSummary, PrimitiveCreate, PrimitiveOut, PrimitiveWrite
 from gpdmp.service.skills import SkillSpec
@@ -17,31 +19,19 @@ from sqlalchemy import select, text
 from sqlalchemy.orm import Session
 
 from gpdmp.constants import DEFAULT_SKILL
+from gpdmp.logfmt import event
 
-_SPECS: dict[int, SkillSpec] = {}
+if TYPE_CHECKING:
+    from gpdmp.service.caches import Caches
+
+log = logging.getLogger(__name__)
 _CURRENT = text("SELECT id, current_version, created_at FROM skills WHERE name = :name").columns(
     Skill.id, Skill.current_version, Skill.created_at)  # typed: created_at as aware UTC
 
 
-def clear_specs() -> None:
-    _SPECS.clear()
-
-
-def _cached_spec(skill_id: int, name: str, created_at: object) -> SkillSpec | None:
-    # A deleted skill's id can be reused on SQLite (by a skill of the same name, even): the
-    # creation time tells the two apart.
-    spec = _SPECS.get(skill_id)
-    if spec is not None and spec.name == name and spec.created_at == created_at:
-        return spec
-    return None
-
-
-def spec_of(skill: Skill) -> SkillSpec:
-    """Skills never change after creation, so their parsed spec is cached per process."""
-    spec = _cached_spec(skill.id, skill.name, skill.created_at)
-    if spec is None:
-        spec = _SPECS[skill.id] = SkillSpec.of(skill)
-    return spec
+def spec_of(caches: Caches, skill: Skill) -> SkillSpec:
+    """Skills never change after creation, so their parsed spec is cached (``caches.specs``)."""
+    return caches.specs.of(skill)
 
 
 def get_skill(session: Session, name: str | None, *, lock: bool = False) -> Skill:
@@ -65,14 +55,15 @@ def skill_by_id(session: Session, skill_id: int, *, lock: bool = False) -> Skill
     return session.execute(query.with_for_update() if lock else query).scalar_one()
 
 
-def current_skill(session: Session, name: str | None) -> tuple[SkillSpec, int]:
+def current_skill(session: Session, caches: Caches, name: str | None) -> tuple[SkillSpec, int]:
     """The skill's spec and current model version with one narrow indexed read (hot path)."""
     name = name or DEFAULT_SKILL
     # Plain SQL: building and cache-keying an ORM select costs more than the indexed read.
     row = session.execute(_CURRENT, {"name": name}).first()
     if row is None:
         raise not_found(f"skill '{name}'")
-    spec = _cached_spec(row.id, name, row.created_at) or spec_of(session.get_one(Skill, row.id))
+    spec = (caches.specs.cached(row.id, name, row.created_at)
+            or caches.specs.of(session.get_one(Skill, row.id)))
     return spec, row.current_version
 
 
@@ -124,10 +115,12 @@ def _current_ids(session: Session, skill: Skill) -> list[int]:
     ).scalar_one())
 
 
-def _new_version(session: Session, skill: Skill, stack: Stack, cause: str,
-                 primitive_id: int) -> ModelVersion:
-    spec = spec_of(skill)
+def _new_version(session: Session, spec: SkillSpec, skill: Skill, stack: Stack, cause: str,
+                 primitive_id: int) -> tuple[ModelVersion, float]:
+    """The new model version (added, not flushed) and how long its refit took (ms)."""
+    started = time.perf_counter()
     fit = refit(spec, stack)
+    fit_ms = (time.perf_counter() - started) * 1000
     skill.current_version += 1
     row = ModelVersion(
         skill_id=skill.id, version=skill.current_version, cause=cause,
@@ -136,7 +129,18 @@ def _new_version(session: Session, skill: Skill, stack: Stack, cause: str,
         task_bounds=fit.task_bounds,
     )
     session.add(row)
-    return row
+    return row, fit_ms
+
+
+def log_version(name: str, skill_name: str, version: ModelVersion, *, started: float,
+                fit_ms: float, **extra: Any) -> None:
+    """The one line of a committed write that refitted (an insert, a retraction): K, the orders
+    per dimension, the version, and the transaction's time (lock wait and commit included)
+    beside the refit's own (``fit_ms``). Logged after the commit: a rolled-back write never
+    appears."""
+    event(log, name, skill=skill_name, primitive=version.primitive_id, **extra,
+          K=version.n_primitives, orders=version.orders, version=version.version,
+          ms=round((time.perf_counter() - started) * 1000, 1), fit_ms=round(fit_ms, 1))
 
 
 def _request_hash(payload: dict[str, Any]) -> str:
@@ -161,22 +165,23 @@ class Added:
     spec: SkillSpec
     stack: Stack
     row: tuple[np.ndarray, np.ndarray]  # its task [P] and weights [D, N]
+    fit_ms: float  # the refit's time
 
     def answer(self, skill_name: str) -> dict[str, Any]:
         return _answer(self.primitive, self.version, skill_name)
 
-    def remember(self) -> None:
-        STACKS.remember(self.spec, self.stack, {self.primitive.id: self.row})
+    def remember(self, caches: Caches) -> None:
+        caches.stacks.remember(self.spec, self.stack, {self.primitive.id: self.row})
 
 
-def add_primitive(session: Session, skill: Skill, task: dict[str, Any],
+def add_primitive(session: Session, caches: Caches, skill: Skill, task: dict[str, Any],
                   weights: dict[str, list[float]], *, loc: tuple[str, ...] = ("body",),
                   source: str, reward: float | None, rollouts: int | None,
                   client_ref: str | None = None, job_id: int | None = None) -> Added:
     """Check and store a primitive of ``skill`` (locked by the caller), refit, add the new model
     version; flush, do not commit. The one insert path of POST /primitives and of a completed
     job, so both store, refit and version alike."""
-    spec = spec_of(skill)
+    spec = spec_of(caches, skill)
     vector = spec.parse_task(task, (*loc, "task"))
     matrix = spec.parse_weights(weights, (*loc, "weights"))
     primitive = Primitive(
@@ -185,33 +190,36 @@ def add_primitive(session: Session, skill: Skill, task: dict[str, Any],
     )
     session.add(primitive)
     session.flush()
-    before = STACKS.stack(session, spec, _current_ids(session, skill))  # [K, P], [K, D, N]
+    before = caches.stacks.stack(session, spec, _current_ids(session, skill))  # [K, P], [K, D, N]
     stack = Stack(ids=(*before.ids, primitive.id),
                   tasks=np.concatenate([before.tasks, vector[None]]),
                   weights=np.concatenate([before.weights, matrix[None]]))
-    version = _new_version(session, skill, stack, "insert", primitive.id)
+    version, fit_ms = _new_version(session, spec, skill, stack, "insert", primitive.id)
     session.flush()
-    return Added(primitive, version, spec, stack, (vector, matrix))
+    return Added(primitive, version, spec, stack, (vector, matrix), fit_ms)
 
 
-def insert_primitive(session: Session, body: PrimitiveCreate,
+def insert_primitive(session: Session, caches: Caches, body: PrimitiveCreate,
                      idempotency_key: str | None) -> tuple[dict[str, Any], bool]:
     """Store a primitive, refit, record the new model version; commit. -> (answer, replayed).
 
     ``session`` must be a write session (gpdmp.service.db.write_session); everything happens in its
     single transaction, so a version is fitted on exactly the primitives committed before it.
     """
+    started = time.perf_counter()
     skill = get_skill(session, body.skill, lock=True)
     stored, digest = replay(session, idempotency_key, "POST /primitives",
                             {**body.model_dump(mode="json"), "skill": skill.name})
     if stored is not None:
         return stored, True
-    added = add_primitive(session, skill, body.task, body.weights, source=body.source,
+    added = add_primitive(session, caches, skill, body.task, body.weights, source=body.source,
                           reward=body.reward, rollouts=body.rollouts, client_ref=body.client_ref)
     response = added.answer(skill.name)
     remember_key(session, idempotency_key, "POST /primitives", digest, 201, response)
     session.commit()
-    added.remember()
+    added.remember(caches)
+    log_version("insert", skill.name, added.version, started=started, fit_ms=added.fit_ms,
+                source=body.source)
     return response, False
 
 
@@ -237,8 +245,10 @@ def remember_key(session: Session, key: str | None, endpoint: str, digest: str |
                                    status_code=status_code, response=response))
 
 
-def retract_primitive(session: Session, primitive_id: int, reason: str | None) -> dict[str, Any]:
+def retract_primitive(session: Session, caches: Caches, primitive_id: int,
+                      reason: str | None) -> dict[str, Any]:
     """Retract (never delete) a primitive and refit without it; commit. Idempotent."""
+    started = time.perf_counter()
     primitive = session.get(Primitive, primitive_id)
     if primitive is None:
         raise not_found(f"primitive {primitive_id}")
@@ -249,14 +259,15 @@ def retract_primitive(session: Session, primitive_id: int, reason: str | None) -
                          skill.name)
         session.rollback()
         return answer
-    spec = spec_of(skill)
+    spec = spec_of(caches, skill)
     primitive.retracted_at = utcnow()
     primitive.retracted_reason = reason
     ids = [i for i in _current_ids(session, skill) if i != primitive_id]
-    stack = STACKS.stack(session, spec, ids)
-    version = _new_version(session, skill, stack, "retract", primitive_id)
+    stack = caches.stacks.stack(session, spec, ids)
+    version, fit_ms = _new_version(session, spec, skill, stack, "retract", primitive_id)
     session.flush()
     answer = _answer(primitive, version, skill.name)
     session.commit()
-    STACKS.remember(spec, stack)
+    caches.stacks.remember(spec, stack)
+    log_version("retract", skill.name, version, started=started, fit_ms=fit_ms)
     return answer

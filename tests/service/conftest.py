@@ -10,7 +10,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from gpdmp.service.prediction import clear_caches
 from gpdmp.worker.local import LocalService, free_port
 from sqlalchemy import create_engine, text
 from sqlalchemy.engine import make_url
@@ -59,7 +58,6 @@ def _schema_url(base: str, schema: str) -> str:
 @pytest.fixture(params=BACKENDS)
 def database_url(request, tmp_path) -> Iterator[str]:
     """An empty database: a fresh SQLite file, or a fresh PostgreSQL schema dropped afterwards."""
-    clear_caches()
     if request.param == "sqlite":
         yield f"sqlite:///{tmp_path / 'gpdmp.sqlite3'}"
         return
@@ -148,9 +146,9 @@ def start_server(tmp_path):
     again on the same port, ``output``), logging into the test's tmp_path; closed at the end."""
     servers: list[LocalService] = []
 
-    def start(env: dict[str, str]) -> LocalService:
+    def start(env: dict[str, str], log_level: str = "warning") -> LocalService:
         port = free_port()
-        server = LocalService(env, cwd=tmp_path, port=port,
+        server = LocalService(env, cwd=tmp_path, port=port, log_level=log_level,
                               log_path=tmp_path / f"server-{port}.log")
         servers.append(server)
         return server.start(timeout=30.0)
