@@ -27,9 +27,9 @@ import json
 from pathlib import Path
 
 import numpy as np
+from gpdmp.worker.ball_in_cup import BallInCupEnvironment
 from gpdmp.worker.sim.evaluate import Evaluator
 from gpdmp.worker.sim.reward import crossing
-from gpdmp.worker.task import BallInCupTask
 from scipy.interpolate import CubicSpline
 
 from gpdmp.dmp import imitate
@@ -86,7 +86,7 @@ def search_teacher(ev: Evaluator, t: np.ndarray, rng: np.random.Generator) -> np
 def main() -> None:
     rng = np.random.default_rng(SEED)
     t = np.arange(int(round(DURATION / DT)) + 1) * DT
-    task = BallInCupTask()
+    task = BallInCupEnvironment()
     ev = task.evaluator
     # Search on the whole rollout (motion, recorded still part, then the hold).
     t_roll = np.arange(int(round((DURATION + task.hold) / DT)) + 1) * DT

@@ -17,13 +17,13 @@ import mujoco
 import mujoco.rollout
 import numpy as np
 from gpdmp.worker import plots
+from gpdmp.worker.ball_in_cup import N_VALIDITY, BallInCupEnvironment
 from gpdmp.worker.experiments.common import VALID_RATE, sweep, valid_range
 from gpdmp.worker.learn import MAX_ROLLOUTS, imitate_demonstration, learn, load_demonstration
 from gpdmp.worker.sim import perturb
 from gpdmp.worker.sim.levels import DEFAULT_LEVEL
-from gpdmp.worker.sim.model import BALL, RIM, STATE
 from gpdmp.worker.sim.reward import SETTLE_FRACTION
-from gpdmp.worker.task import N_VALIDITY, BallInCupTask
+from gpdmp.worker.sim.scene import BALL, RIM, STATE
 
 from benchmarks._env import write_results
 
@@ -71,7 +71,7 @@ def _python_loop(model, state0, ctrl) -> np.ndarray:
     return sens
 
 
-def speed(task: BallInCupTask, config, weights: np.ndarray) -> str:
+def speed(task: BallInCupEnvironment, config, weights: np.ndarray) -> str:
     """Evaluator vs bare mujoco.rollout vs Python loop vs contacts off (nominal rollouts)."""
     ev = task.evaluator
     model = ev.model(LENGTH)
@@ -144,7 +144,7 @@ def _no_contact_copy(model: mujoco.MjModel) -> mujoco.MjModel:
     return m
 
 
-def learning(task: BallInCupTask, dmp) -> tuple[str, list]:
+def learning(task: BallInCupEnvironment, dmp) -> tuple[str, list]:
     """PoWER from the imitated demonstration at 0.37 m, several seeds."""
     rows, runs = [], []
     for seed in SEEDS:
@@ -185,7 +185,7 @@ def _median_range(values: list[float]) -> str:
     return f"{statistics.median(values):.0f} ({min(values):.0f}-{max(values):.0f})"
 
 
-def validity(task: BallInCupTask, runs: list) -> tuple[str, list]:
+def validity(task: BallInCupEnvironment, runs: list) -> tuple[str, list]:
     """Held-out validity range of each learned 0.37 m policy over 0.30-0.45 m."""
     header = "| seed | " + " | ".join(f"{x * 100:.0f}" for x in SWEEP) + " | valid interval |"
     rows = [header, "|---|" + "---|" * len(SWEEP) + "---|"]
@@ -219,7 +219,7 @@ def validity(task: BallInCupTask, runs: list) -> tuple[str, list]:
 
 def s0_control(dmp) -> str:
     """Same protocol with no perturbation at all (the notes' S0), for comparison."""
-    task0 = BallInCupTask(perturbation=perturb.NONE, nthread=NTHREAD)
+    task0 = BallInCupEnvironment(perturbation=perturb.NONE, nthread=NTHREAD)
     lines = []
     try:
         for seed in range(3):
@@ -233,7 +233,7 @@ def s0_control(dmp) -> str:
     return "\n".join(lines)
 
 
-def restarts(task: BallInCupTask, start) -> str:
+def restarts(task: BallInCupEnvironment, start) -> str:
     """PoWER at other lengths started from the learned 0.37 m policy (nearest-neighbour start)."""
     from gpdmp.dmp import DMP
 
@@ -254,7 +254,7 @@ def restarts(task: BallInCupTask, start) -> str:
 def main() -> None:
     """Run the simulation benchmark and write results/sim.md and the figures."""
     t_start = time.perf_counter()
-    task = BallInCupTask(nthread=NTHREAD)
+    task = BallInCupEnvironment(nthread=NTHREAD)
     dmp = imitate_demonstration()
     learn_md, runs = learning(task, dmp)
     best = next((r for r in runs if r.converged), runs[0])
@@ -262,7 +262,7 @@ def main() -> None:
     explore = best.weights[None] + rng.normal(0, 20.0, (BATCH, *best.weights.shape))
     speed_md = speed(task, best.config, explore)
     valid_md, sweeps = validity(task, runs)
-    task_s1 = BallInCupTask(nthread=NTHREAD, level="S1")
+    task_s1 = BallInCupEnvironment(nthread=NTHREAD, level="S1")
     learn_s1_md, runs_s1 = learning(task_s1, dmp)
     valid_s1_md, _ = validity(task_s1, runs_s1)
     task_s1.close()
@@ -310,7 +310,7 @@ def main() -> None:
     print(f"wrote {path}")
 
 
-def _physics_facts(task: BallInCupTask, dmp, runs: list) -> str:
+def _physics_facts(task: BallInCupEnvironment, dmp, runs: list) -> str:
     """Tracking error, string stretch, ball sinking on landing, speeds, actuator force."""
     weights = np.stack([dmp.weights] + [r.weights for r in runs])
     res = task.evaluate(runs[0].config, weights, LENGTH, traces=True)

@@ -16,12 +16,18 @@ from gpdmp.dmp import (
 )
 from gpdmp.model import PolynomialModel
 from gpdmp.power import CorrelatedNoise, PowerConfig, PowerResult, exploration_gamma, power
-from gpdmp.selection import CRITERIA, Selection, SelectionSettings, fit_global_model, select_orders
+from gpdmp.selection import (
+    CRITERIA,
+    SelectionResult,
+    SelectionSettings,
+    fit_global_model,
+    select_orders,
+)
 
 __all__ = [
     "CRITERIA", "DMP", "GPR", "IMITATION_METHODS", "LWR", "METHODS", "BatchTrajectory",
     "CorrelatedNoise",
     "DMPConfig", "NearestNeighbour", "PolynomialModel", "PowerConfig", "PowerResult",
-    "Selection", "SelectionSettings", "Trajectory", "exploration_gamma", "fit_global_model",
+    "SelectionResult", "SelectionSettings", "Trajectory", "exploration_gamma", "fit_global_model",
     "imitate", "make_estimator", "power", "rollout_batch", "select_orders",
 ]

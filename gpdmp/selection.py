@@ -45,7 +45,7 @@ import numpy as np
 
 from gpdmp.model import Normalizer, PolynomialModel, as_tasks, as_weights, design_matrix
 
-__all__ = ["CRITERIA", "NOISE_SCALES", "Selection", "SelectionSettings", "admissible_orders",
+__all__ = ["CRITERIA", "NOISE_SCALES", "SelectionResult", "SelectionSettings", "admissible_orders",
            "fit_global_model", "replicate_noise_scale", "select_orders"]
 
 CRITERIA = ("modified_bic", "aic", "bic", "aicc", "loo")
@@ -128,7 +128,7 @@ def replicate_noise_scale(replicates: Any) -> tuple[float, ...]:
 
 
 @dataclass(frozen=True)
-class Selection:
+class SelectionResult:
     """Result of `select_orders`.
 
     orders : chosen order per dimension; table[criterion][d][order] : cost of every admissible
@@ -195,7 +195,7 @@ def _fits(xn: np.ndarray, w: np.ndarray, order: int):
 
 
 def select_orders(tasks: Any, weights: Any, settings: SelectionSettings | None = None,
-                  criteria: tuple[str, ...] = CRITERIA) -> Selection:
+                  criteria: tuple[str, ...] = CRITERIA) -> SelectionResult:
     """Score every admissible order of every dimension with every criterion in `criteria`.
 
     Parameters
@@ -206,7 +206,7 @@ def select_orders(tasks: Any, weights: Any, settings: SelectionSettings | None =
 
     Returns
     -------
-    Selection with the settings' criterion's choice per dimension and the full table.
+    SelectionResult with the settings' criterion's choice per dimension and the full table.
     """
     settings = settings or SelectionSettings()
     x = as_tasks(tasks)
@@ -264,13 +264,14 @@ def select_orders(tasks: Any, weights: Any, settings: SelectionSettings | None =
                     v = (float(np.mean(np.sum((e / lev[:, None]) ** 2, axis=1)))
                          if np.all(lev > 1e-9) else math.inf)
                 table[c][d][p] = v
-    return Selection(criterion=settings.criterion, orders=_lowest(table[settings.criterion]),
+    return SelectionResult(criterion=settings.criterion, orders=_lowest(table[settings.criterion]),
                      table=table,
                      noise_scale=tuple(scales), n_samples=k)
 
 
-def fit_global_model(tasks: Any, weights: Any, settings: SelectionSettings | None = None,
-                     criteria: tuple[str, ...] = CRITERIA) -> tuple[PolynomialModel, Selection]:
+def fit_global_model(
+        tasks: Any, weights: Any, settings: SelectionSettings | None = None,
+        criteria: tuple[str, ...] = CRITERIA) -> tuple[PolynomialModel, SelectionResult]:
     """Select the order per dimension, then fit the global model at those orders."""
     selection = select_orders(tasks, weights, settings, criteria)
     return PolynomialModel(selection.orders).fit(tasks, weights), selection

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from alembic import context
 from gpdmp.service.db import WRITE_OPTION, is_sqlite, make_engine
-from gpdmp.service.models import Base
+from gpdmp.service.tables import Base
 from sqlalchemy import Connection, text
 
 config = context.config

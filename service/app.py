@@ -22,12 +22,12 @@ from gpdmp.service.errors import encodable, validation_details
 from gpdmp.service.fitting import STACKS
 from gpdmp.service.limits import BodySizeLimit
 from gpdmp.service.migrate import check_schema
-from gpdmp.service.models import Job, utcnow
 from gpdmp.service.prediction import PREDICTORS, clear_caches
 from gpdmp.service.routes import health, model, predict, primitives, skills, ui, validity
 from gpdmp.service.routes import jobs as job_routes
 from gpdmp.service.schemas import ErrorMessage, FieldErrors
 from gpdmp.service.skills import ensure_default_skills
+from gpdmp.service.tables import Job, utcnow
 from sqlalchemy import Engine, select
 from sqlalchemy.exc import OperationalError, SQLAlchemyError
 from sqlalchemy.exc import TimeoutError as PoolTimeout

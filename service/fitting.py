@@ -9,8 +9,8 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from gpdmp.service.models import Primitive
 from gpdmp.service.skills import SkillSpec
+from gpdmp.service.tables import Primitive
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
@@ -28,9 +28,12 @@ class Stack:
 
 @dataclass(frozen=True)
 class Fit:
+    """What one refit stores in its model version: the orders, the global model and the
+    selection result (gpdmp.selection.SelectionResult as JSON)."""
+
     orders: dict[str, int] | None
     model: dict[str, Any] | None
-    fit: dict[str, Any] | None
+    selection_result: dict[str, Any] | None
     task_bounds: list[list[float]] | None
 
 
@@ -130,26 +133,26 @@ def _finite(value: float) -> float | None:
 def refit(spec: SkillSpec, stack: Stack) -> Fit:
     """Select the orders and fit the global model on the stack; nothing to fit when K = 0."""
     if not stack.ids:
-        return Fit(orders=None, model=None, fit=None, task_bounds=None)
+        return Fit(orders=None, model=None, selection_result=None, task_bounds=None)
     settings = SelectionSettings.from_dict(spec.selection)
-    model, selection = fit_global_model(stack.tasks, stack.weights, settings)
+    model, result = fit_global_model(stack.tasks, stack.weights, settings)
     dims = spec.dims
     table = {
         criterion: {
             dims[d]: {str(order): _finite(v) for order, v in sorted(column.items())}
             for d, column in enumerate(columns)
         }
-        for criterion, columns in selection.table.items()
+        for criterion, columns in result.table.items()
     }
     return Fit(
-        orders={dim: int(o) for dim, o in zip(dims, selection.orders, strict=True)},
+        orders={dim: int(o) for dim, o in zip(dims, result.orders, strict=True)},
         model=model.to_dict(),
-        fit={
-            "criterion": selection.criterion,
+        selection_result={
+            "criterion": result.criterion,
             "table": table,
             "noise_scale": {d: _finite(s)
-                            for d, s in zip(dims, selection.noise_scale, strict=True)},
-            "n_samples": selection.n_samples,
+                            for d, s in zip(dims, result.noise_scale, strict=True)},
+            "n_samples": result.n_samples,
         },
         task_bounds=[[float(lo), float(hi)] for lo, hi in
                      zip(stack.tasks.min(axis=0), stack.tasks.max(axis=0), strict=True)],

@@ -30,7 +30,6 @@ from dataclasses import dataclass
 from typing import Any
 
 from gpdmp.service.errors import conflict, invalid, not_found
-from gpdmp.service.models import Job, Primitive, Skill
 from gpdmp.service.repository import (
     add_primitive,
     get_skill,
@@ -52,6 +51,7 @@ from gpdmp.service.schemas import (
     JobOut,
     JobProgress,
 )
+from gpdmp.service.tables import Job, Primitive, Skill
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
@@ -114,7 +114,7 @@ def job_out(job: Job, skill_name: str, *, full_curve: bool = True) -> JobOut:
         max_attempts=job.max_attempts, worker=job.worker, lease_expires_at=job.lease_expires_at,
         progress=job.progress if full_curve else thinned(job.progress),
         start_version=job.start_version, primitive_id=job.primitive_id,
-        model_version=job.model_version, error=job.error, created_at=job.created_at,
+        version=job.version, error=job.error, created_at=job.created_at,
         updated_at=job.updated_at, finished_at=job.finished_at,
     )
 
@@ -297,7 +297,7 @@ def complete(session: Session, job_id: int, body: JobComplete, *, now: dt.dateti
     _move(job, DONE, "complete", now)
     job.progress = progress
     job.primitive_id = added.primitive.id
-    job.model_version = added.version.version
+    job.version = added.version.version
     job.lease_expires_at = None  # the lease hash stays: it identifies a repeated complete
     job.error = None
     session.flush()
@@ -312,7 +312,7 @@ def complete(session: Session, job_id: int, body: JobComplete, *, now: dt.dateti
 def _done_answer(session: Session, job: Job) -> dict[str, Any]:
     skill = skill_by_id(session, job.skill_id)
     primitive = session.get(Primitive, job.primitive_id)
-    version = get_version(session, skill, job.model_version)
+    version = get_version(session, skill, job.version)
     return JobDone(job=job_out(job, skill.name), primitive=primitive_out(primitive, skill.name),
                    model_version=version_summary(version, skill.name)).model_dump(mode="json")
 

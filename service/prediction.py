@@ -10,10 +10,10 @@ from typing import Any
 import numpy as np
 from gpdmp.service.errors import conflict, invalid
 from gpdmp.service.fitting import STACKS
-from gpdmp.service.models import ModelVersion
 from gpdmp.service.repository import clear_specs, get_version
 from gpdmp.service.schemas import Prediction
 from gpdmp.service.skills import SkillSpec
+from gpdmp.service.tables import ModelVersion
 from sqlalchemy.orm import Session
 
 from gpdmp.baselines import make_estimator
@@ -27,7 +27,7 @@ class Predictor:
 
     estimator: Any  # PolynomialModel or a gpdmp.baselines estimator: predict([M, P]) -> [M, D, N]
     orders: dict[str, int] | None  # the global model's orders; None for a baseline
-    bounds: np.ndarray  # [P, 2]: range of the primitives fitted on
+    bounds: np.ndarray  # [P, 2]: bounds of the primitives fitted on (task_bounds)
 
 
 def approx_nbytes(obj: Any, depth: int = 4) -> int:
@@ -149,11 +149,11 @@ def clear_caches() -> None:
 
 
 def _check_finite(values: np.ndarray, spec: SkillSpec) -> None:
-    # Far outside the fitted range the polynomial's powers can overflow: JSON has no infinity,
+    # Far outside the fitted bounds the polynomial's powers can overflow: JSON has no infinity,
     # and the caller asked for a task the model cannot answer.
     if not np.all(np.isfinite(values)):
         raise invalid(("query", spec.params[0].name), "the prediction for this task is not "
-                      "finite (too far outside the range of the fitted primitives)")
+                      "finite (too far outside the bounds of the fitted primitives)")
 
 
 def predict(session: Session, spec: SkillSpec, version: int, task: np.ndarray, *, method: str,
@@ -171,9 +171,9 @@ def predict(session: Session, spec: SkillSpec, version: int, task: np.ndarray, *
         task=spec.task_dict(task),
         weights=spec.by_dim(weights),
         orders=predictor.orders,
-        model_version=version,
+        version=version,
         extrapolation=bool(np.any(task < lo) or np.any(task > hi)),
-        in_valid_range=spec.in_valid_range(task),
+        in_nominal_range=spec.in_nominal_range(task),
         method=method,
     )
     if trajectory:

@@ -10,9 +10,9 @@ from typing import Any
 import numpy as np
 from gpdmp.service.errors import invalid, not_found
 from gpdmp.service.fitting import STACKS, Stack, refit
-from gpdmp.service.models import IdempotencyKey, ModelVersion, Primitive, Skill, utcnow
 from gpdmp.service.schemas import ModelVersionSummary, PrimitiveCreate, PrimitiveOut, PrimitiveWrite
 from gpdmp.service.skills import DEFAULT_SKILL, SkillSpec
+from gpdmp.service.tables import IdempotencyKey, ModelVersion, Primitive, Skill, utcnow
 from sqlalchemy import select, text
 from sqlalchemy.orm import Session
 
@@ -130,7 +130,8 @@ def _new_version(session: Session, skill: Skill, stack: Stack, cause: str,
     row = ModelVersion(
         skill_id=skill.id, version=skill.current_version, cause=cause,
         primitive_id=primitive_id, primitive_ids=list(stack.ids), n_primitives=len(stack.ids),
-        orders=fit.orders, model=fit.model, fit=fit.fit, settings=spec.selection,
+        orders=fit.orders, model=fit.model, selection_result=fit.selection_result,
+        selection=spec.selection,
         task_bounds=fit.task_bounds,
     )
     session.add(row)

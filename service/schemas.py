@@ -63,15 +63,16 @@ class TaskParameter(Strict):
     size: int = Field(default=1, ge=1, le=MAX_TASK_SIZE, strict=True,
                       description="1 = scalar, >1 = vector")
     description: safe_text(500) = ""
-    valid: Bounds | None = Field(
+    nominal: Bounds | None = Field(
         default=None,
-        description="Range the skill is expected to work in (informational; predict reports it).",
+        description="Nominal range: where the skill is expected to work (informational; "
+        "predict reports it).",
     )
-    range: Bounds | None = Field(
-        default=None, description="Hard input range: tasks outside it are refused (422)."
+    limits: Bounds | None = Field(
+        default=None, description="Hard input limits: tasks outside them are refused (422)."
     )
 
-    @field_validator("valid", "range")
+    @field_validator("nominal", "limits")
     @classmethod
     def _ordered(cls, value: list[float] | None) -> list[float] | None:
         if value is not None and not value[0] < value[1]:
@@ -79,11 +80,11 @@ class TaskParameter(Strict):
         return value
 
     @model_validator(mode="after")
-    def _valid_inside_range(self) -> TaskParameter:
-        if self.valid and self.range and not (
-            self.range[0] <= self.valid[0] and self.valid[1] <= self.range[1]
+    def _nominal_inside_limits(self) -> TaskParameter:
+        if self.nominal and self.limits and not (
+            self.limits[0] <= self.nominal[0] and self.nominal[1] <= self.limits[1]
         ):
-            raise ValueError("valid range must lie inside the hard range")
+            raise ValueError("nominal range must lie inside the limits")
         return self
 
 
@@ -122,7 +123,7 @@ class DMPDefinition(Strict):
 
 
 class SelectionDefinition(Strict):
-    """gpdmp.selection.SelectionSettings as a dict; every option type- and range-checked."""
+    """gpdmp.selection.SelectionSettings as a dict; every option type- and bounds-checked."""
 
     criterion: Literal[CRITERIA] = "modified_bic"
     max_order: int = Field(default=4, ge=0, le=10, strict=True)
@@ -147,14 +148,14 @@ class SelectionDefinition(Strict):
 class SkillCreate(Strict):
     name: SkillName
     description: safe_text(2000) = ""
-    task: list[TaskParameter] = Field(min_length=1, max_length=8)
+    parameters: list[TaskParameter] = Field(min_length=1, max_length=8)
     dmp: DMPDefinition
     selection: SelectionDefinition = Field(default_factory=SelectionDefinition)
     max_abs_weight: Annotated[Positive, Field(le=MAX_ABS_WEIGHT_LIMIT)] = Field(
         default=DEFAULT_MAX_ABS_WEIGHT, description="largest |weight| a primitive of this "
         "skill may have (422 above); bounds the numbers every fit works with")
 
-    @field_validator("task")
+    @field_validator("parameters")
     @classmethod
     def _unique_names(cls, value: list[TaskParameter]) -> list[TaskParameter]:
         names = [p.name for p in value]
@@ -176,7 +177,7 @@ class SkillCreate(Strict):
 
     @model_validator(mode="after")
     def _basis_size(self) -> SkillCreate:
-        n_task = sum(p.size for p in self.task)
+        n_task = sum(p.size for p in self.parameters)
         basis = math.comb(self.selection.max_order + n_task, n_task)
         if basis > MAX_BASIS:
             raise ValueError(f"selection.max_order {self.selection.max_order} with {n_task} task "
@@ -187,7 +188,7 @@ class SkillCreate(Strict):
 class SkillOut(BaseModel):
     name: str
     description: str
-    task: list[dict[str, Any]]
+    parameters: list[dict[str, Any]]
     dmp: dict[str, Any]
     selection: dict[str, Any]
     max_abs_weight: float
@@ -263,7 +264,7 @@ class ModelOut(ModelVersionSummary):
     )
     noise_scale: dict[str, float | None] | None
     task_bounds: dict[str, list[float] | list[list[float]]] | None
-    settings: dict[str, Any]
+    selection: dict[str, Any] = Field(description="the selection settings it was fitted with")
     model: dict[str, Any] | None = Field(description="PolynomialModel.to_dict(): V, normalisation")
 
 
@@ -274,9 +275,9 @@ class Prediction(BaseModel):
     task: dict[str, float | list[float]]
     weights: dict[str, list[float]]
     orders: dict[str, int] | None
-    model_version: int
-    extrapolation: bool = Field(description="task outside the range of the fitted primitives")
-    in_valid_range: bool = Field(description="task inside the skill's declared valid range")
+    version: int = Field(description="the model version that predicted")
+    extrapolation: bool = Field(description="task outside the bounds of the fitted primitives")
+    in_nominal_range: bool = Field(description="task inside the skill's declared nominal range")
     method: Method
     trajectory: dict[str, list[float]] | None = None
 
@@ -356,7 +357,7 @@ class JobOut(BaseModel):
     progress: dict[str, Any] | None
     start_version: int | None = Field(description="model version the starting policy came from")
     primitive_id: int | None = Field(description="the primitive stored when done")
-    model_version: int | None = Field(description="the model version its primitive produced")
+    version: int | None = Field(description="the model version its primitive produced")
     error: str | None
     created_at: dt.datetime
     updated_at: dt.datetime

@@ -12,8 +12,8 @@ from typing import Any, TypeVar
 
 import numpy as np
 from gpdmp.service.errors import invalid
-from gpdmp.service.models import Skill
 from gpdmp.service.schemas import TASK_ABS_MAX, SkillCreate, TaskParameter
+from gpdmp.service.tables import Skill
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
@@ -44,7 +44,7 @@ class SkillSpec:
         return cls(
             id=skill.id,
             name=skill.name,
-            params=tuple(TaskParameter.model_validate(p) for p in skill.task),
+            params=tuple(TaskParameter.model_validate(p) for p in skill.parameters),
             config=DMPConfig.from_dict(skill.dmp),
             selection=skill.selection,
             max_abs_weight=skill.max_abs_weight,
@@ -65,11 +65,11 @@ class SkillSpec:
         return sum(p.size for p in self.params)
 
     @cached_property
-    def _valid_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """Per component of the task vector [P] the declared valid range (unbounded if none)."""
+    def _nominal_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per component of the task vector [P] the declared nominal range (unbounded if none)."""
         lo, hi = [], []
         for p in self.params:
-            low, high = p.valid or (-np.inf, np.inf)
+            low, high = p.nominal or (-np.inf, np.inf)
             lo += [low] * p.size
             hi += [high] * p.size
         return np.asarray(lo, float), np.asarray(hi, float)
@@ -111,16 +111,16 @@ class SkillSpec:
                     raise invalid((*loc, p.name), "must be a finite number", raw)
                 if abs(x) > TASK_ABS_MAX:
                     raise invalid((*loc, p.name), f"|value| above {TASK_ABS_MAX:g}", raw)
-                if p.range and not p.range[0] <= x <= p.range[1]:
-                    where = f"[{p.range[0]}, {p.range[1]}] {p.unit}".rstrip()
-                    raise invalid((*loc, p.name), f"outside the admissible range {where}", raw)
+                if p.limits and not p.limits[0] <= x <= p.limits[1]:
+                    where = f"[{p.limits[0]}, {p.limits[1]}] {p.unit}".rstrip()
+                    raise invalid((*loc, p.name), f"outside the limits {where}", raw)
         return np.asarray(self.flatten(task), dtype=float)
 
     def task_dict(self, vector: np.ndarray) -> dict[str, float | list[float]]:
         return self.unflatten(vector.tolist())
 
-    def in_valid_range(self, vector: np.ndarray) -> bool:
-        lo, hi = self._valid_bounds
+    def in_nominal_range(self, vector: np.ndarray) -> bool:
+        lo, hi = self._nominal_bounds
         return bool(np.all((vector >= lo) & (vector <= hi)))
 
     def by_dim(self, rows: np.ndarray) -> dict[str, list[float]]:
@@ -172,7 +172,7 @@ def create_skill(session: Session, body: SkillCreate) -> Skill | None:
     skill = Skill(
         name=body.name,
         description=body.description,
-        task=[p.model_dump(exclude_none=True) for p in body.task],
+        parameters=[p.model_dump(exclude_none=True) for p in body.parameters],
         dmp=body.dmp.model_dump(),
         selection=body.selection.model_dump(),
         max_abs_weight=body.max_abs_weight,

@@ -7,7 +7,7 @@ endpoints) instead of a bare ``int`` or ``str``:
   (counts, keyset cursors such as ``?after=``). ``VersionNumber`` is the same from 1.
 - ``RowId`` (path parameter): a row id. A well-formed integer outside 1 .. 2^31 - 1 cannot be
   an id, so call ``exists_in_db_range(value)`` and answer 404 when it is false (a non-integer
-  is 422 as usual); the OpenAPI document states the range.
+  is 422 as usual); the OpenAPI document states the bounds.
 - ``SafeStr`` / ``safe_text(max_length)``: free text without NUL (PostgreSQL cannot store it,
   SQLite can: both backends must behave alike) and without lone UTF-16 surrogates (no response
   could encode them); always give a length limit.
@@ -27,7 +27,7 @@ from fastapi import Path
 from gpdmp.service.errors import invalid
 from pydantic import Field, StringConstraints
 
-# PostgreSQL's INTEGER is 32-bit (SQLite's 64-bit): the narrower backend sets the range.
+# PostgreSQL's INTEGER is 32-bit (SQLite's 64-bit): the narrower backend sets the bounds.
 DB_INT_MAX = 2**31 - 1
 
 DbInt = Annotated[int, Field(ge=0, le=DB_INT_MAX)]

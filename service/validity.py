@@ -11,9 +11,9 @@ import datetime as dt
 from typing import Annotated, Any
 
 from gpdmp.service.errors import invalid, not_found
-from gpdmp.service.models import ModelVersion, Skill, ValidityEvaluation
 from gpdmp.service.repository import get_skill, get_version, spec_of
 from gpdmp.service.schemas import Finite, Method, Strict, TaskValue
+from gpdmp.service.tables import ModelVersion, Skill, ValidityEvaluation
 from gpdmp.service.types import ParameterName, SkillName, VersionNumber
 from pydantic import BaseModel, Field, model_validator
 from sqlalchemy import select

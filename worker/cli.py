@@ -74,9 +74,9 @@ def _validated(args: argparse.Namespace, check_config: Callable[[DMPConfig], Non
     Everything is checked before any simulation starts, the output places included: an
     unwritable --out or --plot would otherwise fail only after the whole learning run.
     """
+    from gpdmp.worker.ball_in_cup import check_seed
     from gpdmp.worker.learn import imitate_demonstration, load_primitive
-    from gpdmp.worker.sim.model import check_length
-    from gpdmp.worker.task import check_seed
+    from gpdmp.worker.sim.scene import check_length
 
     length = check_length(args.length)
     try:
@@ -109,9 +109,9 @@ def _validated(args: argparse.Namespace, check_config: Callable[[DMPConfig], Non
 
 def _learn(args: argparse.Namespace) -> int:
     # Heavy imports here so that --help and argument errors stay instant.
-    from gpdmp.worker.task import BallInCupTask
+    from gpdmp.worker.ball_in_cup import BallInCupEnvironment
 
-    task = BallInCupTask()  # a thread pool, nothing simulated: validation needs its timestep
+    task = BallInCupEnvironment()  # a thread pool, nothing simulated: validation needs its timestep
     try:
         try:
             length, dmp = _validated(args, task.check_config)

@@ -232,7 +232,7 @@ def report(client, job: dict) -> int:
               f"{job['error']}")
         return EXIT_NO_PRIMITIVE
     primitive = client.primitive(job["primitive_id"])
-    model = client.model(job["skill"], version=job["model_version"])
+    model = client.model(job["skill"], version=job["version"])
     print(f"job {job['id']} done: {progress.get('rollouts')} rollouts "
           f"(+{progress.get('check_rollouts')} stop-test), reward {primitive['reward']:.3f}; "
           f"stored primitive {primitive['id']} {primitive['task']} -> model "
@@ -260,7 +260,7 @@ def _status(args) -> int:
             best = progress.get("best")
             init = job["init"] if job["init"] != "model" else f"model/{job['method']}"
             if job["status"] == "done":
-                tail = f"primitive {job['primitive_id']} (v{job['model_version']})"
+                tail = f"primitive {job['primitive_id']} (v{job['version']})"
             elif job["status"] in ENDED:  # the first line of the error (a traceback follows)
                 tail = (job["error"] or "").partition("\n")[0][:40]
             else:

@@ -21,8 +21,8 @@ is a real trial):
    check_rollouts <= exploration rollouts + N_VALIDITY + 1 (the 1 is the final nominal rollout).
 
 The final policy's nominal (unperturbed) return and success are reported (one rollout).
-Verdicts on the learned primitive belong on held-out streams (``BallInCupTask.heldout_successes``),
-never on the stopping test's draws.
+Verdicts on the learned primitive belong on held-out streams
+(``BallInCupEnvironment.heldout_successes``), never on the stopping test's draws.
 """
 
 from __future__ import annotations
@@ -33,8 +33,14 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-from gpdmp.worker.sim.model import check_length
-from gpdmp.worker.task import DIMS, N_VALIDITY, STOP_STREAM_BASE, BallInCupTask, check_seed
+from gpdmp.worker.ball_in_cup import (
+    DIMS,
+    N_VALIDITY,
+    STOP_STREAM_BASE,
+    BallInCupEnvironment,
+    check_seed,
+)
+from gpdmp.worker.sim.scene import check_length
 
 from gpdmp import assets
 from gpdmp.dmp import DMP, DMPConfig, imitate
@@ -178,14 +184,14 @@ def load_primitive(path: str | Path) -> DMP:
     return DMP(config, weights)
 
 
-def learn(task: BallInCupTask, dmp: DMP, length: float, *, seed: int = 0,
+def learn(task: BallInCupEnvironment, dmp: DMP, length: float, *, seed: int = 0,
           max_rollouts: int = MAX_ROLLOUTS, position_std: float = POSITION_STD,
           progress: Callable[[dict], None] | None = None) -> Learned:
     """Run PoWER from ``dmp`` at string length ``length`` (m) until it passes the stopping test.
 
     Parameters
     ----------
-    task : BallInCupTask
+    task : BallInCupEnvironment
     dmp : DMP
         Initial policy (config and weights [2, N]).
     length : float
@@ -251,7 +257,7 @@ def _unstable(task) -> int:
 class _StopTest:
     """The stopping rule of the module docstring; called by PoWER with each updated mean."""
 
-    def __init__(self, task: BallInCupTask, config: DMPConfig, length: float,
+    def __init__(self, task: BallInCupEnvironment, config: DMPConfig, length: float,
                  seed: int) -> None:
         self.task, self.config, self.length = task, config, length
         self.stream = STOP_STREAM_BASE + seed

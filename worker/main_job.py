@@ -153,7 +153,7 @@ def run_sequence(client: ServiceClient, out: Path, *, seed: int, max_rollouts: i
             json.dumps({**primitive, "job": job}, indent=1) + "\n")
         print(f"  from {start}: {progress['rollouts']} rollouts (+{progress['check_rollouts']} "
               f"stop-test), reward {primitive['reward']:.3f}; stored primitive "
-              f"{primitive['id']} -> model v{job['model_version']}")
+              f"{primitive['id']} -> model v{job['version']}")
     return ran
 
 
@@ -173,7 +173,7 @@ def summary(client: ServiceClient) -> None:
         print(f"  {dim}: " + ", ".join(f"{o}: {v:.2f}" for o, v in column.items()
                                        if v is not None))
     pred = client.predict(SKILL, {"length": UNSEEN})
-    print(f"prediction for unseen l = {UNSEEN} m from v{pred['model_version']}: extrapolation "
+    print(f"prediction for unseen l = {UNSEEN} m from v{pred['version']}: extrapolation "
           f"{pred['extrapolation']}, y[:3] = {[round(v, 1) for v in pred['weights']['y'][:3]]}")
 
 
@@ -189,8 +189,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     args = parser.parse_args(argv)
 
+    from gpdmp.worker.ball_in_cup import check_seed
     from gpdmp.worker.learn import imitate_demonstration
-    from gpdmp.worker.task import check_seed
 
     try:
         check_seed(args.seed)

@@ -15,8 +15,8 @@ import numpy as np  # noqa: E402
 from gpdmp.worker.sim.evaluate import Result  # noqa: E402
 
 if TYPE_CHECKING:
+    from gpdmp.worker.ball_in_cup import BallInCupEnvironment
     from gpdmp.worker.learn import Learned
-    from gpdmp.worker.task import BallInCupTask
 
     from gpdmp.dmp import DMP
 
@@ -75,7 +75,7 @@ def trajectories(res: Result, path: str | Path, labels: Sequence[str] | None = N
     return _save(fig, path)
 
 
-def primitive_figures(task: BallInCupTask, initial: DMP, learned: Learned,
+def primitive_figures(task: BallInCupEnvironment, initial: DMP, learned: Learned,
                       directory: str | Path) -> list[Path]:
     """The figures of one learned primitive (``learn --plot``): its learning curve, and the
     nominal cup and ball paths of the initial and the learned policy, named by

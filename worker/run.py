@@ -256,7 +256,7 @@ class Worker:
             return plugin.demonstration(), None
         method = "nearest" if job["init"] == "nearest" else job["method"]
         dmp, prediction = self.client.predicted_dmp(job["skill"], job["task"], method)
-        return dmp, prediction["model_version"]
+        return dmp, prediction["version"]
 
     def _aborted(self, job_id: int, token: str, why: str) -> str:
         if why == "stopping":

@@ -6,10 +6,10 @@ perturbations (one batched evaluator call per length) and the successes are post
 service (``POST /model/validity``), which stores them against the version.
 
 Held-out perturbations: stream ``HELD_OUT_SEED`` (2**42, the first of the held-out verdict
-streams ``gpdmp.worker.task.HELDOUT_STREAM_BASE + k``). Learning never draws from them:
+streams ``gpdmp.worker.ball_in_cup.HELDOUT_STREAM_BASE + k``). Learning never draws from them:
 exploration of seed s uses stream s in [0, 2**32), the learner's stopping test stream
-``gpdmp.worker.task.STOP_STREAM_BASE + s`` (2**41 + s). Trials are perturbations 0..trials-1 of that
-stream, so every version and method is tested on the same perturbations.
+``gpdmp.worker.ball_in_cup.STOP_STREAM_BASE + s`` (2**41 + s). Trials are perturbations
+0..trials-1 of that stream, so every version and method is tested on the same perturbations.
 
 Example::
 
@@ -23,7 +23,7 @@ import math
 import os
 import sys
 
-HELD_OUT_SEED = 2**42  # = worker.task.HELDOUT_STREAM_BASE (not imported: MuJoCo is heavy)
+HELD_OUT_SEED = 2**42  # = worker.ball_in_cup.HELDOUT_STREAM_BASE (not imported: MuJoCo is heavy)
 DEFAULT_TRIALS = 10  # the paper's validity test: 10 consecutive perturbed successes
 MAX_TRIALS = 10_000  # the service's limit per task
 MAX_LENGTHS = 1_000  # the service's limit per evaluation
@@ -116,9 +116,9 @@ def run(args: argparse.Namespace) -> int:
         return _fail(f"--trials must be in [1, {MAX_TRIALS}], got {args.trials}")
     if args.seed < 0:
         return _fail(f"--seed must be >= 0, got {args.seed}")
+    from gpdmp.worker.ball_in_cup import BallInCupEnvironment
     from gpdmp.worker.client import ServiceClient, ServiceError
-    from gpdmp.worker.sim.model import check_length
-    from gpdmp.worker.task import BallInCupTask
+    from gpdmp.worker.sim.scene import check_length
 
     try:
         for length in lengths:
@@ -137,7 +137,7 @@ def run(args: argparse.Namespace) -> int:
                                       version=version)
                 return [pred["weights"][d] for d in dims]
 
-            task = BallInCupTask()
+            task = BallInCupEnvironment()
             try:
                 task.check_config(config)
                 results = measure(task, config, weights_at, lengths, args.trials, args.seed,

@@ -20,7 +20,7 @@ depends_on: str | Sequence[str] | None = None
 
 
 def _json() -> sa.types.TypeEngine:
-    # Same type as service.models.JSONType: JSONB on PostgreSQL, JSON text elsewhere.
+    # Same type as service.tables.JSONType: JSONB on PostgreSQL, JSON text elsewhere.
     return sa.JSON().with_variant(postgresql.JSONB(astext_type=sa.Text()), "postgresql")
 
 

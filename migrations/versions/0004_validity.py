@@ -26,7 +26,7 @@ def upgrade() -> None:
         sa.Column("model_version_id", sa.Integer(), nullable=False),
         sa.Column("method", sa.String(length=16), nullable=False),
         sa.Column("seed", sa.BigInteger(), nullable=False),
-        # Same type as service.models.JSONType: JSONB on PostgreSQL, JSON text elsewhere.
+        # Same type as service.tables.JSONType: JSONB on PostgreSQL, JSON text elsewhere.
         sa.Column("results", sa.JSON().with_variant(postgresql.JSONB(astext_type=sa.Text()),
                                                     "postgresql"), nullable=False),
         sa.Column("created_at", sa.DateTime(timezone=True), nullable=False),

@@ -11,7 +11,6 @@ from fastapi.responses import JSONResponse
 from gpdmp.service import jobs
 from gpdmp.service.db import ReadSession, WriteTransaction
 from gpdmp.service.errors import not_found
-from gpdmp.service.models import Job, Skill, utcnow
 from gpdmp.service.repository import get_skill
 from gpdmp.service.routes import created
 from gpdmp.service.schemas import (
@@ -27,6 +26,7 @@ from gpdmp.service.schemas import (
     JobStatus,
     Lease,
 )
+from gpdmp.service.tables import Job, Skill, utcnow
 from gpdmp.service.types import DbInt, RowId, SkillName, exists_in_db_range, safe_text
 from sqlalchemy import select
 

@@ -7,9 +7,9 @@ from typing import Annotated
 from fastapi import APIRouter, Query
 from gpdmp.service.db import ReadSession
 from gpdmp.service.errors import conflict
-from gpdmp.service.models import ModelVersion
 from gpdmp.service.repository import get_skill, get_version, spec_of, version_summary
 from gpdmp.service.schemas import ModelHistory, ModelOut
+from gpdmp.service.tables import ModelVersion
 from gpdmp.service.types import DbInt, SkillName, VersionNumber
 from sqlalchemy import select
 from sqlalchemy.orm import load_only
@@ -34,17 +34,17 @@ def read_model(
                       row_skill.current_version if version is None else version)
     if row is None:
         raise conflict(f"skill '{row_skill.name}' has no model version yet: POST /primitives first")
-    fit = row.fit or {}
+    result = row.selection_result or {}
     # Per task parameter [lo, hi]; a vector parameter gets one [lo, hi] per component.
     bounds = spec_of(row_skill).unflatten(row.task_bounds) if row.task_bounds else None
     return ModelOut(
         **version_summary(row, row_skill.name).model_dump(),
         primitive_ids=row.primitive_ids,
-        criterion=fit.get("criterion"),
-        table=fit.get("table"),
-        noise_scale=fit.get("noise_scale"),
+        criterion=result.get("criterion"),
+        table=result.get("table"),
+        noise_scale=result.get("noise_scale"),
         task_bounds=bounds,
-        settings=row.settings,
+        selection=row.selection,
         model=row.model,
     )
 

@@ -68,7 +68,7 @@ def _task(query) -> dict[str, float | list[float]]:
 def predict_weights(request: Request) -> Response:
     """Weights for a task: ``?length=0.40[&skill=][&method=][&version=][&include=trajectory]``.
 
-    ``extrapolation`` is true when the task lies outside the range of the primitives the model
+    ``extrapolation`` is true when the task lies outside the bounds of the primitives the model
     version was fitted on. Sync, so it runs in the thread pool like every endpoint that reads
     the database: a pool checkout on the event loop could freeze the server (issue 8).
     """

@@ -9,7 +9,6 @@ from fastapi import APIRouter, Header, Query, Request
 from fastapi.responses import JSONResponse
 from gpdmp.service.db import ReadSession, WriteTransaction
 from gpdmp.service.errors import invalid, not_found
-from gpdmp.service.models import Primitive, Skill
 from gpdmp.service.repository import (
     get_skill,
     insert_primitive,
@@ -25,6 +24,7 @@ from gpdmp.service.schemas import (
     PrimitiveWrite,
     Source,
 )
+from gpdmp.service.tables import Primitive, Skill
 from gpdmp.service.types import DbInt, RowId, SkillName, exists_in_db_range, query_number, safe_text
 from sqlalchemy import select
 
@@ -71,21 +71,21 @@ def list_primitives(
 ) -> PrimitivePage:
     """Primitives in id order, one page at a time (keyset: stable under concurrent inserts).
 
-    Task range filters: ``?<parameter>_min=..&<parameter>_max=..``, e.g. ``length_min=0.3``.
+    Task filters: ``?<parameter>_min=..&<parameter>_max=..``, e.g. ``length_min=0.3``.
     """
     query = _WITH_SKILL_NAME
     skills = [get_skill(session, skill)] if skill else None
     if skills:
         query = query.where(Primitive.skill_id == skills[0].id)
     filters = [(n, raw) for n, raw in request.query_params.items() if n not in _LIST_PARAMS]
-    if filters:  # the names a range filter may use: every skill's scalar task parameters
+    if filters:  # the names a task filter may use: every skill's scalar task parameters
         skills = skills or session.scalars(select(Skill))
         scalar_names = {p.name for s in skills for p in spec_of(s).params if p.size == 1}
     bounds: dict[str, dict[str, float]] = {}
     for name, raw in filters:
         match = _RANGE.match(name)
         if not match or match.group(1) not in scalar_names:
-            raise invalid(("query", name), "unknown parameter; task range filters are "
+            raise invalid(("query", name), "unknown parameter; task filters are "
                           f"<name>_min / <name>_max for {sorted(scalar_names)}")
         bounds.setdefault(match.group(1), {})[match.group(2)] = query_number(name, raw)
     for parameter, bound in bounds.items():

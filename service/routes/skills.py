@@ -7,10 +7,10 @@ from typing import Annotated
 from fastapi import APIRouter, Path, Response
 from gpdmp.service.db import ReadSession, WriteTransaction
 from gpdmp.service.errors import conflict, encodable
-from gpdmp.service.models import Job, Primitive, Skill
 from gpdmp.service.repository import get_skill
 from gpdmp.service.schemas import SkillCreate, SkillOut
 from gpdmp.service.skills import create_skill
+from gpdmp.service.tables import Job, Primitive, Skill
 from gpdmp.service.types import SkillName
 from sqlalchemy import exists, select
 from sqlalchemy.exc import IntegrityError
@@ -34,7 +34,7 @@ def _encodable(value):
 
 def skill_out(skill: Skill) -> SkillOut:
     return SkillOut(name=skill.name, description=encodable(skill.description),
-                    task=_encodable(skill.task), dmp=_encodable(skill.dmp),
+                    parameters=_encodable(skill.parameters), dmp=_encodable(skill.dmp),
                     selection=_encodable(skill.selection),
                     max_abs_weight=skill.max_abs_weight,
                     current_version=skill.current_version, created_at=skill.created_at)

@@ -75,7 +75,7 @@ def test_concurrent_inserts_from_several_processes(database_url, start_server, p
         # Every server process serves the newest version, whichever process wrote it.
         for server in servers:
             answer = http.get(server.url + "/predict", params={"length": 0.4}).json()
-            assert answer["model_version"] == total
+            assert answer["version"] == total
 
 
 def test_concurrent_retractions_of_one_primitive_make_one_version(database_url, start_server,
@@ -111,7 +111,7 @@ def test_concurrent_repeats_of_one_idempotency_key_store_one_primitive(database_
 
 def test_concurrent_creations_of_one_skill_make_one(database_url, start_server):
     servers = _servers(database_url, start_server, 2)
-    skill = {"name": "reach", "task": [{"name": "distance", "range": [0.0, 1.0]}],
+    skill = {"name": "reach", "parameters": [{"name": "distance", "limits": [0.0, 1.0]}],
              "dmp": {"dims": ["x"], "n_kernels": 5, "duration": 1.0, "start": [0.0],
                      "goal": [1.0]}}
     results = _at_once(6, lambda http, index: [

@@ -30,7 +30,7 @@ def test_restart_keeps_data_and_serves_the_same_version(start_server, tmp_path, 
         assert http.get("/model").json() == before_model
         after_pred = http.get("/predict", params={"length": 0.39}).json()
         assert after_pred == before_pred
-        assert after_pred["model_version"] == 6
+        assert after_pred["version"] == 6
         assert http.get("/primitives", params={"include_retracted": True}).json() == before_list
 
 

@@ -20,7 +20,7 @@ from gpdmp.service.schemas import DEFAULT_MAX_ABS_WEIGHT
 BIG = 2**63  # beyond every database integer
 SKILL = {
     "name": "reach",
-    "task": [{"name": "distance", "range": [0.0, 1.0]}],
+    "parameters": [{"name": "distance", "limits": [0.0, 1.0]}],
     "dmp": {"dims": ["x"], "n_kernels": 5, "duration": 1.0, "start": [0.0], "goal": [1.0]},
 }
 
@@ -143,7 +143,8 @@ def test_nul_in_a_retraction_reason_is_422(client, primitive_body):
     assert client.get(f"/primitives/{pid}").json()["retracted"] is False
 
 
-@pytest.mark.parametrize("where", ["description", "task__0__unit", "task__0__description"])
+@pytest.mark.parametrize("where", ["description", "parameters__0__unit",
+                                   "parameters__0__description"])
 def test_nul_in_skill_text_is_422(client, where):
     _refused(client.post("/skills", json=_skill(**{where: "a\x00b"})), 422,
              ["body", *[int(k) if k.isdigit() else k for k in where.split("__")]])
@@ -174,8 +175,8 @@ def test_nul_in_skill_text_is_422(client, where):
     ({"dmp__dt": 2.0}, ["body", "dmp"]),
     ({"dmp__start": [1e300]}, ["body", "dmp", "start", 0]),
     ({"max_abs_weight": 1e300}, ["body", "max_abs_weight"]),
-    ({"task": [{"name": "v", "size": 16}, {"name": "w", "size": 2}]}, ["body", "task"]),
-    ({"task": [{"name": "v", "size": 16}], "selection": {"max_order": 4}}, ["body"]),
+    ({"parameters": [{"name": "v", "size": 16}, {"name": "w", "size": 2}]}, ["body", "parameters"]),
+    ({"parameters": [{"name": "v", "size": 16}], "selection": {"max_order": 4}}, ["body"]),
 ])
 def test_skill_limits_are_422_and_nothing_stored(client, changes, loc):
     body = _skill(**{k: v for k, v in changes.items() if k != "selection"})
@@ -201,7 +202,7 @@ def test_a_skill_with_replicate_noise_scales_fits(client, primitive_body):
 def test_a_skill_at_the_limits_is_accepted_and_predicts(client):
     # 16 task components at order 2 (153 basis functions): enumerating the monomials used to
     # visit 3^16 tuples.
-    body = _skill(task=[{"name": "v", "size": 16, "range": [-1.0, 1.0]}],
+    body = _skill(parameters=[{"name": "v", "size": 16, "limits": [-1.0, 1.0]}],
                   selection={"max_order": 2})
     assert client.post("/skills", json=body).status_code == 201
     rng = np.random.default_rng(0)
@@ -241,7 +242,7 @@ def test_weights_at_the_largest_limit_fit(client):
 def test_a_prediction_that_overflows_is_422(client):
     # Primitives 1e-300 apart: the task normalisation maps a query at 1e9 to infinity, and the
     # linear model's answer with it; JSON has no infinity.
-    body = _skill(task=[{"name": "distance"}])
+    body = _skill(parameters=[{"name": "distance"}])
     assert client.post("/skills", json=body).status_code == 201
     for i, distance in enumerate((0.0, 1e-300, 2e-300)):
         assert client.post("/primitives", json={"skill": "reach", "task": {"distance": distance},
@@ -352,11 +353,11 @@ def test_a_skill_stored_with_a_lone_surrogate_before_the_fix_can_be_listed_and_d
     if not database_url.startswith("sqlite"):
         pytest.skip("only SQLite stored such rows (PostgreSQL refused them with a 500)")
     from gpdmp.service.db import write_session
-    from gpdmp.service.models import Skill
+    from gpdmp.service.tables import Skill
 
     client = make_client()
     with write_session(client.app.state.engine) as session:
-        session.add(Skill(name="legacy", description="", task=[{"name": "d", "size": 1}],
+        session.add(Skill(name="legacy", description="", parameters=[{"name": "d", "size": 1}],
                           dmp={**_skill()["dmp"], "dims": ["\ud800"]}, selection={},
                           current_version=0))
         session.commit()

@@ -63,7 +63,7 @@ def test_submit_claim_heartbeat_complete(client, weights_for):
     assert (body["primitive"]["rollouts"], body["primitive"]["reward"]) == (12, 0.95)
     assert body["model_version"]["version"] == 1
     assert body["job"]["primitive_id"] == body["primitive"]["id"]
-    assert body["job"]["model_version"] == 1
+    assert body["job"]["version"] == 1
     assert len(body["job"]["progress"]["curve"]) == 12
 
     stored = client.get(f"/primitives/{body['primitive']['id']}").json()
@@ -191,7 +191,7 @@ def test_submit_idempotency_key(client):
 
 
 @pytest.mark.parametrize("change, loc, reason", [
-    ({"task": {"length": 0.9}}, ["body", "task", "length"], "outside the admissible range"),
+    ({"task": {"length": 0.9}}, ["body", "task", "length"], "outside the limits"),
     ({"task": {"width": 0.3}}, ["body", "task", "width"], "unknown task parameter"),
     ({"task": {}}, ["body", "task", "length"], "required"),
     ({"init": "guess"}, ["body", "init"], "Input should be"),

@@ -121,7 +121,7 @@ def test_jobs_learn_store_and_feed_the_next_start(serve, workers):
     with httpx.Client(base_url=server.url, timeout=30) as http:
         first = wait_for(http, submit(http)["id"], ended)
         assert first["status"] == "done", first
-        assert first["start_version"] is None and first["model_version"] == 1
+        assert first["start_version"] is None and first["version"] == 1
         progress = first["progress"]
         assert progress["rollouts"] >= 11 and progress["check_rollouts"] >= 1
         assert len(progress["curve"]) == progress["rollouts"]
@@ -131,7 +131,7 @@ def test_jobs_learn_store_and_feed_the_next_start(serve, workers):
 
         second = wait_for(http, submit(http, task={"length": 0.34}, init="model")["id"], ended)
         assert second["status"] == "done", second
-        assert (second["start_version"], second["model_version"]) == (1, 2)
+        assert (second["start_version"], second["version"]) == (1, 2)
         assert_one_primitive_per_done_job(http)
     assert "completed job 2" in workers.log("w1")
 
@@ -270,4 +270,4 @@ def test_cli_submit_wait_status_cancel_with_a_token(serve, workers):
     queued = cli("submit", "--length", "0.38", "--init", "nearest", env=env)
     assert queued.returncode == 0
     bad = cli("submit", "--length", "0.9", env=env)
-    assert bad.returncode == 2 and "outside the admissible range" in bad.stderr
+    assert bad.returncode == 2 and "outside the limits" in bad.stderr

@@ -18,9 +18,9 @@ from fastapi import HTTPException
 from gpdmp.service import jobs
 from gpdmp.service.db import make_engine, read_session, write_session
 from gpdmp.service.migrate import upgrade
-from gpdmp.service.models import Job, Primitive, Skill
 from gpdmp.service.schemas import JobComplete, JobCreate, JobFail, JobHeartbeat
 from gpdmp.service.skills import ensure_default_skills
+from gpdmp.service.tables import Job, Primitive, Skill
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, invariant, precondition, rule

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import datetime as dt
 import os
 import subprocess
 import sys
@@ -14,7 +15,7 @@ from gpdmp.service.app import create_app
 from gpdmp.service.config import Settings
 from gpdmp.service.db import make_engine
 from gpdmp.service.migrate import current_revision, downgrade, head_revision, upgrade
-from gpdmp.service.models import Base
+from gpdmp.service.tables import Base
 
 TABLES = {"skills", "primitives", "model_versions", "idempotency_keys"}
 
@@ -67,3 +68,63 @@ def test_service_refuses_an_unmigrated_database(database_url, test_client_class)
     with pytest.raises(RuntimeError, match="gpdmp-service migrate"):
         with test_client_class(create_app(Settings(database_url=database_url))):
             pass
+
+
+def test_names_migration_renames_columns_and_parameter_keys(database_url):
+    """0005: a database filled at 0004 keeps its data under the new names, and back again."""
+    engine = make_engine(database_url)
+    now = dt.datetime(2026, 12, 14, tzinfo=dt.UTC)
+    parameter = {"name": "length", "unit": "m", "size": 1, "valid": [0.3, 0.45],
+                 "range": [0.2, 0.6]}
+    selection = {"criterion": "modified_bic", "max_order": 4}
+    result = {"criterion": "modified_bic", "table": {}, "noise_scale": {"y": 0.1}, "n_samples": 1}
+    try:
+        upgrade(database_url, "0004")
+        old = sa.MetaData()
+        old.reflect(engine)
+        with engine.begin() as connection:
+            connection.execute(old.tables["skills"].insert().values(
+                id=1, name="s", description="", task=[parameter], dmp={"dims": ["y"]},
+                selection=selection, max_abs_weight=1e6, current_version=1, created_at=now))
+            connection.execute(old.tables["jobs"].insert().values(
+                id=1, skill_id=1, task={"length": 0.4}, init="model", method="model", seed=0,
+                max_rollouts=10, status="queued", attempts=0, max_attempts=3, model_version=1,
+                created_at=now, updated_at=now))
+            connection.execute(old.tables["primitives"].insert().values(
+                id=1, skill_id=1, task={"length": 0.4}, weights={"y": [0.0]}, source="learned",
+                job_id=1, created_at=now))
+            connection.execute(old.tables["model_versions"].insert().values(
+                id=1, skill_id=1, version=1, cause="insert", primitive_id=1, primitive_ids=[1],
+                n_primitives=1, orders={"y": 0}, model=None, fit=result, settings=selection,
+                created_at=now))
+        upgrade(database_url)
+        with engine.connect() as connection:
+            context = MigrationContext.configure(connection, opts={"compare_type": True})
+            assert compare_metadata(context, Base.metadata) == []
+        new = sa.MetaData()
+        new.reflect(engine)
+        with engine.connect() as connection:
+            skill = connection.execute(sa.select(new.tables["skills"])).mappings().one()
+            version = connection.execute(sa.select(new.tables["model_versions"])).mappings().one()
+            job = connection.execute(sa.select(new.tables["jobs"])).mappings().one()
+        assert "task" not in skill and skill["parameters"] == [
+            {"name": "length", "unit": "m", "size": 1, "nominal": [0.3, 0.45],
+             "limits": [0.2, 0.6]}]
+        assert skill["selection"] == selection
+        assert "fit" not in version and "settings" not in version
+        assert version["selection_result"] == result and version["selection"] == selection
+        assert "model_version" not in job and job["version"] == 1
+
+        downgrade(database_url, "0004")
+        back = sa.MetaData()
+        back.reflect(engine)
+        with engine.connect() as connection:
+            skill = connection.execute(sa.select(back.tables["skills"])).mappings().one()
+            version = connection.execute(sa.select(back.tables["model_versions"])).mappings().one()
+            job = connection.execute(sa.select(back.tables["jobs"])).mappings().one()
+        assert skill["task"] == [parameter]
+        assert version["fit"] == result and version["settings"] == selection
+        assert job["model_version"] == 1
+        assert current_revision(engine) == "0004"
+    finally:
+        engine.dispose()

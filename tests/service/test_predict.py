@@ -24,19 +24,19 @@ def test_no_primitives_is_409_with_a_clear_message(client):
 
 def test_model_prediction_shape_and_flags(filled, weights_for):
     inside = filled.get("/predict", params={"length": 0.36}).json()
-    assert set(inside) == {"skill", "task", "weights", "orders", "model_version",
-                           "extrapolation", "in_valid_range", "method"}
+    assert set(inside) == {"skill", "task", "weights", "orders", "version",
+                           "extrapolation", "in_nominal_range", "method"}
     assert inside["skill"] == "ball-in-cup" and inside["method"] == "model"
-    assert inside["task"] == {"length": 0.36} and inside["model_version"] == 5
+    assert inside["task"] == {"length": 0.36} and inside["version"] == 5
     assert [len(inside["weights"][d]) for d in ("y", "z")] == [55, 55]
-    assert inside["extrapolation"] is False and inside["in_valid_range"] is True
+    assert inside["extrapolation"] is False and inside["in_nominal_range"] is True
     # The synthetic truth is quadratic in y and constant in z: the fit must be close to it.
     truth = weights_for(0.36)
     assert np.allclose(inside["weights"]["y"], truth["y"], atol=0.05)
     assert np.allclose(inside["weights"]["z"], truth["z"], atol=0.05)
 
     outside = filled.get("/predict", params={"length": 0.50}).json()
-    assert outside["extrapolation"] is True and outside["in_valid_range"] is False
+    assert outside["extrapolation"] is True and outside["in_nominal_range"] is False
     edge = filled.get("/predict", params={"length": 0.40}).json()
     assert edge["extrapolation"] is False
 
@@ -45,7 +45,7 @@ def test_model_prediction_shape_and_flags(filled, weights_for):
 def test_baselines_on_the_same_primitives(filled, method, weights_for):
     answer = filled.get("/predict", params={"length": 0.37, "method": method}).json()
     assert answer["method"] == method and answer["orders"] is None
-    assert answer["model_version"] == 5
+    assert answer["version"] == 5
     assert [len(answer["weights"][d]) for d in ("y", "z")] == [55, 55]
     if method == "nearest":  # 0.37 is a stored primitive: its weights come back
         stored = filled.get("/primitives", params={"length_min": 0.37, "length_max": 0.37})
@@ -64,7 +64,7 @@ def test_gpr_baseline_is_capped(make_client, primitive_body):
 
 def test_old_versions_stay_readable(filled):
     v2 = filled.get("/predict", params={"length": 0.36, "version": 2}).json()
-    assert v2["model_version"] == 2 and v2["orders"] == {"y": 0, "z": 0}
+    assert v2["version"] == 2 and v2["orders"] == {"y": 0, "z": 0}
     assert v2["extrapolation"] is True  # version 2 was fitted on 0.31 and 0.33 only
     assert filled.get("/predict", params={"length": 0.36, "version": 6}).status_code == 404
     assert filled.get("/predict", params={"length": 0.36, "version": 0}).status_code == 422
@@ -91,11 +91,11 @@ def test_predictors_are_built_once_per_version(filled, primitive_body, monkeypat
     PREDICTORS.clear()
     before = [filled.get("/predict", params={"length": x}).json() for x in (0.36, 0.38, 0.36)]
     assert builds == [(5, "model")]  # not recomputed per request
-    assert before[0] == before[2] and before[0]["model_version"] == 5
+    assert before[0] == before[2] and before[0]["version"] == 5
     assert filled.post("/primitives", json=primitive_body(0.43)).status_code == 201
     after = filled.get("/predict", params={"length": 0.36}).json()
     assert builds == [(5, "model"), (6, "model")]  # a new version is a new entry
-    assert after["model_version"] == 6 and after["weights"] != before[0]["weights"]
+    assert after["version"] == 6 and after["weights"] != before[0]["weights"]
     old = filled.get("/predict", params={"length": 0.36, "version": 5}).json()
     assert old == before[0] and len(builds) == 2  # the old version's entry still serves
 
@@ -105,8 +105,8 @@ def test_predictors_are_built_once_per_version(filled, primitive_body, monkeypat
     ({"length": "long"}, "length", "must be a finite number"),
     ({"length": "nan"}, "length", "finite"),
     ({"length": "inf"}, "length", "finite"),
-    ({"length": 0.9}, "length", "outside the admissible range [0.2, 0.6] m"),
-    ({"length": 0.1}, "length", "outside the admissible range [0.2, 0.6] m"),
+    ({"length": 0.9}, "length", "outside the limits [0.2, 0.6] m"),
+    ({"length": 0.1}, "length", "outside the limits [0.2, 0.6] m"),
     ({"length": "0.3,0.4"}, "length", "expected a number"),
     ({"length": 0.4, "lenght": 0.4}, "lenght", "unknown task parameter"),
     ({"length": 0.4, "version": "two"}, "version", "valid integer"),

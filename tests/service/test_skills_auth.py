@@ -14,8 +14,8 @@ from gpdmp.service.db import make_engine
 PLANAR = {
     "name": "planar-reach",
     "description": "reach a target on a table",
-    "task": [{"name": "target", "unit": "m", "size": 2, "range": [-1.0, 1.0]},
-             {"name": "speed", "unit": "m/s", "valid": [0.2, 0.8], "range": [0.1, 1.0]}],
+    "parameters": [{"name": "target", "unit": "m", "size": 2, "limits": [-1.0, 1.0]},
+                   {"name": "speed", "unit": "m/s", "nominal": [0.2, 0.8], "limits": [0.1, 1.0]}],
     "dmp": {"dims": ["x", "y", "z"], "n_kernels": 10, "duration": 1.0,
             "start": [0.0, 0.0, 0.0], "goal": [0.1, 0.2, 0.0]},
     "selection": {"criterion": "loo", "max_order": 2},
@@ -26,9 +26,9 @@ def test_default_skill_from_assets(client):
     skills = client.get("/skills").json()
     assert [s["name"] for s in skills] == ["ball-in-cup"]
     skill = client.get("/skills/ball-in-cup").json()
-    (length,) = skill["task"]
+    (length,) = skill["parameters"]
     assert length["name"] == "length" and length["unit"] == "m"
-    assert length["valid"] == [0.30, 0.45] and length["range"] == [0.20, 0.60]
+    assert length["nominal"] == [0.30, 0.45] and length["limits"] == [0.20, 0.60]
     assert skill["dmp"]["dims"] == ["y", "z"] and skill["dmp"]["n_kernels"] == 55
     assert skill["selection"]["criterion"] == "modified_bic"
     assert client.get("/skills/nope").status_code == 404
@@ -67,8 +67,8 @@ def test_new_skill_with_vector_task_parameter(client):
     (lambda b: b["dmp"].update(duration="long"), ["body", "dmp"]),
     (lambda b: b["dmp"].update(duration=1e4, dt=0.001), ["body", "dmp"]),
     (lambda b: b["selection"].update(criterion="vibes"), ["body", "selection"]),
-    (lambda b: b["task"][1].update(range=[1.0, 0.1]), ["body", "task", 1, "range"]),
-    (lambda b: b["task"][1].update(name="method"), ["body", "task"]),
+    (lambda b: b["parameters"][1].update(limits=[1.0, 0.1]), ["body", "parameters", 1, "limits"]),
+    (lambda b: b["parameters"][1].update(name="method"), ["body", "parameters"]),
 ])
 def test_bad_skill_definitions_are_422(client, change, loc):
     body = copy.deepcopy(PLANAR)

@@ -28,8 +28,8 @@ CASES = [
      "dimension is missing"),
     ("extra_dim", lambda b: b["weights"].update(x=b["weights"]["y"]), ["body", "weights", "x"],
      "unknown dimension"),
-    ("length_high", _set("task", "length", value=0.61), LENGTH, "outside the admissible range"),
-    ("length_low", _set("task", "length", value=0.19), LENGTH, "outside the admissible range"),
+    ("length_high", _set("task", "length", value=0.61), LENGTH, "outside the limits"),
+    ("length_low", _set("task", "length", value=0.19), LENGTH, "outside the limits"),
     ("length_text", _set("task", "length", value="long"), LENGTH, "valid number"),
     ("length_string_number", _set("task", "length", value="0.37"), LENGTH, "valid number"),
     ("length_bool", _set("task", "length", value=True), LENGTH, "valid number"),
@@ -118,7 +118,7 @@ def test_integer_weights_and_task_are_numbers(client, primitive_body):
     body["task"]["length"] = 0  # an int, but outside the range: refused for the range only
     response = client.post("/primitives", json=body)
     assert response.status_code == 422
-    assert "admissible range" in response.json()["detail"][0]["msg"]
+    assert "outside the limits" in response.json()["detail"][0]["msg"]
     body["task"]["length"] = 0.4
     assert client.post("/primitives", json=body).status_code == 201
 

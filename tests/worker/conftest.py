@@ -1,12 +1,12 @@
 """Shared fixtures of the worker tests: one ball-in-cup task (thread pool) per session."""
 
 import pytest
-from gpdmp.worker.task import BallInCupTask
+from gpdmp.worker.ball_in_cup import BallInCupEnvironment
 
 
 @pytest.fixture(scope="session")
 def task():
-    t = BallInCupTask(nthread=2)
+    t = BallInCupEnvironment(nthread=2)
     yield t
     t.close()
 
@@ -14,6 +14,6 @@ def task():
 @pytest.fixture(scope="session")
 def task_s1():
     """The level the demonstration was designed at (S1): there its imitation misses the cup."""
-    t = BallInCupTask(nthread=2, level="S1")
+    t = BallInCupEnvironment(nthread=2, level="S1")
     yield t
     t.close()

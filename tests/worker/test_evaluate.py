@@ -6,7 +6,7 @@ import pytest
 from gpdmp.worker.learn import imitate_demonstration
 from gpdmp.worker.sim import perturb
 from gpdmp.worker.sim.evaluate import Evaluator
-from gpdmp.worker.sim.model import CupSpec
+from gpdmp.worker.sim.scene import CupSpec
 
 
 @pytest.fixture(scope="module")

@@ -4,14 +4,14 @@ import json
 
 import numpy as np
 import pytest
-from gpdmp.worker.learn import imitate_demonstration, learn, load_demonstration, load_primitive
-from gpdmp.worker.task import (
+from gpdmp.worker.ball_in_cup import (
     HELDOUT_STREAM_BASE,
     N_VALIDITY,
     STOP_STREAM_BASE,
     Validity,
     valid_interval,
 )
+from gpdmp.worker.learn import imitate_demonstration, learn, load_demonstration, load_primitive
 
 
 def test_demonstration_is_500_hz_and_its_imitation_needs_rl(task_s1):

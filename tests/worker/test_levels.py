@@ -1,9 +1,9 @@
 """Calibration levels: named, frozen, the default is the chosen one, today's S1 kept."""
 
 import pytest
+from gpdmp.worker.ball_in_cup import BallInCupEnvironment
 from gpdmp.worker.sim import perturb
 from gpdmp.worker.sim.levels import DEFAULT_LEVEL, LEVELS, get_level
-from gpdmp.worker.task import BallInCupTask
 
 
 def test_s1_is_the_precalibration_task():
@@ -13,7 +13,7 @@ def test_s1_is_the_precalibration_task():
 
 
 def test_default_task_uses_the_default_level():
-    task = BallInCupTask(nthread=1)
+    task = BallInCupEnvironment(nthread=1)
     try:
         lv = get_level(DEFAULT_LEVEL)
         assert task.level == lv and DEFAULT_LEVEL != "S1"
@@ -25,7 +25,7 @@ def test_default_task_uses_the_default_level():
 
 
 def test_explicit_spec_and_perturbation_override_the_level():
-    task = BallInCupTask(nthread=1, level="C1", perturbation=perturb.NONE)
+    task = BallInCupEnvironment(nthread=1, level="C1", perturbation=perturb.NONE)
     try:
         assert task.evaluator.perturbation == perturb.NONE
         assert task.evaluator.spec.half_width == LEVELS["C1"].half_width

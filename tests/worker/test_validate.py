@@ -5,10 +5,10 @@ from __future__ import annotations
 import httpx
 import numpy as np
 import pytest
+from gpdmp.worker.ball_in_cup import HELDOUT_STREAM_BASE, MAX_SEED, STOP_STREAM_BASE
 from gpdmp.worker.cli import main
 from gpdmp.worker.client import ServiceClient
 from gpdmp.worker.learn import imitate_demonstration
-from gpdmp.worker.task import HELDOUT_STREAM_BASE, MAX_SEED, STOP_STREAM_BASE
 from gpdmp.worker.validate import HELD_OUT_SEED, parse_lengths
 
 

@@ -46,12 +46,12 @@ STREAMS, DRAWS = 2, 10
 
 def one_run(level: str, seed: int) -> dict:
     """Both baseline figures for one level and one seed."""
+    from gpdmp.worker.ball_in_cup import BallInCupEnvironment
     from gpdmp.worker.learn import imitate_demonstration, learn
-    from gpdmp.worker.task import BallInCupTask
 
     from gpdmp.dmp import DMP
 
-    task = BallInCupTask(level=level, nthread=1)
+    task = BallInCupEnvironment(level=level, nthread=1)
     try:
         t0 = time.perf_counter()
         base = learn(task, imitate_demonstration(), 0.37, seed=seed, max_rollouts=CAP)

@@ -1,8 +1,8 @@
 """Shared measurement protocol of the experiments: held-out verdicts, rollout accounting, stats.
 
 - Held-out validity: a policy's success rate at a length is measured on ``streams`` held-out
-  perturbation streams (``gpdmp.worker.task.HELDOUT_STREAM_BASE + k``) of ``draws`` rollouts each,
-  never seen by any learner; it is *valid* there when the success rate is at least
+  perturbation streams (``gpdmp.worker.ball_in_cup.HELDOUT_STREAM_BASE + k``) of ``draws``
+  rollouts each, never seen by any learner; it is *valid* there when the success rate is at least
   ``VALID_RATE``. The paper's test (10 consecutive successes) passes a policy of true rate p
   with probability p^10 (0.35 at p = 0.9); a rate over several streams is the steadier verdict,
   and each stream's pass/fail of the paper's test is reported beside it.
@@ -18,8 +18,8 @@ import statistics
 from collections.abc import Sequence
 
 import numpy as np
+from gpdmp.worker.ball_in_cup import N_VALIDITY, BallInCupEnvironment
 from gpdmp.worker.learn import Learned
-from gpdmp.worker.task import N_VALIDITY, BallInCupTask
 
 VALID_RATE = 0.9
 
@@ -30,7 +30,7 @@ def grid(lo: float, hi: float, step: float) -> list[float]:
     return [round(lo + i * step, 4) for i in range(n + 1)]
 
 
-def sweep(task: BallInCupTask, config, weights: np.ndarray, lengths: Sequence[float], *,
+def sweep(task: BallInCupEnvironment, config, weights: np.ndarray, lengths: Sequence[float], *,
           streams: int, draws: int) -> dict:
     """Held-out success rates of one policy ``weights [2, N]`` at each length (m)."""
     rates, passes = [], []

@@ -79,10 +79,10 @@ class Settings:
 
 def learn_base(seed: int, settings: Settings) -> dict:
     """0.37 m from the imitated demonstration; its weights and the run's summary."""
+    from gpdmp.worker.ball_in_cup import BallInCupEnvironment
     from gpdmp.worker.learn import imitate_demonstration, learn
-    from gpdmp.worker.task import BallInCupTask
 
-    task = BallInCupTask(level=settings.level, nthread=1)
+    task = BallInCupEnvironment(level=settings.level, nthread=1)
     try:
         t0 = time.perf_counter()
         out = learn(task, imitate_demonstration(), BASE, seed=seed, max_rollouts=settings.cap,
@@ -183,7 +183,7 @@ class _Run:
         dims = list(self.config.dims)
         # Every criterion's choice, recomputed with the core on the stored primitives and the
         # skill's own settings (the service's refit runs the same code; its choice is checked).
-        sel = select_orders(lengths, weights, SelectionSettings.from_dict(info["settings"]))
+        sel = select_orders(lengths, weights, SelectionSettings.from_dict(info["selection"]))
         if list(sel.orders) != [info["orders"][d] for d in dims]:
             raise RuntimeError(f"service orders {info['orders']} != core {sel.orders}")
         chosen = {c: list(sel.chosen(c)) for c in sel.table}
@@ -203,7 +203,7 @@ class _Run:
         out = {"K": k, "db_lengths": lengths.tolist(), "table": sel.to_dict()["table"],
                "orders": [info["orders"][d] for d in dims], "chosen": chosen,
                "noise_scale": [info["noise_scale"][d] for d in dims],
-               "settings": info["settings"], "models": {}}
+               "selection": info["selection"], "models": {}}
         out["models"]["selected"] = self.judge(service("model"), lengths)
         out["models"]["lwr"] = self.judge(service("lwr"), lengths)
         # Orders with J <= K (J = K interpolates); a higher order would be underdetermined.
@@ -232,12 +232,12 @@ def _skill_variants(replicate_scale: list[float]) -> list[dict]:
 
 def run_seed(seed: int, settings: Settings, base: dict, replicate_scale: list[float]) -> dict:
     """All four experiments for one seed; a plain dict."""
+    from gpdmp.worker.ball_in_cup import BallInCupEnvironment
     from gpdmp.worker.client import ServiceClient
     from gpdmp.worker.main_job import local_service
-    from gpdmp.worker.task import BallInCupTask
 
     t0 = time.perf_counter()
-    task = BallInCupTask(level=settings.level, nthread=1)
+    task = BallInCupEnvironment(level=settings.level, nthread=1)
     try:
         with tempfile.TemporaryDirectory(prefix="gpdmp-paper-") as tmp, \
                 local_service(Path(tmp)) as url, ServiceClient(url) as client:

@@ -18,7 +18,7 @@ import mujoco.rollout
 import numpy as np
 from gpdmp.worker.sim import perturb, reward
 from gpdmp.worker.sim.levels import get_level
-from gpdmp.worker.sim.model import (
+from gpdmp.worker.sim.scene import (
     BALL,
     BALL_QPOS,
     BALL_QVEL,

@@ -1,7 +1,7 @@
 """Named calibration levels of the simulated task: cup geometry plus perturbation magnitudes.
 
 A level fixes everything that decides how tolerant the task is: the cup's inner half-width and
-depth (``gpdmp.worker.sim.model.CupSpec``, filled into ``assets/ball_in_cup.xml``) and the perturbed
+depth (``gpdmp.worker.sim.scene.CupSpec``, filled into ``assets/ball_in_cup.xml``) and the perturbed
 robot's magnitudes (``gpdmp.worker.sim.perturb.Perturbation``). The string length is per rollout.
 
 - ``S1``: the level before calibration (cup 0.045 m half-width, 0.08 m deep; tracking noise
@@ -10,7 +10,7 @@ robot's magnitudes (``gpdmp.worker.sim.perturb.Perturbation``). The string lengt
   (``gpdmp.worker.experiments.calibration``; table in ``benchmarks/results/paper/``). The cup size,
   the tracking noise and the string-length jitter vary; the ball's initial offset and velocity
   keep their S1 magnitudes.
-- ``DEFAULT_LEVEL``: the level the calibration chose; the default of ``BallInCupTask()``,
+- ``DEFAULT_LEVEL``: the level the calibration chose; the default of ``BallInCupEnvironment()``,
   hence of the worker, the main job and the jobs.
 """
 
@@ -19,7 +19,7 @@ from __future__ import annotations
 import dataclasses
 
 from gpdmp.worker.sim import perturb
-from gpdmp.worker.sim.model import CupSpec
+from gpdmp.worker.sim.scene import CupSpec
 
 
 @dataclasses.dataclass(frozen=True)

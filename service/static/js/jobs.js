@@ -100,7 +100,7 @@ function select(id) {
 
 function resultCell(job) {
   if (job.primitive_id !== null && job.primitive_id !== undefined) {
-    return `primitive ${job.primitive_id}` + (job.model_version ? ` -> v${job.model_version}` : "");
+    return `primitive ${job.primitive_id}` + (job.version ? ` -> v${job.version}` : "");
   }
   return job.error ? h("span", { class: "error", title: job.error }, job.error.slice(0, 60)) : "-";
 }

@@ -12,7 +12,7 @@ import * as validity from "./validity.js";
 const POLL_MS = 3000;
 
 // Everything the panels show, as the API returned it. `param` is the skill's (first scalar)
-// task parameter, e.g. {name: "length", unit: "m", valid: [0.3, 0.45], range: [0.2, 0.6]}.
+// task parameter, e.g. {name: "length", unit: "m", nominal: [0.3, 0.45], limits: [0.2, 0.6]}.
 // `length` is the task parameter's value the prediction panel shows; `axis` its slider range.
 const state = {
   skill: null, param: null, version: 0, model: null, primitives: [], history: [], axis: [0, 1],
@@ -21,7 +21,7 @@ const state = {
 window.gpdmp = { state, plotData };
 
 function taskAxis(param) {
-  const [lo, hi] = param.range ?? param.valid ?? [0, 1];
+  const [lo, hi] = param.limits ?? param.nominal ?? [0, 1];
   return [lo, hi];
 }
 
@@ -46,7 +46,7 @@ async function refresh() {
 async function loadSkill(name) {
   const skill = await api(`/skills/${encodeURIComponent(name)}`);
   state.skill = skill;
-  state.param = skill.task.find((p) => (p.size ?? 1) === 1) ?? null;
+  state.param = skill.parameters.find((p) => (p.size ?? 1) === 1) ?? null;
   if (!state.param) {
     setStatus(`skill ${name}: the dashboard needs a scalar task parameter`, "error");
     return;

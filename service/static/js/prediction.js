@@ -68,7 +68,7 @@ export function configure(state) {
   $("#length-label").textContent = label;
   numberBox().setAttribute("aria-label", `${label}, exact value`);
   if (state.length === undefined || state.length < lo || state.length > hi) {
-    const [vlo, vhi] = state.param.valid ?? state.axis;
+    const [vlo, vhi] = state.param.nominal ?? state.axis;
     state.length = Math.round(((vlo + vhi) / 2) * 1000) / 1000;
   }
   range().value = numberBox().value = String(state.length);
@@ -85,11 +85,11 @@ function rangesNote(state) {
     node.hidden = !r;
     if (r) Object.assign(node.style, { left: `${pct(state, r[0])}%`, width: `${pct(state, r[1]) - pct(state, r[0])}%` });
   };
-  mark(ruler.querySelector(".valid-range"), state.param.valid);
+  mark(ruler.querySelector(".nominal-range"), state.param.nominal);
   mark(ruler.querySelector(".training-range"), training);
   $("#ranges-note").textContent = (training
     ? `training range ${num(training[0])}-${num(training[1])} ${unit} (v${state.version})` : "no model yet")
-    + (state.param.valid ? `; valid range ${num(state.param.valid[0])}-${num(state.param.valid[1])} ${unit}` : "");
+    + (state.param.nominal ? `; nominal range ${num(state.param.nominal[0])}-${num(state.param.nominal[1])} ${unit}` : "");
 }
 
 export function render(state) {
@@ -179,10 +179,10 @@ function summary(state, results) {
   fill($("#prediction-summary tbody"), listed.map(([method, r]) => h("tr", { dataset: { method } },
     h("td", {}, h("span", { class: "chip", style: `background:${METHOD_COLORS[method]}` }), METHOD_LABELS[method]),
     ...(r.error ? [h("td", { colspan: 4, class: "error" }, r.error)] : [
-      h("td", {}, `v${r.model_version}`),
+      h("td", {}, `v${r.version}`),
       h("td", {}, orders(r.orders)),
       h("td", { class: r.extrapolation ? "flag" : null }, r.extrapolation ? "yes" : "no"),
-      h("td", {}, r.in_valid_range ? "yes" : "no"),
+      h("td", {}, r.in_nominal_range ? "yes" : "no"),
     ]))));
 }
 

@@ -1,9 +1,9 @@
 // Primitives along the task axis: a plot (reward over the task parameter; retracted ones grey)
-// with the model's training range and the skill's valid range shaded, and a table.
+// with the model's training range and the skill's nominal range shaded, and a table.
 import { $, fill, h, num } from "./dom.js";
 import { GREY, METHOD_COLORS, plot, redraw } from "./plot.js";
 
-export const VALID_COLOR = "rgba(35, 145, 58, 0.10)";
+export const NOMINAL_COLOR = "rgba(35, 145, 58, 0.10)";
 export const TRAINING_COLOR = "rgba(31, 99, 180, 0.14)";
 const MARKER = "#333";
 
@@ -15,7 +15,7 @@ export function trainingRange(modelOut, param) {
 
 export function taskRanges(state, modelOut = state.model) {
   const ranges = [];
-  if (state.param.valid) ranges.push({ from: state.param.valid[0], to: state.param.valid[1], color: VALID_COLOR });
+  if (state.param.nominal) ranges.push({ from: state.param.nominal[0], to: state.param.nominal[1], color: NOMINAL_COLOR });
   const training = trainingRange(modelOut, state.param);
   if (training) ranges.push({ from: training[0], to: training[1], color: TRAINING_COLOR });
   return ranges;

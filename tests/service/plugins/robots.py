@@ -10,19 +10,19 @@ from __future__ import annotations
 import os
 import time
 
+from gpdmp.worker.ball_in_cup import BallInCupEnvironment
 from gpdmp.worker.environment import EnvironmentPlugin, ball_in_cup
-from gpdmp.worker.task import BallInCupTask
 
 DELAY = float(os.environ.get("GPDMP_TEST_ROLLOUT_DELAY", "0.05"))  # s per rollout
 
 
-class SlowBallInCup(BallInCupTask):
+class SlowBallInCup(BallInCupEnvironment):
     def evaluate(self, config, weights, *args, **kwargs):
         time.sleep(DELAY * len(weights))
         return super().evaluate(config, weights, *args, **kwargs)
 
 
-class BrokenBallInCup(BallInCupTask):
+class BrokenBallInCup(BallInCupEnvironment):
     def evaluate(self, *args, **kwargs):
         raise RuntimeError("the robot's arm controller is not responding")
 

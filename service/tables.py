@@ -1,5 +1,8 @@
 """ORM tables: skills, primitives (immutable; retracted, never deleted), model versions, keys,
-learning jobs, validity evaluations."""
+learning jobs, validity evaluations.
+
+Named tables, not models: "model" in this project means the global model only (README, Glossary).
+"""
 
 from __future__ import annotations
 
@@ -62,15 +65,15 @@ class Base(DeclarativeBase):
 
 
 class Skill(Base):
-    """A skill: its task parameters, DMP configuration and model-selection settings."""
+    """A skill: its task parameters, DMP configuration and selection settings."""
 
     __tablename__ = "skills"
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     name: Mapped[str] = mapped_column(String(64), unique=True)
     description: Mapped[str] = mapped_column(Text, default="")
-    # [{"name": "length", "unit": "m", "size": 1, "valid": [lo, hi], "range": [lo, hi]}, ...]
-    task: Mapped[list[dict[str, Any]]] = mapped_column(JSONType)
+    # [{"name": "length", "unit": "m", "size": 1, "nominal": [lo, hi], "limits": [lo, hi]}, ...]
+    parameters: Mapped[list[dict[str, Any]]] = mapped_column(JSONType)
     dmp: Mapped[dict[str, Any]] = mapped_column(JSONType)  # gpdmp.dmp.DMPConfig.to_dict()
     selection: Mapped[dict[str, Any]] = mapped_column(JSONType)  # SelectionSettings.to_dict()
     # Largest |weight| a primitive may have (schemas.SkillCreate.max_abs_weight).
@@ -123,8 +126,9 @@ class ModelVersion(Base):
     n_primitives: Mapped[int] = mapped_column(Integer)
     orders: Mapped[dict[str, int] | None] = mapped_column(JSONType, nullable=True)
     model: Mapped[dict[str, Any] | None] = mapped_column(JSONType, nullable=True)
-    fit: Mapped[dict[str, Any] | None] = mapped_column(JSONType, nullable=True)  # Selection
-    settings: Mapped[dict[str, Any]] = mapped_column(JSONType)  # selection settings used
+    # gpdmp.selection.SelectionResult: criterion, table, noise scale, n_samples
+    selection_result: Mapped[dict[str, Any] | None] = mapped_column(JSONType, nullable=True)
+    selection: Mapped[dict[str, Any]] = mapped_column(JSONType)  # selection settings used
     # Per task component [lo, hi] of the primitives fitted on: predictions outside extrapolate.
     task_bounds: Mapped[list[list[float]] | None] = mapped_column(JSONType, nullable=True)
     created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime(), default=utcnow)
@@ -174,7 +178,7 @@ class Job(Base):
     # use_alter: primitives.job_id points back here (only matters for metadata.create_all).
     primitive_id: Mapped[int | None] = mapped_column(
         ForeignKey("primitives.id", ondelete="RESTRICT", use_alter=True), nullable=True)
-    model_version: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    version: Mapped[int | None] = mapped_column(Integer, nullable=True)  # the one it produced
     error: Mapped[str | None] = mapped_column(Text, nullable=True)
     created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime(), default=utcnow)
     updated_at: Mapped[dt.datetime] = mapped_column(UTCDateTime(), default=utcnow)

@@ -2,7 +2,7 @@
 
 The template is ``assets/ball_in_cup.xml``; :class:`CupSpec` holds every number that goes into
 it. Geometry and gains follow ``shared/notes/simulation.md`` (measured on a prototype) and were
-re-checked in ``tests/worker/test_model.py``.
+re-checked in ``tests/worker/test_scene.py``.
 """
 
 from __future__ import annotations
@@ -171,5 +171,5 @@ def load_model(spec: CupSpec) -> mujoco.MjModel:
     model = mujoco.MjModel.from_xml_string(build_mjcf(spec))
     if (model.nsensordata != N_SENSORDATA or model.nu != N_CTRL
             or mujoco.mj_stateSize(model, STATE) != N_STATE):
-        raise RuntimeError("assets/ball_in_cup.xml does not match worker.sim.model's layout")
+        raise RuntimeError("assets/ball_in_cup.xml does not match worker.sim.scene's layout")
     return model

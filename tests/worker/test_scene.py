@@ -3,7 +3,7 @@
 import mujoco
 import numpy as np
 import pytest
-from gpdmp.worker.sim.model import BALL, RIM, STRING, CupSpec, build_mjcf, check_length, load_model
+from gpdmp.worker.sim.scene import BALL, RIM, STRING, CupSpec, build_mjcf, check_length, load_model
 
 
 @pytest.mark.parametrize("length", [0.30, 0.33, 0.37, 0.41, 0.45])

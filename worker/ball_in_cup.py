@@ -18,7 +18,7 @@ import numpy as np
 from gpdmp.worker.sim import perturb
 from gpdmp.worker.sim.evaluate import Evaluator, Result
 from gpdmp.worker.sim.levels import Level, get_level
-from gpdmp.worker.sim.model import CupSpec
+from gpdmp.worker.sim.scene import CupSpec
 
 from gpdmp.dmp import DMPConfig, rollout_batch
 
@@ -74,7 +74,7 @@ class Validity:
     nominal_success: bool
 
 
-class BallInCupTask:
+class BallInCupEnvironment:
     """Ball-in-a-cup at any string length, for primitives with dims ("y", "z").
 
     Parameters
