@@ -86,10 +86,10 @@ def search_teacher(ev: Evaluator, t: np.ndarray, rng: np.random.Generator) -> np
 def main() -> None:
     rng = np.random.default_rng(SEED)
     t = np.arange(int(round(DURATION / DT)) + 1) * DT
-    task = BallInCupEnvironment()
-    ev = task.evaluator
+    env = BallInCupEnvironment()
+    ev = env.evaluator
     # Search on the whole rollout (motion, recorded still part, then the hold).
-    t_roll = np.arange(int(round((DURATION + task.hold) / DT)) + 1) * DT
+    t_roll = np.arange(int(round((DURATION + env.hold) / DT)) + 1) * DT
     teacher = search_teacher(ev, t_roll, rng)
     teacher_pos = paths(teacher[None], t)[0][0]
     res = ev.simulate(LENGTH, *paths(teacher[None], t_roll)[:2], traces=True)
@@ -103,8 +103,8 @@ def main() -> None:
         demo[:, 0] += amplitude * bump
         demo = np.round(demo, 6)  # check exactly what the CSV will hold (1 um resolution)
         dmp = imitate(t, demo, dims=("y", "z"), n_kernels=55, dt=DT)
-        nominal = task.evaluate(dmp.config, dmp.weights[None], LENGTH)
-        perturbed = task.evaluate(dmp.config, np.repeat(dmp.weights[None], 10, 0), LENGTH,
+        nominal = env.evaluate(dmp.config, dmp.weights[None], LENGTH)
+        perturbed = env.evaluate(dmp.config, np.repeat(dmp.weights[None], 10, 0), LENGTH,
                                   seed=0)
         r = float(nominal.returns[0])
         print(f"bump {amplitude * 100:.1f} cm: imitation return {r:.3f}, "

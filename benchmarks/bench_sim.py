@@ -56,49 +56,49 @@ def _best_rates(fns: dict, n_rollouts: int, repeats: int = REPEATS
     return {name: (n_rollouts / wall[name], n_rollouts / cpu[name]) for name in fns}
 
 
-def _python_loop(model, state0, ctrl) -> np.ndarray:
+def _python_loop(mj_model, state0, ctrl) -> np.ndarray:
     """Plain Python mj_step loop: ctrl in, sensordata out, one rollout after another."""
-    data = mujoco.MjData(model)
+    data = mujoco.MjData(mj_model)
     n_roll, n_steps, _ = ctrl.shape
-    sens = np.empty((n_roll, n_steps, model.nsensordata))
+    sens = np.empty((n_roll, n_steps, mj_model.nsensordata))
     for i in range(n_roll):
-        mujoco.mj_resetData(model, data)
-        mujoco.mj_setState(model, data, state0[i], STATE)
+        mujoco.mj_resetData(mj_model, data)
+        mujoco.mj_setState(mj_model, data, state0[i], STATE)
         for k in range(n_steps):
             data.ctrl[:] = ctrl[i, k]
-            mujoco.mj_step(model, data)
+            mujoco.mj_step(mj_model, data)
             sens[i, k] = data.sensordata
     return sens
 
 
-def speed(task: BallInCupEnvironment, config, weights: np.ndarray) -> str:
+def speed(env: BallInCupEnvironment, config, weights: np.ndarray) -> str:
     """Evaluator vs bare mujoco.rollout vs Python loop vs contacts off (nominal rollouts)."""
-    ev = task.evaluator
-    model = ev.model(LENGTH)
-    pos, vel = task.controls(config, weights)
+    ev = env.evaluator
+    mj_model = ev.scene(LENGTH)
+    pos, vel = env.controls(config, weights)
     n_roll, n_steps, _ = pos.shape
     # The exact inputs the evaluator builds, precomputed for the bare call.
     inputs = ev.inputs(LENGTH, pos, vel)
     state0, ctrl = inputs.state0, inputs.ctrl
-    datas = [mujoco.MjData(model) for _ in range(NTHREAD)]
-    nocontact = _no_contact_copy(model)
+    datas = [mujoco.MjData(mj_model) for _ in range(NTHREAD)]
+    nocontact = _no_contact_copy(mj_model)
     n_loop = 8
     with mujoco.rollout.Rollout(nthread=NTHREAD) as pool, \
             mujoco.rollout.Rollout(nthread=0) as one_thread:
         rates = _best_rates({
-            "bare": lambda: pool.rollout(model, datas, state0, ctrl),
-            "evaluator": lambda: task.evaluate(config, weights, LENGTH),
-            "perturbed": lambda: task.evaluate(config, weights, LENGTH, seed=0),
+            "bare": lambda: pool.rollout(mj_model, datas, state0, ctrl),
+            "evaluator": lambda: env.evaluate(config, weights, LENGTH),
+            "perturbed": lambda: env.evaluate(config, weights, LENGTH, seed=0),
             "free": lambda: pool.rollout(nocontact, datas, state0, ctrl),
-            "bare_1": lambda: one_thread.rollout(model, datas[:1], state0, ctrl),
+            "bare_1": lambda: one_thread.rollout(mj_model, datas[:1], state0, ctrl),
         }, n_roll)
-        loop = _best_rates({"loop": lambda: _python_loop(model, state0[:n_loop], ctrl[:n_loop])},
+        loop = _best_rates({"loop": lambda: _python_loop(mj_model, state0[:n_loop], ctrl[:n_loop])},
                            n_loop, repeats=2)["loop"]
-        _, sens_bare = pool.rollout(model, datas, state0, ctrl)
-    res = task.evaluate(config, weights, LENGTH, traces=True)
+        _, sens_bare = pool.rollout(mj_model, datas, state0, ctrl)
+    res = env.evaluate(config, weights, LENGTH, traces=True)
     identical = bool(np.array_equal(res.ball, sens_bare[:, :, BALL])
                      and np.array_equal(res.rim, sens_bare[:, :, RIM]))
-    loop_identical = bool(np.array_equal(_python_loop(model, state0[:n_loop], ctrl[:n_loop]),
+    loop_identical = bool(np.array_equal(_python_loop(mj_model, state0[:n_loop], ctrl[:n_loop]),
                                          sens_bare[:n_loop]))
     bare_wall, bare_cpu = rates["bare"]
 
@@ -122,7 +122,7 @@ def speed(task: BallInCupEnvironment, config, weights: np.ndarray) -> str:
         "|---|---|---|---|---|---|",
         row("evaluator (DMP batch + mujoco.rollout + reward/success/instability checks)",
             rates["evaluator"]),
-        row(f"evaluator with {task.level.name} perturbations (noise draws, per-rollout model "
+        row(f"evaluator with {env.level.name} perturbations (noise draws, per-rollout scene "
             "copies)",
             rates["perturbed"]),
         row("bare `mujoco.rollout`, precomputed controls", rates["bare"]),
@@ -137,27 +137,27 @@ def speed(task: BallInCupEnvironment, config, weights: np.ndarray) -> str:
     return md
 
 
-def _no_contact_copy(model: mujoco.MjModel) -> mujoco.MjModel:
-    """A copy of ``model`` with contacts disabled (the ball passes through the cup)."""
-    m = copy.copy(model)
+def _no_contact_copy(mj_model: mujoco.MjModel) -> mujoco.MjModel:
+    """A copy of ``mj_model`` with contacts disabled (the ball passes through the cup)."""
+    m = copy.copy(mj_model)
     m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
     return m
 
 
-def learning(task: BallInCupEnvironment, dmp) -> tuple[str, list]:
+def learning(env: BallInCupEnvironment, dmp) -> tuple[str, list]:
     """PoWER from the imitated demonstration at 0.37 m, several seeds."""
     rows, runs = [], []
     for seed in SEEDS:
         t0 = time.perf_counter()
-        out = learn(task, dmp, LENGTH, seed=seed, max_rollouts=MAX_ROLLOUTS)
+        out = learn(env, dmp, LENGTH, seed=seed, max_rollouts=MAX_ROLLOUTS)
         wall = time.perf_counter() - t0
         runs.append(out)
         rows.append(f"| {seed} | {out.rollouts if out.converged else f'{MAX_ROLLOUTS}+ (cap)'} | "
                     f"{out.check_rollouts} | {out.total_rollouts} | {out.reward:.3f} | "
                     f"{out.success} | {out.unstable} | {wall:.1f} |")
     md = "\n".join([
-        f"Level {task.level.name}. From the imitated demonstration (55 kernels, nominal return "
-        f"{task.evaluate(dmp.config, dmp.weights[None], LENGTH).returns[0]:.3f}) at "
+        f"Level {env.level.name}. From the imitated demonstration (55 kernels, nominal return "
+        f"{env.evaluate(dmp.config, dmp.weights[None], LENGTH).returns[0]:.3f}) at "
         f"l = {LENGTH} m. PoWER: 11 initial rollouts, 1 per iteration, best-10 importance "
         f"sampling, exploration std 2.5 cm (cup position) at beta = 1; every exploration rollout "
         f"is perturbed. Stopping rule (gpdmp.worker.learn): after an update whose exploration "
@@ -185,13 +185,13 @@ def _median_range(values: list[float]) -> str:
     return f"{statistics.median(values):.0f} ({min(values):.0f}-{max(values):.0f})"
 
 
-def validity(task: BallInCupEnvironment, runs: list) -> tuple[str, list]:
+def validity(env: BallInCupEnvironment, runs: list) -> tuple[str, list]:
     """Held-out validity range of each learned 0.37 m policy over 0.30-0.45 m."""
     header = "| seed | " + " | ".join(f"{x * 100:.0f}" for x in SWEEP) + " | valid interval |"
     rows = [header, "|---|" + "---|" * len(SWEEP) + "---|"]
     sweeps, ranges = [], []
     for run in runs:
-        v = sweep(task, run.config, run.weights, SWEEP, streams=STREAMS, draws=DRAWS)
+        v = sweep(env, run.config, run.weights, SWEEP, streams=STREAMS, draws=DRAWS)
         sweeps.append(v)
         interval = valid_range(v, LENGTH)
         ranges.append(interval)
@@ -205,7 +205,7 @@ def validity(task: BallInCupEnvironment, runs: list) -> tuple[str, list]:
                f"{_median_range([r[0] * 100 for r in got])} to "
                f"{_median_range([r[1] * 100 for r in got])} cm")
     md = "\n".join([
-        f"Level {task.level.name}. Held-out success rate ({STREAMS} streams x {DRAWS} perturbed "
+        f"Level {env.level.name}. Held-out success rate ({STREAMS} streams x {DRAWS} perturbed "
         f"rollouts per length, streams no learner saw; bold = valid, rate >= {VALID_RATE:.0%}) "
         f"at each string length (cm) for the policy each seed learned at {LENGTH} m:",
         "",
@@ -219,21 +219,21 @@ def validity(task: BallInCupEnvironment, runs: list) -> tuple[str, list]:
 
 def s0_control(dmp) -> str:
     """Same protocol with no perturbation at all (the notes' S0), for comparison."""
-    task0 = BallInCupEnvironment(perturbation=perturb.NONE, nthread=NTHREAD)
+    env0 = BallInCupEnvironment(perturbation=perturb.NONE, nthread=NTHREAD)
     lines = []
     try:
         for seed in range(3):
-            out = learn(task0, dmp, LENGTH, seed=seed, max_rollouts=MAX_ROLLOUTS)
-            v = sweep(task0, out.config, out.weights, SWEEP, streams=1, draws=N_VALIDITY)
+            out = learn(env0, dmp, LENGTH, seed=seed, max_rollouts=MAX_ROLLOUTS)
+            v = sweep(env0, out.config, out.weights, SWEEP, streams=1, draws=N_VALIDITY)
             ok = [f"{x:.2f}" for x, good in zip(v["lengths"], v["valid"], strict=True) if good]
             lines.append(f"- seed {seed}: {out.rollouts} + {out.check_rollouts} rollouts; "
                          f"succeeds at {', '.join(ok) or 'no length'} m")
     finally:
-        task0.close()
+        env0.close()
     return "\n".join(lines)
 
 
-def restarts(task: BallInCupEnvironment, start) -> str:
+def restarts(env: BallInCupEnvironment, start) -> str:
     """PoWER at other lengths started from the learned 0.37 m policy (nearest-neighbour start)."""
     from gpdmp.dmp import DMP
 
@@ -242,10 +242,10 @@ def restarts(task: BallInCupEnvironment, start) -> str:
     for length in (0.34, 0.40):
         counts = []
         for seed in range(3):
-            out = learn(task, init, length, seed=seed, max_rollouts=MAX_ROLLOUTS)
+            out = learn(env, init, length, seed=seed, max_rollouts=MAX_ROLLOUTS)
             counts.append((str(out.rollouts) if out.converged else f"{MAX_ROLLOUTS}+")
                           + f" + {out.check_rollouts}")
-        r0 = task.evaluate(init.config, init.weights[None], length).returns[0]
+        r0 = env.evaluate(init.config, init.weights[None], length).returns[0]
         lines.append(f"- l = {length:.2f} m (initial nominal return {r0:.3f}): exploration + "
                      f"stop-test rollouts {', '.join(counts)} (seeds 0-2, cap {MAX_ROLLOUTS})")
     return "\n".join(lines)
@@ -254,40 +254,40 @@ def restarts(task: BallInCupEnvironment, start) -> str:
 def main() -> None:
     """Run the simulation benchmark and write results/sim.md and the figures."""
     t_start = time.perf_counter()
-    task = BallInCupEnvironment(nthread=NTHREAD)
+    env = BallInCupEnvironment(nthread=NTHREAD)
     dmp = imitate_demonstration()
-    learn_md, runs = learning(task, dmp)
+    learn_md, runs = learning(env, dmp)
     best = next((r for r in runs if r.converged), runs[0])
     rng = np.random.default_rng(0)
     explore = best.weights[None] + rng.normal(0, 20.0, (BATCH, *best.weights.shape))
-    speed_md = speed(task, best.config, explore)
-    valid_md, sweeps = validity(task, runs)
-    task_s1 = BallInCupEnvironment(nthread=NTHREAD, level="S1")
-    learn_s1_md, runs_s1 = learning(task_s1, dmp)
-    valid_s1_md, _ = validity(task_s1, runs_s1)
-    task_s1.close()
+    speed_md = speed(env, best.config, explore)
+    valid_md, sweeps = validity(env, runs)
+    env_s1 = BallInCupEnvironment(nthread=NTHREAD, level="S1")
+    learn_s1_md, runs_s1 = learning(env_s1, dmp)
+    valid_s1_md, _ = validity(env_s1, runs_s1)
+    env_s1.close()
     s0_md = s0_control(dmp)
-    restart_md = restarts(task, best)
+    restart_md = restarts(env, best)
     # Figures
     plots.learning_curves([r.curve for r in runs_s1], RESULTS / "sim_learning_curves.png",
                           labels=[f"seed {r.seed}" for r in runs_s1],
                           title=f"PoWER from the demonstration at l = {LENGTH} m (level S1)")
-    res = task.evaluate(best.config, np.stack([dmp.weights, best.weights]), LENGTH, traces=True)
+    res = env.evaluate(best.config, np.stack([dmp.weights, best.weights]), LENGTH, traces=True)
     plots.trajectories(res, RESULTS / "sim_trajectories.png",
                        labels=["imitated demonstration", f"learned (seed {best.seed})"],
-                       title=f"l = {LENGTH} m, level {task.level.name}")
+                       title=f"l = {LENGTH} m, level {env.level.name}")
     v0 = sweeps[runs.index(best)]
     n_total = STREAMS * DRAWS
     plots.validity_range(v0["lengths"], [round(r * n_total) for r in v0["rates"]], n_total,
                          RESULTS / "sim_validity_range.png", trained_at=LENGTH,
                          title=f"policy learned at {LENGTH} m (seed {best.seed}, level "
-                               f"{task.level.name}), held-out", valid=v0["valid"])
+                               f"{env.level.name}), held-out", valid=v0["valid"])
     t_demo, demo = load_demonstration()
-    commanded, _ = task.controls(dmp.config, dmp.weights[None])  # the DMP, then the hold
-    plots.demonstration(t_demo, demo, np.arange(commanded.shape[1]) * task.evaluator.dt,
+    commanded, _ = env.controls(dmp.config, dmp.weights[None])  # the DMP, then the hold
+    plots.demonstration(t_demo, demo, np.arange(commanded.shape[1]) * env.evaluator.dt,
                         commanded[0], RESULTS / "sim_demonstration.png")
-    physics = _physics_facts(task, dmp, runs)
-    task.close()
+    physics = _physics_facts(env, dmp, runs)
+    env.close()
     body = "\n\n".join([
         "## Speed", speed_md,
         f"## Learning one primitive from the demonstration (default level {DEFAULT_LEVEL})",
@@ -310,22 +310,22 @@ def main() -> None:
     print(f"wrote {path}")
 
 
-def _physics_facts(task: BallInCupEnvironment, dmp, runs: list) -> str:
+def _physics_facts(env: BallInCupEnvironment, dmp, runs: list) -> str:
     """Tracking error, string stretch, ball sinking on landing, speeds, actuator force."""
     weights = np.stack([dmp.weights] + [r.weights for r in runs])
-    res = task.evaluate(runs[0].config, weights, LENGTH, traces=True)
-    pos, vel = task.controls(runs[0].config, weights)
+    res = env.evaluate(runs[0].config, weights, LENGTH, traces=True)
+    pos, vel = env.controls(runs[0].config, weights)
     err = np.abs(res.rim[:, :, 1:] - pos).max()
-    spec = task.evaluator.spec
+    spec = env.evaluator.spec
     h = res.ball[..., 2] - res.rim[..., 2]
     dy = np.abs(res.ball[..., 1] - res.rim[..., 1])
     resting = -spec.depth + spec.ball_radius
     in_cup = (dy < spec.half_width) & (h < 0) & (h > -spec.depth - 0.005)
     sink = float(np.max(np.where(in_cup, resting - h, 0.0)))
-    acc = np.gradient(vel, task.evaluator.dt, axis=1)
+    acc = np.gradient(vel, env.evaluator.dt, axis=1)
     force = spec.cup_mass * np.abs(acc).max()
     n_end = int(round(SETTLE_FRACTION * pos.shape[1]))
-    hold_speed = np.abs(np.diff(res.rim[:, -n_end:, 1:], axis=1)).max() / task.evaluator.dt
+    hold_speed = np.abs(np.diff(res.rim[:, -n_end:, 1:], axis=1)).max() / env.evaluator.dt
     return "\n".join([
         f"Over the imitated demonstration and the {len(runs)} learned policies (nominal robot):",
         f"- cup tracking error (rim vs commanded position): max {err * 1e3:.2f} mm",

@@ -111,20 +111,20 @@ def _learn(args: argparse.Namespace) -> int:
     # Heavy imports here so that --help and argument errors stay instant.
     from gpdmp.worker.ball_in_cup import BallInCupEnvironment
 
-    task = BallInCupEnvironment()  # a thread pool, nothing simulated: validation needs its timestep
+    env = BallInCupEnvironment()  # a thread pool, nothing simulated: validation needs its timestep
     try:
         try:
-            length, dmp = _validated(args, task.check_config)
+            length, dmp = _validated(args, env.check_config)
         except (ValueError, OSError) as exc:
             return _fail(str(exc))
-        learned = learn_with_progress(task, dmp, length, seed=args.seed,
+        learned = learn_with_progress(env, dmp, length, seed=args.seed,
                                       max_rollouts=args.max_rollouts, quiet=args.quiet)
         if args.plot is not None:
             from gpdmp.worker import plots
 
-            plots.primitive_figures(task, dmp, learned, args.plot)
+            plots.primitive_figures(env, dmp, learned, args.plot)
     finally:
-        task.close()
+        env.close()
     text = json.dumps(learned.to_dict(), indent=1)
     if args.out is None:
         print(text)
@@ -139,7 +139,7 @@ def _learn(args: argparse.Namespace) -> int:
     return 0 if learned.converged else EXIT_NOT_CONVERGED
 
 
-def learn_with_progress(task, dmp, length: float, *, seed: int, max_rollouts: int,
+def learn_with_progress(env, dmp, length: float, *, seed: int, max_rollouts: int,
                         quiet: bool = False):
     """`gpdmp.worker.learn.learn` with a progress bar on stderr (rollouts, current and best
     return)."""
@@ -156,7 +156,7 @@ def learn_with_progress(task, dmp, length: float, *, seed: int, max_rollouts: in
         bar.refresh()
 
     try:
-        return learn(task, dmp, length, seed=seed, max_rollouts=max_rollouts, progress=progress)
+        return learn(env, dmp, length, seed=seed, max_rollouts=max_rollouts, progress=progress)
     finally:
         bar.close()
 

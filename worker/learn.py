@@ -84,7 +84,7 @@ class Learned:
     stop_tests : int
         Stopping tests run (passed or failed).
     level : str
-        Calibration level of the task it was learned in.
+        Calibration level of the environment it was learned in.
     """
 
     config: DMPConfig
@@ -184,14 +184,14 @@ def load_primitive(path: str | Path) -> DMP:
     return DMP(config, weights)
 
 
-def learn(task: BallInCupEnvironment, dmp: DMP, length: float, *, seed: int = 0,
+def learn(env: BallInCupEnvironment, dmp: DMP, length: float, *, seed: int = 0,
           max_rollouts: int = MAX_ROLLOUTS, position_std: float = POSITION_STD,
           progress: Callable[[dict], None] | None = None) -> Learned:
     """Run PoWER from ``dmp`` at string length ``length`` (m) until it passes the stopping test.
 
     Parameters
     ----------
-    task : BallInCupEnvironment
+    env : BallInCupEnvironment
     dmp : DMP
         Initial policy (config and weights [2, N]).
     length : float
@@ -214,14 +214,14 @@ def learn(task: BallInCupEnvironment, dmp: DMP, length: float, *, seed: int = 0,
     length = check_length(length)
     seed = check_seed(seed)
     config = dmp.config
-    task.check_config(config)
-    test = _StopTest(task, config, length, seed)
-    unstable_before = _unstable(task)
+    env.check_config(config)
+    test = _StopTest(env, config, length, seed)
+    unstable_before = _unstable(env)
 
     def evaluate(weights: np.ndarray) -> np.ndarray:
         start = test.explored
         idx = np.arange(start, start + len(weights))
-        res = task.evaluate(config, weights, length, seed=seed, indices=idx)
+        res = env.evaluate(config, weights, length, seed=seed, indices=idx)
         test.explored += len(weights)
         test.last_explore_success = bool(res.successes[-1])
         return res.returns
@@ -238,28 +238,28 @@ def learn(task: BallInCupEnvironment, dmp: DMP, length: float, *, seed: int = 0,
     pcfg = PowerConfig(n_initial=11, n_best=10, batch_size=1, max_rollouts=max_rollouts,
                        gamma=gamma, patience=0, final_evaluation=False)
     result = power(evaluate, dmp.weights, pcfg, seed=seed, callback=callback, stop=test)
-    nominal = task.evaluate(config, result.theta[None], length)
+    nominal = env.evaluate(config, result.theta[None], length)
     test.rollouts += 1
     converged = result.stopped_by == "stop"
     return Learned(config, result.theta, length, float(nominal.returns[0]),
                    bool(nominal.successes[0]), converged, result.n_rollouts, test.rollouts,
                    converged, [tuple(c) for c in result.curve], seed,
-                   _unstable(task) - unstable_before, test.n_tests,
-                   getattr(getattr(task, "level", None), "name", None))
+                   _unstable(env) - unstable_before, test.n_tests,
+                   getattr(getattr(env, "level", None), "name", None))
 
 
-def _unstable(task) -> int:
+def _unstable(env) -> int:
     # Rollouts the simulator could not simulate. Only a simulator counts them: another
     # environment plugin (gpdmp.worker.environment), e.g. a real robot, need not have the counter.
-    return int(getattr(getattr(task, "evaluator", None), "n_unstable", 0))
+    return int(getattr(getattr(env, "evaluator", None), "n_unstable", 0))
 
 
 class _StopTest:
     """The stopping rule of the module docstring; called by PoWER with each updated mean."""
 
-    def __init__(self, task: BallInCupEnvironment, config: DMPConfig, length: float,
+    def __init__(self, env: BallInCupEnvironment, config: DMPConfig, length: float,
                  seed: int) -> None:
-        self.task, self.config, self.length = task, config, length
+        self.env, self.config, self.length = env, config, length
         self.stream = STOP_STREAM_BASE + seed
         self.explored = 0                # exploration rollouts so far
         self.last_explore_success = False
@@ -273,7 +273,7 @@ class _StopTest:
             return False
         w = np.repeat(theta[None], N_VALIDITY, axis=0)
         idx = np.arange(self._used, self._used + N_VALIDITY)
-        ok = self.task.evaluate(self.config, w, self.length, seed=self.stream,
+        ok = self.env.evaluate(self.config, w, self.length, seed=self.stream,
                                 indices=idx).successes
         # Sequential: a robot stops at the first failure, so only the draws up to it are
         # executed, counted and consumed; the batch simulated beyond it is discarded unseen.

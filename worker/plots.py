@@ -75,7 +75,7 @@ def trajectories(res: Result, path: str | Path, labels: Sequence[str] | None = N
     return _save(fig, path)
 
 
-def primitive_figures(task: BallInCupEnvironment, initial: DMP, learned: Learned,
+def primitive_figures(env: BallInCupEnvironment, initial: DMP, learned: Learned,
                       directory: str | Path) -> list[Path]:
     """The figures of one learned primitive (``learn --plot``): its learning curve, and the
     nominal cup and ball paths of the initial and the learned policy, named by
@@ -84,7 +84,7 @@ def primitive_figures(task: BallInCupEnvironment, initial: DMP, learned: Learned
     curve = learning_curves([learned.curve], directory / f"learning_curve_{learned.tag}.png",
                             title=f"PoWER at l = {learned.length} m")
     weights = np.stack([initial.weights, learned.weights])
-    res = task.evaluate(learned.config, weights, learned.length, traces=True)
+    res = env.evaluate(learned.config, weights, learned.length, traces=True)
     paths = trajectories(res, directory / f"trajectories_{learned.tag}.png",
                          labels=["initial", "learned"], title=f"l = {learned.length} m")
     return [curve, paths]

@@ -79,7 +79,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return parser
 
 
-def measure(task, config, weights_at, lengths: list[float], trials: int, seed: int,
+def measure(env, config, weights_at, lengths: list[float], trials: int, seed: int,
             quiet: bool = False) -> list[dict]:
     """Per length: successes of ``trials`` perturbed rollouts of ``weights_at(length)`` [2, N].
 
@@ -93,7 +93,7 @@ def measure(task, config, weights_at, lengths: list[float], trials: int, seed: i
     bar = tqdm(lengths, unit="length", disable=quiet, file=sys.stderr, desc="validity")
     for length in bar:
         weights = np.repeat(np.asarray(weights_at(length), dtype=float)[None], trials, axis=0)
-        outcome = task.evaluate(config, weights, length, seed=seed, indices=np.arange(trials))
+        outcome = env.evaluate(config, weights, length, seed=seed, indices=np.arange(trials))
         successes = int(outcome.successes.sum())
         results.append({"task": {"length": length}, "trials": trials, "successes": successes,
                         "mean_return": float(outcome.returns.mean())})
@@ -137,13 +137,13 @@ def run(args: argparse.Namespace) -> int:
                                       version=version)
                 return [pred["weights"][d] for d in dims]
 
-            task = BallInCupEnvironment()
+            env = BallInCupEnvironment()
             try:
-                task.check_config(config)
-                results = measure(task, config, weights_at, lengths, args.trials, args.seed,
+                env.check_config(config)
+                results = measure(env, config, weights_at, lengths, args.trials, args.seed,
                                   args.quiet)
             finally:
-                task.close()
+                env.close()
             stored = client.post_validity({
                 "skill": args.skill, "version": version, "method": args.method,
                 "seed": args.seed, "results": results})

@@ -1,18 +1,18 @@
-"""Shared fixtures of the worker tests: one ball-in-cup task (thread pool) per session."""
+"""Shared fixtures of the worker tests: one ball-in-cup environment (thread pool) per session."""
 
 import pytest
 from gpdmp.worker.ball_in_cup import BallInCupEnvironment
 
 
 @pytest.fixture(scope="session")
-def task():
+def env():
     t = BallInCupEnvironment(nthread=2)
     yield t
     t.close()
 
 
 @pytest.fixture(scope="session")
-def task_s1():
+def env_s1():
     """The level the demonstration was designed at (S1): there its imitation misses the cup."""
     t = BallInCupEnvironment(nthread=2, level="S1")
     yield t

@@ -19,11 +19,11 @@ def batch():
 
 
 @pytest.mark.parametrize("seed", [None, 5])
-def test_batched_equals_sequential_exactly(task, batch, seed):
+def test_batched_equals_sequential_exactly(env, batch, seed):
     config, weights = batch
-    together = task.evaluate(config, weights, 0.37, seed=seed, traces=True)
+    together = env.evaluate(config, weights, 0.37, seed=seed, traces=True)
     for i in range(len(weights)):
-        alone = task.evaluate(config, weights[i:i + 1], 0.37, seed=seed, indices=[i],
+        alone = env.evaluate(config, weights[i:i + 1], 0.37, seed=seed, indices=[i],
                               traces=True)
         np.testing.assert_array_equal(alone.ball[0], together.ball[i])
         np.testing.assert_array_equal(alone.rim[0], together.rim[i])
@@ -33,25 +33,25 @@ def test_batched_equals_sequential_exactly(task, batch, seed):
     assert not together.unstable.any()
 
 
-def test_single_thread_pool_gives_the_same_numbers(task, batch):
+def test_single_thread_pool_gives_the_same_numbers(env, batch):
     config, weights = batch
     ev = Evaluator(nthread=1)
     try:
-        one = ev.simulate(0.37, *task.controls(config, weights), seed=3, traces=True)
+        one = ev.simulate(0.37, *env.controls(config, weights), seed=3, traces=True)
     finally:
         ev.close()
-    two = task.evaluate(config, weights, 0.37, seed=3, traces=True)
+    two = env.evaluate(config, weights, 0.37, seed=3, traces=True)
     np.testing.assert_array_equal(one.ball, two.ball)
     np.testing.assert_array_equal(one.returns, two.returns)
 
 
-def test_perturbations_are_seeded_and_change_the_outcome(task, batch):
+def test_perturbations_are_seeded_and_change_the_outcome(env, batch):
     config, weights = batch
     w = np.repeat(weights[:1], 4, axis=0)
-    a = task.evaluate(config, w, 0.37, seed=1, traces=True)
-    b = task.evaluate(config, w, 0.37, seed=1, traces=True)
-    c = task.evaluate(config, w, 0.37, seed=2, traces=True)
-    nominal = task.evaluate(config, w[:1], 0.37, traces=True)
+    a = env.evaluate(config, w, 0.37, seed=1, traces=True)
+    b = env.evaluate(config, w, 0.37, seed=1, traces=True)
+    c = env.evaluate(config, w, 0.37, seed=2, traces=True)
+    nominal = env.evaluate(config, w[:1], 0.37, traces=True)
     np.testing.assert_array_equal(a.ball, b.ball)
     assert not np.array_equal(a.ball, c.ball)
     assert len(set(a.returns.round(6))) > 1  # each rollout of the batch is perturbed differently
@@ -94,47 +94,47 @@ def test_instability_is_reported_not_scored():
     assert ev.n_unstable == 2
 
 
-def test_normal_rollouts_are_not_flagged(task, batch):
+def test_normal_rollouts_are_not_flagged(env, batch):
     config, weights = batch
-    res = task.evaluate(config, weights, 0.45, seed=0)
+    res = env.evaluate(config, weights, 0.45, seed=0)
     assert not res.unstable.any() and res.warnings == {}
     assert np.all(res.max_stretch < 0.02)
 
 
-def test_bad_control_shapes_are_rejected(task):
+def test_bad_control_shapes_are_rejected(env):
     with pytest.raises(ValueError, match=r"\[P, T, 2\]"):
-        task.evaluator.simulate(0.37, np.zeros((1, 10, 3)), np.zeros((1, 10, 3)))
+        env.evaluator.simulate(0.37, np.zeros((1, 10, 3)), np.zeros((1, 10, 3)))
 
 
-def test_indices_must_match_the_batch(task):
+def test_indices_must_match_the_batch(env):
     pos = np.zeros((1, 10, 2))
     with pytest.raises(ValueError, match="indices"):
-        task.evaluator.simulate(0.37, pos, pos, seed=0, indices=[0, 1, 2])
+        env.evaluator.simulate(0.37, pos, pos, seed=0, indices=[0, 1, 2])
 
 
-def test_no_model_is_compiled_on_the_hot_path(task, batch, monkeypatch):
+def test_no_model_is_compiled_on_the_hot_path(env, batch, monkeypatch):
     """Once a length has been simulated, further batches there (perturbed or not) reuse
     the compiled model and its jittered copies."""
     config, weights = batch
-    task.evaluate(config, weights, 0.38, seed=0)
+    env.evaluate(config, weights, 0.38, seed=0)
 
     def compile_(*args, **kwargs):
         raise AssertionError("model compiled again")
 
     monkeypatch.setattr(mujoco.MjModel, "from_xml_string", compile_)
-    task.evaluate(config, weights, 0.38)
-    task.evaluate(config, weights[:2], 0.38, seed=1)
+    env.evaluate(config, weights, 0.38)
+    env.evaluate(config, weights[:2], 0.38, seed=1)
 
 
-def test_results_do_not_depend_on_earlier_batches(task, batch):
+def test_results_do_not_depend_on_earlier_batches(env, batch):
     """The per-thread MjData serve every length: what they simulated before leaves no trace."""
     config, weights = batch
-    task.evaluate(config, weights, 0.45, seed=2)
-    task.evaluate(config, weights, 0.31)
-    used = task.evaluate(config, weights, 0.37, seed=1, traces=True)
+    env.evaluate(config, weights, 0.45, seed=2)
+    env.evaluate(config, weights, 0.31)
+    used = env.evaluate(config, weights, 0.37, seed=1, traces=True)
     fresh = Evaluator(nthread=2)
     try:
-        new = fresh.simulate(0.37, *task.controls(config, weights), seed=1, traces=True)
+        new = fresh.simulate(0.37, *env.controls(config, weights), seed=1, traces=True)
     finally:
         fresh.close()
     np.testing.assert_array_equal(used.ball, new.ball)

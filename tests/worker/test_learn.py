@@ -14,37 +14,37 @@ from gpdmp.worker.ball_in_cup import (
 from gpdmp.worker.learn import imitate_demonstration, learn, load_demonstration, load_primitive
 
 
-def test_demonstration_is_500_hz_and_its_imitation_needs_rl(task_s1):
+def test_demonstration_is_500_hz_and_its_imitation_needs_rl(env_s1):
     """At S1, the level the demonstration was made for (at the wider calibrated cup the
     imitation already lands the ball: README, Results)."""
-    task = task_s1
+    env = env_s1
     t, pos = load_demonstration()
     assert np.allclose(np.diff(t), 0.002) and pos.shape == (t.size, 2)
     dmp = imitate_demonstration()
     assert dmp.weights.shape == (2, 55)
-    res = task.evaluate(dmp.config, dmp.weights[None], 0.37)
+    res = env.evaluate(dmp.config, dmp.weights[None], 0.37)
     assert 0 < res.returns[0] < 0.9  # the ball gets above the rim ...
     assert not res.successes[0]      # ... but does not land: RL is needed
 
 
-def test_short_learning_run_improves_the_return(task_s1):
-    task = task_s1
+def test_short_learning_run_improves_the_return(env_s1):
+    env = env_s1
     dmp = imitate_demonstration()
-    before = task.evaluate(dmp.config, dmp.weights[None], 0.37).returns[0]
-    learned = learn(task, dmp, 0.37, seed=0, max_rollouts=40)
+    before = env.evaluate(dmp.config, dmp.weights[None], 0.37).returns[0]
+    learned = learn(env, dmp, 0.37, seed=0, max_rollouts=40)
     assert learned.reward > before + 0.2
     assert learned.rollouts <= 40
     assert learned.curve[0][0] == 1 and len(learned.curve) == learned.rollouts
     assert learned.success or not learned.converged  # converged implies a nominal success
 
 
-def test_stop_test_uses_fresh_draws_and_costs_less_than_exploration(task_s1, monkeypatch):
+def test_stop_test_uses_fresh_draws_and_costs_less_than_exploration(env_s1, monkeypatch):
     """Outside exploration (stream ``seed``) only the stop stream and one final nominal
     rollout are simulated; no stop-test draw is counted twice; ``check_rollouts`` counts
     exactly the rollouts a robot would run (a test ends at its first failure); and the
     stopping rule's budget holds: check_rollouts <= exploration + N_VALIDITY + 1."""
-    task = task_s1
-    evaluate = task.evaluate
+    env = env_s1
+    evaluate = env.evaluate
     calls = []
 
     def recording(config, weights, length, *, seed=None, indices=None, **kwargs):
@@ -54,8 +54,8 @@ def test_stop_test_uses_fresh_draws_and_costs_less_than_exploration(task_s1, mon
             calls.append((seed, idx, res.successes.copy()))
         return res
 
-    monkeypatch.setattr(task, "evaluate", recording)
-    learned = learn(task, imitate_demonstration(), 0.37, seed=3, max_rollouts=150)
+    monkeypatch.setattr(env, "evaluate", recording)
+    learned = learn(env, imitate_demonstration(), 0.37, seed=3, max_rollouts=150)
     assert learned.converged and learned.valid
     stop = [(idx, ok) for seed, idx, ok in calls if seed == STOP_STREAM_BASE + 3]
     assert {seed for seed, _, _ in calls} == {None, STOP_STREAM_BASE + 3}
@@ -72,7 +72,7 @@ def test_stop_test_uses_fresh_draws_and_costs_less_than_exploration(task_s1, mon
     assert learned.total_rollouts == learned.rollouts + learned.check_rollouts
 
 
-def test_progress_reports_stop_test_rollouts_and_can_abort(task_s1):
+def test_progress_reports_stop_test_rollouts_and_can_abort(env_s1):
     """The worker loop aborts learning by raising from the progress callback."""
     seen = []
 
@@ -85,15 +85,15 @@ def test_progress_reports_stop_test_rollouts_and_can_abort(task_s1):
             raise Abort
 
     with pytest.raises(Abort):
-        learn(task_s1, imitate_demonstration(), 0.45, seed=0, max_rollouts=100,
+        learn(env_s1, imitate_demonstration(), 0.45, seed=0, max_rollouts=100,
               progress=progress)
     assert [r["rollouts"] for r in seen] == [11, 12, 13]
     assert {"rollouts", "return", "best", "check_rollouts"} <= set(seen[-1])
 
 
-def test_primitive_json_round_trip(task, tmp_path):
+def test_primitive_json_round_trip(env, tmp_path):
     dmp = imitate_demonstration()
-    learned = learn(task, dmp, 0.37, seed=3, max_rollouts=12)
+    learned = learn(env, dmp, 0.37, seed=3, max_rollouts=12)
     path = tmp_path / "p.json"
     path.write_text(json.dumps(learned.to_dict()))
     d = json.loads(path.read_text())
@@ -123,12 +123,12 @@ def test_load_primitive_rejects_weights_that_are_not_numbers(value, tmp_path):
         load_primitive(path)
 
 
-def test_cup_is_brought_to_rest_for_the_success_window(task):
+def test_cup_is_brought_to_rest_for_the_success_window(env):
     """After the DMP's duration the cup stops smoothly and is still during the last 10 %."""
     dmp = imitate_demonstration()
-    pos, vel = task.controls(dmp.config, dmp.weights[None])
+    pos, vel = env.controls(dmp.config, dmp.weights[None])
     n_dmp = dmp.config.n_steps
-    assert pos.shape[1] == task.n_steps(dmp.config) == n_dmp + 300
+    assert pos.shape[1] == env.n_steps(dmp.config) == n_dmp + 300
     traj = dmp.rollout()
     np.testing.assert_array_equal(pos[0, :n_dmp], traj.pos)
     # continuous at the junction: the first hold step moves as the DMP was moving
@@ -138,27 +138,27 @@ def test_cup_is_brought_to_rest_for_the_success_window(task):
     assert np.abs(np.diff(pos[0, -n_end:], axis=0)).max() < 1e-5
 
 
-def test_learned_policy_is_valid_only_near_its_length(task):
+def test_learned_policy_is_valid_only_near_its_length(env):
     """Generalization matters at the default (calibrated) level, judged on held-out streams:
     the 0.37 m policy succeeds at 0.37 m and mostly fails 4 cm away on either side."""
-    learned = learn(task, imitate_demonstration(), 0.37, seed=4)
+    learned = learn(env, imitate_demonstration(), 0.37, seed=4)
     assert learned.converged and learned.valid
-    rates = {x: task.heldout_successes(learned.config, learned.weights, x, 2, 10).mean()
+    rates = {x: env.heldout_successes(learned.config, learned.weights, x, 2, 10).mean()
              for x in (0.33, 0.37, 0.41)}
     assert rates[0.37] >= 0.9
     assert rates[0.33] <= 0.3 and rates[0.41] <= 0.3
 
 
-def test_heldout_streams_are_not_the_learners_streams(task):
+def test_heldout_streams_are_not_the_learners_streams(env):
     """Held-out draws differ from the stop test's and exploration's (stream numbers)."""
     dmp = imitate_demonstration()
     w = np.repeat(dmp.weights[None], 10, axis=0)
-    runs = [task.evaluate(dmp.config, w, 0.40, seed=s).returns
+    runs = [env.evaluate(dmp.config, w, 0.40, seed=s).returns
             for s in (HELDOUT_STREAM_BASE, STOP_STREAM_BASE, 0)]
     assert not np.array_equal(runs[0], runs[1]) and not np.array_equal(runs[0], runs[2])
-    ok = task.heldout_successes(dmp.config, dmp.weights, 0.40, 2, 10)
+    ok = env.heldout_successes(dmp.config, dmp.weights, 0.40, 2, 10)
     assert ok.shape == (2, 10) and ok.dtype == bool
-    np.testing.assert_array_equal(ok[0], task.evaluate(dmp.config, w, 0.40,
+    np.testing.assert_array_equal(ok[0], env.evaluate(dmp.config, w, 0.40,
                                                        seed=HELDOUT_STREAM_BASE).successes)
 
 

@@ -13,24 +13,24 @@ def test_s1_is_the_precalibration_task():
 
 
 def test_default_task_uses_the_default_level():
-    task = BallInCupEnvironment(nthread=1)
+    env = BallInCupEnvironment(nthread=1)
     try:
         lv = get_level(DEFAULT_LEVEL)
-        assert task.level == lv and DEFAULT_LEVEL != "S1"
-        assert task.evaluator.spec.half_width == lv.half_width
-        assert task.evaluator.spec.depth == lv.depth
-        assert task.evaluator.perturbation == lv.perturbation
+        assert env.level == lv and DEFAULT_LEVEL != "S1"
+        assert env.evaluator.spec.half_width == lv.half_width
+        assert env.evaluator.spec.depth == lv.depth
+        assert env.evaluator.perturbation == lv.perturbation
     finally:
-        task.close()
+        env.close()
 
 
 def test_explicit_spec_and_perturbation_override_the_level():
-    task = BallInCupEnvironment(nthread=1, level="C1", perturbation=perturb.NONE)
+    env = BallInCupEnvironment(nthread=1, level="C1", perturbation=perturb.NONE)
     try:
-        assert task.evaluator.perturbation == perturb.NONE
-        assert task.evaluator.spec.half_width == LEVELS["C1"].half_width
+        assert env.evaluator.perturbation == perturb.NONE
+        assert env.evaluator.spec.half_width == LEVELS["C1"].half_width
     finally:
-        task.close()
+        env.close()
 
 
 def test_unknown_level_is_refused():

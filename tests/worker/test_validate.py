@@ -40,7 +40,7 @@ def test_bad_input_exits_2_before_anything_runs(args, message, capsys):
     assert message in capsys.readouterr().err
 
 
-def test_measures_in_the_simulation_and_posts_against_the_version(live_server, task, capsys):
+def test_measures_in_the_simulation_and_posts_against_the_version(live_server, env, capsys):
     url = live_server()
     demonstration = imitate_demonstration()
     with ServiceClient(url) as client:
@@ -61,7 +61,7 @@ def test_measures_in_the_simulation_and_posts_against_the_version(live_server, t
         length = result["task"]["length"]
         pred = httpx.get(f"{url}/predict", params={"length": length, "version": 1}).json()
         weights = np.repeat(np.array([[pred["weights"]["y"], pred["weights"]["z"]]]), 4, axis=0)
-        outcome = task.evaluate(demonstration.config, weights, length, seed=HELD_OUT_SEED,
+        outcome = env.evaluate(demonstration.config, weights, length, seed=HELD_OUT_SEED,
                                 indices=np.arange(4))
         assert result["trials"] == 4
         assert result["successes"] == int(outcome.successes.sum())

@@ -1,4 +1,4 @@
-"""Calibration of the simulated task against the paper's two baselines only (issue 9, part 1).
+"""Calibration of the simulation against the paper's two baselines only (issue 9, part 1).
 
 For each candidate level (``gpdmp.worker.sim.levels``) and each calibration seed:
 
@@ -51,18 +51,18 @@ def one_run(level: str, seed: int) -> dict:
 
     from gpdmp.dmp import DMP
 
-    task = BallInCupEnvironment(level=level, nthread=1)
+    env = BallInCupEnvironment(level=level, nthread=1)
     try:
         t0 = time.perf_counter()
-        base = learn(task, imitate_demonstration(), 0.37, seed=seed, max_rollouts=CAP)
-        sw = sweep(task, base.config, base.weights, LENGTHS, streams=STREAMS, draws=DRAWS)
-        restart = learn(task, DMP(base.config, base.weights), 0.40, seed=seed, max_rollouts=CAP)
+        base = learn(env, imitate_demonstration(), 0.37, seed=seed, max_rollouts=CAP)
+        sw = sweep(env, base.config, base.weights, LENGTHS, streams=STREAMS, draws=DRAWS)
+        restart = learn(env, DMP(base.config, base.weights), 0.40, seed=seed, max_rollouts=CAP)
         return {"level": level, "seed": seed, "learn_037": learned_summary(base),
                 "sweep_037": sw, "range_037": valid_range(sw, 0.37),
                 "learn_040_from_037": learned_summary(restart),
                 "wall_s": round(time.perf_counter() - t0, 1)}
     finally:
-        task.close()
+        env.close()
 
 
 def score(row: dict) -> float:

@@ -30,12 +30,12 @@ def grid(lo: float, hi: float, step: float) -> list[float]:
     return [round(lo + i * step, 4) for i in range(n + 1)]
 
 
-def sweep(task: BallInCupEnvironment, config, weights: np.ndarray, lengths: Sequence[float], *,
+def sweep(env: BallInCupEnvironment, config, weights: np.ndarray, lengths: Sequence[float], *,
           streams: int, draws: int) -> dict:
     """Held-out success rates of one policy ``weights [2, N]`` at each length (m)."""
     rates, passes = [], []
     for length in lengths:
-        ok = task.heldout_successes(config, weights, float(length), streams, draws)
+        ok = env.heldout_successes(config, weights, float(length), streams, draws)
         rates.append(float(ok.mean()))
         # The paper's test on each stream: its first N_VALIDITY draws all succeed.
         passes.append(int(ok[:, :N_VALIDITY].all(axis=1).sum()))

@@ -82,15 +82,15 @@ def learn_base(seed: int, settings: Settings) -> dict:
     from gpdmp.worker.ball_in_cup import BallInCupEnvironment
     from gpdmp.worker.learn import imitate_demonstration, learn
 
-    task = BallInCupEnvironment(level=settings.level, nthread=1)
+    env = BallInCupEnvironment(level=settings.level, nthread=1)
     try:
         t0 = time.perf_counter()
-        out = learn(task, imitate_demonstration(), BASE, seed=seed, max_rollouts=settings.cap,
+        out = learn(env, imitate_demonstration(), BASE, seed=seed, max_rollouts=settings.cap,
                     progress=_progress(seed, BASE))
         return {"seed": seed, "weights": out.weights.tolist(),
                 "run": learned_summary(out, time.perf_counter() - t0)}
     finally:
-        task.close()
+        env.close()
 
 
 def _progress(seed: int, length: float, every: int = 100) -> Callable[[dict], None]:
@@ -106,11 +106,11 @@ def _progress(seed: int, length: float, every: int = 100) -> Callable[[dict], No
 # ---- phase B: everything else, per seed -----------------------------------------------------
 
 class _Run:
-    """One seed's experiment state: task, service client, sweep cache, rollout counter."""
+    """One seed's experiment state: env, service client, sweep cache, rollout counter."""
 
-    def __init__(self, seed: int, settings: Settings, task, client,
+    def __init__(self, seed: int, settings: Settings, env, client,
                  replicate_scale: list[float]) -> None:
-        self.seed, self.settings, self.task, self.client = seed, settings, task, client
+        self.seed, self.settings, self.env, self.client = seed, settings, env, client
         self.replicate_scale = replicate_scale
         self.config = client.dmp_config(SKILL)
         self._sweeps: dict[str, dict] = {}
@@ -121,7 +121,7 @@ class _Run:
         from gpdmp.worker.learn import learn
 
         t0 = time.perf_counter()
-        out = learn(self.task, start, length, seed=self.seed, max_rollouts=self.settings.cap,
+        out = learn(self.env, start, length, seed=self.seed, max_rollouts=self.settings.cap,
                     progress=_progress(self.seed, length))
         return out, learned_summary(out, time.perf_counter() - t0)
 
@@ -155,7 +155,7 @@ class _Run:
         if key not in self._sweeps:
             rates, valid, passes = [], [], []
             for x, w in zip(self.settings.lengths, preds, strict=True):
-                one = sweep(self.task, self.config, w, [x], streams=self.settings.streams,
+                one = sweep(self.env, self.config, w, [x], streams=self.settings.streams,
                             draws=self.settings.draws)
                 self.sweep_rollouts += self.settings.streams * self.settings.draws
                 rates += one["rates"]
@@ -237,13 +237,13 @@ def run_seed(seed: int, settings: Settings, base: dict, replicate_scale: list[fl
     from gpdmp.worker.main_job import local_service
 
     t0 = time.perf_counter()
-    task = BallInCupEnvironment(level=settings.level, nthread=1)
+    env = BallInCupEnvironment(level=settings.level, nthread=1)
     try:
         with tempfile.TemporaryDirectory(prefix="gpdmp-paper-") as tmp, \
                 local_service(Path(tmp)) as url, ServiceClient(url) as client:
             for definition in _skill_variants(replicate_scale):
                 client.create_skill(definition)
-            run = _Run(seed, settings, task, client, replicate_scale)
+            run = _Run(seed, settings, env, client, replicate_scale)
             out = {"seed": seed, "learning": {"0.37": base["run"]}}
             for skill in (SKILL, REPLICATES, NONINCREMENTAL):
                 run.store(skill, BASE, np.asarray(base["weights"]), base["run"]["nominal_return"],
@@ -259,7 +259,7 @@ def run_seed(seed: int, settings: Settings, base: dict, replicate_scale: list[fl
             out["wall_s"] = round(time.perf_counter() - t0, 1)
             return out
     finally:
-        task.close()
+        env.close()
 
 
 def incremental(run: _Run, learning: dict) -> dict:
@@ -301,7 +301,7 @@ def speedup(run: _Run) -> dict:
         row = {}
         for method in ("model", "nearest"):
             start = run.start(SKILL, target, method)
-            r0 = run.task.evaluate(run.config, start.weights[None], target)
+            r0 = run.env.evaluate(run.config, start.weights[None], target)
             out, summary = run.learn(start, target)
             summary["start_nominal_return"] = float(r0.returns[0])
             row[method] = summary
@@ -363,7 +363,7 @@ def extrapolation(run: _Run) -> dict:
         "speed": SPEED_LIMIT, "acceleration": ACCEL_LIMIT}, "models": {}}
     for name, w in candidates.items():
         traj = DMP(run.config, w).rollout()
-        ok = run.task.heldout_successes(run.config, w, EXTRAPOLATE, run.settings.streams,
+        ok = run.env.heldout_successes(run.config, w, EXTRAPOLATE, run.settings.streams,
                                         run.settings.draws)
         run.sweep_rollouts += ok.size
         peak_v = np.abs(traj.vel).max(axis=0)

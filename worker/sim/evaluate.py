@@ -1,9 +1,10 @@
 """Batched ball-in-a-cup rollouts with ``mujoco.rollout``: cup trajectories in, returns out.
 
 One :class:`Evaluator` keeps a persistent thread pool (``mujoco.rollout.Rollout``), one MjData
-per thread, and the compiled models per string length. It takes commanded cup positions and
-velocities ``[P, T, 2]`` (the DMP's output, one row per sim step), simulates all P rollouts in
-one call, and returns eq. 28 returns, successes and instability flags (and traces on request).
+per thread, and the compiled scenes (``mujoco.MjModel``) per string length. It takes
+commanded cup positions and velocities ``[P, T, 2]`` (the DMP's output, one row per sim step),
+simulates all P rollouts in one call, and returns eq. 28 returns, successes and instability
+flags (and traces on request).
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from gpdmp.worker.sim.scene import (
     RIM,
     STRING,
     CupSpec,
-    load_model,
+    load_scene,
 )
 from threadpoolctl import threadpool_limits
 
@@ -85,8 +86,8 @@ class Inputs:
 
     Attributes
     ----------
-    models : MjModel or list[MjModel]
-        The model, or one copy per rollout with its jittered string length.
+    mj_models : MjModel or list[MjModel]
+        The scene, or one copy per rollout with its jittered string length.
     state0 : ndarray [P, nstate]
         Initial full-physics states.
     ctrl : ndarray [P, T, 4]
@@ -97,7 +98,7 @@ class Inputs:
         Commanded cup position (m), perturbations included.
     """
 
-    models: mujoco.MjModel | list[mujoco.MjModel]
+    mj_models: mujoco.MjModel | list[mujoco.MjModel]
     state0: np.ndarray
     ctrl: np.ndarray
     lengths: np.ndarray
@@ -153,22 +154,22 @@ class Evaluator:
         """Simulation step (s)."""
         return self.spec.timestep
 
-    def model(self, length: float) -> mujoco.MjModel:
-        """The compiled model at string length ``length`` (m), cached."""
-        return load_model(self.spec.with_length(length))
+    def scene(self, length: float) -> mujoco.MjModel:
+        """The compiled scene at string length ``length`` (m), cached."""
+        return load_scene(self.spec.with_length(length))
 
-    def _data(self, model: mujoco.MjModel) -> list[mujoco.MjData]:
-        """One MjData per pool thread; the models of all lengths have the same sizes."""
+    def _data(self, mj_model: mujoco.MjModel) -> list[mujoco.MjData]:
+        """One MjData per pool thread; the scenes of all lengths have the same sizes."""
         if self._datas is None:
-            self._datas = [mujoco.MjData(model) for _ in range(max(1, self.nthread))]
+            self._datas = [mujoco.MjData(mj_model) for _ in range(max(1, self.nthread))]
         return self._datas
 
     def _jittered(self, length: float, deltas: np.ndarray) -> list[mujoco.MjModel]:
-        """One model copy per rollout with the string range set to ``length + delta``."""
+        """One scene copy per rollout with the string range set to ``length + delta``."""
         key = float(length)
         pool = self._copies.setdefault(key, [])
         while len(pool) < len(deltas):
-            pool.append(copy.copy(self.model(key)))
+            pool.append(copy.copy(self.scene(key)))
         for m, delta in zip(pool, deltas, strict=False):
             m.tendon_range[0, 1] = key + delta
         return pool[:len(deltas)]
@@ -176,14 +177,14 @@ class Evaluator:
     def inputs(self, length: float, pos: np.ndarray, vel: np.ndarray, *,
                seed: int | None = None, indices: np.ndarray | None = None) -> Inputs:
         """What :meth:`simulate` hands to ``mujoco.rollout``: perturbed controls, initial
-        states and (jittered) models. Parameters as :meth:`simulate`."""
+        states and (jittered) scenes. Parameters as :meth:`simulate`."""
         pos = np.asarray(pos, dtype=float)
         vel = np.asarray(vel, dtype=float)
         if pos.ndim != 3 or pos.shape[2] != 2 or vel.shape != pos.shape:
             raise ValueError(f"pos and vel must be [P, T, 2], got {pos.shape} and {vel.shape}")
         n_roll, n_steps, _ = pos.shape
         length = float(length)
-        models: mujoco.MjModel | list[mujoco.MjModel] = self.model(length)
+        mj_models: mujoco.MjModel | list[mujoco.MjModel] = self.scene(length)
         lengths = np.full(n_roll, length)
         ball0 = np.zeros((n_roll, 2))
         ballv0 = np.zeros((n_roll, 2))
@@ -200,7 +201,7 @@ class Evaluator:
             ball0[:, 1] = -d.length_delta + (lengths - np.sqrt(lengths**2 - dy**2))
             ballv0 = d.ball_vel
             if self.perturbation.length_jitter > 0:
-                models = self._jittered(length, d.length_delta)
+                mj_models = self._jittered(length, d.length_delta)
         state0 = np.zeros((n_roll, N_STATE))
         state0[:, CUP_QPOS] = pos[:, 0]
         state0[:, BALL_QPOS] = pos[:, 0] + ball0
@@ -209,7 +210,7 @@ class Evaluator:
         ctrl = np.empty((n_roll, n_steps, 4))
         ctrl[:, :-1, :2], ctrl[:, :-1, 2:] = pos[:, 1:], vel[:, 1:]
         ctrl[:, -1, :2], ctrl[:, -1, 2:] = pos[:, -1], vel[:, -1]
-        return Inputs(models, state0, ctrl, lengths, pos)
+        return Inputs(mj_models, state0, ctrl, lengths, pos)
 
     def simulate(self, length: float, pos: np.ndarray, vel: np.ndarray, *,
                  seed: int | None = None, indices: np.ndarray | None = None,
@@ -237,10 +238,10 @@ class Evaluator:
         """
         inp = self.inputs(length, pos, vel, seed=seed, indices=indices)
         n_roll, n_steps, _ = inp.ctrl.shape
-        datas = self._data(self.model(length))
+        datas = self._data(self.scene(length))
         for data in datas:
             data.warning.number[:] = 0
-        state, sens = self._pool.rollout(inp.models, datas, inp.state0, inp.ctrl)
+        state, sens = self._pool.rollout(inp.mj_models, datas, inp.state0, inp.ctrl)
         raised = _warning_counts(datas)
         # framepos sensors are evaluated before each step's integration: row k is time k dt.
         ball, rim = sens[:, :, BALL], sens[:, :, RIM]

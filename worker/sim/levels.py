@@ -32,7 +32,7 @@ class Level:
     perturbation: perturb.Perturbation
 
     def spec(self, length: float = 0.37) -> CupSpec:
-        """The cup model of this level at string length ``length`` (m)."""
+        """The cup of this level at string length ``length`` (m)."""
         return CupSpec(length, half_width=self.half_width, depth=self.depth)
 
     def to_dict(self) -> dict:

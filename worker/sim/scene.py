@@ -1,4 +1,7 @@
-"""MJCF generation for the ball-in-a-cup simulation: one MuJoCo model per string length.
+"""MJCF generation for the ball-in-a-cup simulation: one MuJoCo scene per string length.
+
+A *scene* is the compiled MuJoCo model (``mujoco.MjModel``, here ``mj_model``) of one cup and
+string; "model" alone means the global model of the service (README, Glossary).
 
 The template is ``assets/ball_in_cup.xml``; :class:`CupSpec` holds every number that goes into
 it. Geometry and gains follow ``shared/notes/simulation.md`` (measured on a prototype) and were
@@ -22,7 +25,7 @@ TEMPLATE = assets.path("ball_in_cup.xml")
 MIN_LENGTH = 0.10
 MAX_LENGTH = 1.00
 
-# Sensor layout of the generated model (sensordata columns).
+# Sensor layout of the generated scene (sensordata columns).
 BALL = slice(0, 3)
 RIM = slice(3, 6)
 STRING = 6
@@ -38,7 +41,7 @@ N_STATE = 9
 
 @dataclasses.dataclass(frozen=True)
 class CupSpec:
-    """Physical parameters of the ball-in-a-cup model (SI units: m, kg, s, N).
+    """Physical parameters of the ball-in-a-cup scene (SI units: m, kg, s, N).
 
     Parameters
     ----------
@@ -135,7 +138,7 @@ def check_length(length: float) -> float:
 
 
 def build_mjcf(spec: CupSpec) -> str:
-    """Return the MJCF XML text of the model described by ``spec``."""
+    """Return the MJCF XML text of the scene described by ``spec``."""
     half_wall = spec.wall / 2
     values = {
         "timestep": spec.timestep,
@@ -166,10 +169,10 @@ def build_mjcf(spec: CupSpec) -> str:
 
 
 @functools.lru_cache(maxsize=64)
-def load_model(spec: CupSpec) -> mujoco.MjModel:
-    """Compile (and cache per spec) the MuJoCo model; treat the result as read-only."""
-    model = mujoco.MjModel.from_xml_string(build_mjcf(spec))
-    if (model.nsensordata != N_SENSORDATA or model.nu != N_CTRL
-            or mujoco.mj_stateSize(model, STATE) != N_STATE):
+def load_scene(spec: CupSpec) -> mujoco.MjModel:
+    """Compile (and cache per spec) the scene; treat the result as read-only."""
+    mj_model = mujoco.MjModel.from_xml_string(build_mjcf(spec))
+    if (mj_model.nsensordata != N_SENSORDATA or mj_model.nu != N_CTRL
+            or mujoco.mj_stateSize(mj_model, STATE) != N_STATE):
         raise RuntimeError("assets/ball_in_cup.xml does not match worker.sim.scene's layout")
-    return model
+    return mj_model
