@@ -1,4 +1,4 @@
-"""Baselines over the task parameter with the global model's fit/predict interface: LWR, GPR, NN.
+"""Baselines over the task with the global model's fit/predict interface: LWR, GPR, NN.
 
 All take tasks [K, P] and weights [K, D, N] in `fit` and return [M, D, N] from `predict`, and
 work in the same affinely normalised task coordinates as `PolynomialModel` (gpdmp.model), so
@@ -36,7 +36,7 @@ class _Base:
     def _query(self, tasks: Any) -> np.ndarray:
         x = as_tasks(tasks)
         if x.shape[1] != self.x_.shape[1]:
-            raise ValueError(f"fitted on {self.x_.shape[1]} task parameter(s), got {x.shape[1]}")
+            raise ValueError(f"fitted on {self.x_.shape[1]} task component(s), got {x.shape[1]}")
         return self.normalizer_(x)
 
     def _shape(self, flat: np.ndarray) -> np.ndarray:
@@ -44,7 +44,7 @@ class _Base:
 
 
 class NearestNeighbour(_Base):
-    """The primitive of the closest stored task parameter (the paper's non-incremental start).
+    """The primitive of the closest stored task (the paper's non-incremental start).
 
     Distance is Euclidean in normalised task coordinates; ties go to the earlier primitive.
     """
@@ -60,14 +60,14 @@ class NearestNeighbour(_Base):
 
 
 class LWR(_Base):
-    """Locally weighted affine regression over the task parameter (Ude et al. 2010 style).
+    """Locally weighted affine regression over the task (Ude et al. 2010 style).
 
     For a query l*, a weighted least-squares affine fit [1, l] with Gaussian weights
     exp(-||l_k - l*||^2 / (2 h^2)) is evaluated at l*.
 
     Bandwidth rule: ``bandwidth`` (in normalised task units, where the training data span
     [-1, 1]) if given; otherwise chosen by exact leave-one-out prediction error over
-    ``bandwidth_grid`` when K >= 3, and 0.5 (a quarter of the data range) when K < 3, where
+    ``bandwidth_grid`` when K >= 3, and 0.5 (a quarter of the data's span) when K < 3, where
     leave-one-out cannot judge an affine fit. A tiny ridge (``ridge``) keeps the affine fit
     defined when the weights concentrate on one sample; it then tends to the weighted mean.
     """

@@ -1,10 +1,10 @@
 """The global parametric model w(l) = V^T phi(l) (paper eqs. 7-13), one polynomial order per dim.
 
-Shapes: K primitives, P task parameters, D dimensions, N kernels per dimension,
-J_d basis functions of dimension d (J = p + 1 for a scalar task parameter and order p; for P task
-parameters, every monomial of total degree <= p: J = C(p + P, P)).
+Shapes: K primitives, P task components, D dimensions, N kernels per dimension,
+J_d basis functions of dimension d (J = p + 1 for a scalar task and order p; for P task
+components, every monomial of total degree <= p: J = C(p + P, P)).
 
-Task parameters are mapped affinely to [-1, 1] per coordinate before the polynomial basis is
+Tasks are mapped affinely to [-1, 1] per coordinate before the polynomial basis is
 built (`Normalizer`): raw powers of l are ill-conditioned (l^4 spans 4 decades over 0.30-0.45 m
 in cm), and an affine change of variable leaves the fitted values and residuals of a polynomial
 model unchanged. V is found by least squares (eq. 13 via QR/lstsq, never an explicit inverse).
@@ -24,7 +24,7 @@ __all__ = ["Normalizer", "PolynomialModel", "as_tasks", "as_weights", "design_ma
 
 
 def as_tasks(tasks: Any) -> np.ndarray:
-    """Task parameters as a float array [K, P]; a 1-D input is K scalar task parameters."""
+    """Tasks as a float array [K, P]; a 1-D input is K scalar tasks."""
     x = np.asarray(tasks, dtype=float)
     if x.ndim == 0:
         x = x[None, None]
@@ -67,14 +67,14 @@ def monomial_exponents(n_params: int, order: int) -> np.ndarray:
 
 
 def design_matrix(x: np.ndarray, order: int) -> np.ndarray:
-    """Phi (eq. 11) for normalised task parameters x [K, P]: [K, J], Phi_kj = prod_i x_ki^e_ji."""
+    """Phi (eq. 11) for normalised tasks x [K, P]: [K, J], Phi_kj = prod_i x_ki^e_ji."""
     exps = monomial_exponents(x.shape[1], order)
     return np.prod(x[:, None, :] ** exps[None, :, :], axis=2)
 
 
 @dataclass(frozen=True)
 class Normalizer:
-    """Affine map of task parameters to [-1, 1]: x = (l - offset) / scale, per coordinate [P]."""
+    """Affine map of tasks to [-1, 1]: x = (l - offset) / scale, per coordinate [P]."""
 
     offset: np.ndarray
     scale: np.ndarray
@@ -98,7 +98,7 @@ class Normalizer:
 
 
 class PolynomialModel:
-    """Global polynomial model of DMP weights over task parameters, one order per dimension.
+    """Global polynomial model of DMP weights over the task, one order per dimension.
 
     Parameters
     ----------
@@ -107,7 +107,7 @@ class PolynomialModel:
     Fitted attributes
     -----------------
     coef_ : list of D arrays [J_d, N] (V per dimension, in normalised task coordinates).
-    normalizer_ : `Normalizer` of the training task parameters.
+    normalizer_ : `Normalizer` of the training tasks.
     n_params_ : P.
     """
 
@@ -138,7 +138,7 @@ class PolynomialModel:
         """Predicted weights w(l) = V^T phi(l) (eq. 8): tasks [M, P] -> [M, D, N]."""
         x = as_tasks(tasks)
         if x.shape[1] != self.n_params_:
-            raise ValueError(f"model was fitted on {self.n_params_} task parameter(s), "
+            raise ValueError(f"model was fitted on {self.n_params_} task component(s), "
                              f"got {x.shape[1]}")
         xn = self.normalizer_(x)
         return np.stack([design_matrix(xn, p) @ v for p, v in zip(self.orders, self.coef_,

@@ -14,7 +14,7 @@ the lowest wins, ties go to the lower order.
   ``"replicates"`` uses s fixed before selection from replicate primitives (the paper: Sigma
   "needs to be determined prior to the model selection process ... with respect to the
   magnitude of the error"): ``replicate_scale`` holds one s per dimension, computed by
-  `replicate_noise_scale` from R primitives learned at ONE task parameter with different seeds
+  `replicate_noise_scale` from R primitives learned at ONE task with different seeds
   (their spread is the learning noise, free of any model's misfit).
 - ``aic`` (eq. 14 as a cost, -2 AI), ``bic`` (eq. 21), ``aicc`` (AIC + 2J(J+1)/(K-J-1)): the
   paper's MLE covariance Sigma = E^T E / K (eq. 20) is N x N of rank <= K - J < N, so its
@@ -106,7 +106,7 @@ class SelectionSettings:
 
 
 def replicate_noise_scale(replicates: Any) -> tuple[float, ...]:
-    """s per dimension from R >= 2 primitives learned at one task parameter, [R, D, N].
+    """s per dimension from R >= 2 primitives learned at one task, [R, D, N].
 
     s_d = largest eigenvalue of the replicates' sample covariance about their mean,
     E_d^T E_d / (R - 1) with E_d = W_d - mean(W_d) [R, N]: the same statistic as the
@@ -186,7 +186,7 @@ def _fits(xn: np.ndarray, w: np.ndarray, order: int):
     q, r = np.linalg.qr(phi)
     rank = int(np.sum(np.abs(np.diag(r)) > 1e-10 * max(1.0, np.abs(r).max())))
     if rank < phi.shape[1]:
-        # Rank-deficient design (repeated task parameters): fall back to an SVD-based fit.
+        # Rank-deficient design (repeated tasks): fall back to an SVD-based fit.
         u, sv, _ = np.linalg.svd(phi, full_matrices=False)
         q = u[:, sv > 1e-10 * sv[0]]
     flat = w.reshape(w.shape[0], -1)
@@ -200,7 +200,7 @@ def select_orders(tasks: Any, weights: Any, settings: SelectionSettings | None =
 
     Parameters
     ----------
-    tasks : [K, P] task parameters (a 1-D array is K scalars).
+    tasks : [K, P] tasks (a 1-D array is K scalar tasks).
     weights : [K, D, N] DMP weights of the K primitives.
     criteria : which criteria to compute (the settings' criterion is always added).
 

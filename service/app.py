@@ -122,7 +122,7 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
 
     app = FastAPI(
         title="gpdmp primitive database",
-        description="Learned movement primitives per task parameter; the global model "
+        description="Learned movement primitives per task; the global model "
         "(Hazara & Kyrki 2017) is refitted and reselected on every change.",
         version="0.1.0",
         lifespan=lifespan,

@@ -45,7 +45,7 @@ MAX_DURATION = 10.0   # s
 
 
 def check_seed(seed: int) -> int:
-    """Validate a learning seed (the range of the exploration streams); return it as int."""
+    """Validate a learning seed (the exploration streams are [0, 2**32)); return it as int."""
     if not 0 <= int(seed) < MAX_SEED:
         raise ValueError(f"seed must be in [0, 2**32), got {seed}")
     return int(seed)
@@ -63,15 +63,15 @@ class Validity:
         All ``N_VALIDITY`` perturbed rollouts succeeded.
     n_success : int
         How many of them succeeded.
-    nominal_return, nominal_success : float, bool
+    unperturbed_return, unperturbed_success : float, bool
         The unperturbed rollout.
     """
 
     length: float
     valid: bool
     n_success: int
-    nominal_return: float
-    nominal_success: bool
+    unperturbed_return: float
+    unperturbed_success: bool
 
 
 class BallInCupEnvironment:
@@ -144,7 +144,7 @@ class BallInCupEnvironment:
                  traces: bool = False) -> Result:
         """Roll out P weight sets ``[P, 2, N]`` at string length ``length`` (m) in one call.
 
-        ``seed`` None = the nominal (unperturbed) robot; otherwise rollout i of the batch
+        ``seed`` None = the unperturbed robot; otherwise rollout i of the batch
         gets perturbation ``indices[i]`` (default i) of stream ``seed``.
         """
         self.check_config(config)
@@ -164,12 +164,12 @@ class BallInCupEnvironment:
         """The paper's test: is ``weights [2, N]`` valid at ``length``?
 
         Valid = ``N_VALIDITY`` consecutive perturbed rollouts (:meth:`perturbed_successes`)
-        all succeed; the nominal rollout is reported alongside.
+        all succeed; the unperturbed rollout is reported alongside.
         """
-        nominal = self.evaluate(config, np.asarray(weights, dtype=float)[None], length)
+        unperturbed = self.evaluate(config, np.asarray(weights, dtype=float)[None], length)
         n_ok = self.perturbed_successes(config, weights, length, seed)
-        return Validity(float(length), n_ok == N_VALIDITY, n_ok, float(nominal.returns[0]),
-                        bool(nominal.successes[0]))
+        return Validity(float(length), n_ok == N_VALIDITY, n_ok, float(unperturbed.returns[0]),
+                        bool(unperturbed.successes[0]))
 
     def validity_range(self, config: DMPConfig, weights: np.ndarray,
                        lengths: np.ndarray) -> list[Validity]:

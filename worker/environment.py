@@ -1,7 +1,7 @@
 """The one interface between the worker and its robot: environments, found by skill name.
 
 The queue, the learner (``gpdmp.worker.learn.learn``) and the service never touch a simulator
-directly; they see an :class:`Environment` that rolls out P weight sets at a task parameter
+directly; they see an :class:`Environment` that rolls out P weight sets at a task
 and reports returns and successes, plus the validity test. The MuJoCo ball-in-a-cup
 (``gpdmp.worker.ball_in_cup.BallInCupEnvironment``) is the built-in one, registered for the skill
 ``ball-in-cup``. A lab plugs in its own robot or simulator without touching the worker loop by

@@ -18,9 +18,9 @@ is a real trial):
    every attempt sees new perturbations.
 3. Budget: after a failed test of c rollouts, the next test waits until c more exploration
    rollouts have run. So the stopping test never costs more than the learning it judges:
-   check_rollouts <= exploration rollouts + N_VALIDITY + 1 (the 1 is the final nominal rollout).
+   check_rollouts <= exploration rollouts + N_VALIDITY + 1 (the 1 is the final unperturbed rollout).
 
-The final policy's nominal (unperturbed) return and success are reported (one rollout).
+The final policy's unperturbed return and success are reported (one rollout).
 Verdicts on the learned primitive belong on held-out streams
 (``BallInCupEnvironment.heldout_successes``), never on the stopping test's draws.
 """
@@ -64,14 +64,14 @@ class Learned:
     length : float
         Task parameter: string length (m).
     reward : float
-        Return of the final policy on the nominal (unperturbed) robot.
+        Return of the final policy on the unperturbed robot.
     success, valid : bool
-        Nominal success; passed the stopping test (``N_VALIDITY`` consecutive successes on
+        Unperturbed success; passed the stopping test (``N_VALIDITY`` consecutive successes on
         fresh perturbations) at ``length``.
     rollouts : int
         PoWER exploration rollouts used (11 initial included).
     check_rollouts : int
-        Rollouts spent on the stopping tests and the final nominal rollout (not exploration,
+        Rollouts spent on the stopping tests and the final unperturbed rollout (not exploration,
         not counted above).
     converged : bool
         Stopped by the stopping test rather than by the rollout cap.
@@ -234,15 +234,15 @@ def learn(env: BallInCupEnvironment, dmp: DMP, length: float, *, seed: int = 0,
     gamma = tuple(float(g) for g in exploration_gamma(config, position_std))
     # patience=0: only the stopping test (or the cap) ends learning.
     # final_evaluation=False: `evaluate` is the perturbed robot; the final policy is judged
-    # on the nominal one below.
+    # on the unperturbed one below.
     pcfg = PowerConfig(n_initial=11, n_best=10, batch_size=1, max_rollouts=max_rollouts,
                        gamma=gamma, patience=0, final_evaluation=False)
     result = power(evaluate, dmp.weights, pcfg, seed=seed, callback=callback, stop=test)
-    nominal = env.evaluate(config, result.theta[None], length)
+    unperturbed = env.evaluate(config, result.theta[None], length)
     test.rollouts += 1
     converged = result.stopped_by == "stop"
-    return Learned(config, result.theta, length, float(nominal.returns[0]),
-                   bool(nominal.successes[0]), converged, result.n_rollouts, test.rollouts,
+    return Learned(config, result.theta, length, float(unperturbed.returns[0]),
+                   bool(unperturbed.successes[0]), converged, result.n_rollouts, test.rollouts,
                    converged, [tuple(c) for c in result.curve], seed,
                    _unstable(env) - unstable_before, test.n_tests,
                    getattr(getattr(env, "level", None), "name", None))

@@ -78,7 +78,7 @@ def trajectories(res: Result, path: str | Path, labels: Sequence[str] | None = N
 def primitive_figures(env: BallInCupEnvironment, initial: DMP, learned: Learned,
                       directory: str | Path) -> list[Path]:
     """The figures of one learned primitive (``learn --plot``): its learning curve, and the
-    nominal cup and ball paths of the initial and the learned policy, named by
+    unperturbed cup and ball paths of the initial and the learned policy, named by
     ``learned.tag``."""
     directory = Path(directory)
     curve = learning_curves([learned.curve], directory / f"learning_curve_{learned.tag}.png",

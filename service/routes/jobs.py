@@ -40,7 +40,7 @@ def _settings(request: Request):
 
 
 def _known(job_id: int) -> int:
-    """404 at once for an id no row can have (the database's INTEGER range)."""
+    """404 at once for an id no row can have (outside the database's INTEGER bounds)."""
     if not exists_in_db_range(job_id):
         raise not_found(f"job {job_id}")
     return job_id

@@ -51,11 +51,11 @@ def test_perturbations_are_seeded_and_change_the_outcome(env, batch):
     a = env.evaluate(config, w, 0.37, seed=1, traces=True)
     b = env.evaluate(config, w, 0.37, seed=1, traces=True)
     c = env.evaluate(config, w, 0.37, seed=2, traces=True)
-    nominal = env.evaluate(config, w[:1], 0.37, traces=True)
+    unperturbed = env.evaluate(config, w[:1], 0.37, traces=True)
     np.testing.assert_array_equal(a.ball, b.ball)
     assert not np.array_equal(a.ball, c.ball)
     assert len(set(a.returns.round(6))) > 1  # each rollout of the batch is perturbed differently
-    assert not np.array_equal(a.ball[0], nominal.ball[0])
+    assert not np.array_equal(a.ball[0], unperturbed.ball[0])
 
 
 def test_perturbation_magnitudes_match_their_spec():

@@ -35,11 +35,11 @@ def test_short_learning_run_improves_the_return(env_s1):
     assert learned.reward > before + 0.2
     assert learned.rollouts <= 40
     assert learned.curve[0][0] == 1 and len(learned.curve) == learned.rollouts
-    assert learned.success or not learned.converged  # converged implies a nominal success
+    assert learned.success or not learned.converged  # converged implies an unperturbed success
 
 
 def test_stop_test_uses_fresh_draws_and_costs_less_than_exploration(env_s1, monkeypatch):
-    """Outside exploration (stream ``seed``) only the stop stream and one final nominal
+    """Outside exploration (stream ``seed``) only the stop stream and one final unperturbed
     rollout are simulated; no stop-test draw is counted twice; ``check_rollouts`` counts
     exactly the rollouts a robot would run (a test ends at its first failure); and the
     stopping rule's budget holds: check_rollouts <= exploration + N_VALIDITY + 1."""
@@ -59,7 +59,7 @@ def test_stop_test_uses_fresh_draws_and_costs_less_than_exploration(env_s1, monk
     assert learned.converged and learned.valid
     stop = [(idx, ok) for seed, idx, ok in calls if seed == STOP_STREAM_BASE + 3]
     assert {seed for seed, _, _ in calls} == {None, STOP_STREAM_BASE + 3}
-    assert sum(seed is None for seed, _, _ in calls) == 1          # the final nominal rollout
+    assert sum(seed is None for seed, _, _ in calls) == 1          # the final unperturbed rollout
     counted = []
     for idx, ok in stop:
         n = N_VALIDITY if ok.all() else int(np.argmin(ok)) + 1

@@ -165,7 +165,7 @@ class Evaluator:
         return self._datas
 
     def _jittered(self, length: float, deltas: np.ndarray) -> list[mujoco.MjModel]:
-        """One scene copy per rollout with the string range set to ``length + delta``."""
+        """One scene copy per rollout with the string's tendon_range set to ``length + delta``."""
         key = float(length)
         pool = self._copies.setdefault(key, [])
         while len(pool) < len(deltas):
@@ -226,7 +226,7 @@ class Evaluator:
             is also the initial cup state. The control applied during step k is row k + 1,
             so the position actuator aims where the cup should be at the end of the step.
         seed : int or None
-            Perturbation stream; None = no perturbation (the nominal robot).
+            Perturbation stream; None = no perturbation (the unperturbed robot).
         indices : ndarray [P] int or None
             Rollout numbers within the stream (default 0..P-1).
         traces : bool

@@ -132,7 +132,7 @@ def check_length(length: float) -> float:
         raise ValueError(f"string length must be positive and finite, got {length!r}")
     if not MIN_LENGTH <= value <= MAX_LENGTH:
         raise ValueError(
-            f"string length {value} m is outside the modelled range "
+            f"string length {value} m is outside the modelled lengths "
             f"[{MIN_LENGTH}, {MAX_LENGTH}] m")
     return value
 

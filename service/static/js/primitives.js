@@ -7,7 +7,7 @@ export const NOMINAL_COLOR = "rgba(35, 145, 58, 0.10)";
 export const TRAINING_COLOR = "rgba(31, 99, 180, 0.14)";
 const MARKER = "#333";
 
-// The model version's fitted range of the task parameter ([lo, hi]) or null.
+// The model version's task bounds for the task parameter ([lo, hi]) or null.
 export function trainingRange(modelOut, param) {
   const bounds = modelOut?.task_bounds?.[param.name];
   return Array.isArray(bounds) && typeof bounds[0] === "number" ? bounds : null;
