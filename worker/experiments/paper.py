@@ -106,7 +106,7 @@ def _progress(seed: int, length: float, every: int = 100) -> Callable[[dict], No
 # ---- phase B: everything else, per seed -----------------------------------------------------
 
 class _Run:
-    """One seed's experiment state: env, service client, sweep cache, rollout counter."""
+    """One seed's experiment state: environment, service client, sweep cache, rollout counter."""
 
     def __init__(self, seed: int, settings: Settings, env, client,
                  replicate_scale: list[float]) -> None:
