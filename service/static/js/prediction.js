@@ -68,8 +68,8 @@ export function configure(state) {
   $("#length-label").textContent = label;
   numberBox().setAttribute("aria-label", `${label}, exact value`);
   if (state.length === undefined || state.length < lo || state.length > hi) {
-    const [vlo, vhi] = state.param.nominal ?? state.axis;
-    state.length = Math.round(((vlo + vhi) / 2) * 1000) / 1000;
+    const [nlo, nhi] = state.param.nominal ?? state.axis;
+    state.length = Math.round(((nlo + nhi) / 2) * 1000) / 1000;
   }
   range().value = numberBox().value = String(state.length);
 }
