@@ -14,7 +14,7 @@ the lowest wins, ties go to the lower order.
   ``"replicates"`` uses s fixed before selection from replicate primitives (the paper: Sigma
   "needs to be determined prior to the model selection process ... with respect to the
   magnitude of the error"): ``replicate_scale`` holds one s per dimension, computed by
-  `replicate_noise_scale` from R primitives learned at ONE task parameter with different seeds
+  `replicate_noise_scale` from R primitives learned at ONE task with different seeds
   (their spread is the learning noise, free of any model's misfit).
 - ``aic`` (eq. 14 as a cost, -2 AI), ``bic`` (eq. 21), ``aicc`` (AIC + 2J(J+1)/(K-J-1)): the
   paper's MLE covariance Sigma = E^T E / K (eq. 20) is N x N of rank <= K - J < N, so its
@@ -46,7 +46,7 @@ from numpy.typing import ArrayLike
 
 from gpdmp.model import Normalizer, PolynomialModel, as_tasks, as_weights, design_matrix
 
-__all__ = ["CRITERIA", "NOISE_SCALES", "Admissibility", "Criterion", "Selection",
+__all__ = ["CRITERIA", "NOISE_SCALES", "Admissibility", "Criterion", "SelectionResult",
            "SelectionSettings", "admissible_orders", "fit_global_model", "replicate_noise_scale",
            "select_orders"]
 
@@ -110,7 +110,7 @@ class SelectionSettings:
 
 
 def replicate_noise_scale(replicates: ArrayLike) -> tuple[float, ...]:
-    """s per dimension from R >= 2 primitives learned at one task parameter, [R, D, N].
+    """s per dimension from R >= 2 primitives learned at one task, [R, D, N].
 
     s_d = largest eigenvalue of the replicates' sample covariance about their mean,
     E_d^T E_d / (R - 1) with E_d = W_d - mean(W_d) [R, N]: the same statistic as the
@@ -132,7 +132,7 @@ def replicate_noise_scale(replicates: ArrayLike) -> tuple[float, ...]:
 
 
 @dataclass(frozen=True)
-class Selection:
+class SelectionResult:
     """Result of `select_orders`.
 
     orders : chosen order per dimension; table[criterion][d][order] : cost of every admissible
@@ -190,7 +190,7 @@ def _fits(xn: np.ndarray, w: np.ndarray, order: int) -> tuple[np.ndarray, np.nda
     q, r = np.linalg.qr(phi)
     rank = int(np.sum(np.abs(np.diag(r)) > 1e-10 * max(1.0, np.abs(r).max())))
     if rank < phi.shape[1]:
-        # Rank-deficient design (repeated task parameters): fall back to an SVD-based fit.
+        # Rank-deficient design (repeated tasks): fall back to an SVD-based fit.
         u, sv, _ = np.linalg.svd(phi, full_matrices=False)
         q = u[:, sv > 1e-10 * sv[0]]
     flat = w.reshape(w.shape[0], -1)
@@ -199,18 +199,18 @@ def _fits(xn: np.ndarray, w: np.ndarray, order: int) -> tuple[np.ndarray, np.nda
 
 
 def select_orders(tasks: ArrayLike, weights: ArrayLike, settings: SelectionSettings | None = None,
-                  criteria: tuple[str, ...] = CRITERIA) -> Selection:
+                  criteria: tuple[str, ...] = CRITERIA) -> SelectionResult:
     """Score every admissible order of every dimension with every criterion in `criteria`.
 
     Parameters
     ----------
-    tasks : [K, P] task parameters (a 1-D array is K scalars).
+    tasks : [K, P] tasks (a 1-D array is K scalar tasks).
     weights : [K, D, N] DMP weights of the K primitives.
     criteria : which criteria to compute (the settings' criterion is always added).
 
     Returns
     -------
-    Selection with the settings' criterion's choice per dimension and the full table.
+    SelectionResult with the settings' criterion's choice per dimension and the full table.
     """
     settings = settings or SelectionSettings()
     x = as_tasks(tasks)
@@ -269,14 +269,14 @@ def select_orders(tasks: ArrayLike, weights: ArrayLike, settings: SelectionSetti
                     v = (float(np.mean(np.sum((e / lev[:, None]) ** 2, axis=1)))
                          if np.all(lev > 1e-9) else math.inf)
                 table[c][d][p] = v
-    return Selection(criterion=settings.criterion, orders=_lowest(table[settings.criterion]),
+    return SelectionResult(criterion=settings.criterion, orders=_lowest(table[settings.criterion]),
                      table=table,
                      noise_scale=tuple(scales), n_samples=k)
 
 
-def fit_global_model(tasks: ArrayLike, weights: ArrayLike,
-                     settings: SelectionSettings | None = None,
-                     criteria: tuple[str, ...] = CRITERIA) -> tuple[PolynomialModel, Selection]:
+def fit_global_model(
+        tasks: ArrayLike, weights: ArrayLike, settings: SelectionSettings | None = None,
+        criteria: tuple[str, ...] = CRITERIA) -> tuple[PolynomialModel, SelectionResult]:
     """Select the order per dimension, then fit the global model at those orders."""
     selection = select_orders(tasks, weights, settings, criteria)
     return PolynomialModel(selection.orders).fit(tasks, weights), selection

@@ -22,7 +22,6 @@ from gpdmp.service.db import make_engine, read_session, write_session
 from gpdmp.service.errors import encodable, validation_details
 from gpdmp.service.limits import BodySizeLimit
 from gpdmp.service.migrate import check_schema
-from gpdmp.service.models import Job, utcnow
 from gpdmp.service.request_id import RequestId
 from gpdmp.service.routes import (
     RETRY_AFTER,
@@ -37,6 +36,7 @@ from gpdmp.service.routes import (
 )
 from gpdmp.service.routes import jobs as job_routes
 from gpdmp.service.skills import ensure_default_skills
+from gpdmp.service.tables import Job, utcnow
 from sqlalchemy import Engine, select
 from sqlalchemy.exc import OperationalError, SQLAlchemyError
 from sqlalchemy.exc import TimeoutError as PoolTimeout
@@ -132,7 +132,7 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
 
     app = FastAPI(
         title="gpdmp primitive database",
-        description="Learned movement primitives per task parameter; the global model "
+        description="Learned movement primitives per task; the global model "
         "(Hazara & Kyrki 2017) is refitted and reselected on every change.",
         version="0.1.0",
         lifespan=lifespan,

@@ -12,9 +12,9 @@ from typing import Annotated
 from fastapi import Depends, Request
 from gpdmp.service.config import Settings
 from gpdmp.service.fitting import StackCache
-from gpdmp.service.models import Skill
 from gpdmp.service.prediction import PredictorCache
 from gpdmp.service.skills import SkillSpec
+from gpdmp.service.tables import Skill
 
 
 class SpecCache:

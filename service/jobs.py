@@ -32,7 +32,6 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from gpdmp.service.errors import conflict, invalid, not_found
-from gpdmp.service.models import Job, Primitive, Skill
 from gpdmp.service.repository import (
     add_primitive,
     get_skill,
@@ -55,6 +54,7 @@ from gpdmp.service.schemas import (
     JobOut,
     JobProgress,
 )
+from gpdmp.service.tables import Job, Primitive, Skill
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
@@ -133,7 +133,7 @@ def job_out(job: Job, skill_name: str, *, full_curve: bool = True) -> JobOut:
         max_attempts=job.max_attempts, worker=job.worker, lease_expires_at=job.lease_expires_at,
         progress=job.progress if full_curve else thinned(job.progress),
         start_version=job.start_version, primitive_id=job.primitive_id,
-        model_version=job.model_version, error=job.error, created_at=job.created_at,
+        version=job.version, error=job.error, created_at=job.created_at,
         updated_at=job.updated_at, finished_at=job.finished_at,
     )
 
@@ -327,7 +327,7 @@ def complete(session: Session, caches: Caches, job_id: int, body: JobComplete, *
     _move(job, DONE, "complete", now)
     job.progress = progress
     job.primitive_id = added.primitive.id
-    job.model_version = added.version.version
+    job.version = added.version.version
     job.lease_expires_at = None  # the lease hash stays: it identifies a repeated complete
     job.error = None
     session.flush()
@@ -346,9 +346,9 @@ def complete(session: Session, caches: Caches, job_id: int, body: JobComplete, *
 def _done_answer(session: Session, job: Job) -> dict[str, Any]:
     skill = skill_by_id(session, job.skill_id)
     # A done job has both (set with its status in `complete`).
-    assert job.primitive_id is not None and job.model_version is not None
+    assert job.primitive_id is not None and job.version is not None
     primitive = session.get_one(Primitive, job.primitive_id)
-    version = get_version(session, skill, job.model_version)
+    version = get_version(session, skill, job.version)
     assert version is not None  # version >= 1: the job added a primitive
     return JobDone(job=job_out(job, skill.name), primitive=primitive_out(primitive, skill.name),
                    model_version=version_summary(version, skill.name)).model_dump(mode="json")

@@ -18,11 +18,11 @@ is a real trial):
    every attempt sees new perturbations.
 3. Budget: after a failed test of c rollouts, the next test waits until c more exploration
    rollouts have run. So the stopping test never costs more than the learning it judges:
-   check_rollouts <= exploration rollouts + N_VALIDITY + 1 (the 1 is the final nominal rollout).
+   check_rollouts <= exploration rollouts + N_VALIDITY + 1 (the 1 is the final unperturbed rollout).
 
-The final policy's nominal (unperturbed) return and success are reported (one rollout).
-Verdicts on the learned primitive belong on held-out streams (``BallInCupTask.heldout_successes``),
-never on the stopping test's draws.
+The final policy's unperturbed return and success are reported (one rollout).
+Verdicts on the learned primitive belong on held-out streams
+(``BallInCupEnvironment.heldout_successes``), never on the stopping test's draws.
 """
 
 from __future__ import annotations
@@ -33,9 +33,14 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+from gpdmp.worker.ball_in_cup import (
+    DIMS,
+    N_VALIDITY,
+    STOP_STREAM_BASE,
+    check_seed,
+)
 from gpdmp.worker.environment import Environment
-from gpdmp.worker.sim.model import check_length
-from gpdmp.worker.task import DIMS, N_VALIDITY, STOP_STREAM_BASE, check_seed
+from gpdmp.worker.sim.scene import check_length
 
 from gpdmp import assets
 from gpdmp.constants import DEFAULT_SKILL, MAX_ROLLOUTS
@@ -58,14 +63,14 @@ class Learned:
     length : float
         Task parameter: string length (m).
     reward : float
-        Return of the final policy on the nominal (unperturbed) robot.
+        Return of the final policy on the unperturbed robot.
     success, valid : bool
-        Nominal success; passed the stopping test (``N_VALIDITY`` consecutive successes on
+        Unperturbed success; passed the stopping test (``N_VALIDITY`` consecutive successes on
         fresh perturbations) at ``length``.
     rollouts : int
         PoWER exploration rollouts used (11 initial included).
     check_rollouts : int
-        Rollouts spent on the stopping tests and the final nominal rollout (not exploration,
+        Rollouts spent on the stopping tests and the final unperturbed rollout (not exploration,
         not counted above).
     converged : bool
         Stopped by the stopping test rather than by the rollout cap.
@@ -78,7 +83,7 @@ class Learned:
     stop_tests : int
         Stopping tests run (passed or failed).
     level : str or None
-        Calibration level of the task it was learned in (None: the environment has none).
+        Calibration level of the environment it was learned in (None: the environment has none).
     """
 
     config: DMPConfig
@@ -167,14 +172,14 @@ def load_primitive(path: str | Path) -> DMP:
     return DMP(config, weights)
 
 
-def learn(task: Environment, dmp: DMP, length: float, *, seed: int = 0,
+def learn(env: Environment, dmp: DMP, length: float, *, seed: int = 0,
           max_rollouts: int = MAX_ROLLOUTS, position_std: float = POSITION_STD,
           progress: Callable[[dict], None] | None = None) -> Learned:
     """Run PoWER from ``dmp`` at string length ``length`` (m) until it passes the stopping test.
 
     Parameters
     ----------
-    task : BallInCupTask
+    env : BallInCupEnvironment
     dmp : DMP
         Initial policy (config and weights [2, N]).
     length : float
@@ -197,14 +202,14 @@ def learn(task: Environment, dmp: DMP, length: float, *, seed: int = 0,
     length = check_length(length)
     seed = check_seed(seed)
     config = dmp.config
-    task.check_config(config)
-    test = _StopTest(task, config, length, seed)
-    unstable_before = _unstable(task)
+    env.check_config(config)
+    test = _StopTest(env, config, length, seed)
+    unstable_before = _unstable(env)
 
     def evaluate(weights: np.ndarray) -> np.ndarray:
         start = test.explored
         idx = np.arange(start, start + len(weights))
-        res = task.evaluate(config, weights, length, seed=seed, indices=idx)
+        res = env.evaluate(config, weights, length, seed=seed, indices=idx)
         test.explored += len(weights)
         test.last_explore_success = bool(res.successes[-1])
         return res.returns
@@ -217,32 +222,32 @@ def learn(task: Environment, dmp: DMP, length: float, *, seed: int = 0,
     gamma = tuple(float(g) for g in exploration_gamma(config, position_std))
     # patience=0: only the stopping test (or the cap) ends learning.
     # final_evaluation=False: `evaluate` is the perturbed robot; the final policy is judged
-    # on the nominal one below.
+    # on the unperturbed one below.
     pcfg = PowerConfig(n_initial=11, n_best=10, batch_size=1, max_rollouts=max_rollouts,
                        gamma=gamma, patience=0, final_evaluation=False)
     result = power(evaluate, dmp.weights, pcfg, seed=seed, callback=callback, stop=test)
-    nominal = task.evaluate(config, result.theta[None], length)
+    unperturbed = env.evaluate(config, result.theta[None], length)
     test.rollouts += 1
     converged = result.stopped_by == "stop"
-    return Learned(config, result.theta, length, float(nominal.returns[0]),
-                   bool(nominal.successes[0]), converged, result.n_rollouts, test.rollouts,
+    return Learned(config, result.theta, length, float(unperturbed.returns[0]),
+                   bool(unperturbed.successes[0]), converged, result.n_rollouts, test.rollouts,
                    converged, list(result.curve), seed,
-                   _unstable(task) - unstable_before, test.n_tests,
-                   getattr(getattr(task, "level", None), "name", None))
+                   _unstable(env) - unstable_before, test.n_tests,
+                   getattr(getattr(env, "level", None), "name", None))
 
 
-def _unstable(task) -> int:
+def _unstable(env) -> int:
     # Rollouts the simulator could not simulate. Only a simulator counts them: another
     # environment plugin (gpdmp.worker.environment), e.g. a real robot, need not have the counter.
-    return int(getattr(getattr(task, "evaluator", None), "n_unstable", 0))
+    return int(getattr(getattr(env, "evaluator", None), "n_unstable", 0))
 
 
 class _StopTest:
     """The stopping rule of the module docstring; called by PoWER with each updated mean."""
 
-    def __init__(self, task: Environment, config: DMPConfig, length: float,
+    def __init__(self, env: Environment, config: DMPConfig, length: float,
                  seed: int) -> None:
-        self.task, self.config, self.length = task, config, length
+        self.env, self.config, self.length = env, config, length
         self.stream = STOP_STREAM_BASE + seed
         self.explored = 0                # exploration rollouts so far
         self.last_explore_success = False
@@ -256,7 +261,7 @@ class _StopTest:
             return False
         w = np.repeat(theta[None], N_VALIDITY, axis=0)
         idx = np.arange(self._used, self._used + N_VALIDITY)
-        ok = self.task.evaluate(self.config, w, self.length, seed=self.stream,
+        ok = self.env.evaluate(self.config, w, self.length, seed=self.stream,
                                 indices=idx).successes
         # Sequential: a robot stops at the first failure, so only the draws up to it are
         # executed, counted and consumed; the batch simulated beyond it is discarded unseen.

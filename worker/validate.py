@@ -6,10 +6,10 @@ perturbations (one batched evaluator call per length) and the successes are post
 service (``POST /model/validity``), which stores them against the version.
 
 Held-out perturbations: stream ``HELD_OUT_SEED`` (2**42, the first of the held-out verdict
-streams ``gpdmp.worker.task.HELDOUT_STREAM_BASE + k``). Learning never draws from them:
+streams ``gpdmp.worker.ball_in_cup.HELDOUT_STREAM_BASE + k``). Learning never draws from them:
 exploration of seed s uses stream s in [0, 2**32), the learner's stopping test stream
-``gpdmp.worker.task.STOP_STREAM_BASE + s`` (2**41 + s). Trials are perturbations 0..trials-1 of that
-stream, so every version and method is tested on the same perturbations.
+``gpdmp.worker.ball_in_cup.STOP_STREAM_BASE + s`` (2**41 + s). Trials are perturbations
+0..trials-1 of that stream, so every version and method is tested on the same perturbations.
 
 Example::
 
@@ -25,7 +25,8 @@ import sys
 
 from gpdmp.constants import DEFAULT_SKILL, METHODS
 
-HELD_OUT_SEED = 2**42  # = worker.task.HELDOUT_STREAM_BASE (not imported: MuJoCo is heavy)
+# = gpdmp.worker.ball_in_cup.HELDOUT_STREAM_BASE (not imported: MuJoCo is heavy)
+HELD_OUT_SEED = 2**42
 DEFAULT_TRIALS = 10  # the paper's validity test: 10 consecutive perturbed successes
 MAX_TRIALS = 10_000  # the service's limit per task
 MAX_LENGTHS = 1_000  # the service's limit per evaluation
@@ -80,7 +81,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return parser
 
 
-def measure(task, config, weights_at, lengths: list[float], trials: int, seed: int,
+def measure(env, config, weights_at, lengths: list[float], trials: int, seed: int,
             quiet: bool = False) -> list[dict]:
     """Per length: successes of ``trials`` perturbed rollouts of ``weights_at(length)`` [2, N].
 
@@ -94,7 +95,7 @@ def measure(task, config, weights_at, lengths: list[float], trials: int, seed: i
     bar = tqdm(lengths, unit="length", disable=quiet, file=sys.stderr, desc="validity")
     for length in bar:
         weights = np.repeat(np.asarray(weights_at(length), dtype=float)[None], trials, axis=0)
-        outcome = task.evaluate(config, weights, length, seed=seed, indices=np.arange(trials))
+        outcome = env.evaluate(config, weights, length, seed=seed, indices=np.arange(trials))
         successes = int(outcome.successes.sum())
         results.append({"task": {"length": length}, "trials": trials, "successes": successes,
                         "mean_return": float(outcome.returns.mean())})
@@ -117,9 +118,9 @@ def run(args: argparse.Namespace) -> int:
         return _fail(f"--trials must be in [1, {MAX_TRIALS}], got {args.trials}")
     if args.seed < 0:
         return _fail(f"--seed must be >= 0, got {args.seed}")
+    from gpdmp.worker.ball_in_cup import BallInCupEnvironment
     from gpdmp.worker.client import ServiceClient, ServiceError
-    from gpdmp.worker.sim.model import check_length
-    from gpdmp.worker.task import BallInCupTask
+    from gpdmp.worker.sim.scene import check_length
 
     from gpdmp.dmp import parse_weights
 
@@ -139,13 +140,13 @@ def run(args: argparse.Namespace) -> int:
                                       version=version)
                 return parse_weights(config, pred["weights"])
 
-            task = BallInCupTask()
+            env = BallInCupEnvironment()
             try:
-                task.check_config(config)
-                results = measure(task, config, weights_at, lengths, args.trials, args.seed,
+                env.check_config(config)
+                results = measure(env, config, weights_at, lengths, args.trials, args.seed,
                                   args.quiet)
             finally:
-                task.close()
+                env.close()
             stored = client.post_validity({
                 "skill": args.skill, "version": version, "method": args.method,
                 "seed": args.seed, "results": results})

@@ -12,7 +12,6 @@ from gpdmp.service import jobs
 from gpdmp.service.caches import AppCaches
 from gpdmp.service.db import ReadSession, WriteTransaction
 from gpdmp.service.errors import not_found
-from gpdmp.service.models import Job, Skill, utcnow
 from gpdmp.service.repository import get_skill
 from gpdmp.service.routes import INVALID, WITH_BODY, created, error, location
 from gpdmp.service.schemas import (
@@ -28,6 +27,7 @@ from gpdmp.service.schemas import (
     JobStatus,
     Lease,
 )
+from gpdmp.service.tables import Job, Skill, utcnow
 from gpdmp.service.types import DbInt, RowId, SkillName, exists_in_db_range, safe_text
 from sqlalchemy import select
 
@@ -41,7 +41,7 @@ def _settings(request: Request):
 
 
 def _known(job_id: int) -> int:
-    """404 at once for an id no row can have (the database's INTEGER range)."""
+    """404 at once for an id no row can have (outside the database's INTEGER bounds)."""
     if not exists_in_db_range(job_id):
         raise not_found(f"job {job_id}")
     return job_id

@@ -82,18 +82,18 @@ class Settings:
 
 def learn_base(seed: int, settings: Settings) -> dict:
     """0.37 m from the imitated demonstration; its weights and the run's summary."""
+    from gpdmp.worker.ball_in_cup import BallInCupEnvironment
     from gpdmp.worker.learn import imitate_demonstration, learn
-    from gpdmp.worker.task import BallInCupTask
 
-    task = BallInCupTask(level=settings.level, nthread=1)
+    env = BallInCupEnvironment(level=settings.level, nthread=1)
     try:
         t0 = time.perf_counter()
-        out = learn(task, imitate_demonstration(), BASE, seed=seed, max_rollouts=settings.cap,
+        out = learn(env, imitate_demonstration(), BASE, seed=seed, max_rollouts=settings.cap,
                     progress=_progress(seed, BASE))
         return {"seed": seed, "weights": out.weights.tolist(),
                 "run": learned_summary(out, time.perf_counter() - t0)}
     finally:
-        task.close()
+        env.close()
 
 
 def _progress(seed: int, length: float, every: int = 100) -> Callable[[dict], None]:
@@ -109,11 +109,11 @@ def _progress(seed: int, length: float, every: int = 100) -> Callable[[dict], No
 # ---- phase B: everything else, per seed -----------------------------------------------------
 
 class _Run:
-    """One seed's experiment state: task, service client, sweep cache, rollout counter."""
+    """One seed's experiment state: environment, service client, sweep cache, rollout counter."""
 
-    def __init__(self, seed: int, settings: Settings, task, client,
+    def __init__(self, seed: int, settings: Settings, env, client,
                  replicate_scale: list[float]) -> None:
-        self.seed, self.settings, self.task, self.client = seed, settings, task, client
+        self.seed, self.settings, self.env, self.client = seed, settings, env, client
         self.replicate_scale = replicate_scale
         self.config = client.dmp_config(SKILL)
         self._sweeps: dict[str, dict] = {}
@@ -124,7 +124,7 @@ class _Run:
         from gpdmp.worker.learn import learn
 
         t0 = time.perf_counter()
-        out = learn(self.task, start, length, seed=self.seed, max_rollouts=self.settings.cap,
+        out = learn(self.env, start, length, seed=self.seed, max_rollouts=self.settings.cap,
                     progress=_progress(self.seed, length))
         return out, learned_summary(out, time.perf_counter() - t0)
 
@@ -158,7 +158,7 @@ class _Run:
         if key not in self._sweeps:
             rates, valid, passes = [], [], []
             for x, w in zip(self.settings.lengths, preds, strict=True):
-                one = sweep(self.task, self.config, w, [x], streams=self.settings.streams,
+                one = sweep(self.env, self.config, w, [x], streams=self.settings.streams,
                             draws=self.settings.draws)
                 self.sweep_rollouts += self.settings.streams * self.settings.draws
                 rates += one["rates"]
@@ -186,7 +186,7 @@ class _Run:
         dims = list(self.config.dims)
         # Every criterion's choice, recomputed with the core on the stored primitives and the
         # skill's own settings (the service's refit runs the same code; its choice is checked).
-        sel = select_orders(lengths, weights, SelectionSettings.from_dict(info["settings"]))
+        sel = select_orders(lengths, weights, SelectionSettings.from_dict(info["selection"]))
         if list(sel.orders) != [info["orders"][d] for d in dims]:
             raise RuntimeError(f"service orders {info['orders']} != core {sel.orders}")
         chosen = {c: list(sel.chosen(c)) for c in sel.table}
@@ -206,7 +206,7 @@ class _Run:
         out = {"K": k, "db_lengths": lengths.tolist(), "table": sel.to_dict()["table"],
                "orders": [info["orders"][d] for d in dims], "chosen": chosen,
                "noise_scale": [info["noise_scale"][d] for d in dims],
-               "settings": info["settings"], "models": {}}
+               "selection": info["selection"], "models": {}}
         out["models"]["selected"] = self.judge(service("model"), lengths)
         out["models"]["lwr"] = self.judge(service("lwr"), lengths)
         # Orders with J <= K (J = K interpolates); a higher order would be underdetermined.
@@ -235,18 +235,18 @@ def _skill_variants(replicate_scale: list[float]) -> list[dict]:
 
 def run_seed(seed: int, settings: Settings, base: dict, replicate_scale: list[float]) -> dict:
     """All four experiments for one seed; a plain dict."""
+    from gpdmp.worker.ball_in_cup import BallInCupEnvironment
     from gpdmp.worker.client import ServiceClient
     from gpdmp.worker.local import local_service
-    from gpdmp.worker.task import BallInCupTask
 
     t0 = time.perf_counter()
-    task = BallInCupTask(level=settings.level, nthread=1)
+    env = BallInCupEnvironment(level=settings.level, nthread=1)
     try:
         with tempfile.TemporaryDirectory(prefix="gpdmp-paper-") as tmp, \
                 local_service(Path(tmp)) as url, ServiceClient(url) as client:
             for definition in _skill_variants(replicate_scale):
                 client.create_skill(definition)
-            run = _Run(seed, settings, task, client, replicate_scale)
+            run = _Run(seed, settings, env, client, replicate_scale)
             out: dict[str, Any] = {"seed": seed, "learning": {"0.37": base["run"]}}
             for skill in (SKILL, REPLICATES, NONINCREMENTAL):
                 run.store(skill, BASE, np.asarray(base["weights"]), base["run"]["nominal_return"],
@@ -262,7 +262,7 @@ def run_seed(seed: int, settings: Settings, base: dict, replicate_scale: list[fl
             out["wall_s"] = round(time.perf_counter() - t0, 1)
             return out
     finally:
-        task.close()
+        env.close()
 
 
 def incremental(run: _Run, learning: dict) -> dict:
@@ -304,7 +304,7 @@ def speedup(run: _Run) -> dict:
         row = {}
         for method in ("model", "nearest"):
             start = run.start(SKILL, target, method)
-            r0 = run.task.evaluate(run.config, start.weights[None], target)
+            r0 = run.env.evaluate(run.config, start.weights[None], target)
             out, summary = run.learn(start, target)
             summary["start_nominal_return"] = float(r0.returns[0])
             row[method] = summary
@@ -366,7 +366,7 @@ def extrapolation(run: _Run) -> dict:
         "speed": SPEED_LIMIT, "acceleration": ACCEL_LIMIT}, "models": {}}
     for name, w in candidates.items():
         traj = DMP(run.config, w).rollout()
-        ok = run.task.heldout_successes(run.config, w, EXTRAPOLATE, run.settings.streams,
+        ok = run.env.heldout_successes(run.config, w, EXTRAPOLATE, run.settings.streams,
                                         run.settings.draws)
         run.sweep_rollouts += ok.size
         peak_v = np.abs(traj.vel).max(axis=0)
