@@ -1,36 +1,73 @@
 """gpdmp numerical core: DMPs, the global parametric model, model selection, baselines, PoWER.
 
-Pure numpy/scipy/scikit-learn: no I/O, no web, no simulator. The service (`service/`) and the
-worker (`worker/`) are thin layers over it. See docs/core-api.md for the shapes.
+Pure numpy/scipy/scikit-learn: no I/O, no web, no simulator. The service (`gpdmp.service`) and
+the worker (`gpdmp.worker`) are thin layers over it. See docs/core-api.md for the shapes.
+
+The names below are loaded on first use (PEP 562), not on ``import gpdmp``: every
+``gpdmp.service`` and ``gpdmp.worker`` module is imported through this package, and their
+command lines must be able to set thread limits before numpy loads (and answer ``--help``
+without loading scikit-learn).
 """
 
-from gpdmp.baselines import GPR, LWR, METHODS, NearestNeighbour, make_estimator
-from gpdmp.dmp import (
-    DMP,
-    IMITATION_METHODS,
-    BatchTrajectory,
-    DMPConfig,
-    Trajectory,
-    WeightsError,
-    imitate,
-    parse_weights,
-    rollout_batch,
-)
-from gpdmp.model import PolynomialModel
-from gpdmp.power import CorrelatedNoise, PowerConfig, PowerResult, exploration_gamma, power
-from gpdmp.selection import (
-    CRITERIA,
-    SelectionResult,
-    SelectionSettings,
-    fit_global_model,
-    select_orders,
-)
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from gpdmp.baselines import GPR, LWR, METHODS, Estimator, NearestNeighbour, make_estimator
+    from gpdmp.dmp import (
+        DMP,
+        IMITATION_METHODS,
+        BatchTrajectory,
+        DMPConfig,
+        Trajectory,
+        WeightsError,
+        imitate,
+        parse_weights,
+        rollout_batch,
+    )
+    from gpdmp.model import PolynomialModel
+    from gpdmp.power import CorrelatedNoise, PowerConfig, PowerResult, exploration_gamma, power
+    from gpdmp.selection import (
+        CRITERIA,
+        SelectionResult,
+        SelectionSettings,
+        fit_global_model,
+        select_orders,
+    )
 
 __all__ = [
     "CRITERIA", "DMP", "GPR", "IMITATION_METHODS", "LWR", "METHODS", "BatchTrajectory",
-    "CorrelatedNoise",
+    "CorrelatedNoise", "Estimator",
     "DMPConfig", "NearestNeighbour", "PolynomialModel", "PowerConfig", "PowerResult",
     "SelectionResult", "SelectionSettings", "Trajectory", "exploration_gamma", "fit_global_model",
     "WeightsError", "imitate", "make_estimator", "parse_weights", "power", "rollout_batch",
     "select_orders",
 ]
+
+
+# Public name -> the module that defines it.
+_HOME = {name: module for module, names in {
+    "gpdmp.baselines": ("GPR", "LWR", "METHODS", "Estimator", "NearestNeighbour", "make_estimator"),
+    "gpdmp.dmp": ("DMP", "IMITATION_METHODS", "BatchTrajectory", "DMPConfig", "Trajectory",
+                  "WeightsError", "imitate", "parse_weights", "rollout_batch"),
+    "gpdmp.model": ("PolynomialModel",),
+    "gpdmp.power": ("CorrelatedNoise", "PowerConfig", "PowerResult", "exploration_gamma",
+                    "power"),
+    "gpdmp.selection": ("CRITERIA", "SelectionResult", "SelectionSettings", "fit_global_model",
+                        "select_orders"),
+}.items() for name in names}
+
+
+def __getattr__(name: str) -> Any:
+    module = _HOME.get(name)
+    if module is None:
+        raise AttributeError(f"module 'gpdmp' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value  # later lookups skip this function
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})

@@ -190,3 +190,18 @@ def test_linear_map_rollout_equals_step_by_step_integration():
     np.testing.assert_allclose(fast.pos, ref.pos, rtol=0, atol=1e-10)
     np.testing.assert_allclose(fast.vel, ref.vel, rtol=0, atol=1e-8)
     np.testing.assert_allclose(fast.acc, ref.acc, rtol=0, atol=1e-6)
+
+
+def test_the_package_exports_lazily_what_it_lists():
+    """``import gpdmp`` loads no numerical module (so the service's and the worker's command lines
+    set thread limits before numpy loads); each listed name loads its own on first use."""
+    import subprocess
+    import sys
+
+    probe = ("import sys, gpdmp, gpdmp.service.cli, gpdmp.worker.cli;"
+             "assert 'numpy' not in sys.modules, 'numpy loaded';"
+             "missing = [n for n in gpdmp.__all__ if getattr(gpdmp, n, None) is None];"
+             "assert not missing, missing; assert sorted(gpdmp.__all__) == sorted(gpdmp._HOME)")
+    result = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 0, result.stderr
