@@ -12,6 +12,8 @@ without loading scikit-learn).
 from __future__ import annotations
 
 import importlib
+import sys
+import types
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
@@ -71,3 +73,21 @@ def __getattr__(name: str) -> Any:
 
 def __dir__() -> list[str]:
     return sorted({*globals(), *__all__})
+
+
+class _Package(types.ModuleType):
+    """Keeps ``gpdmp.power`` the function when the submodule of the same name is imported.
+
+    Importing ``gpdmp.power`` (the module) sets the package's attribute ``power`` to it; with
+    the names loaded eagerly, the function was bound after that and won. Loaded lazily, the
+    import would come later and replace the function, so the package refuses that one rebinding
+    (``from gpdmp.power import ...`` reads sys.modules and is unaffected).
+    """
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if name in _HOME and isinstance(value, types.ModuleType):
+            return
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package

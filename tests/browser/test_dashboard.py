@@ -78,7 +78,7 @@ def test_main_view_shows_primitives_orders_and_no_console_errors(seeded, open_pa
     assert history["data"][0] == list(range(1, model["version"] + 1))
     # Training range of the current version, marked on the task axis and next to the slider.
     lo, hi = model["task_bounds"]["length"]
-    assert f"training range {lo:.3f}-{hi:.3f} m (v{model['version']})" in page.inner_text(
+    assert f"task bounds {lo:.3f}-{hi:.3f} m (v{model['version']})" in page.inner_text(
         "#ranges-note")
 
     assert page.evaluate("document.documentElement.scrollWidth") <= 1280
@@ -126,7 +126,7 @@ def test_slider_and_number_box_change_the_plotted_prediction(dashboard):
     assert len(requests) == 4, requests
     assert all(f"length={back}" in u for u in requests), requests
 
-    page.fill("#length-number", "0.5")  # outside the training range: extrapolation flagged
+    page.fill("#length-number", "0.5")  # outside the task bounds: extrapolation flagged
     page.press("#length-number", "Enter")
     page.wait_for_selector("#extrapolation-flag")
     page.wait_for_function("""() => {

@@ -205,3 +205,15 @@ def test_the_package_exports_lazily_what_it_lists():
     result = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
                             timeout=120)
     assert result.returncode == 0, result.stderr
+
+
+def test_power_stays_the_function_after_its_module_is_imported():
+    import subprocess
+    import sys
+
+    # the submodule first, as any `from gpdmp.power import PowerConfig` elsewhere does
+    probe = ("import types, gpdmp.power; from gpdmp import power;"
+             "assert isinstance(power, types.FunctionType), power")
+    result = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 0, result.stderr

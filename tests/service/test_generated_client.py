@@ -75,7 +75,7 @@ def test_generated_client_inserts_predicts_and_parses_errors(generated, primitiv
 
         prediction = predict.sync(client=client, length=0.37)
         assert isinstance(prediction, models.Prediction), prediction
-        assert prediction.model_version == version
+        assert prediction.version == version
         weights = prediction.weights.to_dict()
         assert sorted(weights) == ["y", "z"] and len(weights["y"]) == 55
 

@@ -151,7 +151,7 @@ def test_two_apps_in_one_process_keep_their_own_caches(tmp_path, test_client_cla
             predictions = []
             for client in (a, b, a):  # a first fills its caches; b must not see them
                 answer = client.get("/predict", params={"length": 0.35, "method": method})
-                assert answer.status_code == 200 and answer.json()["model_version"] == 3
+                assert answer.status_code == 200 and answer.json()["version"] == 3
                 predictions.append(np.asarray(answer.json()["weights"]["y"]))
             np.testing.assert_allclose(predictions[1], 3.0 * predictions[0], rtol=1e-6,
                                        atol=1e-6)

@@ -2,7 +2,7 @@
 // history (orders and K over versions, what each insert or retraction changed).
 import { $, fill, h, num, orders, when } from "./dom.js";
 import { plot, uPlot } from "./plot.js";
-import { trainingRange } from "./primitives.js";
+import { taskBounds } from "./primitives.js";
 
 const CRITERION_COLORS = ["#1f63b4", "#d97000", "#23913a", "#b8323c", "#7b4fb0", "#6b6b6b"];
 const DIM_COLORS = ["#1f63b4", "#d97000", "#23913a", "#b8323c"];
@@ -29,12 +29,12 @@ export function render(state) {
     $("#criteria-table").replaceChildren();
     return;
   }
-  const training = trainingRange(m, state.param);
+  const fitted = taskBounds(m, state.param);
   $("#model-summary").replaceChildren(
     `Version ${m.version} (${m.cause} of primitive ${m.primitive_id}), fitted on K = ${m.n_primitives}`
     + ` primitives; orders chosen by ${m.criterion}: `,
     h("strong", { id: "model-orders" }, orders(m.orders)),
-    training ? `; training range ${num(training[0])}-${num(training[1])} ${state.param.unit}` : "",
+    fitted ? `; task bounds ${num(fitted[0])}-${num(fitted[1])} ${state.param.unit}` : "",
   );
   const table = m.table ?? {};
   const criteria = Object.keys(table);

@@ -4,7 +4,7 @@
 import { api } from "./api.js";
 import { $, debounce, fill, h, num, orders, setStatus } from "./dom.js";
 import { FAINT, METHOD_COLORS, plot, xyPath } from "./plot.js";
-import { trainingRange } from "./primitives.js";
+import { taskBounds } from "./primitives.js";
 
 const DEBOUNCE_MS = 150;
 const MAX_STORED = 40;   // stored trajectories drawn behind (each one request, cached per version)
@@ -79,16 +79,16 @@ const pct = (state, x) => (100 * (x - state.axis[0])) / (state.axis[1] - state.a
 
 function rangesNote(state) {
   const unit = state.param.unit;
-  const training = trainingRange(state.model, state.param);
+  const fitted = taskBounds(state.model, state.param);
   const ruler = $("#ruler");
   const mark = (node, r) => {
     node.hidden = !r;
     if (r) Object.assign(node.style, { left: `${pct(state, r[0])}%`, width: `${pct(state, r[1]) - pct(state, r[0])}%` });
   };
   mark(ruler.querySelector(".nominal-range"), state.param.nominal);
-  mark(ruler.querySelector(".training-range"), training);
-  $("#ranges-note").textContent = (training
-    ? `training range ${num(training[0])}-${num(training[1])} ${unit} (v${state.version})` : "no model yet")
+  mark(ruler.querySelector(".task-bounds"), fitted);
+  $("#ranges-note").textContent = (fitted
+    ? `task bounds ${num(fitted[0])}-${num(fitted[1])} ${unit} (v${state.version})` : "no model yet")
     + (state.param.nominal ? `; nominal range ${num(state.param.nominal[0])}-${num(state.param.nominal[1])} ${unit}` : "");
 }
 
@@ -174,7 +174,7 @@ function summary(state, results) {
   const answered = results.map(([, r]) => r).find((r) => !r.error);
   flag.hidden = !answered?.extrapolation;
   flag.textContent = answered?.extrapolation
-    ? `${num(state.length)} ${state.param.unit}: extrapolation (outside the training range)` : "";
+    ? `${num(state.length)} ${state.param.unit}: extrapolation (outside the task bounds)` : "";
   const listed = [...results].reverse();  // the global model first
   fill($("#prediction-summary tbody"), listed.map(([method, r]) => h("tr", { dataset: { method } },
     h("td", {}, h("span", { class: "chip", style: `background:${METHOD_COLORS[method]}` }), METHOD_LABELS[method]),

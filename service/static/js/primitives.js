@@ -1,14 +1,14 @@
 // Primitives along the task axis: a plot (reward over the task parameter; retracted ones grey)
-// with the model's training range and the skill's nominal range shaded, and a table.
+// with the model's task bounds and the skill's nominal range shaded, and a table.
 import { $, fill, h, num } from "./dom.js";
 import { GREY, METHOD_COLORS, plot, redraw } from "./plot.js";
 
 export const NOMINAL_COLOR = "rgba(35, 145, 58, 0.10)";
-export const TRAINING_COLOR = "rgba(31, 99, 180, 0.14)";
+export const BOUNDS_COLOR = "rgba(31, 99, 180, 0.14)";
 const MARKER = "#333";
 
 // The model version's task bounds for the task parameter ([lo, hi]) or null.
-export function trainingRange(modelOut, param) {
+export function taskBounds(modelOut, param) {
   const bounds = modelOut?.task_bounds?.[param.name];
   return Array.isArray(bounds) && typeof bounds[0] === "number" ? bounds : null;
 }
@@ -16,8 +16,8 @@ export function trainingRange(modelOut, param) {
 export function taskRanges(state, modelOut = state.model) {
   const ranges = [];
   if (state.param.nominal) ranges.push({ from: state.param.nominal[0], to: state.param.nominal[1], color: NOMINAL_COLOR });
-  const training = trainingRange(modelOut, state.param);
-  if (training) ranges.push({ from: training[0], to: training[1], color: TRAINING_COLOR });
+  const fitted = taskBounds(modelOut, state.param);
+  if (fitted) ranges.push({ from: fitted[0], to: fitted[1], color: BOUNDS_COLOR });
   return ranges;
 }
 
@@ -41,8 +41,8 @@ export function render(state) {
   const fitted = new Set(state.model?.primitive_ids ?? []);
   const sorted = [...state.primitives].sort((a, b) => taskOf(state, a) - taskOf(state, b) || a.id - b.id);
   $("#task-note").textContent = `${state.primitives.filter((p) => !p.retracted).length} stored, `
-    + `${state.primitives.filter((p) => p.retracted).length} retracted; shaded: the skill's valid `
-    + "range (green) and the current model's training range (blue); no reward: drawn at 0";
+    + `${state.primitives.filter((p) => p.retracted).length} retracted; shaded: the skill's nominal `
+    + "range (green) and the current model's task bounds (blue); no reward: drawn at 0";
   fill($("#primitives tbody"), sorted.map((p) => h("tr", {
     class: p.retracted ? "retracted" : null, dataset: { id: p.id },
   },

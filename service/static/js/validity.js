@@ -9,7 +9,7 @@ import { taskRanges } from "./primitives.js";
 const VALID = "#23913a";
 const PARTIAL = "#e0a030";
 let evaluations = [];
-const models = new Map();  // "skill@version" -> Promise<GET /model>, for the training range
+const models = new Map();  // "skill@version" -> Promise<GET /model>, for the task bounds
 
 export function init(state) {
   $("#validity-select").addEventListener("change", () => show(state));
@@ -63,7 +63,7 @@ async function show(state) {
 }
 
 // Every version's evaluations with the chosen method at once: a dot per (task, version) tried,
-// green where valid, so the valid range's growth over versions is visible.
+// green where valid, so the validity range's growth over versions is visible.
 function overview(state, method) {
   const pairs = { valid: [[], []], tried: [[], []] };
   for (const e of evaluations.filter((x) => x.method === method)) {
