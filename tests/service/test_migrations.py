@@ -70,6 +70,15 @@ def test_service_refuses_an_unmigrated_database(database_url, test_client_class)
             pass
 
 
+def _the_rows(engine) -> list[sa.RowMapping]:
+    """The one skill, model version and job row, as the schema in the database has them."""
+    tables = sa.MetaData()
+    tables.reflect(engine)
+    with engine.connect() as connection:
+        return [connection.execute(sa.select(tables.tables[name])).mappings().one()
+                for name in ("skills", "model_versions", "jobs")]
+
+
 def test_names_migration_renames_columns_and_parameter_keys(database_url):
     """0005: a database filled at 0004 keeps its data under the new names, and back again."""
     engine = make_engine(database_url)
@@ -101,12 +110,7 @@ def test_names_migration_renames_columns_and_parameter_keys(database_url):
         with engine.connect() as connection:
             context = MigrationContext.configure(connection, opts={"compare_type": True})
             assert compare_metadata(context, Base.metadata) == []
-        new = sa.MetaData()
-        new.reflect(engine)
-        with engine.connect() as connection:
-            skill = connection.execute(sa.select(new.tables["skills"])).mappings().one()
-            version = connection.execute(sa.select(new.tables["model_versions"])).mappings().one()
-            job = connection.execute(sa.select(new.tables["jobs"])).mappings().one()
+        skill, version, job = _the_rows(engine)
         assert "task" not in skill and skill["parameters"] == [
             {"name": "length", "unit": "m", "size": 1, "nominal": [0.3, 0.45],
              "limits": [0.2, 0.6]}]
@@ -116,12 +120,7 @@ def test_names_migration_renames_columns_and_parameter_keys(database_url):
         assert "model_version" not in job and job["version"] == 1
 
         downgrade(database_url, "0004")
-        back = sa.MetaData()
-        back.reflect(engine)
-        with engine.connect() as connection:
-            skill = connection.execute(sa.select(back.tables["skills"])).mappings().one()
-            version = connection.execute(sa.select(back.tables["model_versions"])).mappings().one()
-            job = connection.execute(sa.select(back.tables["jobs"])).mappings().one()
+        skill, version, job = _the_rows(engine)
         assert skill["task"] == [parameter]
         assert version["fit"] == result and version["settings"] == selection
         assert job["model_version"] == 1
