@@ -56,10 +56,36 @@ def run_migrations_online() -> None:
     try:
         # SQLite: BEGIN IMMEDIATE, so concurrent `migrate` runs queue instead of failing.
         with engine.execution_options(**{WRITE_OPTION: True}).connect() as connection:
+            sqlite = connection.dialect.name == "sqlite"
+            if sqlite:
+                _sqlite_foreign_keys(connection, on=False)
             _run(connection)
+            if sqlite:
+                _check_foreign_keys(connection)
             connection.commit()
+            if sqlite:
+                _sqlite_foreign_keys(connection, on=True)
     finally:
         engine.dispose()
+
+
+def _sqlite_foreign_keys(connection: Connection, *, on: bool) -> None:
+    """Switch SQLite's foreign-key enforcement, outside any transaction (inside one the pragma
+    is a no-op, so it goes straight to the driver, before SQLAlchemy begins).
+
+    Batch mode rebuilds a table by copy, drop and rename; with enforcement on, dropping a table
+    that other rows reference fails (a populated database could not be migrated). SQLite's own
+    procedure for such changes: enforcement off, change, ``PRAGMA foreign_key_check``, commit.
+    """
+    assert not connection.in_transaction()
+    connection.connection.driver_connection.execute(  # type: ignore[union-attr]
+        f"PRAGMA foreign_keys={'ON' if on else 'OFF'}")
+
+
+def _check_foreign_keys(connection: Connection) -> None:
+    broken = connection.exec_driver_sql("PRAGMA foreign_key_check").all()
+    if broken:
+        raise RuntimeError(f"migration left rows with dangling foreign keys: {broken[:10]}")
 
 
 if context.is_offline_mode():

@@ -42,9 +42,7 @@ def _json() -> sa.types.TypeEngine:
 def _rename_columns(table: str, renames: dict[str, str], types: dict[str, sa.types.TypeEngine],
                     nullable: dict[str, bool]) -> None:
     # Batch mode as in the other migrations, but never the table copy: SQLite (>= 3.25) renames
-    # a column in place, and copying a table drops the original, which the foreign keys of
-    # existing rows refuse (PRAGMA foreign_keys is on and cannot change inside the migration's
-    # transaction). In place, SQLite also rewrites the references to the column.
+    # a column in place and rewrites the references to it, so no table has to be copied.
     with op.batch_alter_table(table, recreate="never") as batch:
         for old, new in renames.items():
             batch.alter_column(old, new_column_name=new, existing_type=types[old],

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import datetime as dt
+import json
 import os
 import subprocess
 import sys
@@ -125,5 +126,42 @@ def test_names_migration_renames_columns_and_parameter_keys(database_url):
         assert version["fit"] == result and version["settings"] == selection
         assert job["model_version"] == 1
         assert current_revision(engine) == "0004"
+    finally:
+        engine.dispose()
+
+
+def test_a_populated_database_from_the_first_revision_upgrades_to_head(database_url):
+    """Every migration on data, not only on an empty schema: 0002 rebuilds ``primitives`` (its
+    ``job_id`` becomes a foreign key) while model versions reference it, which SQLite refused
+    with enforcement on (FOREIGN KEY constraint failed on DROP TABLE)."""
+    engine = make_engine(database_url)
+    now = dt.datetime(2026, 12, 14, tzinfo=dt.UTC)
+    try:
+        upgrade(database_url, "0001")
+        old = sa.MetaData()
+        old.reflect(engine)
+        with engine.begin() as connection:
+            connection.execute(old.tables["skills"].insert().values(
+                id=1, name="s", description="", task=[{"name": "length", "valid": [0.3, 0.45]}],
+                dmp={"dims": ["y"]}, selection={}, current_version=1, created_at=now))
+            connection.execute(old.tables["primitives"].insert().values(
+                id=1, skill_id=1, task={"length": 0.37}, weights={"y": [0.5]}, source="manual",
+                job_id="run-7", created_at=now))
+            connection.execute(old.tables["model_versions"].insert().values(
+                id=1, skill_id=1, version=1, cause="insert", primitive_id=1, primitive_ids=[1],
+                n_primitives=1, settings={}, created_at=now))
+        upgrade(database_url)
+        assert current_revision(engine) == head_revision()
+        with engine.connect() as connection:
+            primitive = connection.execute(sa.text(
+                "SELECT job_id, client_ref FROM primitives")).one()
+            parameters = connection.execute(sa.text("SELECT parameters FROM skills")).scalar()
+            versions = connection.execute(sa.text("SELECT count(*) FROM model_versions")).scalar()
+            if engine.dialect.name == "sqlite":  # enforcement is back on for the service
+                assert connection.execute(sa.text("PRAGMA foreign_keys")).scalar() == 1
+        assert tuple(primitive) == (None, "run-7") and versions == 1
+        if isinstance(parameters, str):  # SQLite hands JSON text to a text() query
+            parameters = json.loads(parameters)
+        assert parameters == [{"name": "length", "nominal": [0.3, 0.45]}]
     finally:
         engine.dispose()
