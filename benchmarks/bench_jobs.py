@@ -40,6 +40,7 @@ from gpdmp.worker.local import LocalService
 
 from benchmarks._env import write_results
 from benchmarks.bench_service import REPO, postgres_schema
+from gpdmp.constants import ENDED_STATUSES
 
 JOBS = 8
 # At the default level (C17) the imitated demonstration already succeeds at 0.37 m (the job
@@ -123,7 +124,7 @@ def run_jobs(workers: int) -> dict:
                 # One light request per second: polling each job would take CPU from the workers.
                 time.sleep(1.0)
                 jobs = [j for j in client.jobs(limit=JOBS)["items"] if j["id"] in ids]
-                if all(j["status"] in ("done", "failed", "dead", "cancelled") for j in jobs):
+                if all(j["status"] in ENDED_STATUSES for j in jobs):
                     break
                 if time.monotonic() > deadline:
                     raise RuntimeError(f"jobs not ended in {JOB_TIMEOUT} s: {jobs}")

@@ -24,3 +24,8 @@ METHODS: tuple[Method, ...] = get_args(Method)
 # stored primitive, or the skill's demonstration.
 JobInit = Literal["model", "nearest", "demonstration"]
 JOB_INITS: tuple[JobInit, ...] = get_args(JobInit)
+# A learning job's states (the moves between them: gpdmp.service.jobs.TRANSITIONS); the last
+# four are ended: nothing leaves them.
+JobStatus = Literal["queued", "running", "done", "failed", "dead", "cancelled"]
+JOB_STATUSES: tuple[JobStatus, ...] = get_args(JobStatus)
+ENDED_STATUSES: tuple[JobStatus, ...] = ("done", "failed", "dead", "cancelled")

@@ -58,6 +58,7 @@ from gpdmp.service.tables import Job, Primitive, Skill
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from gpdmp.constants import ENDED_STATUSES, JOB_STATUSES
 from gpdmp.logfmt import event
 
 if TYPE_CHECKING:
@@ -65,9 +66,8 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-QUEUED, RUNNING, DONE, FAILED, DEAD, CANCELLED = (
-    "queued", "running", "done", "failed", "dead", "cancelled")
-ENDED = frozenset({DONE, FAILED, DEAD, CANCELLED})
+QUEUED, RUNNING, DONE, FAILED, DEAD, CANCELLED = JOB_STATUSES
+ENDED = frozenset(ENDED_STATUSES)
 # (from, to) -> the events that may make that move. Nothing leaves an ended state.
 TRANSITIONS: dict[tuple[str | None, str], frozenset[str]] = {
     (None, QUEUED): frozenset({"submit"}),

@@ -22,7 +22,7 @@ from pydantic import (
     model_validator,
 )
 
-from gpdmp.constants import MAX_JOB_ROLLOUTS, MAX_ROLLOUTS, JobInit, Method
+from gpdmp.constants import MAX_JOB_ROLLOUTS, MAX_ROLLOUTS, JobInit, JobStatus, Method
 from gpdmp.selection import Admissibility, Criterion
 
 Source = Literal["demonstration", "learned", "manual"]
@@ -289,7 +289,6 @@ class Health(BaseModel):
 
 # ---- learning jobs ------------------------------------------------------------------------------
 
-JobStatus = Literal["queued", "running", "done", "failed", "dead", "cancelled"]
 Seed = Annotated[int, Field(ge=0, lt=2**32, strict=True)]
 # What claim hands out (secrets.token_urlsafe); anything else cannot be a lease.
 LeaseToken = Annotated[str, StringConstraints(min_length=1, max_length=200,

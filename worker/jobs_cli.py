@@ -19,14 +19,13 @@ from pathlib import Path
 from pydantic import SecretStr
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from gpdmp.constants import JOB_INITS, MAX_ROLLOUTS, METHODS
+from gpdmp.constants import ENDED_STATUSES, JOB_INITS, JOB_STATUSES, MAX_ROLLOUTS, METHODS
 from gpdmp.logfmt import event
 
 EXIT_SERVICE = 1
 EXIT_BAD_INPUT = 2
 EXIT_NO_PRIMITIVE = 3
-ENDED = ("done", "failed", "dead", "cancelled")
-STATUSES = ("queued", "running", *ENDED)
+ENDED = ENDED_STATUSES
 log = logging.getLogger("gpdmp.worker")
 
 
@@ -96,7 +95,8 @@ def add_parsers(sub) -> None:
     status = sub.add_parser("status", help="the queue at a glance, or one job")
     _service_options(status)
     status.add_argument("job", nargs="?", type=int, help="a job id: show it in full")
-    status.add_argument("--status", choices=STATUSES, dest="only", help="only jobs in this state")
+    status.add_argument("--status", choices=JOB_STATUSES, dest="only",
+                        help="only jobs in this state")
     status.add_argument("--limit", type=int, default=50)
 
     cancel = sub.add_parser("cancel", help="cancel a queued or running job")
