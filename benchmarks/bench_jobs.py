@@ -36,7 +36,7 @@ from pathlib import Path
 
 import httpx
 import numpy as np
-from gpdmp.worker.local import LocalService
+from gpdmp.worker.local import LocalService, start_worker
 
 from benchmarks._env import write_results
 from benchmarks.bench_service import REPO, postgres_schema
@@ -69,16 +69,13 @@ def timed_workers(url: str, count: int, tmp: Path) -> Iterator[tuple[Path, Calla
     """``count`` worker processes on ``url`` that log their request times; yields the log and
     a function giving the workers' CPU seconds since they became ready."""
     timings = tmp / "timings.jsonl"
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
-    env.pop("GPDMP_API_TOKEN", None)
+    # benchmarks/ is not installed: the wrapper module is found from the repository.
+    program = (sys.executable, "-m", "benchmarks._timed_worker", str(timings))
     procs = []
     try:
         for i in range(count):
-            with open(tmp / f"worker-{i}.log", "ab") as log:
-                procs.append(subprocess.Popen(
-                    [sys.executable, "-m", "benchmarks._timed_worker", str(timings), "run",
-                     "--service", url, "--name", f"bench-{i}", "--poll", "0.2"],
-                    env=env, stdout=log, stderr=subprocess.STDOUT))
+            procs.append(start_worker(url, f"bench-{i}", tmp / f"worker-{i}.log", "--poll", "0.2",
+                                      env={"PYTHONPATH": str(REPO)}, program=program))
         # Ready once each has polled the empty queue: imports and MuJoCo set-up are not timed.
         deadline = time.monotonic() + 60
         while len({r["pid"] for r in _records(timings)}) < count:

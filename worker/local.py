@@ -1,6 +1,7 @@
 """A local service for the main job, the experiments, the benchmarks and the tests:
 ``python -m gpdmp.service serve`` in a subprocess on a free loopback port, ready once ``/health``
-answers, stopped with SIGTERM (SIGKILL after a grace period).
+answers, stopped with SIGTERM (SIGKILL after a grace period); and worker processes for it
+(``start_worker``).
 
 Only the standard library and httpx: the worker image, which has no FastAPI or SQLAlchemy,
 imports this module too; the service runs in its own interpreter.
@@ -171,3 +172,18 @@ def local_service(data_dir: Path, startup_timeout: float = 60.0) -> Iterator[str
                            log_path=data_dir / "service.log")
     with service.start(startup_timeout):
         yield service.url
+
+
+def start_worker(url: str, name: str, log_path: Path, *args: str,
+                 env: Mapping[str, str] | None = None,
+                 program: Sequence[str] = (sys.executable, "-m", "gpdmp.worker")
+                 ) -> subprocess.Popen:
+    """``python -m gpdmp.worker run --service URL --name NAME ARGS`` in a subprocess, its
+    stdout and stderr appended to ``log_path``. ``env`` is added to this process's environment,
+    less ``NOT_INHERITED``; ``program`` is the command line up to ``run`` (e.g. a wrapper
+    module). Stop it with ``stop_process`` (SIGTERM: it hands a running job back)."""
+    full_env = {**{k: v for k, v in os.environ.items() if k not in NOT_INHERITED},
+                **(env or {})}
+    with open(log_path, "ab") as log:  # the child keeps its own descriptor
+        return subprocess.Popen([*program, "run", "--service", url, "--name", name, *args],
+                                env=full_env, stdout=log, stderr=subprocess.STDOUT)

@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
-import os
 import subprocess
 import sys
 from collections.abc import Iterator
@@ -32,7 +31,7 @@ from pathlib import Path
 
 import httpx
 from gpdmp.worker.client import ServiceClient, ServiceError
-from gpdmp.worker.local import local_service, stop_process
+from gpdmp.worker.local import local_service, start_worker, stop_process
 
 from gpdmp.constants import DEFAULT_SKILL, MAX_JOB_ROLLOUTS, MAX_ROLLOUTS
 
@@ -47,18 +46,12 @@ def local_worker(url: str, log_path: Path, *, name: str = "local-worker",
                  ) -> Iterator[subprocess.Popen]:
     """Run ``python -m gpdmp.worker run --service URL`` in a subprocess, logging to ``log_path``;
     stopped with SIGTERM (it hands a running job back) when the block ends."""
-    command = [sys.executable, "-m", "gpdmp.worker", "run", "--service", url, "--name", name,
-               "--poll", "0.5", *extra]
-    if plot_dir is not None:
-        command += ["--plot", str(plot_dir)]
-    env = {**os.environ, "GPDMP_SERVICE_URL": url}
-    env.pop("GPDMP_API_TOKEN", None)
-    with open(log_path, "ab") as log:
-        proc = subprocess.Popen(command, env=env, stdout=log, stderr=subprocess.STDOUT)
-        try:
-            yield proc
-        finally:
-            stop_process(proc, grace=30.0)
+    args = ["--poll", "0.5", *extra, *(["--plot", str(plot_dir)] if plot_dir else [])]
+    proc = start_worker(url, name, log_path, *args, env={"GPDMP_SERVICE_URL": url})
+    try:
+        yield proc
+    finally:
+        stop_process(proc, grace=30.0)
 
 
 def _job_for(client: ServiceClient, length: float) -> dict | None:

@@ -1,26 +1,14 @@
 """The jobs panel against the job queue and a real worker process: a job queued from the page
 shows its progress and ends done, its primitive appears with a link to it; a queued job is
-cancelled from the page.
-
-Needs the job queue API (issue 7: POST /jobs, GET /jobs, POST /jobs/{id}/cancel and
-``gpdmp-worker run --service URL --once``). Until that is merged into this tree the module is
-skipped; once service/routes/jobs.py exists it runs and must pass (MERGE: keep this guard only
-as long as the queue is not in the same tree; in the merged suite it is never skipped).
+cancelled from the page. The worker is ``gpdmp-worker run --service URL --once``.
 """
 
 from __future__ import annotations
 
-import subprocess
-import sys
-from pathlib import Path
-
 import httpx
 import pytest
+from gpdmp.worker.local import start_worker
 
-REPO = Path(__file__).resolve().parents[2]
-pytestmark = pytest.mark.skipif(
-    not (REPO / "service" / "routes" / "jobs.py").exists(),
-    reason="job queue API (issue 7) not in this tree yet")
 DONE_TIMEOUT_MS = 120_000  # a short PoWER run from the demonstration, worker start included
 
 
@@ -51,9 +39,7 @@ def test_job_from_the_page_is_cancelled_or_runs_to_done(live_server, open_page, 
     assert httpx.get(f"{url}/jobs/{cancelled}").json()["status"] == "cancelled"
 
     job_id = _queue(page, "0.37", "demonstration")
-    log = open(tmp_path / "worker.log", "wb")  # noqa: SIM115 (closed below)
-    worker = subprocess.Popen([sys.executable, "-m", "gpdmp.worker", "run", "--service", url,
-                               "--once"], stdout=log, stderr=subprocess.STDOUT, cwd=REPO)
+    worker = start_worker(url, "browser-worker", tmp_path / "worker.log", "--once")
     try:
         page.wait_for_selector(f"#jobs tr[data-job-id='{job_id}'][data-status='done']",
                                timeout=DONE_TIMEOUT_MS)
@@ -62,7 +48,6 @@ def test_job_from_the_page_is_cancelled_or_runs_to_done(live_server, open_page, 
         if worker.poll() is None:
             worker.kill()
             worker.wait()
-        log.close()
     # As the page gets it: the queue's list (which may thin long learning curves).
     job = next(j for j in httpx.get(f"{url}/jobs").json()["items"] if j["id"] == job_id)
     row = page.locator(f"#jobs tr[data-job-id='{job_id}']")

@@ -15,6 +15,7 @@ from pathlib import Path
 import httpx
 import pytest
 from gpdmp.service.migrate import upgrade
+from gpdmp.worker.local import start_worker
 
 PLUGINS = Path(__file__).resolve().parent / "plugins"
 QUICK = {"task": {"length": 0.37}, "init": "demonstration", "max_rollouts": 150}
@@ -34,15 +35,10 @@ class Workers:
 
     def start(self, url: str, name: str, *extra: str, token: str | None = None
               ) -> subprocess.Popen:
-        env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(PLUGINS), *sys.path])}
-        env.pop("GPDMP_API_TOKEN", None)
-        if token:
-            env["GPDMP_API_TOKEN"] = token
-        log = open(self.tmp_path / f"worker-{name}.log", "ab")  # noqa: SIM115 (closed by Popen's end)
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "gpdmp.worker", "run", "--service", url, "--name", name,
-             "--poll", "0.2", "--heartbeat", "0.5", "--retry-for", "60", *extra],
-            env=env, stdout=log, stderr=subprocess.STDOUT)
+        env = {"PYTHONPATH": os.pathsep.join([str(PLUGINS), *sys.path]),
+               **({"GPDMP_API_TOKEN": token} if token else {})}
+        proc = start_worker(url, name, self.tmp_path / f"worker-{name}.log", "--poll", "0.2",
+                            "--heartbeat", "0.5", "--retry-for", "60", *extra, env=env)
         self.procs[name] = proc
         return proc
 
