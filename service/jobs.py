@@ -36,7 +36,6 @@ from gpdmp.service.repository import (
     add_primitive,
     get_skill,
     get_version,
-    log_version,
     primitive_out,
     remember_key,
     replay,
@@ -335,9 +334,7 @@ def complete(session: Session, caches: Caches, job_id: int, body: JobComplete, *
                    primitive=primitive_out(added.primitive, skill.name),
                    model_version=version_summary(added.version, skill.name))
     session.commit()
-    added.remember(caches)
-    log_version("insert", skill.name, added.version, started=started, fit_ms=added.fit_ms,
-                source="learned", job=job.id)
+    added.committed(caches, skill.name, started, source="learned", job=job.id)
     _log("complete", job, skill.name, worker=job.worker, primitive=added.primitive.id,
          version=added.version.version, rollouts=body.progress.rollouts, reward=body.reward)
     return done.model_dump(mode="json")

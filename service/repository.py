@@ -171,8 +171,11 @@ class Added:
     def answer(self, skill_name: str) -> dict[str, Any]:
         return _answer(self.primitive, self.version, skill_name)
 
-    def remember(self, caches: Caches) -> None:
+    def committed(self, caches: Caches, skill_name: str, started: float, **extra: Any) -> None:
+        """After the commit (both insert paths): cache the new stack, log the insert line."""
         caches.stacks.remember(self.spec, self.stack, {self.primitive.id: self.row})
+        log_version("insert", skill_name, self.version, started=started, fit_ms=self.fit_ms,
+                    **extra)
 
 
 def add_primitive(session: Session, caches: Caches, skill: Skill, task: dict[str, Any],
@@ -218,9 +221,7 @@ def insert_primitive(session: Session, caches: Caches, body: PrimitiveCreate,
     response = added.answer(skill.name)
     remember_key(session, idempotency_key, "POST /primitives", digest, 201, response)
     session.commit()
-    added.remember(caches)
-    log_version("insert", skill.name, added.version, started=started, fit_ms=added.fit_ms,
-                source=body.source)
+    added.committed(caches, skill.name, started, source=body.source)
     return response, False
 
 

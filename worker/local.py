@@ -28,6 +28,11 @@ NOT_INHERITED = ("GPDMP_DATABASE_URL", "GPDMP_API_TOKEN")
 OUTPUT_TAIL = 3000  # characters of the server's output quoted in an error
 
 
+def _child_env(extra: Mapping[str, str] | None) -> dict[str, str]:
+    """This process's environment less ``NOT_INHERITED``, plus ``extra``."""
+    return {**{k: v for k, v in os.environ.items() if k not in NOT_INHERITED}, **(extra or {})}
+
+
 def free_port(host: str = LOOPBACK) -> int:
     """A TCP port nothing listens on at the moment (the OS's pick)."""
     with socket.socket() as s:
@@ -96,8 +101,7 @@ class LocalService:
                  program: Sequence[str] = (sys.executable, "-m", "gpdmp.service")) -> None:
         self.port = port or free_port()
         self.url = f"http://{LOOPBACK}:{self.port}"
-        self.env = {**{k: v for k, v in os.environ.items() if k not in NOT_INHERITED},
-                    **(env or {})}
+        self.env = _child_env(env)
         self.command = [*program, "serve", "--host", LOOPBACK,
                         "--port", str(self.port), "--log-level", log_level, *args]
         self.cwd = cwd
@@ -182,8 +186,6 @@ def start_worker(url: str, name: str, log_path: Path, *args: str,
     stdout and stderr appended to ``log_path``. ``env`` is added to this process's environment,
     less ``NOT_INHERITED``; ``program`` is the command line up to ``run`` (e.g. a wrapper
     module). Stop it with ``stop_process`` (SIGTERM: it hands a running job back)."""
-    full_env = {**{k: v for k, v in os.environ.items() if k not in NOT_INHERITED},
-                **(env or {})}
     with open(log_path, "ab") as log:  # the child keeps its own descriptor
         return subprocess.Popen([*program, "run", "--service", url, "--name", name, *args],
-                                env=full_env, stdout=log, stderr=subprocess.STDOUT)
+                                env=_child_env(env), stdout=log, stderr=subprocess.STDOUT)

@@ -98,12 +98,10 @@ class _Heartbeat(threading.Thread):
                       request_id=self.client.request_id)
                 self.abort = "lease lost"
                 return
-            event(log, "job_heartbeat_failed", logging.WARNING, job=self.job_id, error=str(exc),
-                  request_id=self.client.request_id)
+            self._failed(exc)
             return
         except Exception as exc:  # noqa: BLE001 (the service unreachable beyond the retries)
-            event(log, "job_heartbeat_failed", logging.WARNING, job=self.job_id, error=str(exc),
-                  request_id=self.client.request_id)
+            self._failed(exc)
             return
         if log.isEnabledFor(logging.DEBUG):
             snapshot = self.progress.snapshot()
@@ -113,6 +111,11 @@ class _Heartbeat(threading.Thread):
                   request_id=self.client.request_id)
         if answer["cancelled"]:
             self.abort = "cancelled"
+
+    def _failed(self, exc: Exception) -> None:
+        # Not fatal: the next beat tries again while the lease lasts.
+        event(log, "job_heartbeat_failed", logging.WARNING, job=self.job_id, error=str(exc),
+              request_id=self.client.request_id)
 
     def run(self) -> None:
         while not self._stop_event.wait(self.interval):
