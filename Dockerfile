@@ -9,24 +9,18 @@ FROM python:3.11-slim AS source
 WORKDIR /app
 ENV PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1 \
     PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1
-COPY pyproject.toml README.md ./
-# Empty packages first, so the dependency layer is rebuilt only when pyproject.toml changes, not
-# on every source edit. Each stage then installs the real sources over them as a plain (not
-# editable) install: migrations, assets and the dashboard are package data of the wheel.
-RUN mkdir gpdmp service worker migrations assets \
- && touch gpdmp/__init__.py service/__init__.py worker/__init__.py \
-          migrations/__init__.py assets/__init__.py \
- && mkdir service/routes worker/sim worker/experiments \
- && touch service/routes/__init__.py worker/sim/__init__.py worker/experiments/__init__.py
+# Only what the dependency layers read: they are rebuilt when pyproject.toml changes, not on
+# every source edit. Each stage then copies the whole tree (the symlinks gpdmp/service ->
+# ../service, ... are copied as links and resolved by the build) and installs it as a plain,
+# not editable, install: migrations, assets and the dashboard are package data of the wheel.
+COPY pyproject.toml ./
+COPY deploy/requirements.py deploy/
 
 FROM source AS service
-RUN pip install '.[service,postgres]'
-COPY gpdmp gpdmp
-COPY service service
-COPY worker worker
-COPY migrations migrations
-COPY assets assets
-RUN pip install --no-deps --force-reinstall . && rm -rf /app/build
+RUN python deploy/requirements.py service,postgres > /tmp/requirements.txt \
+ && pip install -r /tmp/requirements.txt
+COPY . .
+RUN pip install --no-deps . && rm -rf /app/build
 RUN useradd --system --uid 10001 gpdmp && mkdir /data && chown gpdmp /data
 USER gpdmp
 # The default SQLite file lives here when GPDMP_DATABASE_URL is not set (single container).
@@ -38,13 +32,10 @@ EXPOSE 8000
 CMD ["gpdmp-service", "serve", "--host", "0.0.0.0", "--port", "8000"]
 
 FROM source AS worker
-RUN pip install '.[worker]'
-COPY gpdmp gpdmp
-COPY service service
-COPY worker worker
-COPY migrations migrations
-COPY assets assets
-RUN pip install --no-deps --force-reinstall . && rm -rf /app/build
+RUN python deploy/requirements.py worker > /tmp/requirements.txt \
+ && pip install -r /tmp/requirements.txt
+COPY . .
+RUN pip install --no-deps . && rm -rf /app/build
 RUN useradd --system --uid 10001 gpdmp
 USER gpdmp
 # No display and no rendering: MuJoCo skips its OpenGL backends, matplotlib writes files only.

@@ -16,15 +16,8 @@ $(STAMP): pyproject.toml
 main-job: $(STAMP)
 	$(BIN)/python -m gpdmp.worker.main_job
 
-# mypy checks the package under its import names: a tree of symlinks mirroring the package-dir
-# mapping of pyproject.toml (see [tool.mypy] there), laid anew on each run.
-MYPY_TREE = build/mypy/gpdmp
-
 lint: $(STAMP)
 	$(BIN)/ruff check .
-	rm -rf $(MYPY_TREE) && mkdir -p $(MYPY_TREE)
-	ln -s $(CURDIR)/gpdmp/*.py $(CURDIR)/gpdmp/py.typed $(MYPY_TREE)/
-	for d in service worker migrations assets; do ln -s $(CURDIR)/$$d $(MYPY_TREE)/$$d; done
 	$(BIN)/mypy
 
 test: lint
@@ -37,4 +30,4 @@ bench: $(STAMP)
 	GPDMP_BENCH_POSTGRES_URL="$${GPDMP_BENCH_POSTGRES_URL:-$(BENCH_POSTGRES)}" $(BIN)/python -m benchmarks $(ARGS)
 
 clean:
-	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache build/mypy
+	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache

@@ -92,8 +92,8 @@ def _prodmp_anchor(t: np.ndarray, pos: np.ndarray) -> dict | None:
     = the operation on a built object.
     """
     try:
-        import torch
-        from mp_pytorch.mp import MPFactory
+        import torch  # pyright: ignore[reportMissingImports] (optional extra)
+        from mp_pytorch.mp import MPFactory  # pyright: ignore[reportMissingImports]
     except ImportError:
         return None
     torch.set_num_threads(1)

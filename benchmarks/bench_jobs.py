@@ -36,11 +36,11 @@ from pathlib import Path
 
 import httpx
 import numpy as np
-from gpdmp.worker.local import LocalService, start_worker
 
 from benchmarks._env import write_results
 from benchmarks.bench_service import REPO, postgres_schema
 from gpdmp.constants import ENDED_STATUSES
+from gpdmp.worker.local import LocalService, start_worker
 
 JOBS = 8
 # At the default level (C17) the imitated demonstration already succeeds at 0.37 m (the job

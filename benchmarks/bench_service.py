@@ -27,9 +27,9 @@ from typing import AnyStr, TypedDict
 
 import httpx
 import numpy as np
-from gpdmp.worker.local import LocalService
 
 from benchmarks._env import write_results
+from gpdmp.worker.local import LocalService
 
 REPO = Path(__file__).resolve().parents[1]
 CONNECTIONS = 32

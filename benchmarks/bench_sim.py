@@ -16,6 +16,8 @@ from pathlib import Path
 import mujoco
 import mujoco.rollout
 import numpy as np
+
+from benchmarks._env import write_results
 from gpdmp.worker import plots
 from gpdmp.worker.ball_in_cup import N_VALIDITY, BallInCupEnvironment
 from gpdmp.worker.experiments.common import VALID_RATE, sweep, valid_range
@@ -24,8 +26,6 @@ from gpdmp.worker.sim import perturb
 from gpdmp.worker.sim.levels import DEFAULT_LEVEL
 from gpdmp.worker.sim.reward import SETTLE_FRACTION
 from gpdmp.worker.sim.scene import BALL, RIM, STATE
-
-from benchmarks._env import write_results
 
 RESULTS = Path(__file__).resolve().parent / "results"
 LENGTH = 0.37

@@ -7,6 +7,7 @@ from collections.abc import Callable, Iterator
 from contextlib import AbstractContextManager, contextmanager
 
 import pytest
+
 from gpdmp.worker.local import LOOPBACK, free_port, wait_healthy
 
 
@@ -16,6 +17,7 @@ def serving(database_url: str, **settings) -> Iterator[str]:
     the base URL once /health answers. One at a time per process: the service's caches are per
     process. (`gpdmp.worker.local.LocalService` starts a server in a subprocess.)"""
     import uvicorn
+
     from gpdmp.service.app import create_app
     from gpdmp.service.config import Settings
     from gpdmp.service.migrate import upgrade

@@ -14,10 +14,10 @@ from __future__ import annotations
 import ast
 import copy
 import importlib.metadata
+import importlib.util
 import os
 import re
 import sys
-import tomllib
 from collections.abc import Callable
 from pathlib import Path
 from unittest import mock
@@ -91,13 +91,14 @@ def nginx_facts(text: str) -> dict:
 
 
 def dockerfile_stages(text: str) -> dict[str, dict]:
-    """Stage name -> the extras its ``pip install '.[...]'`` installs and its GPDMP_* ENV."""
+    """Stage name -> the extras whose requirements it installs (``deploy/requirements.py
+    EXTRAS``) and its GPDMP_* ENV."""
     stages: dict[str, dict] = {}
     current = None
     for line in text.replace("\\\n", " ").splitlines():
         if match := re.match(r"FROM\s+\S+\s+AS\s+(\w+)", line, re.I):
             current = stages.setdefault(match[1], {"extras": set(), "env": set()})
-        elif current is not None and (match := re.search(r"pip install '\.\[([^\]]*)\]'", line)):
+        elif current is not None and (match := re.search(r"requirements\.py\s+([\w,-]+)", line)):
             current["extras"] |= {e.strip() for e in match[1].split(",")}
         elif current is not None and line.startswith("ENV "):
             current["env"] |= set(re.findall(r"\b(GPDMP_\w+)=", line))
@@ -163,9 +164,10 @@ def run_worker_cli(argv: list[str], env: dict[str, str]) -> dict:
 
 
 def setting_names(program: str) -> set[str]:
+    from pydantic_settings import BaseSettings
+
     from gpdmp.service.config import Settings
     from gpdmp.worker.jobs_cli import WorkerSettings
-    from pydantic_settings import BaseSettings
 
     classes: dict[str, type[BaseSettings]] = {"gpdmp-service": Settings,
                                               "gpdmp-worker": WorkerSettings}
@@ -181,53 +183,54 @@ def _requirement_name(requirement: str) -> str:
 
 
 def declared(extras: set[str]) -> set[str]:
-    """Distributions an install of the core plus ``extras`` declares (self-references resolved)."""
-    project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
-    optional = project["optional-dependencies"]
-    names = {_requirement_name(r) for r in project["dependencies"]}
-    todo = list(extras)
-    while todo:
-        for requirement in optional[todo.pop()]:
-            if requirement.startswith(project["name"] + "["):
-                todo += requirement[len(project["name"]) + 1:-1].split(",")
-            else:
-                names.add(_requirement_name(requirement))
-    return names
+    """Distributions an install of the core plus ``extras`` declares: what the Dockerfile's
+    ``deploy/requirements.py`` prints for them."""
+    spec = importlib.util.spec_from_file_location("requirements", REPO / "deploy/requirements.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return {_requirement_name(r) for r in module.requirements(sorted(extras))}
 
 
-def imported_distributions(folders: list[str]) -> dict[str, set[str]]:
+# The files of each part, as globs from the repository's root: the core is gpdmp/*.py alone
+# (service/, worker/, ... live under gpdmp/ too, each its own part).
+CORE, SERVICE, WORKER, MIGRATIONS = ("gpdmp/*.py", "gpdmp/service/**/*.py",
+                                     "gpdmp/worker/**/*.py", "gpdmp/migrations/**/*.py")
+
+
+def _python_files(parts: list[str]) -> list[Path]:
+    return sorted({path for pattern in parts for path in REPO.glob(pattern)})
+
+
+def _imported_modules(path: Path) -> list[str]:
+    """Every absolute import of one file (also inside functions)."""
+    modules: list[str] = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            modules += [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            modules.append(node.module)
+    return modules
+
+
+def imported_distributions(parts: list[str]) -> dict[str, set[str]]:
     """Third-party top-level module -> the distributions that provide it, for every import
-    (also inside functions) of the .py files under ``folders``."""
+    of the .py files of ``parts`` (globs)."""
     provides = importlib.metadata.packages_distributions()
     found: dict[str, set[str]] = {}
-    for folder in folders:
-        for path in (REPO / folder).rglob("*.py"):
-            for node in ast.walk(ast.parse(path.read_text())):
-                if isinstance(node, ast.Import):
-                    modules = [alias.name for alias in node.names]
-                elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-                    modules = [node.module]
-                else:
-                    continue
-                for module in modules:
-                    top = module.split(".")[0]
-                    if top in sys.stdlib_module_names or top in FIRST_PARTY or top == "__future__":
-                        continue
-                    found[top] = {_requirement_name(d) for d in provides.get(top, [top])}
+    for path in _python_files(parts):
+        for module in _imported_modules(path):
+            top = module.split(".")[0]
+            if top in sys.stdlib_module_names or top in FIRST_PARTY or top == "__future__":
+                continue
+            found[top] = {_requirement_name(d) for d in provides.get(top, [top])}
     return found
 
 
-def first_party_imports(folders: list[str]) -> set[str]:
-    """Every ``gpdmp.*`` module imported (also inside functions) by the .py files of ``folders``."""
-    found: set[str] = set()
-    for folder in folders:
-        for path in (REPO / folder).rglob("*.py"):
-            for node in ast.walk(ast.parse(path.read_text())):
-                if isinstance(node, ast.Import):
-                    found |= {a.name for a in node.names if a.name.startswith("gpdmp")}
-                elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-                    found |= {node.module} if node.module.startswith("gpdmp") else set()
-    return found
+def first_party_imports(parts: list[str]) -> set[str]:
+    """Every ``gpdmp.*`` module imported by the .py files of ``parts`` (globs)."""
+    return {module for path in _python_files(parts) for module in _imported_modules(path)
+            if module.split(".")[0] == "gpdmp"}
 
 
 # ---- the checks ---------------------------------------------------------------------------------
@@ -473,15 +476,15 @@ def test_breaking_it_is_caught(files, name):
 
 def test_breaking_the_dockerfile_is_caught(files):
     compose, nginx, dockerfile = files
-    with_mujoco = dockerfile.replace(".[service,postgres]", ".[service,postgres,worker]")
+    with_mujoco = dockerfile.replace("py service,postgres", "py service,postgres,worker")
     assert any("MuJoCo" in p for p in problems(compose, nginx, with_mujoco))
-    no_driver = dockerfile.replace(".[service,postgres]", ".[service]")
+    no_driver = dockerfile.replace("py service,postgres", "py service")
     assert any("[postgres]" in p for p in problems(compose, nginx, no_driver))
 
 
 @pytest.mark.parametrize(("image", "folders", "extras"), [
-    ("service", ["gpdmp", "service", "migrations"], {"service", "postgres"}),
-    ("worker", ["gpdmp", "worker"], {"worker"}),
+    ("service", [CORE, SERVICE, MIGRATIONS], {"service", "postgres"}),
+    ("worker", [CORE, WORKER], {"worker"}),
 ])
 def test_each_image_imports_only_what_its_extras_declare(files, image, folders, extras):
     assert dockerfile_stages(files[2])[image]["extras"] == extras
@@ -492,13 +495,13 @@ def test_each_image_imports_only_what_its_extras_declare(files, image, folders, 
 
 
 def test_the_service_image_needs_no_mujoco():
-    assert "mujoco" not in imported_distributions(["gpdmp", "service", "migrations"])
-    assert "mujoco" in imported_distributions(["worker"])  # the check sees imports at all
+    assert "mujoco" not in imported_distributions([CORE, SERVICE, MIGRATIONS])
+    assert "mujoco" in imported_distributions([WORKER])  # the check sees imports at all
 
 
 def test_the_service_image_imports_no_worker_code():
     """The service image ships gpdmp.worker's files (one wheel) but not its dependencies."""
-    imports = first_party_imports(["gpdmp", "service", "migrations"])
+    imports = first_party_imports([CORE, SERVICE, MIGRATIONS])
     assert {m for m in imports if m.startswith("gpdmp.worker")} == set()
     assert "gpdmp.service.db" in imports  # the scan sees them (migrations/env.py)
 

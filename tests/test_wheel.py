@@ -23,27 +23,31 @@ from pathlib import Path
 
 import httpx
 import pytest
+
 from gpdmp.worker.local import LocalService
 
 REPO = Path(__file__).resolve().parents[1]
 PYPROJECT = tomllib.loads((REPO / "pyproject.toml").read_text())
 # What a build needs (the Dockerfile copies the same).
-SOURCES = ["pyproject.toml", "README.md", "gpdmp", "service", "worker", "migrations", "assets"]
+SOURCES = ["pyproject.toml", "README.md", "gpdmp"]
+
+
+LINKED = ["service", "worker", "migrations", "assets"]  # <name> -> gpdmp/<name>
 
 
 def _package_folders() -> dict[str, Path]:
-    """Import name -> folder of every package in the repository, through the package-dir map."""
-    found = {}
-    for name, folder in PYPROJECT["tool"]["setuptools"]["package-dir"].items():
-        for init in sorted((REPO / folder).rglob("__init__.py")):
-            parts = init.parent.relative_to(REPO / folder).parts
-            found[".".join((name, *parts))] = init.parent
-    return found
+    """Import name -> folder of every regular package (an ``__init__.py``) under gpdmp/."""
+    return {".".join(init.parent.relative_to(REPO).parts): init.parent
+            for init in sorted((REPO / "gpdmp").rglob("__init__.py"))}
 
 
-def test_every_package_folder_is_listed():
-    """Packages are listed by hand in pyproject.toml (discovery would use folder names)."""
-    assert sorted(_package_folders()) == sorted(PYPROJECT["tool"]["setuptools"]["packages"])
+def test_the_top_level_folders_are_links_into_the_package():
+    """service/ is gpdmp/service (a relative symlink, so a clone anywhere resolves it): the
+    design's folder names stay at the top, the files live where their import names say."""
+    for name in LINKED:
+        link = REPO / name
+        assert link.is_symlink() and os.readlink(link) == f"gpdmp/{name}", name
+        assert (REPO / "gpdmp" / name).is_dir() and not (REPO / "gpdmp" / name).is_symlink()
 
 
 @pytest.fixture(scope="module")
@@ -64,6 +68,7 @@ def wheel(tmp_path_factory) -> Path:
 
 
 def test_the_wheel_holds_every_module_and_data_file(wheel):
+    """pyproject.toml lists no packages: discovery must find every package folder."""
     names = set(zipfile.ZipFile(wheel).namelist())
     expected = set()
     for name, folder in _package_folders().items():
@@ -73,11 +78,11 @@ def test_the_wheel_holds_every_module_and_data_file(wheel):
                  "gpdmp/assets/demonstration.csv", "gpdmp/assets/skills/ball-in-cup.json",
                  "gpdmp/migrations/script.py.mako", "gpdmp/service/static/index.html"]:
         expected.add(data)
-    for version in (REPO / "migrations" / "versions").glob("0*.py"):
+    for version in (REPO / "gpdmp" / "migrations" / "versions").glob("0*.py"):
         expected.add(f"gpdmp/migrations/versions/{version.name}")
-    for static in (REPO / "service" / "static").rglob("*"):
+    for static in (REPO / "gpdmp" / "service" / "static").rglob("*"):
         if static.is_file():
-            expected.add(f"gpdmp/service/{static.relative_to(REPO / 'service').as_posix()}")
+            expected.add(static.relative_to(REPO).as_posix())
     assert sorted(expected - names) == []
     dist_info = "-".join(wheel.name.split("-")[:2]) + ".dist-info"
     assert {n.split("/")[0] for n in names} == {"gpdmp", dist_info}  # one import name
@@ -157,7 +162,7 @@ def test_the_tests_import_the_package_by_its_one_name():
     """No module imports the folders' own names (``service``, ``worker``): they are not
     installed under them."""
     offenders = []
-    for folder in ["gpdmp", "service", "worker", "migrations", "assets", "tests", "benchmarks"]:
+    for folder in ["gpdmp", "tests", "benchmarks"]:
         for path in (REPO / folder).rglob("*.py"):
             for node in ast.walk(ast.parse(path.read_text())):
                 names = ([a.name for a in node.names] if isinstance(node, ast.Import) else

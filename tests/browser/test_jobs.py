@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import httpx
 import pytest
+
 from gpdmp.worker.local import start_worker
 
 DONE_TIMEOUT_MS = 120_000  # a short PoWER run from the demonstration, worker start included

@@ -10,9 +10,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from gpdmp.worker.local import LocalService, free_port
 from sqlalchemy import create_engine, text
 from sqlalchemy.engine import make_url
+
+from gpdmp.worker.local import LocalService, free_port
 
 PG_URL = os.environ.get("GPDMP_TEST_POSTGRES_URL")
 PG_REQUIRED = os.environ.get("GPDMP_REQUIRE_POSTGRES") == "1"

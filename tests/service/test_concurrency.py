@@ -7,6 +7,7 @@ from collections.abc import Callable
 
 import httpx
 import numpy as np
+
 from gpdmp.service.migrate import upgrade
 
 N_SERVERS = 3

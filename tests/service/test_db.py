@@ -6,9 +6,10 @@ import sqlite3
 import threading
 
 import pytest
+from sqlalchemy import create_engine, text
+
 from gpdmp.service.db import make_engine, read_session, write_session
 from gpdmp.service.migrate import upgrade
-from sqlalchemy import create_engine, text
 
 
 @pytest.fixture

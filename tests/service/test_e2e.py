@@ -5,6 +5,7 @@ from __future__ import annotations
 import httpx
 import numpy as np
 import pytest
+
 from gpdmp.worker.local import LocalService, free_port, wait_healthy
 
 

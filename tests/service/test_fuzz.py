@@ -22,6 +22,7 @@ import subprocess
 import sys
 
 import httpx
+
 from gpdmp.service.migrate import upgrade
 
 MAX_EXAMPLES = int(os.environ.get("GPDMP_FUZZ_EXAMPLES", "40"))

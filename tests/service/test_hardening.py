@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+
 from gpdmp.service.cli import main as cli_main
 from gpdmp.service.config import Settings
 from gpdmp.service.fitting import StackCache

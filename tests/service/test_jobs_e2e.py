@@ -14,6 +14,7 @@ from pathlib import Path
 
 import httpx
 import pytest
+
 from gpdmp.service.migrate import upgrade
 from gpdmp.worker.local import start_worker
 

@@ -15,6 +15,11 @@ import threading
 import httpx
 import pytest
 from fastapi import HTTPException
+from hypothesis import HealthCheck, settings
+from hypothesis import strategies as st
+from hypothesis.stateful import RuleBasedStateMachine, invariant, precondition, rule
+from sqlalchemy import func, select
+
 from gpdmp.service import jobs
 from gpdmp.service.caches import Caches
 from gpdmp.service.db import make_engine, read_session, write_session
@@ -22,10 +27,6 @@ from gpdmp.service.migrate import upgrade
 from gpdmp.service.schemas import JobComplete, JobCreate, JobFail, JobHeartbeat
 from gpdmp.service.skills import ensure_default_skills
 from gpdmp.service.tables import Job, Primitive, Skill
-from hypothesis import HealthCheck, settings
-from hypothesis import strategies as st
-from hypothesis.stateful import RuleBasedStateMachine, invariant, precondition, rule
-from sqlalchemy import func, select
 
 LEASE = 10.0  # s
 WORKERS = ("w0", "w1", "w2")

@@ -13,6 +13,7 @@ import time
 
 import httpx
 import numpy as np
+
 from gpdmp.service.migrate import upgrade
 
 N_CLIENTS = 100

@@ -10,9 +10,9 @@ import sys
 
 import numpy as np
 import pytest
-from gpdmp.service.request_id import MAX_LENGTH, request_id
 
 from gpdmp.logfmt import LogfmtFormatter, fields, value
+from gpdmp.service.request_id import MAX_LENGTH, request_id
 
 HEX_ID = re.compile(r"[0-9a-f]{32}")
 
@@ -155,9 +155,8 @@ def test_logfmt_values_are_one_line_and_quoted_when_needed():
 
 def test_the_worker_client_sends_a_request_id_the_service_logs(client, primitive_body,
                                                                caplog):
-    from gpdmp.worker.client import ServiceClient
-
     from gpdmp.dmp import DMP
+    from gpdmp.worker.client import ServiceClient
 
     caplog.set_level(logging.INFO, logger="gpdmp.service")
     worker_client = ServiceClient("http://testserver")

@@ -12,6 +12,7 @@ import pytest
 import sqlalchemy as sa
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
+
 from gpdmp.service.app import create_app
 from gpdmp.service.config import Settings
 from gpdmp.service.db import make_engine

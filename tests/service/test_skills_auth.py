@@ -6,6 +6,7 @@ import copy
 
 import numpy as np
 import pytest
+
 from gpdmp.service.app import InsecureBind, check_bind, create_app
 from gpdmp.service.cli import main as cli_main
 from gpdmp.service.config import Settings, is_loopback

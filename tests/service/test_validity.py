@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 import sqlalchemy as sa
+
 from gpdmp.service.db import make_engine
 
 SEED = 2**40 + 2000  # above every learning seed: BIGINT on PostgreSQL

@@ -1,6 +1,7 @@
 """Shared fixtures of the worker tests: one ball-in-cup environment (thread pool) per session."""
 
 import pytest
+
 from gpdmp.worker.ball_in_cup import BallInCupEnvironment
 
 

@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import pytest
+
 from gpdmp.worker.cli import _parser, main
 from gpdmp.worker.learn import MAX_ROLLOUTS, imitate_demonstration
 from gpdmp.worker.sim.evaluate import Evaluator

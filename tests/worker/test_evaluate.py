@@ -3,6 +3,7 @@
 import mujoco
 import numpy as np
 import pytest
+
 from gpdmp.worker.learn import imitate_demonstration
 from gpdmp.worker.sim import perturb
 from gpdmp.worker.sim.evaluate import Evaluator

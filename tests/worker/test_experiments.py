@@ -4,6 +4,7 @@ checked for structure and basic sanity; plus the protocol helpers."""
 import json
 
 import pytest
+
 from gpdmp.worker.cli import main
 from gpdmp.worker.experiments.common import VALID_RATE, grid, range_stats, valid_range
 from gpdmp.worker.experiments.report import PAPER_FIGURES

@@ -4,6 +4,7 @@ with a message and a non-zero exit code before anything is queued or claimed."""
 from __future__ import annotations
 
 import pytest
+
 from gpdmp.worker.cli import main
 
 NOWHERE = "http://127.0.0.1:9"  # the discard port: nothing listens there

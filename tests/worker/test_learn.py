@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+
 from gpdmp.worker.ball_in_cup import (
     HELDOUT_STREAM_BASE,
     N_VALIDITY,

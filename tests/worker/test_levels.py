@@ -1,6 +1,7 @@
 """Calibration levels: named, frozen, the default is the chosen one, today's S1 kept."""
 
 import pytest
+
 from gpdmp.worker.ball_in_cup import BallInCupEnvironment
 from gpdmp.worker.sim import perturb
 from gpdmp.worker.sim.levels import DEFAULT_LEVEL, LEVELS, get_level

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+
 from gpdmp.worker.sim.reward import crossing, inside, reward, score, success
 
 T = 1000

@@ -3,6 +3,7 @@
 import mujoco
 import numpy as np
 import pytest
+
 from gpdmp.worker.sim.scene import BALL, RIM, STRING, CupSpec, build_mjcf, check_length, load_scene
 
 

@@ -2,10 +2,9 @@
 
 import json
 
-from gpdmp.worker.learn import imitate_demonstration
-
 from gpdmp import assets
 from gpdmp.dmp import DMPConfig
+from gpdmp.worker.learn import imitate_demonstration
 
 
 def test_bundled_skill_dmp_config_is_the_imitated_demonstrations():

@@ -5,6 +5,7 @@ from __future__ import annotations
 import httpx
 import numpy as np
 import pytest
+
 from gpdmp.worker.ball_in_cup import HELDOUT_STREAM_BASE, MAX_SEED, STOP_STREAM_BASE
 from gpdmp.worker.cli import main
 from gpdmp.worker.client import ServiceClient

@@ -1,0 +1,188 @@
+"""The FastAPI application: create_app() wires settings, engine, routes, auth and limits."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+from contextlib import asynccontextmanager
+
+import anyio
+import anyio.to_thread
+from fastapi import FastAPI, Request
+from fastapi.concurrency import run_in_threadpool
+from fastapi.exception_handlers import http_exception_handler
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from sqlalchemy import Engine, select
+from sqlalchemy.exc import OperationalError, SQLAlchemyError
+from sqlalchemy.exc import TimeoutError as PoolTimeout
+from starlette.exceptions import HTTPException
+
+from gpdmp.logfmt import event
+from gpdmp.service import jobs
+from gpdmp.service.auth import BearerToken
+from gpdmp.service.caches import Caches
+from gpdmp.service.config import Settings, is_loopback
+from gpdmp.service.db import make_engine, read_session, write_session
+from gpdmp.service.errors import encodable, validation_details
+from gpdmp.service.limits import BodySizeLimit
+from gpdmp.service.migrate import check_schema
+from gpdmp.service.request_id import RequestId
+from gpdmp.service.routes import (
+    RETRY_AFTER,
+    error,
+    health,
+    model,
+    predict,
+    primitives,
+    skills,
+    ui,
+    validity,
+)
+from gpdmp.service.routes import jobs as job_routes
+from gpdmp.service.skills import ensure_default_skills
+from gpdmp.service.tables import Job, utcnow
+
+log = logging.getLogger("gpdmp.service")
+
+
+# Answers any operation may give beside its own (service/routes/__init__.py), in the OpenAPI
+# document so that clients (generated ones, and the fuzz test) know them and their bodies; 401
+# only when the service has a token (create_app). /health has its own 503 (a Health body) and
+# is never guarded.
+BODY_TOO_LARGE = error(413, "body larger than GPDMP_MAX_BODY_BYTES")
+COMMON_RESPONSES = {
+    **BODY_TOO_LARGE,
+    **error(503, "database busy or unreachable; retry", headers=RETRY_AFTER),
+}
+UNAUTHORISED = error(401, "missing or wrong bearer token", headers={"WWW-Authenticate": {
+    "description": "Bearer", "required": True, "schema": {"type": "string"}}})
+
+
+class InsecureBind(RuntimeError):
+    """Serving on a non-loopback address without GPDMP_API_TOKEN."""
+
+
+def check_bind(settings: Settings) -> None:
+    if not is_loopback(settings.host) and settings.token is None:
+        raise InsecureBind(
+            f"refusing to serve on {settings.host} without a token: set GPDMP_API_TOKEN "
+            "(clients then send 'Authorization: Bearer <token>') or bind to 127.0.0.1"
+        )
+
+
+def reap_expired_leases(engine: Engine) -> int:
+    """Requeue jobs whose worker stopped heartbeating; the write lock only when there are any."""
+    now = utcnow()
+    with read_session(engine) as session:
+        expired = session.scalar(select(Job.id).where(
+            Job.status == jobs.RUNNING, Job.lease_expires_at < now).limit(1))
+    if expired is None:
+        return 0
+    with write_session(engine) as session:
+        return jobs.reap(session, now=now)
+
+
+async def _reaper(engine: Engine, interval: float) -> None:
+    while True:
+        await asyncio.sleep(interval)
+        try:
+            count = await run_in_threadpool(reap_expired_leases, engine)
+            if count:  # each job's line is gpdmp.service.jobs' job_expire
+                event(log, "reap", expired=count)
+        except SQLAlchemyError as exc:  # a busy or unreachable database: try again later
+            event(log, "reap_failed", logging.WARNING, error=str(exc))
+
+
+def create_app(settings: Settings | None = None, engine: Engine | None = None) -> FastAPI:
+    """The application; ``engine`` defaults to one for ``settings.resolved_database_url``."""
+    settings = settings or Settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        check_bind(settings)
+        # Every endpoint that touches the database is sync, so it runs in this thread pool, and
+        # requests beyond queue for a thread. The connection pool has one connection per thread
+        # beyond those the read sessions may hold (gpdmp.service.db._get_read_session): no thread
+        # ever waits for a connection that only a queued request could give back.
+        anyio.to_thread.current_default_thread_limiter().total_tokens = settings.threads
+        app.state.read_sessions = anyio.Semaphore(settings.read_sessions)
+        own_engine = engine is None
+        app.state.engine = engine or make_engine(
+            settings.resolved_database_url, busy_timeout_ms=settings.sqlite_busy_timeout_ms,
+            max_connections=settings.threads + settings.read_sessions + health.THREADS,
+            pool_timeout_s=settings.pool_timeout_s, sqlite_synchronous=settings.sqlite_synchronous)
+        app.state.health_limiter = anyio.CapacityLimiter(health.THREADS)
+        try:
+            check_schema(app.state.engine)
+            created = ensure_default_skills(lambda: write_session(app.state.engine))
+            if created:
+                event(log, "skills_created", skills=created)
+            reaper = asyncio.create_task(_reaper(app.state.engine, settings.job_reap_seconds))
+            try:
+                yield
+            finally:
+                reaper.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await reaper
+        finally:
+            if own_engine:
+                app.state.engine.dispose()
+
+    app = FastAPI(
+        title="gpdmp primitive database",
+        description="Learned movement primitives per task; the global model "
+        "(Hazara & Kyrki 2017) is refitted and reselected on every change.",
+        version="0.1.0",
+        lifespan=lifespan,
+        # /docs is served by routes.ui with local Swagger UI assets (the default loads them from
+        # a CDN); ReDoc would need a CDN too and is not served.
+        docs_url=None,
+        redoc_url=None,
+    )
+    app.state.settings = settings
+    # Keyed by database ids, so owned by this application (its database), never shared with
+    # another one in the process; the routes get it as a dependency (gpdmp.service.caches).
+    app.state.caches = Caches.from_settings(settings)
+    app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
+    static_paths = ui.install(app)
+    if settings.token is not None:
+        # Added last, so it runs first: no body of an unauthenticated request is read. The docs
+        # and the dashboard's files stay readable (a browser cannot send the header for them);
+        # they hold no data.
+        open_paths = {p for p in (health.PATH, app.openapi_url, *static_paths) if p is not None}
+        app.add_middleware(BearerToken, token=settings.token, open_paths=open_paths)
+    # Added after everything, so it runs before everything: every answer (a 401 or a 413 of the
+    # middlewares above included) carries X-Request-ID, and every line logged for it.
+    app.add_middleware(RequestId)
+
+    @app.exception_handler(RequestValidationError)
+    async def _invalid(_request: Request, exc: RequestValidationError) -> JSONResponse:
+        return JSONResponse(status_code=422, content={"detail": validation_details(exc.errors())})
+
+    @app.exception_handler(HTTPException)
+    async def _http_error(request: Request, exc: HTTPException):
+        cause = exc.__cause__
+        if exc.status_code == 400 and cause is not None:
+            # FastAPI's "There was an error parsing the body" (e.g. a body that is not UTF-8):
+            # say why, in text that can itself be encoded.
+            return JSONResponse(status_code=400, content={"detail": [{
+                "loc": ["body"], "type": "body_unparseable",
+                "msg": encodable(f"request body could not be parsed: {cause}")}]})
+        return await http_exception_handler(request, exc)
+
+    @app.exception_handler(OperationalError)
+    @app.exception_handler(PoolTimeout)
+    async def _database_unavailable(_request: Request, exc: Exception) -> JSONResponse:
+        # Locked or unreachable database, or no pool connection within pool_timeout_s.
+        event(log, "database_unavailable", logging.WARNING, error=str(exc))
+        return JSONResponse(status_code=503, headers={"Retry-After": "1"},
+                            content={"detail": "database busy or unreachable; retry"})
+
+    # /health is never guarded and answers its own 503; the body limit runs before it too.
+    app.include_router(health.router, responses=BODY_TOO_LARGE)
+    common = {**COMMON_RESPONSES, **(UNAUTHORISED if settings.token else {})}
+    for module in (primitives, predict, model, validity, skills, job_routes):
+        app.include_router(module.router, responses=common)
+    return app

@@ -1,0 +1,178 @@
+"""Predictions from stored model versions, cached (gpdmp.service.caches) and keyed by version."""
+
+from __future__ import annotations
+
+import threading
+from collections import OrderedDict
+from collections.abc import Iterable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, cast
+
+import numpy as np
+from sqlalchemy.orm import Session
+
+from gpdmp.service.errors import conflict, invalid
+from gpdmp.service.fitting import StackCache
+from gpdmp.service.repository import get_version
+from gpdmp.service.schemas import Method, Prediction
+from gpdmp.service.skills import SkillSpec
+from gpdmp.service.tables import ModelVersion
+
+if TYPE_CHECKING:
+    from gpdmp.service.caches import Caches
+
+from gpdmp.baselines import Estimator, make_estimator
+from gpdmp.dmp import DMP
+from gpdmp.model import PolynomialModel
+
+
+@dataclass(frozen=True)
+class Predictor:
+    """A fitted estimator of one model version and what a prediction reports beside it."""
+
+    estimator: Estimator  # PolynomialModel or a baseline: predict([M, P]) -> [M, D, N]
+    orders: dict[str, int] | None  # the global model's orders; None for a baseline
+    bounds: np.ndarray  # [P, 2]: bounds of the primitives fitted on (task_bounds)
+
+
+def approx_nbytes(obj: Any, depth: int = 4) -> int:
+    """Bytes held by the numpy arrays in ``obj``, its attributes, lists and dicts (a few
+    levels deep): what a cached estimator costs (V for the model; the training data, and for
+    GPR a K x K Cholesky factor, for the baselines)."""
+    if isinstance(obj, np.ndarray):
+        return obj.nbytes
+    if depth == 0:
+        return 0
+    items: Iterable[Any]
+    if isinstance(obj, dict):
+        items = obj.values()
+    elif isinstance(obj, list | tuple):
+        items = obj
+    elif hasattr(obj, "__dict__"):
+        items = vars(obj).values()
+    else:
+        return 0
+    return sum(approx_nbytes(item, depth - 1) for item in items)
+
+
+class PredictorCache:
+    """LRU of predictors keyed by (skill id, model version, method), bounded in bytes.
+
+    A version never changes once written, so an entry never goes stale: a new version is a new
+    key. The current version is looked up per request (one indexed row), so every process serves
+    the newest model as soon as it is committed, whoever wrote it. An entry larger than the
+    whole budget is used for its request and not kept. The baselines are fitted on ``stacks``
+    (the stack cache of the same database).
+    """
+
+    def __init__(self, stacks: StackCache, max_bytes: int = 256 * 2**20) -> None:
+        self.stacks = stacks
+        self.max_bytes = max_bytes
+        self._lock = threading.Lock()
+        self._entries: OrderedDict[tuple[int, int, str], tuple[Predictor, int]] = OrderedDict()
+        self._bytes = 0
+        self._building: dict[tuple[int, int, str], threading.Lock] = {}
+
+    @property
+    def nbytes(self) -> int:
+        return self._bytes
+
+    def _lookup(self, key: tuple[int, int, str]) -> Predictor | None:
+        with self._lock:
+            hit = self._entries.get(key)
+            if hit is not None:
+                self._entries.move_to_end(key)
+                return hit[0]
+            return None
+
+    def get(self, session: Session, skill: SkillSpec, version: int, method: str, *,
+            max_gpr: int) -> Predictor:
+        key = (skill.id, version, method)
+        hit = self._lookup(key)
+        if hit is not None:
+            return hit
+        # One build per key: concurrent first requests for a baseline wait for it instead of
+        # each fitting it again (a GPR fit takes seconds).
+        with self._lock:
+            building = self._building.setdefault(key, threading.Lock())
+        with building:
+            hit = self._lookup(key)
+            if hit is not None:
+                return hit
+            try:
+                predictor = self._build(session, skill, version, method, max_gpr)
+            finally:
+                with self._lock:
+                    self._building.pop(key, None)
+            self._put(key, predictor)
+        return predictor
+
+    def _put(self, key: tuple[int, int, str], predictor: Predictor) -> None:
+        size = approx_nbytes(predictor)
+        if size > self.max_bytes:
+            return
+        with self._lock:
+            self._entries[key] = (predictor, size)
+            self._bytes += size
+            while self._bytes > self.max_bytes:
+                _, (_, dropped) = self._entries.popitem(last=False)
+                self._bytes -= dropped
+
+    def _build(self, session: Session, skill: SkillSpec, version: int, method: str,
+               max_gpr: int) -> Predictor:
+        row: ModelVersion | None = get_version(session, skill, version)
+        if row is None or row.n_primitives == 0:
+            where = "" if row is None else f" in model version {version}"
+            raise conflict(f"skill '{skill.name}' has no primitives{where}: nothing to predict "
+                           "from yet; POST /primitives first")
+        if method == "gpr" and row.n_primitives > max_gpr:
+            # Measured: the GPR baseline's fit (marginal-likelihood restarts, O(K^3)) took 0.5 s
+            # at K = 100 and 141 s at K = 1000.
+            raise conflict(f"the gpr baseline is limited to {max_gpr} primitives "
+                           f"(GPDMP_MAX_GPR_PRIMITIVES); model version {version} has "
+                           f"{row.n_primitives}")
+        estimator: Estimator
+        if method == "model":
+            assert row.model is not None  # a version with primitives has a fitted model
+            estimator = PolynomialModel.from_dict(row.model)
+        else:
+            stack = self.stacks.stack(session, skill, list(row.primitive_ids))
+            estimator = make_estimator(method).fit(stack.tasks, stack.weights)
+        return Predictor(estimator=estimator, orders=row.orders if method == "model" else None,
+                         bounds=np.asarray(row.task_bounds, float))
+
+
+def _check_finite(values: np.ndarray, spec: SkillSpec) -> None:
+    # Far outside the fitted bounds the polynomial's powers can overflow: JSON has no infinity,
+    # and the caller asked for a task the model cannot answer.
+    if not np.all(np.isfinite(values)):
+        raise invalid(("query", spec.params[0].name), "the prediction for this task is not "
+                      "finite (too far outside the bounds of the fitted primitives)")
+
+
+def predict(session: Session, caches: Caches, spec: SkillSpec, version: int, task: np.ndarray, *,
+            method: str, trajectory: bool, max_gpr: int) -> Prediction:
+    """Weights [D, N] for ``task`` [P] from model version ``version`` (409 while it is 0)."""
+    predictor = caches.predictors.get(session, spec, version, method, max_gpr=max_gpr)
+    with np.errstate(over="ignore", invalid="ignore"):  # checked: _check_finite
+        weights = predictor.estimator.predict(task[None])[0]  # [D, N]
+    _check_finite(weights, spec)
+    lo, hi = predictor.bounds[:, 0], predictor.bounds[:, 1]
+    # model_construct: every field is built here from validated data; skipping validation of
+    # 110 floats per request is a measurable share of /predict's cost.
+    result = Prediction.model_construct(
+        skill=spec.name,
+        task=spec.task_dict(task),
+        weights=spec.by_dim(weights),
+        orders=predictor.orders,
+        version=version,
+        extrapolation=bool(np.any(task < lo) or np.any(task > hi)),
+        in_nominal_range=spec.in_nominal_range(task),
+        method=cast(Method, method),  # checked against METHODS by the route
+    )
+    if trajectory:
+        with np.errstate(over="ignore", invalid="ignore"):
+            rollout = DMP(spec.config, weights).rollout()
+        _check_finite(rollout.pos, spec)
+        result.trajectory = {"t": rollout.t.tolist(), **spec.by_dim(rollout.pos.T)}
+    return result

@@ -1,0 +1,275 @@
+"""Reads and the transactional writes: insert or retract + refit + new model version, atomically."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import time
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from sqlalchemy import select, text
+from sqlalchemy.orm import Session
+
+from gpdmp.constants import DEFAULT_SKILL
+from gpdmp.logfmt import event
+from gpdmp.service.errors import invalid, not_found
+from gpdmp.service.fitting import Stack, refit
+from gpdmp.service.schemas import ModelVersionSummary, PrimitiveCreate, PrimitiveOut, PrimitiveWrite
+from gpdmp.service.skills import SkillSpec
+from gpdmp.service.tables import IdempotencyKey, ModelVersion, Primitive, Skill, utcnow
+
+if TYPE_CHECKING:
+    from gpdmp.service.caches import Caches
+
+log = logging.getLogger(__name__)
+_CURRENT = text("SELECT id, current_version, created_at FROM skills WHERE name = :name").columns(
+    Skill.id, Skill.current_version, Skill.created_at)  # typed: created_at as aware UTC
+
+
+def spec_of(caches: Caches, skill: Skill) -> SkillSpec:
+    """Skills never change after creation, so their parsed spec is cached (``caches.specs``)."""
+    return caches.specs.of(skill)
+
+
+def get_skill(session: Session, name: str | None, *, lock: bool = False) -> Skill:
+    """The skill by name (default skill if None); ``lock`` takes the per-skill write lock.
+
+    PostgreSQL: SELECT ... FOR UPDATE on the skill row serialises the writers of one skill.
+    SQLite: ignored; the session's BEGIN IMMEDIATE already holds the database write lock.
+    """
+    query = select(Skill).where(Skill.name == (name or DEFAULT_SKILL))
+    if lock:
+        query = query.with_for_update()
+    skill = session.scalar(query)
+    if skill is None:
+        raise not_found(f"skill '{name or DEFAULT_SKILL}'")
+    return skill
+
+
+def skill_by_id(session: Session, skill_id: int, *, lock: bool = False) -> Skill:
+    """The skill a stored row refers to; ``lock`` as in `get_skill`."""
+    query = select(Skill).where(Skill.id == skill_id)
+    return session.execute(query.with_for_update() if lock else query).scalar_one()
+
+
+def current_skill(session: Session, caches: Caches, name: str | None) -> tuple[SkillSpec, int]:
+    """The skill's spec and current model version with one narrow indexed read (hot path)."""
+    name = name or DEFAULT_SKILL
+    # Plain SQL: building and cache-keying an ORM select costs more than the indexed read.
+    row = session.execute(_CURRENT, {"name": name}).first()
+    if row is None:
+        raise not_found(f"skill '{name}'")
+    spec = (caches.specs.cached(row.id, name, row.created_at)
+            or caches.specs.of(session.get_one(Skill, row.id)))
+    return spec, row.current_version
+
+
+def get_version(session: Session, skill: Skill | SkillSpec, number: int) -> ModelVersion | None:
+    """Model version ``number`` of the skill (404 if there is none); None for version 0."""
+    if number == 0:
+        return None
+    row = session.scalar(
+        select(ModelVersion).where(ModelVersion.skill_id == skill.id,
+                                   ModelVersion.version == number)
+    )
+    if row is None:
+        raise not_found(f"model version {number} of skill '{skill.name}'")
+    return row
+
+
+def primitive_out(primitive: Primitive, skill_name: str) -> PrimitiveOut:
+    return PrimitiveOut(
+        id=primitive.id, skill=skill_name, task=primitive.task, weights=primitive.weights,
+        source=primitive.source, reward=primitive.reward, rollouts=primitive.rollouts,
+        job_id=primitive.job_id, client_ref=primitive.client_ref,
+        created_at=primitive.created_at,
+        retracted=primitive.retracted_at is not None, retracted_at=primitive.retracted_at,
+        retracted_reason=primitive.retracted_reason,
+    )
+
+
+def version_summary(row: ModelVersion, skill_name: str) -> ModelVersionSummary:
+    return ModelVersionSummary(
+        skill=skill_name, version=row.version, cause=row.cause, primitive_id=row.primitive_id,
+        n_primitives=row.n_primitives, orders=row.orders, created_at=row.created_at,
+    )
+
+
+def _answer(primitive: Primitive, version: ModelVersion | None, skill_name: str) -> dict[str, Any]:
+    """The JSON answer of an insert or a retraction: the primitive and the version it made."""
+    return PrimitiveWrite(
+        primitive=primitive_out(primitive, skill_name),
+        model_version=version_summary(version, skill_name) if version else None,
+    ).model_dump(mode="json")
+
+
+def _current_ids(session: Session, skill: Skill) -> list[int]:
+    if skill.current_version == 0:
+        return []
+    return list(session.execute(
+        select(ModelVersion.primitive_ids).where(ModelVersion.skill_id == skill.id,
+                                                 ModelVersion.version == skill.current_version)
+    ).scalar_one())
+
+
+def _new_version(session: Session, spec: SkillSpec, skill: Skill, stack: Stack, cause: str,
+                 primitive_id: int) -> tuple[ModelVersion, float]:
+    """The new model version (added, not flushed) and how long its refit took (ms)."""
+    started = time.perf_counter()
+    fit = refit(spec, stack)
+    fit_ms = (time.perf_counter() - started) * 1000
+    skill.current_version += 1
+    row = ModelVersion(
+        skill_id=skill.id, version=skill.current_version, cause=cause,
+        primitive_id=primitive_id, primitive_ids=list(stack.ids), n_primitives=len(stack.ids),
+        orders=fit.orders, model=fit.model, selection_result=fit.selection_result,
+        selection=spec.selection,
+        task_bounds=fit.task_bounds,
+    )
+    session.add(row)
+    return row, fit_ms
+
+
+def log_version(name: str, skill_name: str, version: ModelVersion, *, started: float,
+                fit_ms: float, **extra: Any) -> None:
+    """The one line of a committed write that refitted (an insert, a retraction): K, the orders
+    per dimension, the version, and the transaction's time (lock wait and commit included)
+    beside the refit's own (``fit_ms``). Logged after the commit: a rolled-back write never
+    appears."""
+    event(log, name, skill=skill_name, primitive=version.primitive_id, **extra,
+          K=version.n_primitives, orders=version.orders, version=version.version,
+          ms=round((time.perf_counter() - started) * 1000, 1), fit_ms=round(fit_ms, 1))
+
+
+def _request_hash(payload: dict[str, Any]) -> str:
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
+
+
+def _replay(session: Session, key: str, endpoint: str, digest: str) -> IdempotencyKey | None:
+    stored = session.get(IdempotencyKey, key)
+    if stored is not None and (stored.endpoint != endpoint or stored.request_hash != digest):
+        raise invalid(("header", "Idempotency-Key"),
+                      "key was already used with a different request")
+    return stored
+
+
+@dataclass(frozen=True)
+class Added:
+    """A primitive added in an open transaction and the model version it made; call
+    ``remember()`` once the transaction has committed."""
+
+    primitive: Primitive
+    version: ModelVersion
+    spec: SkillSpec
+    stack: Stack
+    row: tuple[np.ndarray, np.ndarray]  # its task [P] and weights [D, N]
+    fit_ms: float  # the refit's time
+
+    def answer(self, skill_name: str) -> dict[str, Any]:
+        return _answer(self.primitive, self.version, skill_name)
+
+    def committed(self, caches: Caches, skill_name: str, started: float, **extra: Any) -> None:
+        """After the commit (both insert paths): cache the new stack, log the insert line."""
+        caches.stacks.remember(self.spec, self.stack, {self.primitive.id: self.row})
+        log_version("insert", skill_name, self.version, started=started, fit_ms=self.fit_ms,
+                    **extra)
+
+
+def add_primitive(session: Session, caches: Caches, skill: Skill, task: dict[str, Any],
+                  weights: dict[str, list[float]], *, loc: tuple[str, ...] = ("body",),
+                  source: str, reward: float | None, rollouts: int | None,
+                  client_ref: str | None = None, job_id: int | None = None) -> Added:
+    """Check and store a primitive of ``skill`` (locked by the caller), refit, add the new model
+    version; flush, do not commit. The one insert path of POST /primitives and of a completed
+    job, so both store, refit and version alike."""
+    spec = spec_of(caches, skill)
+    vector = spec.parse_task(task, (*loc, "task"))
+    matrix = spec.parse_weights(weights, (*loc, "weights"))
+    primitive = Primitive(
+        skill_id=skill.id, task=spec.task_dict(vector), weights=spec.by_dim(matrix),
+        source=source, reward=reward, rollouts=rollouts, client_ref=client_ref, job_id=job_id,
+    )
+    session.add(primitive)
+    session.flush()
+    before = caches.stacks.stack(session, spec, _current_ids(session, skill))  # [K, P], [K, D, N]
+    stack = Stack(ids=(*before.ids, primitive.id),
+                  tasks=np.concatenate([before.tasks, vector[None]]),
+                  weights=np.concatenate([before.weights, matrix[None]]))
+    version, fit_ms = _new_version(session, spec, skill, stack, "insert", primitive.id)
+    session.flush()
+    return Added(primitive, version, spec, stack, (vector, matrix), fit_ms)
+
+
+def insert_primitive(session: Session, caches: Caches, body: PrimitiveCreate,
+                     idempotency_key: str | None) -> tuple[dict[str, Any], bool]:
+    """Store a primitive, refit, record the new model version; commit. -> (answer, replayed).
+
+    ``session`` must be a write session (gpdmp.service.db.write_session); everything happens in its
+    single transaction, so a version is fitted on exactly the primitives committed before it.
+    """
+    started = time.perf_counter()
+    skill = get_skill(session, body.skill, lock=True)
+    stored, digest = replay(session, idempotency_key, "POST /primitives",
+                            {**body.model_dump(mode="json"), "skill": skill.name})
+    if stored is not None:
+        return stored, True
+    added = add_primitive(session, caches, skill, body.task, body.weights, source=body.source,
+                          reward=body.reward, rollouts=body.rollouts, client_ref=body.client_ref)
+    response = added.answer(skill.name)
+    remember_key(session, idempotency_key, "POST /primitives", digest, 201, response)
+    session.commit()
+    added.committed(caches, skill.name, started, source=body.source)
+    return response, False
+
+
+def replay(session: Session, key: str | None, endpoint: str, request: dict[str, Any]
+           ) -> tuple[dict[str, Any] | None, str | None]:
+    """(stored answer or None, request digest) of an Idempotency-Key; a stored answer ends the
+    transaction (rolled back: nothing to write). The same key with another request is a 422."""
+    if not key:  # hashing the request is only needed to recognise a repeat
+        return None, None
+    digest = _request_hash(request)
+    stored = _replay(session, key, endpoint, digest)
+    if stored is None:
+        return None, digest
+    session.rollback()
+    return stored.response, digest
+
+
+def remember_key(session: Session, key: str | None, endpoint: str, digest: str | None,
+                 status_code: int, response: dict[str, Any]) -> None:
+    """Store the answer of a keyed request in the caller's transaction."""
+    if key:
+        session.add(IdempotencyKey(key=key, endpoint=endpoint, request_hash=digest,
+                                   status_code=status_code, response=response))
+
+
+def retract_primitive(session: Session, caches: Caches, primitive_id: int,
+                      reason: str | None) -> dict[str, Any]:
+    """Retract (never delete) a primitive and refit without it; commit. Idempotent."""
+    started = time.perf_counter()
+    primitive = session.get(Primitive, primitive_id)
+    if primitive is None:
+        raise not_found(f"primitive {primitive_id}")
+    skill = skill_by_id(session, primitive.skill_id, lock=True)
+    session.refresh(primitive)  # re-read under the lock
+    if primitive.retracted_at is not None:
+        answer = _answer(primitive, get_version(session, skill, skill.current_version),
+                         skill.name)
+        session.rollback()
+        return answer
+    spec = spec_of(caches, skill)
+    primitive.retracted_at = utcnow()
+    primitive.retracted_reason = reason
+    ids = [i for i in _current_ids(session, skill) if i != primitive_id]
+    stack = caches.stacks.stack(session, spec, ids)
+    version, fit_ms = _new_version(session, spec, skill, stack, "retract", primitive_id)
+    session.flush()
+    answer = _answer(primitive, version, skill.name)
+    session.commit()
+    caches.stacks.remember(spec, stack)
+    log_version("retract", skill.name, version, started=started, fit_ms=fit_ms)
+    return answer

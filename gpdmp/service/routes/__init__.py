@@ -1,0 +1,57 @@
+"""The API's routers, one module per resource; helpers they share."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi.responses import JSONResponse
+
+from gpdmp.service.schemas import ErrorMessage, FieldErrors
+
+
+def created(status_code: int, content: dict[str, Any], location: str,
+            replayed: bool) -> JSONResponse:
+    """The answer of a create honouring an Idempotency-Key: ``Location`` of the new resource,
+    and ``Idempotent-Replayed: true`` when it is the stored answer of an earlier request."""
+    headers = {"Location": location}
+    if replayed:
+        headers["Idempotent-Replayed"] = "true"
+    return JSONResponse(status_code=status_code, content=content, headers=headers)
+
+
+# ---- declared answers (the OpenAPI document's `responses`) ---------------------------------------
+# Clients are generated from the document: an answer it does not declare, or declares without
+# its body, comes back unparsed (openapi-python-client returns None for it). So every answer an
+# operation can give is declared with the body the service really sends (app.py's handlers).
+
+# Answers whose body is a list of field errors (errors.validation_details, limits._detail, the
+# 400 handler in app.py); every other error body is {"detail": "<message>"}.
+_FIELD_ERRORS = frozenset({400, 413, 422})
+# What FastAPI takes as ``responses=``: status code -> OpenAPI response object.
+Responses = dict[int | str, dict[str, Any]]
+
+
+def error(status: int, description: str, **extra: Any) -> Responses:
+    """One error answer for a route's ``responses=``, with its real body model (and ``extra``,
+    e.g. ``headers``). A route's entry replaces the app's entry for the same status whole
+    (FastAPI merges shallowly), so the model is always given here, never a bare description."""
+    model = FieldErrors if status in _FIELD_ERRORS else ErrorMessage
+    return {status: {"model": model, "description": description, **extra}}
+
+
+def location(description: str, **extra: Any) -> dict[str, Any]:
+    """A created answer (201/202) with its ``Location`` header, which the service always sends."""
+    return {"description": description, **extra, "headers": {"Location": {
+        "description": "path of the created resource", "required": True,
+        "schema": {"type": "string"}}}}
+
+
+# Sent with every 503 (app.py, routes/health.py).
+RETRY_AFTER = {"Retry-After": {"description": "seconds to wait before retrying", "required": True,
+                               "schema": {"type": "integer"}}}
+
+# Any operation with a parameter or a body: FastAPI's default 422 (HTTPValidationError) is not the
+# shape the service sends (errors.validation_details: input is echoed only when safe to encode).
+INVALID = error(422, "invalid input: the field and the reason")
+# Any operation with a body: also a 400 when the body cannot be decoded (e.g. not UTF-8).
+WITH_BODY: Responses = {**error(400, "unparseable body (e.g. not UTF-8)"), **INVALID}

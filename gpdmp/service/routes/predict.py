@@ -1,0 +1,104 @@
+"""GET /predict: DMP weights (and optionally the trajectory) for a task from a model version."""
+
+from __future__ import annotations
+
+from typing import get_args
+
+from fastapi import APIRouter, Request, Response
+from pydantic import TypeAdapter, ValidationError
+
+from gpdmp.service.db import read_session
+from gpdmp.service.errors import invalid
+from gpdmp.service.prediction import predict
+from gpdmp.service.repository import current_skill
+from gpdmp.service.routes import INVALID, error
+from gpdmp.service.schemas import PREDICT_OPTIONS, TASK_ABS_MAX, Method, Prediction
+from gpdmp.service.types import DB_INT_MAX, SkillName, VersionNumber, query_number
+
+router = APIRouter(tags=["predict"])
+METHODS = get_args(Method)
+
+
+def _query(name: str, description: str, schema: dict) -> dict:
+    return {"name": name, "in": "query", "required": False, "description": description,
+            "schema": schema}
+
+
+# The query is parsed by hand (task parameters are named by the skill, so FastAPI cannot declare
+# them anyway); declaring the fixed ones here keeps them in the OpenAPI document. Parsing them
+# through FastAPI's machinery cost a measurable share of the request.
+_PARAMETERS = [
+    _query("length", "task parameter of the skill, here ball-in-cup's string length (m); "
+           "other skills: their own names, vectors comma-separated",
+           {"type": "number", "minimum": -TASK_ABS_MAX, "maximum": TASK_ABS_MAX}),
+    _query("skill", "default: ball-in-cup", TypeAdapter(SkillName).json_schema()),
+    _query("method", "global model or a baseline on the same primitives",
+           {"type": "string", "enum": list(METHODS), "default": "model"}),
+    _query("version", "model version (default: current)",
+           {"type": "integer", "minimum": 1, "maximum": DB_INT_MAX}),
+    _query("include", "'trajectory' adds the DMP rollout (t and one list per dimension)",
+           {"type": "string", "enum": ["trajectory"]}),
+]
+
+
+def _checked(adapter: TypeAdapter, name: str, raw: str):
+    """A query value through the same pydantic type a declared parameter would have."""
+    try:
+        return adapter.validate_strings(raw)
+    except ValidationError as exc:
+        raise invalid(("query", name), exc.errors()[0]["msg"], raw) from None
+
+
+_VERSION = TypeAdapter(VersionNumber)
+_SKILL = TypeAdapter(SkillName)
+
+
+def _task(query) -> dict[str, float | list[float]]:
+    """Task parameters from the query string; a comma makes a vector."""
+    task: dict[str, float | list[float]] = {}
+    for name, raw in query.items():
+        if name in PREDICT_OPTIONS:
+            continue
+        values = [query_number(name, x) for x in raw.split(",")]
+        task[name] = values if "," in raw else values[0]
+    return task
+
+
+# 422 declared by hand: FastAPI adds its default only to routes with declared parameters.
+@router.get("/predict", response_model=Prediction, openapi_extra={"parameters": _PARAMETERS},
+            operation_id="predict",
+            responses={**INVALID, **error(404, "unknown skill or model version"),
+                       **error(409, "the skill has no primitives yet (or too many for gpr)")})
+def predict_weights(request: Request) -> Response:
+    """Weights for a task: ``?length=0.40[&skill=][&method=][&version=][&include=trajectory]``.
+
+    ``extrapolation`` is true when the task lies outside the bounds of the primitives the model
+    version was fitted on. Sync, so it runs in the thread pool like every endpoint that reads
+    the database: a pool checkout on the event loop could freeze the server (issue 8).
+    """
+    query = request.query_params
+    method = query.get("method", "model")
+    if method not in METHODS:
+        raise invalid(("query", "method"), f"must be one of {list(METHODS)}", method)
+    version = _checked(_VERSION, "version", query["version"]) if "version" in query else None
+    skill = _checked(_SKILL, "skill", query["skill"]) if "skill" in query else None
+    include = query.get("include")
+    if include not in (None, "trajectory"):
+        raise invalid(("query", "include"), "must be 'trajectory'", include)
+    trajectory = include == "trajectory"
+    # The session is opened here rather than through the ReadSession dependency: resolving a
+    # generator dependency cost ~12 % of /predict's throughput under load (measured), and this
+    # is the hot path. /health does the same.
+    with read_session(request.app.state.engine) as session:
+        caches = request.app.state.caches  # not a dependency either, for the same reason
+        spec, current = current_skill(session, caches, skill)
+        vector = spec.parse_task(_task(query), ("query",))
+        number = current if version is None else version
+        result = predict(session, caches, spec, number, vector, method=method,
+                         trajectory=trajectory,
+                         max_gpr=request.app.state.settings.max_gpr_primitives)
+    # Serialised by pydantic-core directly: jsonable_encoder on 110 floats costs more than the
+    # prediction itself.
+    return Response(content=result.model_dump_json(
+        exclude={"trajectory"} if result.trajectory is None else None),
+        media_type="application/json")

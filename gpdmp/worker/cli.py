@@ -1,0 +1,198 @@
+"""Command line of the gpdmp worker: ``learn`` one ball-in-cup primitive here, or ``run``,
+``submit``, ``status`` and ``cancel`` learning jobs of a service (``gpdmp.worker.jobs_cli``).
+
+Exit codes of ``learn``: 0 learned (success and valid), 2 bad input (nothing simulated), 3
+rollout cap reached before success and validity (the primitive is written anyway, marked not
+converged). The job commands' codes are in ``gpdmp.worker.jobs_cli``.
+
+Example::
+
+    gpdmp-worker learn --length 0.37 --init demonstration --seed 0 --out out/l037.json \\
+        --plot out/plots
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from gpdmp.constants import MAX_ROLLOUTS
+
+if TYPE_CHECKING:
+    from gpdmp.dmp import DMP, DMPConfig
+
+MAX_ROLLOUTS_LIMIT = 100_000
+EXIT_BAD_INPUT = 2
+EXIT_NOT_CONVERGED = 3  # the primitive is still written, but it is not a success
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="gpdmp-worker", description="The gpdmp worker: learn primitives here, or run, "
+        "submit, follow and cancel the learning jobs of a service.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    learn = sub.add_parser(
+        "learn", help="learn one primitive at one string length with PoWER in MuJoCo",
+        description="Run PoWER in the ball-in-cup simulation from initial weights until the "
+                    "policy succeeds and passes the validity test (10 consecutive perturbed "
+                    "successes), then write the learned primitive as JSON.")
+    learn.add_argument("--length", required=True, type=float, help="string length l (m)")
+    learn.add_argument("--init", required=True, metavar="demonstration|FILE",
+                       help="'demonstration' (imitate assets/demonstration.csv with 55 kernels) "
+                            "or a primitive JSON as --out writes it")
+    learn.add_argument("--seed", type=int, default=0,
+                       help="seed of exploration and perturbations (default %(default)s)")
+    learn.add_argument("--max-rollouts", type=int, default=MAX_ROLLOUTS,
+                       help="cap on PoWER exploration rollouts (default %(default)s)")
+    learn.add_argument("--out", type=Path, default=None,
+                       help="write the learned primitive JSON here (default: stdout)")
+    learn.add_argument("--plot", type=Path, default=None, metavar="DIR",
+                       help="write learning-curve and trajectory PNGs into DIR")
+    learn.add_argument("--quiet", action="store_true", help="no progress bar")
+    from gpdmp.worker import jobs_cli, validate  # light: heavy imports happen in their run()
+    from gpdmp.worker.experiments import cli as experiments_cli
+
+    jobs_cli.add_parsers(sub)
+    experiments_cli.add_parser(sub)
+    validate.add_parser(sub)
+    from gpdmp.logfmt import LEVELS
+
+    for command in sub.choices.values():  # an option of every command: `run --log-level debug`
+        command.add_argument("--log-level", choices=LEVELS, default="info",
+                             help="lines at this level and above, on stderr (default info; "
+                                  "debug: run's progress at every heartbeat)")
+    return parser
+
+
+def _fail(message: str) -> int:
+    print(f"gpdmp-worker: error: {message}", file=sys.stderr)
+    return EXIT_BAD_INPUT
+
+
+def _validated(args: argparse.Namespace, check_config: Callable[[DMPConfig], None]
+               ) -> tuple[float, DMP]:
+    """(length, initial DMP) from ``args``; ValueError with the message for any bad input.
+
+    Everything is checked before any simulation starts, the output places included: an
+    unwritable --out or --plot would otherwise fail only after the whole learning run.
+    """
+    from gpdmp.worker.ball_in_cup import check_seed
+    from gpdmp.worker.learn import imitate_demonstration, load_primitive
+    from gpdmp.worker.sim.scene import check_length
+
+    length = check_length(args.length)
+    try:
+        check_seed(args.seed)
+    except ValueError as exc:
+        raise ValueError(f"--seed: {exc}") from None
+    if not 1 <= args.max_rollouts <= MAX_ROLLOUTS_LIMIT:
+        raise ValueError(f"--max-rollouts must be in [1, {MAX_ROLLOUTS_LIMIT}], "
+                         f"got {args.max_rollouts}")
+    if args.out is not None:
+        if args.out.is_dir():
+            raise ValueError(f"--out {args.out} is a directory, not a file")
+        if not args.out.parent.is_dir():
+            raise ValueError(f"directory of --out {args.out} does not exist")
+        if not os.access(args.out.parent, os.W_OK):
+            raise ValueError(f"directory of --out {args.out} is not writable")
+    if args.plot is not None:
+        try:
+            args.plot.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ValueError(f"cannot create --plot directory {args.plot}: "
+                             f"{exc.strerror or exc}") from None
+    dmp = imitate_demonstration() if args.init == "demonstration" else load_primitive(args.init)
+    try:
+        check_config(dmp.config)
+    except ValueError as exc:
+        raise ValueError(f"init primitive does not fit the simulation: {exc}") from None
+    return length, dmp
+
+
+def _learn(args: argparse.Namespace) -> int:
+    # Heavy imports here so that --help and argument errors stay instant.
+    from gpdmp.worker.ball_in_cup import BallInCupEnvironment
+
+    env = BallInCupEnvironment()  # a thread pool, nothing simulated: validation needs its timestep
+    try:
+        try:
+            length, dmp = _validated(args, env.check_config)
+        except (ValueError, OSError) as exc:
+            return _fail(str(exc))
+        learned = learn_with_progress(env, dmp, length, seed=args.seed,
+                                      max_rollouts=args.max_rollouts, quiet=args.quiet)
+        if args.plot is not None:
+            from gpdmp.worker import plots
+
+            plots.primitive_figures(env, dmp, learned, args.plot)
+    finally:
+        env.close()
+    text = json.dumps(learned.to_dict(), indent=1)
+    if args.out is None:
+        print(text)
+    else:
+        args.out.write_text(text + "\n")
+    status = "converged" if learned.converged else "NOT converged (rollout cap reached)"
+    print(f"{status}: length {length} m, {learned.rollouts} rollouts "
+          f"(+{learned.check_rollouts} for the stopping test), reward {learned.reward:.3f}, "
+          f"success {learned.success}, valid {learned.valid}"
+          + (f", {learned.unstable} unstable rollouts" if learned.unstable else ""),
+          file=sys.stderr)
+    return 0 if learned.converged else EXIT_NOT_CONVERGED
+
+
+def learn_with_progress(env, dmp, length: float, *, seed: int, max_rollouts: int,
+                        quiet: bool = False):
+    """`gpdmp.worker.learn.learn` with a progress bar on stderr (rollouts, current and best
+    return)."""
+    from tqdm import tqdm
+
+    from gpdmp.worker.learn import learn
+
+    bar = tqdm(total=max_rollouts, unit="rollout", disable=quiet, file=sys.stderr,
+               desc=f"PoWER l={length:.3f} m")
+
+    def progress(record: dict) -> None:
+        bar.n = record["rollouts"]
+        bar.set_postfix(current=f"{record['return']:.3f}", best=f"{record['best']:.3f}",
+                        refresh=False)
+        bar.refresh()
+
+    try:
+        return learn(env, dmp, length, seed=seed, max_rollouts=max_rollouts, progress=progress)
+    finally:
+        bar.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``gpdmp-worker`` and ``python -m gpdmp.worker``; returns the exit code."""
+    args = _parser().parse_args(argv)
+    from gpdmp import logfmt
+
+    # One line per event (claims, completions, failures, retries) on stderr, in the project's
+    # key=value format (gpdmp.logfmt), so that stdout stays the commands' output.
+    logfmt.configure(args.log_level, sys.stderr)
+    logging.getLogger("httpx").setLevel(logging.WARNING)  # not a line per request
+    if args.command == "learn":
+        return _learn(args)
+    if args.command == "experiment":
+        from gpdmp.worker.experiments import cli as experiments_cli
+
+        return experiments_cli.run(args)
+    if args.command == "validate":
+        from gpdmp.worker import validate
+
+        return validate.run(args)
+    from gpdmp.worker import jobs_cli
+
+    return jobs_cli.run(args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,102 @@
+"""Shared measurement protocol of the experiments: held-out verdicts, rollout accounting, stats.
+
+- Held-out validity: a policy's success rate at a length is measured on ``streams`` held-out
+  perturbation streams (``gpdmp.worker.ball_in_cup.HELDOUT_STREAM_BASE + k``) of ``draws``
+  rollouts each, never seen by any learner; it is *valid* there when the success rate is at least
+  ``VALID_RATE``. The paper's test (10 consecutive successes) passes a policy of true rate p
+  with probability p^10 (0.35 at p = 0.9); a rate over several streams is the steadier verdict,
+  and each stream's pass/fail of the paper's test is reported beside it.
+- A validity range is the contiguous run of valid lengths around a reference length.
+- Learning numbers: exploration rollouts (the paper's count, 11 initial included) and stopping
+  test rollouts are reported separately, and their sum; a run that hits the cap counts as
+  ">= cap" (its number is the cap, with ``converged`` false).
+"""
+
+from __future__ import annotations
+
+import statistics
+from collections.abc import Sequence
+
+import numpy as np
+
+from gpdmp.worker.ball_in_cup import N_VALIDITY, BallInCupEnvironment
+from gpdmp.worker.learn import Learned
+
+VALID_RATE = 0.9
+
+
+def grid(lo: float, hi: float, step: float) -> list[float]:
+    """Lengths lo..hi (m) in ``step`` steps, rounded to 0.1 mm."""
+    n = int(round((hi - lo) / step))
+    return [round(lo + i * step, 4) for i in range(n + 1)]
+
+
+def sweep(env: BallInCupEnvironment, config, weights: np.ndarray,
+          lengths: Sequence[float] | np.ndarray, *,
+          streams: int, draws: int) -> dict:
+    """Held-out success rates of one policy ``weights [2, N]`` at each length (m)."""
+    rates, passes = [], []
+    for length in lengths:
+        ok = env.heldout_successes(config, weights, float(length), streams, draws)
+        rates.append(float(ok.mean()))
+        # The paper's test on each stream: its first N_VALIDITY draws all succeed.
+        passes.append(int(ok[:, :N_VALIDITY].all(axis=1).sum()))
+    valid = [r >= VALID_RATE for r in rates]
+    return {"lengths": [float(x) for x in lengths], "rates": rates, "valid": valid,
+            "paper_test_passed_streams": passes, "streams": streams, "draws": draws}
+
+
+def valid_range(result: dict, at: float | None = None) -> list[float] | None:
+    """[lo, hi] (m): the contiguous valid run containing ``at`` (None = the widest run)."""
+    lengths, valid = result["lengths"], result["valid"]
+    runs: list[tuple[float, float]] = []
+    i = 0
+    while i < len(valid):
+        if valid[i]:
+            j = i
+            while j + 1 < len(valid) and valid[j + 1]:
+                j += 1
+            runs.append((lengths[i], lengths[j]))
+            i = j + 1
+        else:
+            i += 1
+    if at is not None:
+        runs = [r for r in runs if r[0] - 1e-9 <= at <= r[1] + 1e-9]
+    if not runs:
+        return None
+    widest = max(runs, key=lambda r: r[1] - r[0])
+    return list(widest)
+
+
+def n_valid(result: dict) -> int:
+    """Number of valid lengths in a sweep."""
+    return int(sum(result["valid"]))
+
+
+def learned_summary(out: Learned, wall: float | None = None) -> dict:
+    """The JSON of one learning run (no weights)."""
+    d = {"length": out.length, "seed": out.seed, "converged": out.converged,
+         "exploration_rollouts": out.rollouts, "stop_test_rollouts": out.check_rollouts,
+         "total_rollouts": out.total_rollouts, "stop_tests": out.stop_tests,
+         "nominal_return": out.reward, "nominal_success": out.success,
+         "unstable": out.unstable,
+         "curve": [[int(i), round(float(r), 4), round(float(b), 4)] for i, r, b in out.curve]}
+    if wall is not None:
+        d["wall_s"] = round(wall, 2)
+    return d
+
+
+def stats(values: Sequence[float | None]) -> dict:
+    """Median and range of numbers (None entries, e.g. 'no valid range', are counted apart)."""
+    vals = [float(v) for v in values if v is not None]
+    out: dict[str, float] = {"n": len(values), "n_missing": len(values) - len(vals)}
+    if vals:
+        out.update(median=statistics.median(vals), min=min(vals), max=max(vals))
+    return out
+
+
+def range_stats(ranges: Sequence[list[float] | None]) -> dict:
+    """Median and range of the lower and upper ends of validity ranges over seeds."""
+    return {"lo": stats([r[0] if r else None for r in ranges]),
+            "hi": stats([r[1] if r else None for r in ranges]),
+            "none": sum(r is None for r in ranges)}

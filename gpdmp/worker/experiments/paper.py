@@ -1,0 +1,433 @@
+"""The paper's Section IV through the real system (issue 9, part 2): one function per claim.
+
+Per seed (PoWER seed = exploration stream; stop-test stream ``STOP_STREAM_BASE + seed``;
+verdicts on held-out streams only, ``gpdmp.worker.experiments.common``), a local service on a
+temporary SQLite file stores the primitives, refits and serves the predictions, as the main
+job does; the learner runs in-process. Three skills share the bundled ball-in-cup definition
+and differ only in their database or selection setting:
+
+- ``ball-in-cup`` (default selection: modified BIC, s from the linear fit): the incremental
+  database. 0.37 from the demonstration, then 0.34 and 0.33 each from the model's prediction
+  (IV-B), then 0.40 learned from the model's prediction (IV-C) is added (IV-D).
+- ``ball-in-cup-replicates``: the same primitives, modified BIC with s fixed beforehand from
+  replicate primitives (the 0.37 m primitives of all seeds, ``replicate_noise_scale``).
+- ``ball-in-cup-nonincremental``: 0.37, then 0.34, 0.33 and 0.40 each learned from the
+  nearest stored primitive (IV-D's non-incremental database).
+
+Experiments: ``incremental`` (IV-B, Fig. 3), ``speedup`` (IV-C, Fig. 4), ``selection``
+(IV-D, Figs. 5-6, and the criteria), ``extrapolation`` (Fig. 7). Seeds run in parallel
+processes (``workers``), one rollout thread each: PoWER runs one rollout per iteration.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import hashlib
+import json
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gpdmp import assets
+from gpdmp.constants import DEFAULT_SKILL, MAX_ROLLOUTS
+from gpdmp.dmp import parse_weights
+from gpdmp.worker.experiments.common import grid, learned_summary, n_valid, sweep, valid_range
+
+SKILL = DEFAULT_SKILL
+REPLICATES = f"{SKILL}-replicates"
+NONINCREMENTAL = f"{SKILL}-nonincremental"
+SKILL_FILE = assets.path("skills", f"{SKILL}.json")
+BASE, SEQUENCE, ADDED = 0.37, (0.34, 0.33), 0.40
+EXTRAPOLATE = 0.45
+# Limits a Fig. 7 trajectory is judged against. The paper gives none for its KUKA LBR 4+;
+# these are the bounds the demonstration generator keeps a human-like swing within
+# (assets/demonstration.json): an assumption of ours, stated in the report.
+SPEED_LIMIT = 2.0    # m/s
+ACCEL_LIMIT = 30.0   # m/s^2
+
+
+@dataclasses.dataclass(frozen=True)
+class Settings:
+    """One run of ``gpdmp-worker experiment paper``."""
+
+    seeds: tuple[int, ...] = tuple(range(8))
+    level: str | None = None
+    lengths: tuple[float, ...] = tuple(grid(0.30, 0.45, 0.01))
+    streams: int = 3
+    draws: int = 10
+    targets: tuple[float, ...] = (0.38, 0.39, 0.40, 0.41, 0.42, 0.30, 0.31, 0.32)
+    cap: int = MAX_ROLLOUTS
+    workers: int = 2
+    quick: bool = False
+
+    @classmethod
+    def make(cls, *, quick: bool = False, seeds: int | None = None,
+             level: str | None = None, workers: int = 2) -> Settings:
+        if quick:
+            base = cls(seeds=(0, 1), lengths=tuple(grid(0.31, 0.43, 0.03)), streams=2,
+                       targets=(0.40, 0.31), cap=150, quick=True)
+        else:
+            base = cls()
+        if seeds is not None:
+            base = dataclasses.replace(base, seeds=tuple(range(seeds)))
+        return dataclasses.replace(base, level=level, workers=workers)
+
+
+# ---- phase A: the 0.37 m primitive of every seed (also the replicates) ----------------------
+
+def learn_base(seed: int, settings: Settings) -> dict:
+    """0.37 m from the imitated demonstration; its weights and the run's summary."""
+    from gpdmp.worker.ball_in_cup import BallInCupEnvironment
+    from gpdmp.worker.learn import imitate_demonstration, learn
+
+    env = BallInCupEnvironment(level=settings.level, nthread=1)
+    try:
+        t0 = time.perf_counter()
+        out = learn(env, imitate_demonstration(), BASE, seed=seed, max_rollouts=settings.cap,
+                    progress=_progress(seed, BASE))
+        return {"seed": seed, "weights": out.weights.tolist(),
+                "run": learned_summary(out, time.perf_counter() - t0)}
+    finally:
+        env.close()
+
+
+def _progress(seed: int, length: float, every: int = 100) -> Callable[[dict], None]:
+    """A periodic progress line (rollouts and reward) for long learning runs."""
+    def report(record: dict) -> None:
+        if record["rollouts"] % every == 0:
+            print(f"  seed {seed} l={length:.2f} m: {record['rollouts']} exploration + "
+                  f"{record['check_rollouts']} stop-test rollouts, return "
+                  f"{record['return']:.3f}, best {record['best']:.3f}", flush=True)
+    return report
+
+
+# ---- phase B: everything else, per seed -----------------------------------------------------
+
+class _Run:
+    """One seed's experiment state: environment, service client, sweep cache, rollout counter."""
+
+    def __init__(self, seed: int, settings: Settings, env, client,
+                 replicate_scale: list[float]) -> None:
+        self.seed, self.settings, self.env, self.client = seed, settings, env, client
+        self.replicate_scale = replicate_scale
+        self.config = client.dmp_config(SKILL)
+        self._sweeps: dict[str, dict] = {}
+        self.sweep_rollouts = 0
+        self.learned_040: dict = {}   # method -> Learned at 0.40 m (speedup -> selection)
+
+    def learn(self, start, length: float):
+        from gpdmp.worker.learn import learn
+
+        t0 = time.perf_counter()
+        out = learn(self.env, start, length, seed=self.seed, max_rollouts=self.settings.cap,
+                    progress=_progress(self.seed, length))
+        return out, learned_summary(out, time.perf_counter() - t0)
+
+    def store(self, skill: str, length: float, weights: np.ndarray, reward: float,
+              rollouts: int) -> dict:
+        from gpdmp.dmp import DMP
+
+        return self.client.post_primitive(skill, {"length": length}, DMP(self.config, weights),
+                                          reward=reward, rollouts=rollouts)["model_version"]
+
+    def store_learned(self, skill: str, out) -> dict:
+        return self.store(skill, out.length, out.weights, out.reward, out.total_rollouts)
+
+    def start(self, skill: str, length: float, method: str = "model"):
+        dmp, _ = self.client.predicted_dmp(skill, {"length": length}, method=method,
+                                           config=self.config)
+        return dmp
+
+    def database(self, skill: str) -> tuple[np.ndarray, np.ndarray]:
+        """Stored task lengths [K] and weights [K, 2, N] of ``skill``."""
+        items = self.client.primitives(skill)
+        lengths = np.array([p["task"]["length"] for p in items])
+        weights = np.array([parse_weights(self.config, p["weights"]) for p in items])
+        return lengths, weights
+
+    def judge(self, predict: Callable[[float], np.ndarray], db_lengths: np.ndarray) -> dict:
+        """Held-out sweep of a model given as length -> weights [2, N] (cached by its
+        predictions: two names for the same model are simulated once)."""
+        preds = np.stack([predict(x) for x in self.settings.lengths])
+        key = hashlib.sha1(np.round(preds, 9).tobytes()).hexdigest()
+        if key not in self._sweeps:
+            rates, valid, passes = [], [], []
+            for x, w in zip(self.settings.lengths, preds, strict=True):
+                one = sweep(self.env, self.config, w, [x], streams=self.settings.streams,
+                            draws=self.settings.draws)
+                self.sweep_rollouts += self.settings.streams * self.settings.draws
+                rates += one["rates"]
+                valid += one["valid"]
+                passes += one["paper_test_passed_streams"]
+            self._sweeps[key] = {"lengths": list(self.settings.lengths), "rates": rates,
+                                 "valid": valid, "paper_test_passed_streams": passes}
+        res = copy.deepcopy(self._sweeps[key])
+        lo, hi = float(db_lengths.min()), float(db_lengths.max())
+        inside = [v for x, v in zip(res["lengths"], res["valid"], strict=True)
+                  if lo - 1e-9 <= x <= hi + 1e-9]
+        res.update(range=valid_range(res), n_valid=n_valid(res),
+                   interpolates=bool(inside) and all(inside))
+        return res
+
+    def models(self, skill: str) -> dict:
+        """Selected orders, every criterion's choice and the held-out sweep of: the service's
+        selected model, LWR, orders 0-4 (those with J <= K) and each criterion's orders."""
+        from gpdmp.model import PolynomialModel
+        from gpdmp.selection import SelectionSettings, select_orders
+
+        lengths, weights = self.database(skill)
+        k = len(lengths)
+        info = self.client.model(skill)
+        dims = list(self.config.dims)
+        # Every criterion's choice, recomputed with the core on the stored primitives and the
+        # skill's own settings (the service's refit runs the same code; its choice is checked).
+        sel = select_orders(lengths, weights, SelectionSettings.from_dict(info["selection"]))
+        if list(sel.orders) != [info["orders"][d] for d in dims]:
+            raise RuntimeError(f"service orders {info['orders']} != core {sel.orders}")
+        chosen = {c: list(sel.chosen(c)) for c in sel.table}
+        # The replicate-s arm of the modified BIC on this database (for the incremental one the
+        # REPLICATES skill's service refit gives the same; reported in `replicate_arm`).
+        rep = SelectionSettings(noise_scale="replicates",
+                                replicate_scale=tuple(self.replicate_scale))
+        chosen["modified_bic_replicates"] = list(select_orders(lengths, weights, rep).orders)
+
+        def service(method: str) -> Callable[[float], np.ndarray]:
+            return lambda x: self.start(skill, x, method).weights
+
+        def poly(orders) -> Callable[[float], np.ndarray]:
+            model = PolynomialModel(orders).fit(lengths, weights)
+            return lambda x: model.predict([x])[0]
+
+        out = {"K": k, "db_lengths": lengths.tolist(), "table": sel.to_dict()["table"],
+               "orders": [info["orders"][d] for d in dims], "chosen": chosen,
+               "noise_scale": [info["noise_scale"][d] for d in dims],
+               "selection": info["selection"], "models": {}}
+        out["models"]["selected"] = self.judge(service("model"), lengths)
+        out["models"]["lwr"] = self.judge(service("lwr"), lengths)
+        # Orders with J <= K (J = K interpolates); a higher order would be underdetermined.
+        for p in range(min(4, k - 1) + 1):
+            out["models"][f"order_{p}"] = self.judge(poly((p, p)), lengths)
+        out["criteria"] = {c: {"orders": o, **_brief(self.judge(poly(tuple(o)), lengths))}
+                           for c, o in chosen.items()}
+        return out
+
+
+def _brief(sweep_result: dict) -> dict:
+    return {k: sweep_result[k] for k in ("range", "n_valid", "interpolates")}
+
+
+def _skill_variants(replicate_scale: list[float]) -> list[dict]:
+    """The replicate-arm and non-incremental skill definitions (bundled one, renamed)."""
+    base = json.loads(SKILL_FILE.read_text())
+    rep = copy.deepcopy(base)
+    rep["name"] = REPLICATES
+    rep["selection"] = {**base["selection"], "noise_scale": "replicates",
+                        "replicate_scale": list(replicate_scale)}
+    non = copy.deepcopy(base)
+    non["name"] = NONINCREMENTAL
+    return [rep, non]
+
+
+def run_seed(seed: int, settings: Settings, base: dict, replicate_scale: list[float]) -> dict:
+    """All four experiments for one seed; a plain dict."""
+    from gpdmp.worker.ball_in_cup import BallInCupEnvironment
+    from gpdmp.worker.client import ServiceClient
+    from gpdmp.worker.local import local_service
+
+    t0 = time.perf_counter()
+    env = BallInCupEnvironment(level=settings.level, nthread=1)
+    try:
+        with tempfile.TemporaryDirectory(prefix="gpdmp-paper-") as tmp, \
+                local_service(Path(tmp)) as url, ServiceClient(url) as client:
+            for definition in _skill_variants(replicate_scale):
+                client.create_skill(definition)
+            run = _Run(seed, settings, env, client, replicate_scale)
+            out: dict[str, Any] = {"seed": seed, "learning": {"0.37": base["run"]}}
+            for skill in (SKILL, REPLICATES, NONINCREMENTAL):
+                run.store(skill, BASE, np.asarray(base["weights"]), base["run"]["nominal_return"],
+                          base["run"]["total_rollouts"])
+            for name, fn in (("incremental", lambda: incremental(run, out["learning"])),
+                             ("speedup", lambda: speedup(run)),
+                             ("selection", lambda: selection(run, out)),
+                             ("extrapolation", lambda: extrapolation(run))):
+                out[name] = fn()
+                print(f"seed {seed}: {name} done at {time.perf_counter() - t0:.0f} s "
+                      f"({run.sweep_rollouts} held-out rollouts so far)", flush=True)
+            out["sweep_rollouts"] = run.sweep_rollouts
+            out["wall_s"] = round(time.perf_counter() - t0, 1)
+            return out
+    finally:
+        env.close()
+
+
+def incremental(run: _Run, learning: dict) -> dict:
+    """IV-B / Fig. 3: 0.37 -> 0.34 -> 0.33 from the model's prediction; models after each."""
+    stages = [{"inserted": BASE, "state": run.models(SKILL),
+               "replicate_arm": _arm(run)}]
+    for length in SEQUENCE:
+        start = run.start(SKILL, length)
+        out, summary = run.learn(start, length)
+        learning[f"{length:.2f}"] = summary
+        if not out.converged:
+            # An unconverged primitive is not stored (as the main job does); the sequence
+            # goes on with the database as it is.
+            stages.append({"inserted": None, "skipped": length})
+            continue
+        for skill in (SKILL, REPLICATES):
+            run.store_learned(skill, out)
+        stages.append({"inserted": length, "state": run.models(SKILL),
+                       "replicate_arm": _arm(run)})
+    return {"stages": stages}
+
+
+def _arm(run: _Run) -> dict:
+    """The replicate-s arm's selection on its database (same primitives as the default)."""
+    lengths, _ = run.database(REPLICATES)
+    info = run.client.model(REPLICATES)
+    dims = list(run.config.dims)
+    sel = run.judge(lambda x: run.start(REPLICATES, x).weights, lengths)
+    return {"orders": [info["orders"][d] for d in dims],
+            "noise_scale": [info["noise_scale"][d] for d in dims], **_brief(sel)}
+
+
+def speedup(run: _Run) -> dict:
+    """IV-C / Fig. 4: rollouts to convergence at targets outside the database's range, from
+    the model's prediction vs from the nearest stored primitive (same seed, same streams)."""
+    lengths, _ = run.database(SKILL)
+    res = {"db_lengths": lengths.tolist(), "targets": {}}
+    for target in run.settings.targets:
+        row = {}
+        for method in ("model", "nearest"):
+            start = run.start(SKILL, target, method)
+            r0 = run.env.evaluate(run.config, start.weights[None], target)
+            out, summary = run.learn(start, target)
+            summary["start_nominal_return"] = float(r0.returns[0])
+            row[method] = summary
+            if abs(target - ADDED) < 1e-9:
+                run.learned_040[method] = out
+        res["targets"][f"{target:.2f}"] = row
+    return res
+
+
+def selection(run: _Run, out: dict) -> dict:
+    """IV-D / Figs. 5-6: after adding 0.40, the incremental and the non-incremental database."""
+    res: dict[str, Any] = {}
+    learned = run.learned_040
+    if ADDED not in run.settings.targets:
+        start = run.start(SKILL, ADDED)
+        learned["model"], out["learning"]["0.40_model"] = run.learn(start, ADDED)
+        start = run.start(SKILL, ADDED, "nearest")
+        learned["nearest"], out["learning"]["0.40_nearest"] = run.learn(start, ADDED)
+    add = learned["model"] if learned["model"].converged else None
+    res["added_040"] = "from the model's prediction" if add is not None else None
+    if add is not None:
+        for skill in (SKILL, REPLICATES):
+            run.store_learned(skill, add)
+    res["incremental"] = {**run.models(SKILL), "replicate_arm": _arm(run)}
+    # Non-incremental: each primitive from the nearest stored one. 0.40 from the nearest
+    # (0.37) is the speedup experiment's nearest-start run (same start, seed and streams).
+    non = {}
+    for length in SEQUENCE:
+        o, non[f"{length:.2f}"] = run.learn(run.start(NONINCREMENTAL, length, "nearest"), length)
+        if o.converged:
+            run.store_learned(NONINCREMENTAL, o)
+    if learned["nearest"].converged:
+        run.store_learned(NONINCREMENTAL, learned["nearest"])
+    non["0.40"] = "the speedup experiment's nearest-start run"
+    res["nonincremental"] = {**run.models(NONINCREMENTAL), "learning": non}
+    return res
+
+
+def extrapolation(run: _Run) -> dict:
+    """Fig. 7: trajectories at 0.45 m of orders 4 and 3, the selected model, LWR and the
+    0.40 m policy; peak speed and acceleration per axis; held-out success rate at 0.45."""
+    from gpdmp.dmp import DMP
+    from gpdmp.model import PolynomialModel
+
+    lengths, weights = run.database(SKILL)
+    # Order 4 as the paper fits it to its database; with K = 4 primitives it is not determined
+    # (J = 5), so lstsq's minimum-norm solution is used and order 3 (J = K, interpolating, the
+    # highest determined order) is shown beside it.
+    candidates = {f"order_{p}": PolynomialModel((p, p)).fit(lengths, weights).predict(
+        [EXTRAPOLATE])[0] for p in (4, 3)}
+    candidates["selected"] = run.start(SKILL, EXTRAPOLATE).weights
+    candidates["lwr"] = run.start(SKILL, EXTRAPOLATE, "lwr").weights
+    i40 = np.flatnonzero(np.isclose(lengths, ADDED))
+    if i40.size:
+        candidates["optimal_040"] = weights[i40[0]]
+    res = {"db_lengths": lengths.tolist(), "order_4_note": (
+        f"minimum-norm least squares: K = {len(lengths)} primitives < J = 5"
+        if len(lengths) < 5 else "least squares"), "limits": {
+        "speed": SPEED_LIMIT, "acceleration": ACCEL_LIMIT}, "models": {}}
+    for name, w in candidates.items():
+        traj = DMP(run.config, w).rollout()
+        ok = run.env.heldout_successes(run.config, w, EXTRAPOLATE, run.settings.streams,
+                                        run.settings.draws)
+        run.sweep_rollouts += ok.size
+        peak_v = np.abs(traj.vel).max(axis=0)
+        peak_a = np.abs(traj.acc).max(axis=0)
+        res["models"][name] = {
+            "peak_speed": peak_v.tolist(), "peak_acceleration": peak_a.tolist(),
+            "within_limits": bool(peak_v.max() <= SPEED_LIMIT and peak_a.max() <= ACCEL_LIMIT),
+            "success_rate_045": float(ok.mean()),
+            "t": traj.t[::5].tolist(), "pos": traj.pos[::5].tolist()}
+    return res
+
+
+# ---- the whole run ----------------------------------------------------------------------------
+
+def _versions() -> dict:
+    import platform
+    from importlib.metadata import version
+
+    import mujoco
+
+    out = {"python": platform.python_version(), "mujoco": mujoco.__version__}
+    for pkg in ("numpy", "scipy", "scikit-learn", "fastapi", "gpdmp"):
+        try:
+            out[pkg] = version(pkg)
+        except Exception:  # noqa: BLE001 (a missing distribution is reported, not fatal)
+            out[pkg] = None
+    return out
+
+
+def _commit() -> str | None:
+    import subprocess
+
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                              cwd=SKILL_FILE.parent, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+
+
+def paper(settings: Settings) -> dict:
+    """Run every experiment for every seed; the raw per-seed results and the run's metadata."""
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import get_context
+
+    from gpdmp.selection import replicate_noise_scale
+    from gpdmp.worker.sim.levels import get_level
+
+    if len(settings.seeds) < 2:
+        raise ValueError("the experiments need at least 2 seeds (medians, replicate s)")
+    t0 = time.perf_counter()
+    n = len(settings.seeds)
+    with ProcessPoolExecutor(settings.workers, mp_context=get_context("spawn")) as pool:
+        print(f"phase A: 0.37 m from the demonstration, {n} seeds", flush=True)
+        bases = list(pool.map(learn_base, settings.seeds, [settings] * n))
+        # s for the replicate arm, fixed before any selection: the seeds' 0.37 m primitives.
+        scale = list(replicate_noise_scale(np.array([b["weights"] for b in bases])))
+        print(f"phase B: experiments per seed (replicate s = {scale})", flush=True)
+        seeds = list(pool.map(run_seed, settings.seeds, [settings] * n, bases, [scale] * n))
+    return {"settings": {**dataclasses.asdict(settings),
+                         "level": get_level(settings.level).to_dict()},
+            "replicate_noise_scale": {"value": scale, "from": f"{BASE} m primitives of seeds "
+                                      f"{list(settings.seeds)} (phase A)"},
+            "seeds": seeds, "versions": _versions(), "commit": _commit(),
+            "wall_s": round(time.perf_counter() - t0, 1)}
