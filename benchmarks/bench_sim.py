@@ -2,7 +2,8 @@
 
 Run with ``python -m benchmarks sim``; writes ``benchmarks/results/sim.md`` and PNG figures
 ``benchmarks/results/sim_*.png``. About 3-6 minutes on 2 cores. Verdicts are held out
-(``gpdmp.worker.experiments.common``): success rates on perturbation streams no learner saw.
+(``gpdmp.environments.ball_in_cup.experiments.common``): success rates on perturbation streams
+no learner saw.
 """
 
 from __future__ import annotations
@@ -18,14 +19,14 @@ import mujoco.rollout
 import numpy as np
 
 from benchmarks._env import write_results
+from gpdmp.environments.ball_in_cup.environment import N_VALIDITY, BallInCupEnvironment
+from gpdmp.environments.ball_in_cup.experiments.common import VALID_RATE, sweep, valid_range
+from gpdmp.environments.ball_in_cup.sim import perturb
+from gpdmp.environments.ball_in_cup.sim.levels import DEFAULT_LEVEL
+from gpdmp.environments.ball_in_cup.sim.reward import SETTLE_FRACTION
+from gpdmp.environments.ball_in_cup.sim.scene import BALL, RIM, STATE
 from gpdmp.worker import plots
-from gpdmp.worker.ball_in_cup import N_VALIDITY, BallInCupEnvironment
-from gpdmp.worker.experiments.common import VALID_RATE, sweep, valid_range
 from gpdmp.worker.learn import MAX_ROLLOUTS, imitate_demonstration, learn, load_demonstration
-from gpdmp.worker.sim import perturb
-from gpdmp.worker.sim.levels import DEFAULT_LEVEL
-from gpdmp.worker.sim.reward import SETTLE_FRACTION
-from gpdmp.worker.sim.scene import BALL, RIM, STATE
 
 RESULTS = Path(__file__).resolve().parent / "results"
 LENGTH = 0.37

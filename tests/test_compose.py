@@ -193,9 +193,11 @@ def declared(extras: set[str]) -> set[str]:
 
 
 # The files of each part, as globs from the repository's root: the core is gpdmp/*.py alone
-# (service/, worker/, ... live under gpdmp/ too, each its own part).
+# (service/, worker/, ... live under gpdmp/ too, each its own part). The worker image runs the
+# environment plugins shipped in gpdmp/environments/ as well.
 CORE, SERVICE, WORKER, MIGRATIONS = ("gpdmp/*.py", "gpdmp/service/**/*.py",
                                      "gpdmp/worker/**/*.py", "gpdmp/migrations/**/*.py")
+ENVIRONMENTS = "gpdmp/environments/**/*.py"
 
 
 def _python_files(parts: list[str]) -> list[Path]:
@@ -484,7 +486,7 @@ def test_breaking_the_dockerfile_is_caught(files):
 
 @pytest.mark.parametrize(("image", "folders", "extras"), [
     ("service", [CORE, SERVICE, MIGRATIONS], {"service", "postgres"}),
-    ("worker", [CORE, WORKER], {"worker"}),
+    ("worker", [CORE, WORKER, ENVIRONMENTS], {"worker"}),
 ])
 def test_each_image_imports_only_what_its_extras_declare(files, image, folders, extras):
     assert dockerfile_stages(files[2])[image]["extras"] == extras
@@ -496,13 +498,13 @@ def test_each_image_imports_only_what_its_extras_declare(files, image, folders, 
 
 def test_the_service_image_needs_no_mujoco():
     assert "mujoco" not in imported_distributions([CORE, SERVICE, MIGRATIONS])
-    assert "mujoco" in imported_distributions([WORKER])  # the check sees imports at all
+    assert "mujoco" in imported_distributions([ENVIRONMENTS])  # the check sees imports at all
 
 
 def test_the_service_image_imports_no_worker_code():
     """The service image ships gpdmp.worker's files (one wheel) but not its dependencies."""
     imports = first_party_imports([CORE, SERVICE, MIGRATIONS])
-    assert {m for m in imports if m.startswith("gpdmp.worker")} == set()
+    assert {m for m in imports if m.startswith(("gpdmp.worker", "gpdmp.environments"))} == set()
     assert "gpdmp.service.db" in imports  # the scan sees them (migrations/env.py)
 
 

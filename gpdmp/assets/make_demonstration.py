@@ -31,9 +31,9 @@ from scipy.interpolate import CubicSpline
 
 from gpdmp.constants import DEFAULT_SKILL
 from gpdmp.dmp import imitate
-from gpdmp.worker.ball_in_cup import BallInCupEnvironment
-from gpdmp.worker.sim.evaluate import Evaluator
-from gpdmp.worker.sim.reward import crossing
+from gpdmp.environments.ball_in_cup.environment import BallInCupEnvironment
+from gpdmp.environments.ball_in_cup.sim.evaluate import Evaluator
+from gpdmp.environments.ball_in_cup.sim.reward import crossing
 
 HERE = Path(__file__).resolve().parent  # writes beside itself: the repository's assets/
 

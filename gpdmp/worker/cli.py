@@ -55,8 +55,8 @@ def _parser() -> argparse.ArgumentParser:
     learn.add_argument("--plot", type=Path, default=None, metavar="DIR",
                        help="write learning-curve and trajectory PNGs into DIR")
     learn.add_argument("--quiet", action="store_true", help="no progress bar")
+    from gpdmp.environments.ball_in_cup.experiments import cli as experiments_cli
     from gpdmp.worker import jobs_cli, validate  # light: heavy imports happen in their run()
-    from gpdmp.worker.experiments import cli as experiments_cli
 
     jobs_cli.add_parsers(sub)
     experiments_cli.add_parser(sub)
@@ -82,9 +82,9 @@ def _validated(args: argparse.Namespace, check_config: Callable[[DMPConfig], Non
     Everything is checked before any simulation starts, the output places included: an
     unwritable --out or --plot would otherwise fail only after the whole learning run.
     """
-    from gpdmp.worker.ball_in_cup import check_seed
+    from gpdmp.environments.ball_in_cup.environment import check_seed
+    from gpdmp.environments.ball_in_cup.sim.scene import check_length
     from gpdmp.worker.learn import imitate_demonstration, load_primitive
-    from gpdmp.worker.sim.scene import check_length
 
     length = check_length(args.length)
     try:
@@ -117,7 +117,7 @@ def _validated(args: argparse.Namespace, check_config: Callable[[DMPConfig], Non
 
 def _learn(args: argparse.Namespace) -> int:
     # Heavy imports here so that --help and argument errors stay instant.
-    from gpdmp.worker.ball_in_cup import BallInCupEnvironment
+    from gpdmp.environments.ball_in_cup.environment import BallInCupEnvironment
 
     env = BallInCupEnvironment()  # a thread pool, nothing simulated: validation needs its timestep
     try:
@@ -182,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "learn":
         return _learn(args)
     if args.command == "experiment":
-        from gpdmp.worker.experiments import cli as experiments_cli
+        from gpdmp.environments.ball_in_cup.experiments import cli as experiments_cli
 
         return experiments_cli.run(args)
     if args.command == "validate":

@@ -3,10 +3,10 @@
 The queue, the learner (``gpdmp.worker.learn.learn``) and the service never touch a simulator
 directly; they see an :class:`Environment` that rolls out P weight sets at a task
 and reports returns and successes, plus the validity test. The MuJoCo ball-in-a-cup
-(``gpdmp.worker.ball_in_cup.BallInCupEnvironment``) is the built-in one, registered for the skill
-``ball-in-cup``. A lab plugs in its own robot or simulator without touching the worker loop by
-publishing an entry point in the group ``gpdmp.environments`` named after its skill, whose
-object is a callable returning an :class:`EnvironmentPlugin`::
+(``gpdmp.environments.ball_in_cup.environment.BallInCupEnvironment``) is the built-in one,
+registered for the skill ``ball-in-cup``. A lab plugs in its own robot or simulator without touching
+the worker loop by publishing an entry point in the group ``gpdmp.environments`` named after its
+skill, whose object is a callable returning an :class:`EnvironmentPlugin`::
 
     [project.entry-points."gpdmp.environments"]
     pouring = "mylab.pouring:plugin"
@@ -41,10 +41,11 @@ class Environment(Protocol):
 
     ``value`` is the job's task as the environment takes it (``EnvironmentPlugin.task_value``;
     ball-in-cup: the string length in m). The learner rolls out its exploration on stream
-    ``seed``, its stopping test on stream ``gpdmp.worker.ball_in_cup.STOP_STREAM_BASE + seed``
-    (each draw once) and the final check unperturbed; a real robot may ignore the streams (its
-    perturbations are real). Optional: a simulator's ``evaluator.n_unstable`` (rollouts it could
-    not simulate) and ``level.name`` are reported when present.
+    ``seed``, its stopping test on stream
+    ``gpdmp.environments.ball_in_cup.environment.STOP_STREAM_BASE + seed`` (each draw once) and the
+    final check unperturbed; a real robot may ignore the streams (its perturbations are real).
+    Optional: a simulator's ``evaluator.n_unstable`` (rollouts it could not simulate) and
+    ``level.name`` are reported when present.
     """
 
     def check_config(self, config: DMPConfig) -> None:
@@ -80,7 +81,7 @@ class EnvironmentPlugin:
 
 def ball_in_cup() -> EnvironmentPlugin:
     """The built-in MuJoCo ball-in-a-cup (string length l in m)."""
-    from gpdmp.worker.ball_in_cup import BallInCupEnvironment
+    from gpdmp.environments.ball_in_cup.environment import BallInCupEnvironment
     from gpdmp.worker.learn import imitate_demonstration
 
     return EnvironmentPlugin(make=BallInCupEnvironment, demonstration=imitate_demonstration,

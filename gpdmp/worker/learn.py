@@ -37,15 +37,15 @@ import numpy as np
 from gpdmp import assets
 from gpdmp.constants import DEFAULT_SKILL, MAX_ROLLOUTS
 from gpdmp.dmp import DMP, DMPConfig, imitate, parse_weights
-from gpdmp.power import PowerConfig, exploration_gamma, power
-from gpdmp.worker.ball_in_cup import (
+from gpdmp.environments.ball_in_cup.environment import (
     DIMS,
     N_VALIDITY,
     STOP_STREAM_BASE,
     check_seed,
 )
+from gpdmp.environments.ball_in_cup.sim.scene import check_length
+from gpdmp.power import PowerConfig, exploration_gamma, power
 from gpdmp.worker.environment import Environment
-from gpdmp.worker.sim.scene import check_length
 
 DEMONSTRATION = assets.path("demonstration.csv")
 N_KERNELS = 55

@@ -132,7 +132,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     args = parser.parse_args(argv)
 
-    from gpdmp.worker.ball_in_cup import check_seed
+    from gpdmp.environments.ball_in_cup.environment import check_seed
     from gpdmp.worker.learn import imitate_demonstration
 
     try:

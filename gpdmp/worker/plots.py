@@ -13,11 +13,11 @@ matplotlib.use("Agg")  # files only; never needs a display
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from gpdmp.worker.sim.evaluate import Result  # noqa: E402
+from gpdmp.environments.ball_in_cup.sim.evaluate import Result  # noqa: E402
 
 if TYPE_CHECKING:
     from gpdmp.dmp import DMP
-    from gpdmp.worker.ball_in_cup import BallInCupEnvironment
+    from gpdmp.environments.ball_in_cup.environment import BallInCupEnvironment
     from gpdmp.worker.learn import Learned
 
 

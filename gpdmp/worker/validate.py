@@ -6,10 +6,11 @@ perturbations (one batched evaluator call per length) and the successes are post
 service (``POST /model/validity``), which stores them against the version.
 
 Held-out perturbations: stream ``HELD_OUT_SEED`` (2**42, the first of the held-out verdict
-streams ``gpdmp.worker.ball_in_cup.HELDOUT_STREAM_BASE + k``). Learning never draws from them:
-exploration of seed s uses stream s in [0, 2**32), the learner's stopping test stream
-``gpdmp.worker.ball_in_cup.STOP_STREAM_BASE + s`` (2**41 + s). Trials are perturbations
-0..trials-1 of that stream, so every version and method is tested on the same perturbations.
+streams ``gpdmp.environments.ball_in_cup.environment.HELDOUT_STREAM_BASE + k``). Learning never
+draws from them: exploration of seed s uses stream s in [0, 2**32), the learner's stopping test
+stream ``gpdmp.environments.ball_in_cup.environment.STOP_STREAM_BASE + s`` (2**41 + s). Trials
+are perturbations 0..trials-1 of that stream, so every version and method is tested on the same
+perturbations.
 
 Example::
 
@@ -25,7 +26,7 @@ import sys
 
 from gpdmp.constants import DEFAULT_SKILL, METHODS
 
-# = gpdmp.worker.ball_in_cup.HELDOUT_STREAM_BASE (not imported: MuJoCo is heavy)
+# = gpdmp.environments.ball_in_cup.environment.HELDOUT_STREAM_BASE (not imported: MuJoCo is heavy)
 HELD_OUT_SEED = 2**42
 DEFAULT_TRIALS = 10  # the paper's validity test: 10 consecutive perturbed successes
 MAX_TRIALS = 10_000  # the service's limit per task
@@ -119,9 +120,9 @@ def run(args: argparse.Namespace) -> int:
     if args.seed < 0:
         return _fail(f"--seed must be >= 0, got {args.seed}")
     from gpdmp.dmp import parse_weights
-    from gpdmp.worker.ball_in_cup import BallInCupEnvironment
+    from gpdmp.environments.ball_in_cup.environment import BallInCupEnvironment
+    from gpdmp.environments.ball_in_cup.sim.scene import check_length
     from gpdmp.worker.client import ServiceClient, ServiceError
-    from gpdmp.worker.sim.scene import check_length
 
     try:
         for length in lengths:

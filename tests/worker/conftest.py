@@ -2,7 +2,7 @@
 
 import pytest
 
-from gpdmp.worker.ball_in_cup import BallInCupEnvironment
+from gpdmp.environments.ball_in_cup.environment import BallInCupEnvironment
 
 
 @pytest.fixture(scope="session")

@@ -7,9 +7,9 @@ import sys
 
 import pytest
 
+from gpdmp.environments.ball_in_cup.sim.evaluate import Evaluator
 from gpdmp.worker.cli import _parser, main
 from gpdmp.worker.learn import MAX_ROLLOUTS, imitate_demonstration
-from gpdmp.worker.sim.evaluate import Evaluator
 
 
 @pytest.mark.parametrize("length", ["0", "-0.37", "nan", "12"])

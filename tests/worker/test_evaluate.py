@@ -4,10 +4,10 @@ import mujoco
 import numpy as np
 import pytest
 
+from gpdmp.environments.ball_in_cup.sim import perturb
+from gpdmp.environments.ball_in_cup.sim.evaluate import Evaluator
+from gpdmp.environments.ball_in_cup.sim.scene import CupSpec
 from gpdmp.worker.learn import imitate_demonstration
-from gpdmp.worker.sim import perturb
-from gpdmp.worker.sim.evaluate import Evaluator
-from gpdmp.worker.sim.scene import CupSpec
 
 
 @pytest.fixture(scope="module")

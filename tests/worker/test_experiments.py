@@ -5,9 +5,14 @@ import json
 
 import pytest
 
+from gpdmp.environments.ball_in_cup.experiments.common import (
+    VALID_RATE,
+    grid,
+    range_stats,
+    valid_range,
+)
+from gpdmp.environments.ball_in_cup.experiments.report import PAPER_FIGURES
 from gpdmp.worker.cli import main
-from gpdmp.worker.experiments.common import VALID_RATE, grid, range_stats, valid_range
-from gpdmp.worker.experiments.report import PAPER_FIGURES
 
 PNG = b"\x89PNG\r\n\x1a\n"
 

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from gpdmp.worker.ball_in_cup import (
+from gpdmp.environments.ball_in_cup.environment import (
     HELDOUT_STREAM_BASE,
     N_VALIDITY,
     STOP_STREAM_BASE,

@@ -2,9 +2,9 @@
 
 import pytest
 
-from gpdmp.worker.ball_in_cup import BallInCupEnvironment
-from gpdmp.worker.sim import perturb
-from gpdmp.worker.sim.levels import DEFAULT_LEVEL, LEVELS, get_level
+from gpdmp.environments.ball_in_cup.environment import BallInCupEnvironment
+from gpdmp.environments.ball_in_cup.sim import perturb
+from gpdmp.environments.ball_in_cup.sim.levels import DEFAULT_LEVEL, LEVELS, get_level
 
 
 def test_s1_is_the_precalibration_task():

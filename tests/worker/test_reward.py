@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from gpdmp.worker.sim.reward import crossing, inside, reward, score, success
+from gpdmp.environments.ball_in_cup.sim.reward import crossing, inside, reward, score, success
 
 T = 1000
 HALF_WIDTH, DEPTH = 0.045, 0.08

@@ -4,7 +4,15 @@ import mujoco
 import numpy as np
 import pytest
 
-from gpdmp.worker.sim.scene import BALL, RIM, STRING, CupSpec, build_mjcf, check_length, load_scene
+from gpdmp.environments.ball_in_cup.sim.scene import (
+    BALL,
+    RIM,
+    STRING,
+    CupSpec,
+    build_mjcf,
+    check_length,
+    load_scene,
+)
 
 
 @pytest.mark.parametrize("length", [0.30, 0.33, 0.37, 0.41, 0.45])

@@ -6,7 +6,11 @@ import httpx
 import numpy as np
 import pytest
 
-from gpdmp.worker.ball_in_cup import HELDOUT_STREAM_BASE, MAX_SEED, STOP_STREAM_BASE
+from gpdmp.environments.ball_in_cup.environment import (
+    HELDOUT_STREAM_BASE,
+    MAX_SEED,
+    STOP_STREAM_BASE,
+)
 from gpdmp.worker.cli import main
 from gpdmp.worker.client import ServiceClient
 from gpdmp.worker.learn import imitate_demonstration

@@ -10,7 +10,7 @@ from __future__ import annotations
 import os
 import time
 
-from gpdmp.worker.ball_in_cup import BallInCupEnvironment
+from gpdmp.environments.ball_in_cup.environment import BallInCupEnvironment
 from gpdmp.worker.environment import EnvironmentPlugin, ball_in_cup
 
 DELAY = float(os.environ.get("GPDMP_TEST_ROLLOUT_DELAY", "0.05"))  # s per rollout

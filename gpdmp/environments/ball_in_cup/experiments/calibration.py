@@ -1,6 +1,6 @@
 """Calibration of the simulation against the paper's two baselines only (issue 9, part 1).
 
-For each candidate level (``gpdmp.worker.sim.levels``) and each calibration seed:
+For each candidate level (``gpdmp.environments.ball_in_cup.sim.levels``) and each calibration seed:
 
 1. learn 0.37 m from the imitated demonstration (``gpdmp.worker.learn.learn``, cap 400);
 2. the held-out validity range of that single policy (paper: 35-38 cm);
@@ -15,7 +15,8 @@ Choice rule (fixed before the measurement): the level with the smallest
 at 0.40 / 97)|, i.e. a factor 2 in the cost of learning weighs as much as 1 cm of range; a
 level whose 0.40 m runs mostly hit the cap is scored with the cap.
 
-``python -m gpdmp.worker.experiments.calibration OUT.json [LEVEL ...]`` runs it (two processes).
+``python -m gpdmp.environments.ball_in_cup.experiments.calibration OUT.json [LEVEL ...]`` runs it
+(two processes).
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 
 from gpdmp.constants import MAX_ROLLOUTS
-from gpdmp.worker.experiments.common import (
+from gpdmp.environments.ball_in_cup.experiments.common import (
     grid,
     learned_summary,
     range_stats,
@@ -48,7 +49,7 @@ STREAMS, DRAWS = 2, 10
 def one_run(level: str, seed: int) -> dict:
     """Both baseline figures for one level and one seed."""
     from gpdmp.dmp import DMP
-    from gpdmp.worker.ball_in_cup import BallInCupEnvironment
+    from gpdmp.environments.ball_in_cup.environment import BallInCupEnvironment
     from gpdmp.worker.learn import imitate_demonstration, learn
 
     env = BallInCupEnvironment(level=level, nthread=1)
@@ -74,7 +75,7 @@ def score(row: dict) -> float:
 
 
 def summarize(level: str, runs: list[dict]) -> dict:
-    from gpdmp.worker.sim.levels import get_level
+    from gpdmp.environments.ball_in_cup.sim.levels import get_level
 
     row = {"level": get_level(level).to_dict(),
            "range_037": range_stats([r["range_037"] for r in runs]),
@@ -106,7 +107,7 @@ def calibrate(levels: list[str], seeds=SEEDS, workers: int = 2) -> dict:
 
 
 if __name__ == "__main__":
-    from gpdmp.worker.sim.levels import LEVELS
+    from gpdmp.environments.ball_in_cup.sim.levels import LEVELS
 
     out = sys.argv[1]
     levels = sys.argv[2:] or list(LEVELS)

@@ -1,15 +1,16 @@
 """Named calibration levels of the simulated task: cup geometry plus perturbation magnitudes.
 
 A level fixes everything that decides how tolerant the task is: the cup's inner half-width and
-depth (``gpdmp.worker.sim.scene.CupSpec``, filled into ``assets/ball_in_cup.xml``) and the perturbed
-robot's magnitudes (``gpdmp.worker.sim.perturb.Perturbation``). The string length is per rollout.
+depth (``gpdmp.environments.ball_in_cup.sim.scene.CupSpec``, filled into
+``assets/ball_in_cup.xml``) and the perturbed robot's magnitudes
+(``gpdmp.environments.ball_in_cup.sim.perturb.Perturbation``). The string length is per rollout.
 
 - ``S1``: the level before calibration (cup 0.045 m half-width, 0.08 m deep; tracking noise
   1.5 mm). A policy learned at 0.37 m is valid there only.
 - ``C1`` .. ``C19``: the settings tried by the calibration against the paper's two baselines
-  (``gpdmp.worker.experiments.calibration``; table in ``benchmarks/results/paper/``). The cup size,
-  the tracking noise and the string-length jitter vary; the ball's initial offset and velocity
-  keep their S1 magnitudes.
+  (``gpdmp.environments.ball_in_cup.experiments.calibration``; table in
+  ``benchmarks/results/paper/``). The cup size, the tracking noise and the string-length jitter
+  vary; the ball's initial offset and velocity keep their S1 magnitudes.
 - ``DEFAULT_LEVEL``: the level the calibration chose; the default of ``BallInCupEnvironment()``,
   hence of the worker, the main job and the jobs.
 """
@@ -18,8 +19,8 @@ from __future__ import annotations
 
 import dataclasses
 
-from gpdmp.worker.sim import perturb
-from gpdmp.worker.sim.scene import CupSpec
+from gpdmp.environments.ball_in_cup.sim import perturb
+from gpdmp.environments.ball_in_cup.sim.scene import CupSpec
 
 
 @dataclasses.dataclass(frozen=True)

@@ -11,7 +11,7 @@ import math
 from collections import Counter
 from typing import Any
 
-from gpdmp.worker.experiments.common import stats
+from gpdmp.environments.ball_in_cup.experiments.common import stats
 
 PAPER_FIGURES = {"fig3": "fig3_incremental_validity.png", "fig4": "fig4_learning.png",
                  "fig5": "fig5_selection_incremental.png",

@@ -1,11 +1,11 @@
 """Shared measurement protocol of the experiments: held-out verdicts, rollout accounting, stats.
 
 - Held-out validity: a policy's success rate at a length is measured on ``streams`` held-out
-  perturbation streams (``gpdmp.worker.ball_in_cup.HELDOUT_STREAM_BASE + k``) of ``draws``
-  rollouts each, never seen by any learner; it is *valid* there when the success rate is at least
-  ``VALID_RATE``. The paper's test (10 consecutive successes) passes a policy of true rate p
-  with probability p^10 (0.35 at p = 0.9); a rate over several streams is the steadier verdict,
-  and each stream's pass/fail of the paper's test is reported beside it.
+  perturbation streams (``gpdmp.environments.ball_in_cup.environment.HELDOUT_STREAM_BASE + k``)
+  of ``draws`` rollouts each, never seen by any learner; it is *valid* there when the success
+  rate is at least ``VALID_RATE``. The paper's test (10 consecutive successes) passes a policy of
+  true rate p with probability p^10 (0.35 at p = 0.9); a rate over several streams is the steadier
+  verdict, and each stream's pass/fail of the paper's test is reported beside it.
 - A validity range is the contiguous run of valid lengths around a reference length.
 - Learning numbers: exploration rollouts (the paper's count, 11 initial included) and stopping
   test rollouts are reported separately, and their sum; a run that hits the cap counts as
@@ -19,7 +19,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from gpdmp.worker.ball_in_cup import N_VALIDITY, BallInCupEnvironment
+from gpdmp.environments.ball_in_cup.environment import N_VALIDITY, BallInCupEnvironment
 from gpdmp.worker.learn import Learned
 
 VALID_RATE = 0.9

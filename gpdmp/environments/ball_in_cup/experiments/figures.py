@@ -15,7 +15,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from gpdmp.worker.experiments.report import PAPER_FIGURES, _stage  # noqa: E402
+from gpdmp.environments.ball_in_cup.experiments.report import PAPER_FIGURES, _stage  # noqa: E402
 
 
 def _validity(rows: list[tuple[str, list[dict], list[float]]], path: Path, title: str) -> None:

@@ -2,8 +2,8 @@
 
 Writes ``DIR/report.json`` (every number: settings, level, seeds, versions, wall time, the raw
 per-seed results and the claims with verdicts), ``DIR/results.md`` (the tables) and the PNG
-figures. ``--calibration FILE`` adds a calibration JSON (``gpdmp.worker.experiments.calibration``)
-to the report and the tables.
+figures. ``--calibration FILE`` adds a calibration JSON
+(``gpdmp.environments.ball_in_cup.experiments.calibration``) to the report and the tables.
 """
 
 from __future__ import annotations
@@ -32,7 +32,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     paper.add_argument("--seeds", type=int, default=None,
                        help="number of seeds (0..N-1; default 8, --quick 2)")
     paper.add_argument("--level", default=None,
-                       help="calibration level (gpdmp.worker.sim.levels; default the chosen one)")
+                       help="calibration level (gpdmp.environments.ball_in_cup.sim.levels; default "
+                            "the chosen one)")
     paper.add_argument("--workers", type=int, default=2, help="parallel processes (default 2)")
     paper.add_argument("--calibration", type=Path, default=None,
                        help="calibration JSON to include in the report")
@@ -41,9 +42,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``experiment paper``; returns the exit code."""
-    from gpdmp.worker.experiments import figures, report
-    from gpdmp.worker.experiments.paper import Settings, paper
-    from gpdmp.worker.sim.levels import get_level
+    from gpdmp.environments.ball_in_cup.experiments import figures, report
+    from gpdmp.environments.ball_in_cup.experiments.paper import Settings, paper
+    from gpdmp.environments.ball_in_cup.sim.levels import get_level
 
     try:
         get_level(args.level)

@@ -1,10 +1,10 @@
 """The paper's Section IV through the real system (issue 9, part 2): one function per claim.
 
 Per seed (PoWER seed = exploration stream; stop-test stream ``STOP_STREAM_BASE + seed``;
-verdicts on held-out streams only, ``gpdmp.worker.experiments.common``), a local service on a
-temporary SQLite file stores the primitives, refits and serves the predictions, as the main
-job does; the learner runs in-process. Three skills share the bundled ball-in-cup definition
-and differ only in their database or selection setting:
+verdicts on held-out streams only, ``gpdmp.environments.ball_in_cup.experiments.common``), a local
+service on a temporary SQLite file stores the primitives, refits and serves the predictions, as
+the main job does; the learner runs in-process. Three skills share the bundled ball-in-cup
+definition and differ only in their database or selection setting:
 
 - ``ball-in-cup`` (default selection: modified BIC, s from the linear fit): the incremental
   database. 0.37 from the demonstration, then 0.34 and 0.33 each from the model's prediction
@@ -36,7 +36,13 @@ import numpy as np
 from gpdmp import assets
 from gpdmp.constants import DEFAULT_SKILL, MAX_ROLLOUTS
 from gpdmp.dmp import parse_weights
-from gpdmp.worker.experiments.common import grid, learned_summary, n_valid, sweep, valid_range
+from gpdmp.environments.ball_in_cup.experiments.common import (
+    grid,
+    learned_summary,
+    n_valid,
+    sweep,
+    valid_range,
+)
 
 SKILL = DEFAULT_SKILL
 REPLICATES = f"{SKILL}-replicates"
@@ -82,7 +88,7 @@ class Settings:
 
 def learn_base(seed: int, settings: Settings) -> dict:
     """0.37 m from the imitated demonstration; its weights and the run's summary."""
-    from gpdmp.worker.ball_in_cup import BallInCupEnvironment
+    from gpdmp.environments.ball_in_cup.environment import BallInCupEnvironment
     from gpdmp.worker.learn import imitate_demonstration, learn
 
     env = BallInCupEnvironment(level=settings.level, nthread=1)
@@ -235,7 +241,7 @@ def _skill_variants(replicate_scale: list[float]) -> list[dict]:
 
 def run_seed(seed: int, settings: Settings, base: dict, replicate_scale: list[float]) -> dict:
     """All four experiments for one seed; a plain dict."""
-    from gpdmp.worker.ball_in_cup import BallInCupEnvironment
+    from gpdmp.environments.ball_in_cup.environment import BallInCupEnvironment
     from gpdmp.worker.client import ServiceClient
     from gpdmp.worker.local import local_service
 
@@ -411,8 +417,8 @@ def paper(settings: Settings) -> dict:
     from concurrent.futures import ProcessPoolExecutor
     from multiprocessing import get_context
 
+    from gpdmp.environments.ball_in_cup.sim.levels import get_level
     from gpdmp.selection import replicate_noise_scale
-    from gpdmp.worker.sim.levels import get_level
 
     if len(settings.seeds) < 2:
         raise ValueError("the experiments need at least 2 seeds (medians, replicate s)")

@@ -1,12 +1,12 @@
 """The ball-in-cup skill as a learning task: DMP weights in, returns, successes, validity out.
 
 Glues the numerical core's DMP (``gpdmp.dmp.rollout_batch``) to the simulation
-(``gpdmp.worker.sim.evaluate.Evaluator``): the DMP's position and velocity at every sim step are the
-actuator controls, one DMP step per sim step. After the DMP's duration the cup is brought to
-rest (velocity decaying with time constant ``STOP_TIME``) and held for ``hold`` seconds in all,
-so the ball can settle before success is judged. The hold is not the DMP integrated past its
-duration: with imitated weights its forcing term does not vanish after T (the last kernels'
-weights are large), and the cup would keep travelling, up to 0.8 m/s and 0.19 m, while
+(``gpdmp.environments.ball_in_cup.sim.evaluate.Evaluator``): the DMP's position and velocity at
+every sim step are the actuator controls, one DMP step per sim step. After the DMP's duration
+the cup is brought to rest (velocity decaying with time constant ``STOP_TIME``) and held for
+``hold`` seconds in all, so the ball can settle before success is judged. The hold is not the DMP
+integrated past its duration: with imitated weights its forcing term does not vanish after T (the
+last kernels' weights are large), and the cup would keep travelling, up to 0.8 m/s and 0.19 m, while
 success is being judged.
 """
 
@@ -17,10 +17,10 @@ import dataclasses
 import numpy as np
 
 from gpdmp.dmp import DMPConfig, rollout_batch
-from gpdmp.worker.sim import perturb
-from gpdmp.worker.sim.evaluate import Evaluator, Result
-from gpdmp.worker.sim.levels import Level, get_level
-from gpdmp.worker.sim.scene import CupSpec
+from gpdmp.environments.ball_in_cup.sim import perturb
+from gpdmp.environments.ball_in_cup.sim.evaluate import Evaluator, Result
+from gpdmp.environments.ball_in_cup.sim.levels import Level, get_level
+from gpdmp.environments.ball_in_cup.sim.scene import CupSpec
 
 HOLD = 0.6            # s the cup is held still after the DMP (the last 10 % lie inside it)
 STOP_TIME = 0.05      # s time constant of the cup's stop at the start of the hold
@@ -88,8 +88,8 @@ class BallInCupEnvironment:
     hold : float
         Seconds the cup is held at the DMP goal after the DMP's duration.
     level : str or None
-        Calibration level (``gpdmp.worker.sim.levels``; None = ``DEFAULT_LEVEL``), which supplies
-        ``spec`` and ``perturbation`` where they are not given.
+        Calibration level (``gpdmp.environments.ball_in_cup.sim.levels``; None =
+        ``DEFAULT_LEVEL``), which supplies ``spec`` and ``perturbation`` where they are not given.
     """
 
     def __init__(self, spec: CupSpec | None = None,

@@ -19,9 +19,9 @@ import mujoco.rollout
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from gpdmp.worker.sim import perturb, reward
-from gpdmp.worker.sim.levels import get_level
-from gpdmp.worker.sim.scene import (
+from gpdmp.environments.ball_in_cup.sim import perturb, reward
+from gpdmp.environments.ball_in_cup.sim.levels import get_level
+from gpdmp.environments.ball_in_cup.sim.scene import (
     BALL,
     BALL_QPOS,
     BALL_QVEL,
@@ -113,7 +113,7 @@ class Evaluator:
     ----------
     spec : CupSpec or None
         Cup, ball and actuator parameters; its ``length`` is only the default length
-        (None: the cup of ``gpdmp.worker.sim.levels.DEFAULT_LEVEL``).
+        (None: the cup of ``gpdmp.environments.ball_in_cup.sim.levels.DEFAULT_LEVEL``).
     perturbation : perturb.Perturbation or None
         Magnitudes used when a rollout is given a perturbation seed (None: the default
         level's).
