@@ -19,17 +19,21 @@ import mujoco.rollout
 import numpy as np
 
 from benchmarks._env import write_results
-from gpdmp.environments.ball_in_cup.environment import N_VALIDITY, BallInCupEnvironment
+from gpdmp.constants import N_VALIDITY
+from gpdmp.environments.ball_in_cup import plots as bic_plots
+from gpdmp.environments.ball_in_cup.demonstration import imitate_demonstration, load_demonstration
+from gpdmp.environments.ball_in_cup.environment import BallInCupEnvironment
 from gpdmp.environments.ball_in_cup.experiments.common import VALID_RATE, sweep, valid_range
 from gpdmp.environments.ball_in_cup.sim import perturb
 from gpdmp.environments.ball_in_cup.sim.levels import DEFAULT_LEVEL
 from gpdmp.environments.ball_in_cup.sim.reward import SETTLE_FRACTION
 from gpdmp.environments.ball_in_cup.sim.scene import BALL, RIM, STATE
 from gpdmp.worker import plots
-from gpdmp.worker.learn import MAX_ROLLOUTS, imitate_demonstration, learn, load_demonstration
+from gpdmp.worker.learn import MAX_ROLLOUTS, learn
 
 RESULTS = Path(__file__).resolve().parent / "results"
 LENGTH = 0.37
+TASK = {"length": LENGTH}
 SEEDS = range(10)
 SWEEP = np.round(np.arange(0.30, 0.4501, 0.01), 2)
 STREAMS, DRAWS = 3, 10      # held-out verdicts: streams x draws per length
@@ -88,15 +92,15 @@ def speed(env: BallInCupEnvironment, config, weights: np.ndarray) -> str:
             mujoco.rollout.Rollout(nthread=0) as one_thread:
         rates = _best_rates({
             "bare": lambda: pool.rollout(mj_model, datas, state0, ctrl),
-            "evaluator": lambda: env.evaluate(config, weights, LENGTH),
-            "perturbed": lambda: env.evaluate(config, weights, LENGTH, seed=0),
+            "evaluator": lambda: env.evaluate(config, weights, TASK),
+            "perturbed": lambda: env.evaluate(config, weights, TASK, seed=0),
             "free": lambda: pool.rollout(nocontact, datas, state0, ctrl),
             "bare_1": lambda: one_thread.rollout(mj_model, datas[:1], state0, ctrl),
         }, n_roll)
         loop = _best_rates({"loop": lambda: _python_loop(mj_model, state0[:n_loop], ctrl[:n_loop])},
                            n_loop, repeats=2)["loop"]
         _, sens_bare = pool.rollout(mj_model, datas, state0, ctrl)
-    res = env.evaluate(config, weights, LENGTH, traces=True)
+    res = env.evaluate(config, weights, TASK, traces=True)
     assert res.ball is not None and res.rim is not None  # traces=True
     identical = bool(np.array_equal(res.ball, sens_bare[:, :, BALL])
                      and np.array_equal(res.rim, sens_bare[:, :, RIM]))
@@ -151,7 +155,7 @@ def learning(env: BallInCupEnvironment, dmp) -> tuple[str, list]:
     rows, runs = [], []
     for seed in SEEDS:
         t0 = time.perf_counter()
-        out = learn(env, dmp, LENGTH, seed=seed, max_rollouts=MAX_ROLLOUTS)
+        out = learn(env, dmp, TASK, seed=seed, max_rollouts=MAX_ROLLOUTS)
         wall = time.perf_counter() - t0
         runs.append(out)
         rows.append(f"| {seed} | {out.rollouts if out.converged else f'{MAX_ROLLOUTS}+ (cap)'} | "
@@ -159,7 +163,7 @@ def learning(env: BallInCupEnvironment, dmp) -> tuple[str, list]:
                     f"{out.success} | {out.unstable} | {wall:.1f} |")
     md = "\n".join([
         f"Level {env.level.name}. From the imitated demonstration (55 kernels, nominal return "
-        f"{env.evaluate(dmp.config, dmp.weights[None], LENGTH).returns[0]:.3f}) at "
+        f"{env.evaluate(dmp.config, dmp.weights[None], TASK).returns[0]:.3f}) at "
         f"l = {LENGTH} m. PoWER: 11 initial rollouts, 1 per iteration, best-10 importance "
         f"sampling, exploration std 2.5 cm (cup position) at beta = 1; every exploration rollout "
         f"is perturbed. Stopping rule (gpdmp.worker.learn): after an update whose exploration "
@@ -225,7 +229,7 @@ def s0_control(dmp) -> str:
     lines = []
     try:
         for seed in range(3):
-            out = learn(env0, dmp, LENGTH, seed=seed, max_rollouts=MAX_ROLLOUTS)
+            out = learn(env0, dmp, TASK, seed=seed, max_rollouts=MAX_ROLLOUTS)
             v = sweep(env0, out.config, out.weights, SWEEP, streams=1, draws=N_VALIDITY)
             ok = [f"{x:.2f}" for x, good in zip(v["lengths"], v["valid"], strict=True) if good]
             lines.append(f"- seed {seed}: {out.rollouts} + {out.check_rollouts} rollouts; "
@@ -244,10 +248,10 @@ def restarts(env: BallInCupEnvironment, start) -> str:
     for length in (0.34, 0.40):
         counts = []
         for seed in range(3):
-            out = learn(env, init, length, seed=seed, max_rollouts=MAX_ROLLOUTS)
+            out = learn(env, init, {"length": length}, seed=seed, max_rollouts=MAX_ROLLOUTS)
             counts.append((str(out.rollouts) if out.converged else f"{MAX_ROLLOUTS}+")
                           + f" + {out.check_rollouts}")
-        r0 = env.evaluate(init.config, init.weights[None], length).returns[0]
+        r0 = env.evaluate(init.config, init.weights[None], {"length": length}).returns[0]
         lines.append(f"- l = {length:.2f} m (initial nominal return {r0:.3f}): exploration + "
                      f"stop-test rollouts {', '.join(counts)} (seeds 0-2, cap {MAX_ROLLOUTS})")
     return "\n".join(lines)
@@ -274,20 +278,20 @@ def main() -> None:
     plots.learning_curves([r.curve for r in runs_s1], RESULTS / "sim_learning_curves.png",
                           labels=[f"seed {r.seed}" for r in runs_s1],
                           title=f"PoWER from the demonstration at l = {LENGTH} m (level S1)")
-    res = env.evaluate(best.config, np.stack([dmp.weights, best.weights]), LENGTH, traces=True)
-    plots.trajectories(res, RESULTS / "sim_trajectories.png",
-                       labels=["imitated demonstration", f"learned (seed {best.seed})"],
-                       title=f"l = {LENGTH} m, level {env.level.name}")
+    res = env.evaluate(best.config, np.stack([dmp.weights, best.weights]), TASK, traces=True)
+    bic_plots.trajectories(res, RESULTS / "sim_trajectories.png",
+                           labels=["imitated demonstration", f"learned (seed {best.seed})"],
+                           title=f"l = {LENGTH} m, level {env.level.name}")
     v0 = sweeps[runs.index(best)]
     n_total = STREAMS * DRAWS
-    plots.validity_range(v0["lengths"], [round(r * n_total) for r in v0["rates"]], n_total,
-                         RESULTS / "sim_validity_range.png", trained_at=LENGTH,
-                         title=f"policy learned at {LENGTH} m (seed {best.seed}, level "
-                               f"{env.level.name}), held-out", valid=v0["valid"])
+    bic_plots.validity_range(v0["lengths"], [round(r * n_total) for r in v0["rates"]], n_total,
+                             RESULTS / "sim_validity_range.png", trained_at=LENGTH,
+                             title=f"policy learned at {LENGTH} m (seed {best.seed}, level "
+                                   f"{env.level.name}), held-out", valid=v0["valid"])
     t_demo, demo = load_demonstration()
     commanded, _ = env.controls(dmp.config, dmp.weights[None])  # the DMP, then the hold
-    plots.demonstration(t_demo, demo, np.arange(commanded.shape[1]) * env.evaluator.dt,
-                        commanded[0], RESULTS / "sim_demonstration.png")
+    bic_plots.demonstration(t_demo, demo, np.arange(commanded.shape[1]) * env.evaluator.dt,
+                            commanded[0], RESULTS / "sim_demonstration.png")
     physics = _physics_facts(env, dmp, runs)
     env.close()
     body = "\n\n".join([
@@ -315,7 +319,7 @@ def main() -> None:
 def _physics_facts(env: BallInCupEnvironment, dmp, runs: list) -> str:
     """Tracking error, string stretch, ball sinking on landing, speeds, actuator force."""
     weights = np.stack([dmp.weights] + [r.weights for r in runs])
-    res = env.evaluate(runs[0].config, weights, LENGTH, traces=True)
+    res = env.evaluate(runs[0].config, weights, TASK, traces=True)
     assert res.ball is not None and res.rim is not None  # traces=True
     pos, vel = env.controls(runs[0].config, weights)
     err = np.abs(res.rim[:, :, 1:] - pos).max()

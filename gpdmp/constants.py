@@ -15,6 +15,12 @@ DEFAULT_SKILL = "ball-in-cup"
 # the experiments); the service refuses a job asking for more than MAX_JOB_ROLLOUTS.
 MAX_ROLLOUTS = 400
 MAX_JOB_ROLLOUTS = 10_000
+# Learning seeds are [0, MAX_SEED): a job's seed, PoWER's generator, an environment's exploration
+# stream (its other perturbation streams lie outside this range).
+MAX_SEED = 2**32
+# The paper's validity test: this many consecutive perturbed successes (the learner's stopping
+# test; the trials `gpdmp-worker validate` runs per task by default).
+N_VALIDITY = 10
 
 # Estimators of a prediction: the global parametric model and the baselines (gpdmp.baselines).
 # The Literal is the definition (type checkers cannot read a Literal built from a tuple).

@@ -2,7 +2,7 @@
 
 Each compose service's command goes through the real command-line code
 (``gpdmp.service.cli.main`` with its migrate/serve steps replaced, ``gpdmp.worker.cli._parser``
-and ``gpdmp.worker.jobs_cli._client``)
+and ``gpdmp.worker.jobs_cli.service_client``)
 with exactly the environment the compose file gives it; ports and URLs are followed from the
 workers through nginx to the API; the start order is checked; and every module an image runs
 may import only what that image's extras declare. ``problems`` lists every inconsistency, and
@@ -146,14 +146,14 @@ def run_service_cli(argv: list[str], env: dict[str, str]) -> dict:
 
 def run_worker_cli(argv: list[str], env: dict[str, str]) -> dict:
     """``gpdmp-worker`` with ``argv`` through worker.cli's parser, and the URL and token its
-    client would use (gpdmp.worker.jobs_cli._client, the code path of every job command)."""
+    client would use (gpdmp.worker.jobs_cli.service_client, the code path of every job command)."""
     from gpdmp.worker import jobs_cli
     from gpdmp.worker.cli import _parser
 
     patch = _isolated_env(env)
     try:
         args = _parser().parse_args(argv)
-        client = jobs_cli._client(args)
+        client = jobs_cli.service_client(args)
     finally:
         patch.stop()
     try:

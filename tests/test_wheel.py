@@ -90,6 +90,10 @@ def test_the_wheel_holds_every_module_and_data_file(wheel):
         next(n for n in names if n.endswith(".dist-info/entry_points.txt"))).decode()
     for script, target in PYPROJECT["project"]["scripts"].items():
         assert f"{script} = {target}" in entry_points
+    for group, points in PYPROJECT["project"]["entry-points"].items():  # the plugins
+        assert f"[{group}]" in entry_points
+        for name, target in points.items():
+            assert f"{name} = {target}" in entry_points
 
 
 @pytest.fixture(scope="module")
@@ -114,8 +118,12 @@ def _run(venv: Path, cwd: Path, *argv: str, env: dict | None = None, timeout: fl
 
 
 def test_installed_modules_come_from_the_wheel(venv, tmp_path):
-    probe = ("import gpdmp, gpdmp.service.app, gpdmp.worker.learn, gpdmp.assets, gpdmp.migrations;"
-             "print(gpdmp.service.app.__file__); print(gpdmp.worker.learn.DEMONSTRATION)")
+    # The built-in plugin comes through its entry point, from the wheel's files.
+    probe = ("import inspect, gpdmp, gpdmp.service.app, gpdmp.assets, gpdmp.migrations;"
+             "from gpdmp.worker.environment import plugin_for;"
+             "import gpdmp.environments.ball_in_cup.demonstration as d;"
+             "print(gpdmp.service.app.__file__); print(d.DEMONSTRATION);"
+             "print(inspect.getfile(plugin_for('ball-in-cup').make))")
     result = _run(venv, tmp_path, "python", "-c", probe)
     assert result.returncode == 0, result.stderr
     for line in result.stdout.split():

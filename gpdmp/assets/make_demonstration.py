@@ -106,9 +106,9 @@ def main() -> None:
         demo[:, 0] += amplitude * bump
         demo = np.round(demo, 6)  # check exactly what the CSV will hold (1 um resolution)
         dmp = imitate(t, demo, dims=("y", "z"), n_kernels=55, dt=DT)
-        nominal = env.evaluate(dmp.config, dmp.weights[None], LENGTH)
-        perturbed = env.evaluate(dmp.config, np.repeat(dmp.weights[None], 10, 0), LENGTH,
-                                  seed=0)
+        nominal = env.evaluate(dmp.config, dmp.weights[None], {"length": LENGTH})
+        perturbed = env.evaluate(dmp.config, np.repeat(dmp.weights[None], 10, 0),
+                                 {"length": LENGTH}, seed=0)
         r = float(nominal.returns[0])
         print(f"bump {amplitude * 100:.1f} cm: imitation return {r:.3f}, "
               f"success {bool(nominal.successes[0])}, perturbed successes "

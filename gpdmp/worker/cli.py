@@ -1,5 +1,6 @@
-"""Command line of the gpdmp worker: ``learn`` one ball-in-cup primitive here, or ``run``,
-``submit``, ``status`` and ``cancel`` learning jobs of a service (``gpdmp.worker.jobs_cli``).
+"""Command line of the gpdmp worker: ``learn`` one primitive here, ``validate`` a model version,
+``run``, ``submit``, ``status`` and ``cancel`` learning jobs of a service
+(``gpdmp.worker.jobs_cli``), or run an ``experiment`` a plugin ships.
 
 Exit codes of ``learn``: 0 learned (success and valid), 2 bad input (nothing simulated), 3
 rollout cap reached before success and validity (the primitive is written anyway, marked not
@@ -9,6 +10,7 @@ Example::
 
     gpdmp-worker learn --length 0.37 --init demonstration --seed 0 --out out/l037.json \\
         --plot out/plots
+    gpdmp-worker learn --skill reach --task x=0.4 --task y=0.1 --init demonstration
 """
 
 from __future__ import annotations
@@ -18,18 +20,22 @@ import json
 import logging
 import os
 import sys
-from collections.abc import Callable
+from importlib.metadata import entry_points
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
-from gpdmp.constants import MAX_ROLLOUTS
+from gpdmp.constants import DEFAULT_SKILL, MAX_ROLLOUTS
 
 if TYPE_CHECKING:
-    from gpdmp.dmp import DMP, DMPConfig
+    from gpdmp.dmp import DMP
+    from gpdmp.worker.environment import Environment, EnvironmentPlugin
 
 MAX_ROLLOUTS_LIMIT = 100_000
 EXIT_BAD_INPUT = 2
 EXIT_NOT_CONVERGED = 3  # the primitive is still written, but it is not a success
+# Experiments are found like environments: entry points, here named after the experiment, whose
+# object is ``main(argv) -> exit code`` (ball-in-cup's ``paper``: pyproject.toml).
+EXPERIMENT_GROUP = "gpdmp.experiments"
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -38,14 +44,19 @@ def _parser() -> argparse.ArgumentParser:
         "submit, follow and cancel the learning jobs of a service.")
     sub = parser.add_subparsers(dest="command", required=True)
     learn = sub.add_parser(
-        "learn", help="learn one primitive at one string length with PoWER in MuJoCo",
-        description="Run PoWER in the ball-in-cup simulation from initial weights until the "
-                    "policy succeeds and passes the validity test (10 consecutive perturbed "
-                    "successes), then write the learned primitive as JSON.")
-    learn.add_argument("--length", required=True, type=float, help="string length l (m)")
+        "learn", help="learn one primitive at one task with PoWER in the skill's environment",
+        description="Run PoWER in the skill's environment (ball-in-cup: the MuJoCo simulation) "
+                    "from initial weights until the policy succeeds and passes the validity "
+                    "test (10 consecutive perturbed successes), then write the learned "
+                    "primitive as JSON.")
+    learn.add_argument("--skill", default=DEFAULT_SKILL, help="default %(default)s")
+    learn.add_argument("--length", type=float, help="string length l (m) of ball-in-cup")
+    learn.add_argument("--task", action="append", default=[], metavar="NAME=VALUE",
+                       help="a task parameter (repeatable; VALUE a number, or a,b,c for a "
+                            "vector parameter)")
     learn.add_argument("--init", required=True, metavar="demonstration|FILE",
-                       help="'demonstration' (imitate assets/demonstration.csv with 55 kernels) "
-                            "or a primitive JSON as --out writes it")
+                       help="'demonstration' (the skill's, e.g. ball-in-cup's imitation of "
+                            "assets/demonstration.csv) or a primitive JSON as --out writes it")
     learn.add_argument("--seed", type=int, default=0,
                        help="seed of exploration and perturbations (default %(default)s)")
     learn.add_argument("--max-rollouts", type=int, default=MAX_ROLLOUTS,
@@ -55,12 +66,17 @@ def _parser() -> argparse.ArgumentParser:
     learn.add_argument("--plot", type=Path, default=None, metavar="DIR",
                        help="write learning-curve and trajectory PNGs into DIR")
     learn.add_argument("--quiet", action="store_true", help="no progress bar")
-    from gpdmp.environments.ball_in_cup.experiments import cli as experiments_cli
     from gpdmp.worker import jobs_cli, validate  # light: heavy imports happen in their run()
 
+    jobs_cli.environment_option(learn)
     jobs_cli.add_parsers(sub)
-    experiments_cli.add_parser(sub)
     validate.add_parser(sub)
+    experiment = sub.add_parser(
+        "experiment", help="run an experiment an installed plugin ships (ball-in-cup: paper)",
+        description="Run the experiment NAME (entry point group gpdmp.experiments) with ARGS; "
+                    "`gpdmp-worker experiment NAME --help` shows its options.")
+    experiment.add_argument("name", metavar="NAME", help="e.g. paper (the paper's Section IV)")
+    experiment.add_argument("args", nargs=argparse.REMAINDER, metavar="ARGS")
     from gpdmp.logfmt import LEVELS
 
     for command in sub.choices.values():  # an option of every command: `run --log-level debug`
@@ -75,18 +91,20 @@ def _fail(message: str) -> int:
     return EXIT_BAD_INPUT
 
 
-def _validated(args: argparse.Namespace, check_config: Callable[[DMPConfig], None]
-               ) -> tuple[float, DMP]:
-    """(length, initial DMP) from ``args``; ValueError with the message for any bad input.
+def _validated(args: argparse.Namespace, plugin: EnvironmentPlugin, env: Environment
+               ) -> tuple[dict[str, Any], DMP]:
+    """(task, initial DMP) from ``args``; ValueError with the message for any bad input.
 
     Everything is checked before any simulation starts, the output places included: an
     unwritable --out or --plot would otherwise fail only after the whole learning run.
     """
-    from gpdmp.environments.ball_in_cup.environment import check_seed
-    from gpdmp.environments.ball_in_cup.sim.scene import check_length
-    from gpdmp.worker.learn import imitate_demonstration, load_primitive
+    from gpdmp.worker.learn import check_seed, load_primitive
+    from gpdmp.worker.tasks import check_task, parse_task
 
-    length = check_length(args.length)
+    task = parse_task(args.task, args.length)
+    if plugin.definition is not None:  # the skill's limits, as the service checks them
+        check_task(plugin.definition, task)
+    env.check_task(task)
     try:
         check_seed(args.seed)
     except ValueError as exc:
@@ -107,39 +125,43 @@ def _validated(args: argparse.Namespace, check_config: Callable[[DMPConfig], Non
         except OSError as exc:
             raise ValueError(f"cannot create --plot directory {args.plot}: "
                              f"{exc.strerror or exc}") from None
-    dmp = imitate_demonstration() if args.init == "demonstration" else load_primitive(args.init)
+    dmp = plugin.demonstration() if args.init == "demonstration" else load_primitive(args.init)
     try:
-        check_config(dmp.config)
+        env.check_config(dmp.config)
     except ValueError as exc:
-        raise ValueError(f"init primitive does not fit the simulation: {exc}") from None
-    return length, dmp
+        raise ValueError(f"init primitive does not fit the environment: {exc}") from None
+    return task, dmp
 
 
 def _learn(args: argparse.Namespace) -> int:
-    # Heavy imports here so that --help and argument errors stay instant.
-    from gpdmp.environments.ball_in_cup.environment import BallInCupEnvironment
+    from gpdmp.worker.environment import parse_specs, plugin_for
+    from gpdmp.worker.tasks import task_text
 
-    env = BallInCupEnvironment()  # a thread pool, nothing simulated: validation needs its timestep
+    try:
+        plugin = plugin_for(args.skill, parse_specs(args.environment))
+    except ValueError as exc:
+        return _fail(str(exc))
+    env = plugin.make()  # ball-in-cup: a thread pool, nothing simulated; validation needs it
     try:
         try:
-            length, dmp = _validated(args, env.check_config)
+            task, dmp = _validated(args, plugin, env)
         except (ValueError, OSError) as exc:
             return _fail(str(exc))
-        learned = learn_with_progress(env, dmp, length, seed=args.seed,
+        learned = learn_with_progress(env, dmp, task, seed=args.seed,
                                       max_rollouts=args.max_rollouts, quiet=args.quiet)
         if args.plot is not None:
-            from gpdmp.worker import plots
+            from gpdmp.worker import plots  # matplotlib: only when figures are asked for
 
-            plots.primitive_figures(env, dmp, learned, args.plot)
+            plots.primitive_figures(plugin, env, dmp, learned, args.plot)
     finally:
         env.close()
-    text = json.dumps(learned.to_dict(), indent=1)
+    text = json.dumps(learned.to_dict(args.skill), indent=1)
     if args.out is None:
         print(text)
     else:
         args.out.write_text(text + "\n")
     status = "converged" if learned.converged else "NOT converged (rollout cap reached)"
-    print(f"{status}: length {length} m, {learned.rollouts} rollouts "
+    print(f"{status}: {task_text(task)}, {learned.rollouts} rollouts "
           f"(+{learned.check_rollouts} for the stopping test), reward {learned.reward:.3f}, "
           f"success {learned.success}, valid {learned.valid}"
           + (f", {learned.unstable} unstable rollouts" if learned.unstable else ""),
@@ -147,16 +169,16 @@ def _learn(args: argparse.Namespace) -> int:
     return 0 if learned.converged else EXIT_NOT_CONVERGED
 
 
-def learn_with_progress(env, dmp, length: float, *, seed: int, max_rollouts: int,
-                        quiet: bool = False):
+def learn_with_progress(env, dmp, task, *, seed: int, max_rollouts: int, quiet: bool = False):
     """`gpdmp.worker.learn.learn` with a progress bar on stderr (rollouts, current and best
     return)."""
     from tqdm import tqdm
 
     from gpdmp.worker.learn import learn
+    from gpdmp.worker.tasks import task_text
 
     bar = tqdm(total=max_rollouts, unit="rollout", disable=quiet, file=sys.stderr,
-               desc=f"PoWER l={length:.3f} m")
+               desc=f"PoWER {task_text(task)}")
 
     def progress(record: dict) -> None:
         bar.n = record["rollouts"]
@@ -165,9 +187,18 @@ def learn_with_progress(env, dmp, length: float, *, seed: int, max_rollouts: int
         bar.refresh()
 
     try:
-        return learn(env, dmp, length, seed=seed, max_rollouts=max_rollouts, progress=progress)
+        return learn(env, dmp, task, seed=seed, max_rollouts=max_rollouts, progress=progress)
     finally:
         bar.close()
+
+
+def _experiment(args: argparse.Namespace) -> int:
+    """Load the experiment's entry point and hand it the rest of the command line."""
+    found = {point.name: point for point in entry_points(group=EXPERIMENT_GROUP)}
+    if args.name not in found:
+        return _fail(f"no experiment '{args.name}' is installed (entry point group "
+                     f"{EXPERIMENT_GROUP}: {', '.join(sorted(found)) or 'none'})")
+    return int(found[args.name].load()(args.args))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -182,9 +213,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "learn":
         return _learn(args)
     if args.command == "experiment":
-        from gpdmp.environments.ball_in_cup.experiments import cli as experiments_cli
-
-        return experiments_cli.run(args)
+        return _experiment(args)
     if args.command == "validate":
         from gpdmp.worker import validate
 

@@ -1,12 +1,13 @@
-"""The one interface between the worker and its robot: environments, found by skill name.
+"""The interface between the worker and its robots: what an environment is, how a plugin
+describes one, and how the worker finds the plugins (entry points in ``gpdmp.environments``).
 
-The queue, the learner (``gpdmp.worker.learn.learn``) and the service never touch a simulator
-directly; they see an :class:`Environment` that rolls out P weight sets at a task
-and reports returns and successes, plus the validity test. The MuJoCo ball-in-a-cup
-(``gpdmp.environments.ball_in_cup.environment.BallInCupEnvironment``) is the built-in one,
-registered for the skill ``ball-in-cup``. A lab plugs in its own robot or simulator without touching
-the worker loop by publishing an entry point in the group ``gpdmp.environments`` named after its
-skill, whose object is a callable returning an :class:`EnvironmentPlugin`::
+The job loop (``gpdmp.worker.run``), the learner (``gpdmp.worker.learn.learn``) and the service
+never touch a simulator directly: they see an :class:`Environment` that rolls out P weight sets
+at a task (the skill's task dict, e.g. ``{"length": 0.37}`` or ``{"x": 0.4, "y": 0.1}``) and
+reports returns and successes. This module imports no implementation. Every environment, the
+built-in MuJoCo ball-in-a-cup included (``gpdmp.environments.ball_in_cup``), is a plugin: an
+entry point in the group ``gpdmp.environments``, named after its skill, whose object is an
+:class:`EnvironmentPlugin` (or a callable returning one)::
 
     [project.entry-points."gpdmp.environments"]
     pouring = "mylab.pouring:plugin"
@@ -18,77 +19,117 @@ from __future__ import annotations
 
 import functools
 import importlib
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from importlib.metadata import entry_points
+from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
 
-from gpdmp.constants import DEFAULT_SKILL
 from gpdmp.dmp import DMP, DMPConfig
 
 ENTRY_POINT_GROUP = "gpdmp.environments"
 
+# A task: the skill's task dict, parameter name -> a number (or a list of numbers for a vector
+# parameter), exactly as the job or the command line gave it.
+Task = Mapping[str, Any]
+
 
 class Rollouts(Protocol):
-    returns: np.ndarray    # [P] >= 0 (eq. 28 for ball-in-cup)
+    returns: np.ndarray    # [P] >= 0
     successes: np.ndarray  # [P] bool
 
 
-class Environment(Protocol):
-    """What ``gpdmp.worker.learn.learn`` needs of a robot or simulator.
+@dataclass(frozen=True)
+class Streams:
+    """The perturbation streams an environment offers: for each use, the stream (the ``seed`` its
+    ``evaluate`` takes) that use draws from. Rollout i of a call gets draw ``indices[i]`` of the
+    stream; streams of different uses must never share a draw.
 
-    ``value`` is the job's task as the environment takes it (``EnvironmentPlugin.task_value``;
-    ball-in-cup: the string length in m). The learner rolls out its exploration on stream
-    ``seed``, its stopping test on stream
-    ``gpdmp.environments.ball_in_cup.environment.STOP_STREAM_BASE + seed`` (each draw once) and the
-    final check unperturbed; a real robot may ignore the streams (its perturbations are real).
-    Optional: a simulator's ``evaluator.n_unstable`` (rollouts it could not simulate) and
-    ``level.name`` are reported when present.
+    Attributes
+    ----------
+    exploration : callable
+        Learning seed s in [0, MAX_SEED) -> the stream of its exploration rollouts.
+    stop_test : callable
+        Learning seed s -> the stream of its stopping test (each draw used once).
+    heldout : callable
+        k = 0, 1, ... -> held-out stream k, which no learner draws from (verdicts:
+        ``gpdmp-worker validate``, experiments).
     """
+
+    exploration: Callable[[int], int]
+    stop_test: Callable[[int], int]
+    heldout: Callable[[int], int]
+
+
+class Environment(Protocol):
+    """What the learner and the job loop need of a robot or simulator.
+
+    The learner rolls out its exploration on stream ``streams.exploration(seed)``, its stopping
+    test on ``streams.stop_test(seed)`` and the final check unperturbed (``seed=None``); a real
+    robot may ignore the streams (its perturbations are real). ``position_std`` sets PoWER's
+    exploration: the largest std of the DMP's position it causes at beta = 1, in the DMP's units
+    (``gpdmp.power.exploration_gamma``). Optional: a simulator's ``evaluator.n_unstable``
+    (rollouts it could not simulate) and ``level.name`` are reported when present.
+    """
+
+    streams: Streams
+    position_std: float
 
     def check_config(self, config: DMPConfig) -> None:
         """Raise ValueError unless primitives of ``config`` can drive this environment."""
 
-    def evaluate(self, config: DMPConfig, weights: np.ndarray, value: float, *,
+    def check_task(self, task: Task) -> None:
+        """Raise ValueError for a task this environment cannot model (its physics). Whether a
+        task belongs to the skill is the skill definition's ``limits``, which the service
+        checks; this is only what the environment itself cannot run."""
+
+    def evaluate(self, config: DMPConfig, weights: np.ndarray, task: Task, *,
                  seed: int | None = None, indices: np.ndarray | None = None) -> Rollouts:
-        """Roll out weights ``[P, D, N]``; ``seed`` None = unperturbed, else rollout i gets
-        perturbation ``indices[i]`` of stream ``seed``."""
+        """Roll out weights ``[P, D, N]`` at ``task``; ``seed`` None = unperturbed, else
+        rollout i gets draw ``indices[i]`` (default i) of stream ``seed``."""
 
     def close(self) -> None:
         """Release the environment (thread pools, a robot connection)."""
 
 
+def task_label(task: Task) -> str:
+    """A file-name stem for a task, e.g. ``x0.4_y0.1`` (a vector parameter: ``p1-2-3``)."""
+    def text(value: Any) -> str:
+        values = value if isinstance(value, list | tuple) else [value]
+        return "-".join(f"{float(v):g}" for v in values)
+    return "_".join(f"{name}{text(value)}" for name, value in task.items())
+
+
 @dataclass(frozen=True)
 class EnvironmentPlugin:
-    """How the worker runs jobs of one skill.
+    """How the worker runs the jobs of one skill: what a plugin's entry point names.
 
     Attributes
     ----------
     make : callable
-        Creates the environment (once per worker process; it is reused across jobs).
+        () -> the :class:`Environment` (once per worker process; reused across jobs).
     demonstration : callable
-        The skill's demonstrated policy as a DMP (a job's ``init: "demonstration"``).
-    task_value : callable
-        A job's task dict -> the value the environment and the learner take.
+        () -> the skill's demonstrated policy as a DMP (a job's ``init: "demonstration"``).
+    definition : dict or None
+        The skill definition the plugin is made for, as ``POST /skills`` takes it (name,
+        parameters with their ``limits``, DMP configuration). ``gpdmp-worker learn`` and
+        ``validate`` check a task against its limits before anything runs, the same limits the
+        service checks; None: only the service checks them.
+    label : callable
+        task -> the file-name stem of its figures (default :func:`task_label`).
+    figures : callable or None
+        ``figures(environment, initial, learned, directory, stem) -> [Path]``: the plugin's own
+        figures of one learned primitive (``gpdmp.worker.learn.Learned``), beside the learning
+        curve that the worker draws for every skill (``--plot``).
     """
 
     make: Callable[[], Environment]
     demonstration: Callable[[], DMP]
-    task_value: Callable[[Mapping[str, Any]], float]
-
-
-def ball_in_cup() -> EnvironmentPlugin:
-    """The built-in MuJoCo ball-in-a-cup (string length l in m)."""
-    from gpdmp.environments.ball_in_cup.environment import BallInCupEnvironment
-    from gpdmp.worker.learn import imitate_demonstration
-
-    return EnvironmentPlugin(make=BallInCupEnvironment, demonstration=imitate_demonstration,
-                             task_value=lambda task: float(task["length"]))
-
-
-BUILTIN: dict[str, Callable[[], EnvironmentPlugin]] = {DEFAULT_SKILL: ball_in_cup}
+    definition: Mapping[str, Any] | None = None
+    label: Callable[[Task], str] = task_label
+    figures: Callable[..., Sequence[Path]] | None = None
 
 
 def load_object(spec: str) -> Any:
@@ -102,19 +143,30 @@ def load_object(spec: str) -> Any:
         raise ValueError(f"cannot load {spec!r}: {exc}") from None
 
 
+def parse_specs(items: Sequence[str]) -> dict[str, str]:
+    """``--environment SKILL=module:attribute`` options -> skill -> spec (ValueError if not)."""
+    specs = {}
+    for item in items:
+        skill, _, spec = item.partition("=")
+        if not skill or not spec:
+            raise ValueError(f"--environment expects SKILL=module:attribute, got {item!r}")
+        specs[skill] = spec
+    return specs
+
+
 def available(extra: Mapping[str, str] | None = None) -> dict[str, Callable[[], Any]]:
-    """Skill name -> plugin factory: built-ins, then installed entry points, then ``extra``
-    (name -> "module:attribute"), each later one overriding an earlier one of that name."""
-    found: dict[str, Callable[[], Any]] = dict(BUILTIN)
-    for point in entry_points(group=ENTRY_POINT_GROUP):
-        found[point.name] = point.load
+    """Skill name -> loader of its plugin: the installed entry points of ``gpdmp.environments``,
+    then ``extra`` (name -> "module:attribute"), which overrides an entry point of that name."""
+    found: dict[str, Callable[[], Any]] = {
+        point.name: point.load for point in entry_points(group=ENTRY_POINT_GROUP)}
     for name, spec in (extra or {}).items():
         found[name] = functools.partial(load_object, spec)
     return found
 
 
 class Environments:
-    """The environments of one worker process, created on first use and reused."""
+    """The environment plugins of one worker process; each environment made on first use and
+    reused."""
 
     def __init__(self, factories: Mapping[str, Callable[[], Any]]) -> None:
         self._factories = dict(factories)
@@ -126,12 +178,20 @@ class Environments:
         return sorted(self._factories)
 
     def plugin(self, skill: str) -> EnvironmentPlugin:
+        """The plugin of ``skill``; KeyError if this worker has none, ValueError if it does not
+        load or is not an :class:`EnvironmentPlugin`."""
         if skill not in self._plugins:
             if skill not in self._factories:
-                raise KeyError(f"no environment for skill '{skill}' in this worker")
+                raise KeyError(f"no environment for skill '{skill}' in this worker (installed: "
+                               f"{', '.join(self.skills) or 'none'})")
             plugin = self._factories[skill]()
-            # An entry point may name the plugin factory or the plugin itself.
-            self._plugins[skill] = plugin() if callable(plugin) else plugin
+            # An entry point may name the plugin or a callable returning it.
+            if not isinstance(plugin, EnvironmentPlugin) and callable(plugin):
+                plugin = plugin()
+            if not isinstance(plugin, EnvironmentPlugin):
+                raise ValueError(f"the environment plugin of skill '{skill}' is a "
+                                 f"{type(plugin).__name__}, not an EnvironmentPlugin")
+            self._plugins[skill] = plugin
         return self._plugins[skill]
 
     def get(self, skill: str) -> Environment:
@@ -143,3 +203,12 @@ class Environments:
         for environment in self._made.values():
             environment.close()
         self._made.clear()
+
+
+def plugin_for(skill: str, extra: Mapping[str, str] | None = None) -> EnvironmentPlugin:
+    """The plugin of ``skill`` among the installed ones and ``extra`` (as :func:`available`);
+    ValueError with the reason if there is none or it does not load."""
+    try:
+        return Environments(available(extra)).plugin(skill)
+    except KeyError as exc:
+        raise ValueError(exc.args[0]) from None

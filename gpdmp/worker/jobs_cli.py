@@ -43,11 +43,19 @@ class WorkerSettings(BaseSettings):
         return value or None
 
 
-def _service_options(parser: argparse.ArgumentParser) -> None:
+def service_options(parser: argparse.ArgumentParser) -> None:
+    """``--service URL`` and ``--token``, read by :func:`service_client`."""
     parser.add_argument("--service", metavar="URL",
                         help="service base URL (default GPDMP_SERVICE_URL or "
                              "http://127.0.0.1:8000)")
     parser.add_argument("--token", help="API token (default GPDMP_API_TOKEN)")
+
+
+def environment_option(parser: argparse.ArgumentParser) -> None:
+    """``--environment SKILL=MOD:ATTR``: a plugin for this run, beside the installed ones."""
+    parser.add_argument("--environment", action="append", default=[], metavar="SKILL=MOD:ATTR",
+                        help="an environment plugin for a skill, overriding an installed one "
+                             "(repeatable)")
 
 
 def add_parsers(sub) -> None:
@@ -55,18 +63,18 @@ def add_parsers(sub) -> None:
     run = sub.add_parser(
         "run", help="claim and run learning jobs from a service",
         description="Claim queued learning jobs from the service, learn each with PoWER in "
-                    "the skill's environment (MuJoCo ball-in-cup built in), heartbeat with "
+                    "the skill's environment (the installed plugins of the entry point group "
+                    "gpdmp.environments, e.g. the MuJoCo ball-in-cup), heartbeat with "
                     "progress and post the primitive back. SIGTERM/SIGINT hands the current "
                     "job back and exits 0.")
-    _service_options(run)
+    service_options(run)
     run.add_argument("--name", help="worker name shown on its jobs (default host-pid)")
     run.add_argument("--once", action="store_true",
                      help="run at most one job, then exit (none queued: exit at once)")
     run.add_argument("--skill", action="append", dest="skills", metavar="S",
                      help="claim only jobs of this skill (repeatable; default: every skill "
                           "this worker has an environment for)")
-    run.add_argument("--environment", action="append", default=[], metavar="SKILL=MOD:ATTR",
-                     help="an environment plugin for a skill (repeatable)")
+    environment_option(run)
     run.add_argument("--poll", type=float, default=2.0, metavar="SECONDS",
                      help="pause between claims while the queue is empty (default 2)")
     run.add_argument("--heartbeat", type=float, default=None, metavar="SECONDS",
@@ -78,10 +86,11 @@ def add_parsers(sub) -> None:
 
     submit = sub.add_parser("submit", help="queue a learning job",
                             description="Queue a learning job: learn the primitive of one task.")
-    _service_options(submit)
+    service_options(submit)
     submit.add_argument("--length", type=float, help="string length l (m) of ball-in-cup")
     submit.add_argument("--task", action="append", default=[], metavar="NAME=VALUE",
-                        help="a task parameter of another skill (repeatable)")
+                        help="a task parameter (repeatable; VALUE a number, or a,b,c for a "
+                             "vector parameter), e.g. --task distance=1.2 --task height=0.3")
     submit.add_argument("--skill", help="skill (default: the service's default skill)")
     submit.add_argument("--init", choices=JOB_INITS, default="model",
                         help="starting policy (default %(default)s)")
@@ -93,18 +102,19 @@ def add_parsers(sub) -> None:
                         help="follow the job with a progress bar until it ends")
 
     status = sub.add_parser("status", help="the queue at a glance, or one job")
-    _service_options(status)
+    service_options(status)
     status.add_argument("job", nargs="?", type=int, help="a job id: show it in full")
     status.add_argument("--status", choices=JOB_STATUSES, dest="only",
                         help="only jobs in this state")
     status.add_argument("--limit", type=int, default=50)
 
     cancel = sub.add_parser("cancel", help="cancel a queued or running job")
-    _service_options(cancel)
+    service_options(cancel)
     cancel.add_argument("job", type=int)
 
 
-def _client(args, **options):
+def service_client(args, **options):
+    """The service of ``--service`` / ``--token`` (else GPDMP_SERVICE_URL, GPDMP_API_TOKEN)."""
     from gpdmp.worker.client import ServiceClient
 
     settings = WorkerSettings()
@@ -137,22 +147,20 @@ def _run(args) -> int:
     from gpdmp.worker import environment
     from gpdmp.worker.run import Worker, default_name
 
-    extra = {}
-    for item in args.environment:
-        skill, _, spec = item.partition("=")
-        if not skill or not spec:
-            raise ValueError(f"--environment expects SKILL=module:attribute, got {item!r}")
-        extra[skill] = spec
+    extra = environment.parse_specs(args.environment)
     for flag, value in (("--poll", args.poll), ("--heartbeat", args.heartbeat)):
         if value is not None and not (value > 0 and math.isfinite(value)):
             raise ValueError(f"{flag} must be a positive number of seconds, got {value}")
     environments = environment.Environments(environment.available(extra))
+    if not environments.skills:
+        raise ValueError(f"no environment plugin is installed (entry point group "
+                         f"{environment.ENTRY_POINT_GROUP}) and none given with --environment")
     for skill in args.skills or environments.skills:
         try:  # a plugin that does not load must fail now, not after the first claim
             environments.plugin(skill)
         except KeyError as exc:
             raise ValueError(exc.args[0]) from None
-    client = _client(args, retry_for=max(0.0, args.retry_for))
+    client = service_client(args, retry_for=max(0.0, args.retry_for))
     worker = Worker(client, environments, name=args.name or default_name(),
                     skills=args.skills, poll_seconds=args.poll,
                     heartbeat_seconds=args.heartbeat, plot_dir=args.plot)
@@ -174,24 +182,11 @@ def _run(args) -> int:
     return 0
 
 
-def _task(args) -> dict:
-    task: dict[str, float] = {}
-    if args.length is not None:
-        task["length"] = args.length
-    for item in args.task:
-        name, _, value = item.partition("=")
-        try:
-            task[name] = float(value)
-        except ValueError:
-            raise ValueError(f"--task expects NAME=NUMBER, got {item!r}") from None
-    if not task:
-        raise ValueError("give the task: --length L (ball-in-cup) or --task NAME=VALUE")
-    return task
-
-
 def _submit(args) -> int:
-    task = _task(args)
-    with _client(args) as client:
+    from gpdmp.worker.tasks import parse_task
+
+    task = parse_task(args.task, args.length)
+    with service_client(args) as client:
         job = client.submit_job(task, skill=args.skill, init=args.init, method=args.method,
                                 seed=args.seed, max_rollouts=args.max_rollouts)
         print(f"queued job {job['id']}: {job['skill']} {job['task']} from {job['init']}")
@@ -242,7 +237,7 @@ def report(client, job: dict) -> int:
 
 
 def _status(args) -> int:
-    with _client(args) as client:
+    with service_client(args) as client:
         if args.job is not None:
             job = client.job(args.job)
             progress = job.pop("progress") or {}
@@ -276,7 +271,7 @@ def _status(args) -> int:
 
 
 def _cancel(args) -> int:
-    with _client(args) as client:
+    with service_client(args) as client:
         job = client.cancel_job(args.job)
         print(f"job {job['id']} {job['status']}")
         return 0

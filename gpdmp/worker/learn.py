@@ -1,9 +1,11 @@
-"""Learning one ball-in-cup primitive at one string length with PoWER in the simulation.
+"""Learning one primitive at one task with PoWER in an environment, any plugin's.
 
-The policy is the DMP's weights [2, 55] (dims "y", "z"); PoWER (``gpdmp.power``) proposes
-one rollout per iteration after 11 initial ones, each simulated with the perturbed robot
-(perturbation stream ``seed``, rollout number = index in the stream), the return being
-eq. 28.
+The policy is the DMP's weights [D, N]; PoWER (``gpdmp.power``) proposes one rollout per
+iteration after 11 initial ones, each run on the perturbed robot (the environment's stream
+``streams.exploration(seed)``, rollout number = index in the stream), the return being the
+environment's (eq. 28 for ball-in-cup). The learner knows no skill: the environment
+(``gpdmp.worker.environment.Environment``) takes the task dict as the job gave it, offers the
+perturbation streams and sets the exploration scale.
 
 Stopping rule (every rollout it runs is counted in ``Learned.check_rollouts``; on a robot each
 is a real trial):
@@ -11,7 +13,7 @@ is a real trial):
 1. Gate, free: a test is considered only after an update whose preceding exploration rollout
    succeeded (exploration rollouts are perturbed executions of policies near the mean).
 2. Test: the paper's validity test on the mean policy, run sequentially on FRESH perturbations
-   (stream ``STOP_STREAM_BASE + seed``, each draw used once, never again): up to
+   (stream ``streams.stop_test(seed)``, each draw used once, never again): up to
    ``N_VALIDITY`` rollouts, ending at the first failure; only the rollouts up to and including
    that failure are counted (a robot would stop there), and only those draws are consumed.
    The policy passes with ``N_VALIDITY`` consecutive successes. A learner cannot fit this test:
@@ -21,8 +23,8 @@ is a real trial):
    check_rollouts <= exploration rollouts + N_VALIDITY + 1 (the 1 is the final unperturbed rollout).
 
 The final policy's unperturbed return and success are reported (one rollout).
-Verdicts on the learned primitive belong on held-out streams
-(``BallInCupEnvironment.heldout_successes``), never on the stopping test's draws.
+Verdicts on the learned primitive belong on held-out streams (``streams.heldout(k)``), never on
+the stopping test's draws.
 """
 
 from __future__ import annotations
@@ -31,55 +33,51 @@ import dataclasses
 import json
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from gpdmp import assets
-from gpdmp.constants import DEFAULT_SKILL, MAX_ROLLOUTS
-from gpdmp.dmp import DMP, DMPConfig, imitate, parse_weights
-from gpdmp.environments.ball_in_cup.environment import (
-    DIMS,
-    N_VALIDITY,
-    STOP_STREAM_BASE,
-    check_seed,
-)
-from gpdmp.environments.ball_in_cup.sim.scene import check_length
+from gpdmp.constants import MAX_ROLLOUTS, MAX_SEED, N_VALIDITY
+from gpdmp.dmp import DMP, DMPConfig, parse_weights
 from gpdmp.power import PowerConfig, exploration_gamma, power
-from gpdmp.worker.environment import Environment
-
-DEMONSTRATION = assets.path("demonstration.csv")
-N_KERNELS = 55
-POSITION_STD = 0.025  # m: largest cup-position std of the exploration at beta = 1 (notes)
+from gpdmp.worker.environment import Environment, Task
 
 
-@dataclasses.dataclass
+def check_seed(seed: int) -> int:
+    """Validate a learning seed ([0, MAX_SEED) = [0, 2**32)); return it as int."""
+    if not 0 <= int(seed) < MAX_SEED:
+        raise ValueError(f"seed must be in [0, 2**32), got {seed}")
+    return int(seed)
+
+
+@dataclasses.dataclass(kw_only=True)
 class Learned:
     """A learned primitive and how it was learned.
 
     Attributes
     ----------
     config : DMPConfig
-    weights : ndarray [2, N]
-    length : float
-        Task parameter: string length (m).
+    weights : ndarray [D, N]
+    task : dict
+        The task it was learned at, the skill's task dict as given (e.g. ``{"length": 0.37}``).
     reward : float
         Return of the final policy on the unperturbed robot.
-    success, valid : bool
-        Unperturbed success; passed the stopping test (``N_VALIDITY`` consecutive successes on
-        fresh perturbations) at ``length``.
+    success : bool
+        Unperturbed success.
+    converged : bool
+        Stopped by the stopping test (``N_VALIDITY`` consecutive successes on fresh
+        perturbations at ``task``) rather than by the rollout cap; :attr:`valid` says the same.
     rollouts : int
         PoWER exploration rollouts used (11 initial included).
     check_rollouts : int
         Rollouts spent on the stopping tests and the final unperturbed rollout (not exploration,
         not counted above).
-    converged : bool
-        Stopped by the stopping test rather than by the rollout cap.
     curve : list[tuple[int, float, float]]
         (rollout, return, best return so far) per exploration rollout.
     seed : int
         Seed of PoWER's exploration and of the exploration rollouts' perturbations.
     unstable : int
-        Rollouts MuJoCo could not simulate (scored 0, reported).
+        Rollouts the simulator could not simulate (scored 0, reported).
     stop_tests : int
         Stopping tests run (passed or failed).
     level : str or None
@@ -88,34 +86,33 @@ class Learned:
 
     config: DMPConfig
     weights: np.ndarray
-    length: float
+    task: dict[str, Any]
     reward: float
     success: bool
-    valid: bool
+    converged: bool
     rollouts: int
     check_rollouts: int
-    converged: bool
     curve: list[tuple[int, float, float]]
     seed: int
     unstable: int = 0
     stop_tests: int = 0
-    level: str | None = ""
+    level: str | None = None
+
+    @property
+    def valid(self) -> bool:
+        """Passed the stopping test at ``task``: the same fact as :attr:`converged`."""
+        return self.converged
 
     @property
     def total_rollouts(self) -> int:
         """Every rollout executed: exploration plus stopping tests plus the final check."""
         return self.rollouts + self.check_rollouts
 
-    @property
-    def tag(self) -> str:
-        """File name stem of this primitive's JSON and figures, e.g. ``l37cm_seed0``."""
-        return f"l{self.length * 100:.0f}cm_seed{self.seed}"
-
-    def to_dict(self) -> dict:
+    def to_dict(self, skill: str) -> dict:
         """The primitive JSON written by ``gpdmp-worker learn --out``."""
         return {
-            "skill": DEFAULT_SKILL,
-            "task": {"length": self.length},
+            "skill": skill,
+            "task": dict(self.task),
             "dmp": DMP(self.config, self.weights).to_dict(),
             "reward": self.reward,
             "success": self.success,
@@ -129,18 +126,6 @@ class Learned:
             "level": self.level,
             "learning_curve": [{"rollout": i, "return": r, "best": b} for i, r, b in self.curve],
         }
-
-
-def load_demonstration(path: Path = DEMONSTRATION) -> tuple[np.ndarray, np.ndarray]:
-    """Time stamps ``[T]`` (s) and cup positions ``[T, 2]`` (y, z in m) of a demonstration CSV."""
-    data = np.loadtxt(path, delimiter=",", skiprows=1)
-    return data[:, 0], data[:, 1:3]
-
-
-def imitate_demonstration(path: Path = DEMONSTRATION, dt: float = 0.002) -> DMP:
-    """The 55-kernel DMP imitating the demonstration (core default fit), one step per sim step."""
-    t, pos = load_demonstration(path)
-    return imitate(t, pos, dims=DIMS, n_kernels=N_KERNELS, dt=dt)
 
 
 def load_primitive(path: str | Path) -> DMP:
@@ -172,25 +157,27 @@ def load_primitive(path: str | Path) -> DMP:
     return DMP(config, weights)
 
 
-def learn(env: Environment, dmp: DMP, length: float, *, seed: int = 0,
-          max_rollouts: int = MAX_ROLLOUTS, position_std: float = POSITION_STD,
+def learn(env: Environment, dmp: DMP, task: Task, *, seed: int = 0,
+          max_rollouts: int = MAX_ROLLOUTS, position_std: float | None = None,
           progress: Callable[[dict], None] | None = None) -> Learned:
-    """Run PoWER from ``dmp`` at string length ``length`` (m) until it passes the stopping test.
+    """Run PoWER from ``dmp`` at ``task`` until the policy passes the stopping test.
 
     Parameters
     ----------
-    env : BallInCupEnvironment
+    env : Environment
     dmp : DMP
-        Initial policy (config and weights [2, N]).
-    length : float
-        String length (m).
+        Initial policy (config and weights [D, N]).
+    task : dict
+        The skill's task dict (e.g. ``{"length": 0.37}``), handed to the environment unchanged.
     seed : int
         Seeds PoWER's exploration, the perturbations of the exploration rollouts (stream
-        ``seed``) and those of the stopping test (stream ``STOP_STREAM_BASE + seed``).
+        ``env.streams.exploration(seed)``) and those of the stopping test
+        (``env.streams.stop_test(seed)``).
     max_rollouts : int
         Cap on exploration rollouts.
-    position_std : float
-        Exploration scale: largest cup-position std (m) at beta = 1 (sets PoWER's gamma).
+    position_std : float or None
+        Exploration scale: largest position std at beta = 1 (sets PoWER's gamma); None = the
+        environment's ``position_std``.
     progress : callable or None
         Called with ``{"rollouts", "return", "best", "check_rollouts"}`` after every
         exploration rollout; an exception raised there aborts learning (it propagates).
@@ -199,17 +186,19 @@ def learn(env: Environment, dmp: DMP, length: float, *, seed: int = 0,
     -------
     Learned
     """
-    length = check_length(length)
+    task = dict(task)
+    env.check_task(task)
     seed = check_seed(seed)
     config = dmp.config
     env.check_config(config)
-    test = _StopTest(env, config, length, seed)
+    explore = env.streams.exploration(seed)
+    test = _StopTest(env, config, task, env.streams.stop_test(seed))
     unstable_before = _unstable(env)
 
     def evaluate(weights: np.ndarray) -> np.ndarray:
         start = test.explored
         idx = np.arange(start, start + len(weights))
-        res = env.evaluate(config, weights, length, seed=seed, indices=idx)
+        res = env.evaluate(config, weights, task, seed=explore, indices=idx)
         test.explored += len(weights)
         test.last_explore_success = bool(res.successes[-1])
         return res.returns
@@ -219,24 +208,26 @@ def learn(env: Environment, dmp: DMP, length: float, *, seed: int = 0,
             progress({"rollouts": record["rollouts"], "return": float(record["returns"][-1]),
                       "best": float(record["best"]), "check_rollouts": test.rollouts})
 
-    gamma = tuple(float(g) for g in exploration_gamma(config, position_std))
+    std = env.position_std if position_std is None else position_std
+    gamma = tuple(float(g) for g in exploration_gamma(config, std))
     # patience=0: only the stopping test (or the cap) ends learning.
     # final_evaluation=False: `evaluate` is the perturbed robot; the final policy is judged
     # on the unperturbed one below.
     pcfg = PowerConfig(n_initial=11, n_best=10, batch_size=1, max_rollouts=max_rollouts,
                        gamma=gamma, patience=0, final_evaluation=False)
     result = power(evaluate, dmp.weights, pcfg, seed=seed, callback=callback, stop=test)
-    unperturbed = env.evaluate(config, result.theta[None], length)
+    unperturbed = env.evaluate(config, result.theta[None], task)
     test.rollouts += 1
-    converged = result.stopped_by == "stop"
-    return Learned(config, result.theta, length, float(unperturbed.returns[0]),
-                   bool(unperturbed.successes[0]), converged, result.n_rollouts, test.rollouts,
-                   converged, list(result.curve), seed,
-                   _unstable(env) - unstable_before, test.n_tests,
-                   getattr(getattr(env, "level", None), "name", None))
+    return Learned(config=config, weights=result.theta, task=task,
+                   reward=float(unperturbed.returns[0]),
+                   success=bool(unperturbed.successes[0]),
+                   converged=result.stopped_by == "stop", rollouts=result.n_rollouts,
+                   check_rollouts=test.rollouts, curve=list(result.curve), seed=seed,
+                   unstable=_unstable(env) - unstable_before, stop_tests=test.n_tests,
+                   level=getattr(getattr(env, "level", None), "name", None))
 
 
-def _unstable(env) -> int:
+def _unstable(env: Environment) -> int:
     # Rollouts the simulator could not simulate. Only a simulator counts them: another
     # environment plugin (gpdmp.worker.environment), e.g. a real robot, need not have the counter.
     return int(getattr(getattr(env, "evaluator", None), "n_unstable", 0))
@@ -245,10 +236,8 @@ def _unstable(env) -> int:
 class _StopTest:
     """The stopping rule of the module docstring; called by PoWER with each updated mean."""
 
-    def __init__(self, env: Environment, config: DMPConfig, length: float,
-                 seed: int) -> None:
-        self.env, self.config, self.length = env, config, length
-        self.stream = STOP_STREAM_BASE + seed
+    def __init__(self, env: Environment, config: DMPConfig, task: Task, stream: int) -> None:
+        self.env, self.config, self.task, self.stream = env, config, task, stream
         self.explored = 0                # exploration rollouts so far
         self.last_explore_success = False
         self.rollouts = 0                # rollouts of the stopping tests (and the final check)
@@ -261,8 +250,8 @@ class _StopTest:
             return False
         w = np.repeat(theta[None], N_VALIDITY, axis=0)
         idx = np.arange(self._used, self._used + N_VALIDITY)
-        ok = self.env.evaluate(self.config, w, self.length, seed=self.stream,
-                                indices=idx).successes
+        ok = self.env.evaluate(self.config, w, self.task, seed=self.stream,
+                               indices=idx).successes
         # Sequential: a robot stops at the first failure, so only the draws up to it are
         # executed, counted and consumed; the batch simulated beyond it is discarded unseen.
         cost = N_VALIDITY if ok.all() else int(np.argmin(ok)) + 1

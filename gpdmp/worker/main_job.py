@@ -132,13 +132,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     args = parser.parse_args(argv)
 
-    from gpdmp.environments.ball_in_cup.environment import check_seed
-    from gpdmp.worker.learn import imitate_demonstration
+    # Lazy: --help and argument errors need neither numpy nor the plugin's simulator.
+    from gpdmp.worker.environment import plugin_for
+    from gpdmp.worker.learn import check_seed
 
     try:
         check_seed(args.seed)
     except ValueError as exc:
         parser.error(f"--seed: {exc}")
+    try:
+        plugin = plugin_for(SKILL)
+    except ValueError as exc:
+        parser.error(str(exc))
     if not 1 <= args.max_rollouts <= MAX_JOB_ROLLOUTS:
         parser.error(f"--max-rollouts must be in [1, {MAX_JOB_ROLLOUTS}], got {args.max_rollouts}")
     data_dir = args.data_dir.resolve()
@@ -148,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
         with local_service(data_dir) as url, ServiceClient(url) as client:
             print(f"service on {url}, database {data_dir / 'gpdmp.sqlite3'} "
                   f"(log: {data_dir / 'service.log'})")
-            if client.dmp_config(SKILL) != imitate_demonstration().config:
+            if client.dmp_config(SKILL) != plugin.demonstration().config:
                 # Weights only mean something with the DMP config they were learned with.
                 raise RuntimeError(f"the service's {SKILL} DMP config differs from the "
                                    "imitated demonstration's")

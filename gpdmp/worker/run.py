@@ -6,8 +6,9 @@ nothing else: every step goes over HTTP (``gpdmp.worker.client``). Per job:
 1. ``POST /jobs/claim`` (only skills this worker has an environment for) -> a job and a lease;
 2. the starting policy: the global model's prediction (``GET /predict`` with the job's
    method), the nearest stored primitive (``method=nearest``), or the skill's demonstration;
-3. PoWER in the environment (``gpdmp.worker.learn.learn``); a heartbeat thread extends the lease
-   every ``heartbeat_seconds`` with the progress so far and hears of a cancellation;
+3. PoWER in the skill's environment (``gpdmp.worker.learn.learn``, the job's task dict handed to
+   the environment as it came); a heartbeat thread extends the lease every ``heartbeat_seconds``
+   with the progress so far and hears of a cancellation;
 4. ``POST /jobs/{id}/complete`` with the primitive when it converged, else ``fail``.
 
 Stopping (SIGTERM/SIGINT, or :meth:`Worker.stop`): the current job is handed back at the
@@ -33,7 +34,8 @@ from typing import Any
 from gpdmp.dmp import DMP
 from gpdmp.logfmt import event
 from gpdmp.worker.client import ServiceClient, ServiceError
-from gpdmp.worker.environment import Environments
+from gpdmp.worker.environment import Environment, EnvironmentPlugin, Environments
+from gpdmp.worker.learn import Learned, learn
 
 log = logging.getLogger("gpdmp.worker")
 
@@ -214,11 +216,15 @@ class Worker:
 
     def _learn_and_report(self, job: dict, token: str, beat: _Heartbeat, on_rollout,
                           progress: _Progress) -> str:
-        from gpdmp.worker.learn import learn
-
         job_id, skill = job["id"], job["skill"]
         plugin = self.environments.plugin(skill)
         environment = self.environments.get(skill)
+        try:
+            environment.check_task(job["task"])
+        except ValueError as exc:  # the physics cannot run it: every attempt would fail alike
+            self._fail(job_id, token, f"the environment cannot run this task: {exc}",
+                       retryable=False)
+            return "failed"
         try:
             start, start_version = self._start(job, plugin)
             environment.check_config(start.config)
@@ -238,14 +244,14 @@ class Worker:
         beat.beat()  # report the start at once
         if beat.abort:
             raise _Abort(beat.abort)
-        learned = learn(environment, start, plugin.task_value(job["task"]), seed=job["seed"],
+        learned = learn(environment, start, job["task"], seed=job["seed"],
                         max_rollouts=job["max_rollouts"], progress=on_rollout)
         beat.stop()  # no heartbeat may race the final call
         final = progress.snapshot()
         final.update(rollouts=learned.rollouts, check_rollouts=learned.check_rollouts,
                      curve=[{"rollout": i, "return": r, "best": b} for i, r, b in learned.curve])
         if self.plot_dir is not None:
-            self._plot(environment, start, learned)
+            self._plot(plugin, environment, start, learned)
         if not learned.converged:
             error = (f"not converged within {job['max_rollouts']} rollouts (final reward "
                      f"{learned.reward:.3f}, success {learned.success}, valid {learned.valid})")
@@ -273,7 +279,7 @@ class Worker:
               orders=version["orders"], request_id=self.client.request_id)
         return "done"
 
-    def _start(self, job: dict, plugin) -> tuple[DMP, int | None]:
+    def _start(self, job: dict, plugin: EnvironmentPlugin) -> tuple[DMP, int | None]:
         """The starting policy and the model version it came from (None: demonstration)."""
         if job["init"] == "demonstration":
             return plugin.demonstration(), None
@@ -303,13 +309,15 @@ class Worker:
             event(log, "job_fail_unreported", logging.WARNING, job=job_id, error=str(exc),
                   request_id=self.client.request_id)
 
-    def _plot(self, environment, start: DMP, learned) -> None:
+    def _plot(self, plugin: EnvironmentPlugin, environment: Environment, start: DMP,
+              learned: Learned) -> None:
+        # Lazy: matplotlib loads only in a worker started with --plot.
         from gpdmp.worker import plots
 
         assert self.plot_dir is not None  # called only with a plot directory
         try:
             self.plot_dir.mkdir(parents=True, exist_ok=True)
-            plots.primitive_figures(environment, start, learned, self.plot_dir)
+            plots.primitive_figures(plugin, environment, start, learned, self.plot_dir)
         except Exception as exc:  # noqa: BLE001 (a figure must never cost the result)
-            event(log, "plots_failed", logging.WARNING, tag=learned.tag, error=str(exc))
+            event(log, "plots_failed", logging.WARNING, task=learned.task, error=str(exc))
 

@@ -1,106 +1,91 @@
-"""``gpdmp-worker validate``: where along the task axis a model version's predictions are valid.
+"""``gpdmp-worker validate``: where in the task space a model version's predictions are valid.
 
-For each string length tried the service predicts a policy (``/predict`` at the pinned model
-version with ``--method``); the simulation rolls it out ``--trials`` times on held-out
-perturbations (one batched evaluator call per length) and the successes are posted to the
-service (``POST /model/validity``), which stores them against the version.
+For each task of a grid the service predicts a policy (``/predict`` at the pinned model version
+with ``--method``); the skill's environment rolls it out ``--trials`` times on held-out
+perturbations (one batched call per task) and the successes are posted to the service
+(``POST /model/validity``), which stores them against the version.
 
-Held-out perturbations: stream ``HELD_OUT_SEED`` (2**42, the first of the held-out verdict
-streams ``gpdmp.environments.ball_in_cup.environment.HELDOUT_STREAM_BASE + k``). Learning never
-draws from them: exploration of seed s uses stream s in [0, 2**32), the learner's stopping test
-stream ``gpdmp.environments.ball_in_cup.environment.STOP_STREAM_BASE + s`` (2**41 + s). Trials
-are perturbations 0..trials-1 of that stream, so every version and method is tested on the same
-perturbations.
+The grid: ``--grid NAME=START:STOP:STEP`` (or ``NAME=V1,V2,...``) per task parameter, the
+tasks being every combination; a parameter without ``--grid`` takes 16 evenly spaced values
+over its nominal range (ball-in-cup: 0.30 to 0.45 m in 1 cm steps). ``--lengths SPEC`` is
+ball-in-cup's shorthand for ``--grid length=SPEC``. Tasks are checked against the skill's
+limits before anything runs.
+
+Held-out perturbations: the environment's held-out stream 0 (``streams.heldout(0)``; for
+ball-in-cup 2**42, the first of the held-out verdict streams). Learning never draws from it.
+Trials are perturbations 0..trials-1 of that stream, so every version and method is tested on
+the same perturbations.
 
 Example::
 
     gpdmp-worker validate --service http://127.0.0.1:8000 --lengths 0.30:0.45:0.01
+    gpdmp-worker validate --skill throw --grid distance=1:2:0.25 --grid height=0.2,0.4
 """
 
 from __future__ import annotations
 
 import argparse
-import math
-import os
 import sys
+from collections.abc import Callable, Mapping
+from typing import Any
 
-from gpdmp.constants import DEFAULT_SKILL, METHODS
+from gpdmp.constants import DEFAULT_SKILL, METHODS, N_VALIDITY
+from gpdmp.worker.jobs_cli import environment_option, service_options
 
-# = gpdmp.environments.ball_in_cup.environment.HELDOUT_STREAM_BASE (not imported: MuJoCo is heavy)
-HELD_OUT_SEED = 2**42
-DEFAULT_TRIALS = 10  # the paper's validity test: 10 consecutive perturbed successes
 MAX_TRIALS = 10_000  # the service's limit per task
-MAX_LENGTHS = 1_000  # the service's limit per evaluation
+GRID_STEPS = 15      # a parameter's default grid: its nominal range in 15 steps (16 values)
 EXIT_BAD_INPUT = 2
-
-
-def parse_lengths(text: str) -> list[float]:
-    """``START:STOP:STEP`` (inclusive, m) or a comma list -> lengths (m), ValueError if bad."""
-    try:
-        if ":" in text:
-            start, stop, step = (float(x) for x in text.split(":"))
-            if not all(map(math.isfinite, (start, stop, step))) or step <= 0 or stop < start:
-                raise ValueError
-            count = math.floor((stop - start) / step + 1e-9) + 1
-            if count > MAX_LENGTHS:
-                raise ValueError
-            # Rounded to the micrometre: 0.30 + 3 * 0.01 is not 0.33 in floating point.
-            values = [round(start + i * step, 6) for i in range(count)]
-        else:
-            values = [float(x) for x in text.split(",")]
-    except ValueError:
-        raise ValueError(f"--lengths must be START:STOP:STEP (STEP > 0, STOP >= START, at most "
-                         f"{MAX_LENGTHS} lengths) or a comma list, got {text!r}") from None
-    if len(set(values)) != len(values) or not all(map(math.isfinite, values)):
-        raise ValueError(f"--lengths must be distinct finite numbers, got {text!r}")
-    return values
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """The ``validate`` subcommand's arguments."""
     parser = subparsers.add_parser(
-        "validate", help="test a model version's predictions along the task axis and post it",
+        "validate", help="test a model version's predictions over a grid of tasks and post it",
         description=__doc__.split("\n\n")[1])
-    parser.add_argument("--service", default=os.environ.get("GPDMP_SERVICE_URL",
-                                                            "http://127.0.0.1:8000"),
-                        help="service URL (default: $GPDMP_SERVICE_URL or %(default)s)")
-    parser.add_argument("--token", default=os.environ.get("GPDMP_API_TOKEN"),
-                        help="API token (default: $GPDMP_API_TOKEN)")
+    service_options(parser)
     parser.add_argument("--skill", default=DEFAULT_SKILL, help="default %(default)s")
     parser.add_argument("--version", type=int, default=None,
                         help="model version to test (default: the current one)")
     parser.add_argument("--method", choices=METHODS, default="model",
                         help="how the service predicts the tested policies (default %(default)s)")
-    parser.add_argument("--lengths", default="0.30:0.45:0.01",
-                        help="string lengths (m): START:STOP:STEP inclusive, or a comma list "
-                             "(default %(default)s)")
-    parser.add_argument("--trials", type=int, default=DEFAULT_TRIALS,
-                        help="perturbed rollouts per length (default %(default)s)")
-    parser.add_argument("--seed", type=int, default=HELD_OUT_SEED,
-                        help="perturbation stream, held out from learning (default 2**42)")
+    parser.add_argument("--grid", action="append", default=[], metavar="NAME=VALUES",
+                        help="values of one task parameter: START:STOP:STEP inclusive, or a "
+                             "comma list (repeatable; default per parameter: its nominal range "
+                             "in 16 values)")
+    parser.add_argument("--lengths", default=None, metavar="VALUES",
+                        help="ball-in-cup's string lengths (m): the same as --grid "
+                             "length=VALUES (default 0.30:0.45:0.01, the nominal range)")
+    parser.add_argument("--trials", type=int, default=N_VALIDITY,
+                        help="perturbed rollouts per task (default %(default)s)")
+    parser.add_argument("--seed", type=int, default=None,
+                        help="perturbation stream (default: the environment's first held-out "
+                             "stream; ball-in-cup 2**42)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    environment_option(parser)
     return parser
 
 
-def measure(env, config, weights_at, lengths: list[float], trials: int, seed: int,
-            quiet: bool = False) -> list[dict]:
-    """Per length: successes of ``trials`` perturbed rollouts of ``weights_at(length)`` [2, N].
+def measure(env, config, weights_at: Callable[[dict], Any], tasks: list[dict[str, Any]],
+            trials: int, seed: int, quiet: bool = False) -> list[dict]:
+    """Per task: successes of ``trials`` perturbed rollouts of ``weights_at(task)`` [D, N].
 
-    One batched evaluator call per length: the policy repeated ``trials`` times, rollout i with
+    One batched call per task: the policy repeated ``trials`` times, rollout i with
     perturbation i of stream ``seed``. Returns the service's result items.
     """
     import numpy as np
     from tqdm import tqdm
 
+    from gpdmp.worker.tasks import task_text
+
     results = []
-    bar = tqdm(lengths, unit="length", disable=quiet, file=sys.stderr, desc="validity")
-    for length in bar:
-        weights = np.repeat(np.asarray(weights_at(length), dtype=float)[None], trials, axis=0)
-        outcome = env.evaluate(config, weights, length, seed=seed, indices=np.arange(trials))
+    bar = tqdm(tasks, unit="task", disable=quiet, file=sys.stderr, desc="validity")
+    for task in bar:
+        weights = np.repeat(np.asarray(weights_at(task), dtype=float)[None], trials, axis=0)
+        outcome = env.evaluate(config, weights, task, seed=seed, indices=np.arange(trials))
         successes = int(outcome.successes.sum())
-        results.append({"task": {"length": length}, "trials": trials, "successes": successes,
+        results.append({"task": task, "trials": trials, "successes": successes,
                         "mean_return": float(outcome.returns.mean())})
-        bar.set_postfix(length=f"{length:.3f}", successes=f"{successes}/{trials}")
+        bar.set_postfix(task=task_text(task), successes=f"{successes}/{trials}")
     return results
 
 
@@ -109,53 +94,78 @@ def _fail(message: str) -> int:
     return EXIT_BAD_INPUT
 
 
-def run(args: argparse.Namespace) -> int:
-    """Measure and post; 0 when stored, 2 on bad input or a refusal by the service."""
-    try:
-        lengths = parse_lengths(args.lengths)
-    except ValueError as exc:
-        return _fail(str(exc))
-    if not 1 <= args.trials <= MAX_TRIALS:
-        return _fail(f"--trials must be in [1, {MAX_TRIALS}], got {args.trials}")
-    if args.seed < 0:
-        return _fail(f"--seed must be >= 0, got {args.seed}")
-    from gpdmp.dmp import parse_weights
-    from gpdmp.environments.ball_in_cup.environment import BallInCupEnvironment
-    from gpdmp.environments.ball_in_cup.sim.scene import check_length
-    from gpdmp.worker.client import ServiceClient, ServiceError
+def _tasks(definition: Mapping[str, Any], grid: dict[str, list[float]], option: str
+           ) -> list[dict[str, Any]]:
+    """The grid's tasks, each within the skill's limits; ValueError naming ``option``."""
+    from gpdmp.worker.tasks import check_task, grid_tasks
 
     try:
-        for length in lengths:
-            check_length(length)
+        tasks = grid_tasks(definition, grid, GRID_STEPS)
+        for task in tasks:
+            check_task(definition, task)
     except ValueError as exc:
-        return _fail(f"--lengths: {exc}")
-    with ServiceClient(args.service, token=args.token) as client:
+        raise ValueError(f"{option}: {exc}") from None
+    return tasks
+
+
+def run(args: argparse.Namespace) -> int:
+    """Measure and post; 0 when stored, 2 on bad input or a refusal by the service."""
+    # Imported here, not at the top: `gpdmp-worker --help` builds this parser without numpy.
+    from gpdmp.dmp import parse_weights
+    from gpdmp.worker.client import ServiceError
+    from gpdmp.worker.environment import parse_specs, plugin_for
+    from gpdmp.worker.jobs_cli import service_client
+    from gpdmp.worker.tasks import parse_grid, parse_values
+
+    option = "--lengths" if args.lengths is not None else "--grid"
+    try:
+        grid = parse_grid(args.grid)
+        if args.lengths is not None:
+            if "length" in grid:
+                raise ValueError("give the lengths once: --lengths or --grid length=...")
+            grid["length"] = parse_values(args.lengths, "--lengths")
+        if not 1 <= args.trials <= MAX_TRIALS:
+            raise ValueError(f"--trials must be in [1, {MAX_TRIALS}], got {args.trials}")
+        if args.seed is not None and args.seed < 0:
+            raise ValueError(f"--seed must be >= 0, got {args.seed}")
+        plugin = plugin_for(args.skill, parse_specs(args.environment))
+        # The plugin's skill definition checks the tasks before any request; without one the
+        # service's is used (below).
+        tasks = _tasks(plugin.definition, grid, option) if plugin.definition else None
+    except ValueError as exc:
+        return _fail(str(exc))
+    from gpdmp.worker.tasks import task_text
+
+    with service_client(args) as client:
         try:
             # Pinned: an insert while we measure must not mix two versions in one evaluation.
             version = client.model(args.skill, args.version)["version"]
             config = client.dmp_config(args.skill)
+            if tasks is None:
+                tasks = _tasks(client.skill(args.skill), grid, option)
 
-            def weights_at(length: float):  # -> [D, N]
-                pred = client.predict(args.skill, {"length": length}, args.method,
-                                      version=version)
+            def weights_at(task: dict[str, Any]):  # -> [D, N]
+                pred = client.predict(args.skill, task, args.method, version=version)
                 return parse_weights(config, pred["weights"])
 
-            env = BallInCupEnvironment()
+            env = plugin.make()
             try:
                 env.check_config(config)
-                results = measure(env, config, weights_at, lengths, args.trials, args.seed,
+                for task in tasks:
+                    env.check_task(task)
+                seed = env.streams.heldout(0) if args.seed is None else args.seed
+                results = measure(env, config, weights_at, tasks, args.trials, seed,
                                   args.quiet)
             finally:
                 env.close()
             stored = client.post_validity({
                 "skill": args.skill, "version": version, "method": args.method,
-                "seed": args.seed, "results": results})
+                "seed": seed, "results": results})
         except (ServiceError, ValueError) as exc:
             return _fail(str(exc))
     for item in stored["results"]:
         mark = "valid" if item["valid"] else ""
-        print(f"l = {item['task']['length']:.3f} m: {item['successes']:>3}/{item['trials']} "
-              f"{mark}")
+        print(f"{task_text(item['task'])}: {item['successes']:>3}/{item['trials']} {mark}")
     print(f"stored validity evaluation {stored['id']} of model v{version} "
-          f"(method {args.method}, seed {args.seed})")
+          f"(method {args.method}, seed {seed})")
     return 0

@@ -94,7 +94,7 @@ def seed_weights(base: np.ndarray, length: float) -> dict[str, list[float]]:
 
 def seed(url: str, token: str | None = None) -> dict:
     """Store LENGTHS and RETRACTED (then retract it) over HTTP -> what was stored."""
-    from gpdmp.worker.learn import imitate_demonstration
+    from gpdmp.environments.ball_in_cup.demonstration import imitate_demonstration
 
     base = imitate_demonstration().weights
     headers = {"Authorization": f"Bearer {token}"} if token else {}

@@ -7,9 +7,10 @@ import sys
 
 import pytest
 
+from gpdmp.environments.ball_in_cup.demonstration import imitate_demonstration
 from gpdmp.environments.ball_in_cup.sim.evaluate import Evaluator
 from gpdmp.worker.cli import _parser, main
-from gpdmp.worker.learn import MAX_ROLLOUTS, imitate_demonstration
+from gpdmp.worker.learn import MAX_ROLLOUTS
 
 
 @pytest.mark.parametrize("length", ["0", "-0.37", "nan", "12"])
@@ -17,6 +18,27 @@ def test_bad_length_exits_nonzero_with_message(length, capsys):
     assert main(["learn", "--length", length, "--init", "demonstration"]) == 2
     err = capsys.readouterr().err
     assert "length" in err and "error" in err
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--length", "0.15"], r"outside the limits \[0.2, 0.6\] m"),  # the skill's, not the scene's
+    (["--task", "width=0.3"], "'width' is not a task parameter"),
+    (["--length", "0.37", "--task", "length=0.37"], "given twice"),
+    (["--length", "0.37", "--skill", "juggling"], "no environment for skill 'juggling'"),
+    (["--length", "0.37", "--environment", "ball-in-cup=nomodule:plugin"], "cannot load"),
+])
+def test_bad_task_or_skill_exits_2_before_anything_runs(argv, message, capsys):
+    assert main(["learn", "--init", "demonstration", *argv]) == 2
+    assert re.search(message, capsys.readouterr().err)
+
+
+def test_task_option_is_the_length_option(tmp_path):
+    """``--task length=L`` and ``--length L`` are one task: the same rollouts, the same JSON."""
+    outs = [tmp_path / "a.json", tmp_path / "b.json"]
+    for task, out in zip((["--length", "0.37"], ["--task", "length=0.37"]), outs, strict=True):
+        assert main(["learn", *task, "--init", "demonstration", "--max-rollouts", "12",
+                     "--out", str(out), "--quiet"]) in (0, 3)
+    assert outs[0].read_text() == outs[1].read_text()
 
 
 @pytest.mark.parametrize("flag, value", [("--seed", "-1"), ("--max-rollouts", "0")])

@@ -4,10 +4,10 @@ import mujoco
 import numpy as np
 import pytest
 
+from gpdmp.environments.ball_in_cup.demonstration import imitate_demonstration
 from gpdmp.environments.ball_in_cup.sim import perturb
 from gpdmp.environments.ball_in_cup.sim.evaluate import Evaluator
 from gpdmp.environments.ball_in_cup.sim.scene import CupSpec
-from gpdmp.worker.learn import imitate_demonstration
 
 
 @pytest.fixture(scope="module")
@@ -22,9 +22,9 @@ def batch():
 @pytest.mark.parametrize("seed", [None, 5])
 def test_batched_equals_sequential_exactly(env, batch, seed):
     config, weights = batch
-    together = env.evaluate(config, weights, 0.37, seed=seed, traces=True)
+    together = env.evaluate(config, weights, {"length": 0.37}, seed=seed, traces=True)
     for i in range(len(weights)):
-        alone = env.evaluate(config, weights[i:i + 1], 0.37, seed=seed, indices=[i],
+        alone = env.evaluate(config, weights[i:i + 1], {"length": 0.37}, seed=seed, indices=[i],
                               traces=True)
         np.testing.assert_array_equal(alone.ball[0], together.ball[i])
         np.testing.assert_array_equal(alone.rim[0], together.rim[i])
@@ -41,7 +41,7 @@ def test_single_thread_pool_gives_the_same_numbers(env, batch):
         one = ev.simulate(0.37, *env.controls(config, weights), seed=3, traces=True)
     finally:
         ev.close()
-    two = env.evaluate(config, weights, 0.37, seed=3, traces=True)
+    two = env.evaluate(config, weights, {"length": 0.37}, seed=3, traces=True)
     np.testing.assert_array_equal(one.ball, two.ball)
     np.testing.assert_array_equal(one.returns, two.returns)
 
@@ -49,10 +49,10 @@ def test_single_thread_pool_gives_the_same_numbers(env, batch):
 def test_perturbations_are_seeded_and_change_the_outcome(env, batch):
     config, weights = batch
     w = np.repeat(weights[:1], 4, axis=0)
-    a = env.evaluate(config, w, 0.37, seed=1, traces=True)
-    b = env.evaluate(config, w, 0.37, seed=1, traces=True)
-    c = env.evaluate(config, w, 0.37, seed=2, traces=True)
-    unperturbed = env.evaluate(config, w[:1], 0.37, traces=True)
+    a = env.evaluate(config, w, {"length": 0.37}, seed=1, traces=True)
+    b = env.evaluate(config, w, {"length": 0.37}, seed=1, traces=True)
+    c = env.evaluate(config, w, {"length": 0.37}, seed=2, traces=True)
+    unperturbed = env.evaluate(config, w[:1], {"length": 0.37}, traces=True)
     np.testing.assert_array_equal(a.ball, b.ball)
     assert not np.array_equal(a.ball, c.ball)
     assert len(set(a.returns.round(6))) > 1  # each rollout of the batch is perturbed differently
@@ -97,7 +97,7 @@ def test_instability_is_reported_not_scored():
 
 def test_normal_rollouts_are_not_flagged(env, batch):
     config, weights = batch
-    res = env.evaluate(config, weights, 0.45, seed=0)
+    res = env.evaluate(config, weights, {"length": 0.45}, seed=0)
     assert not res.unstable.any() and res.warnings == {}
     assert np.all(res.max_stretch < 0.02)
 
@@ -117,22 +117,22 @@ def test_no_model_is_compiled_on_the_hot_path(env, batch, monkeypatch):
     """Once a length has been simulated, further batches there (perturbed or not) reuse
     the compiled model and its jittered copies."""
     config, weights = batch
-    env.evaluate(config, weights, 0.38, seed=0)
+    env.evaluate(config, weights, {"length": 0.38}, seed=0)
 
     def compile_(*args, **kwargs):
         raise AssertionError("model compiled again")
 
     monkeypatch.setattr(mujoco.MjModel, "from_xml_string", compile_)
-    env.evaluate(config, weights, 0.38)
-    env.evaluate(config, weights[:2], 0.38, seed=1)
+    env.evaluate(config, weights, {"length": 0.38})
+    env.evaluate(config, weights[:2], {"length": 0.38}, seed=1)
 
 
 def test_results_do_not_depend_on_earlier_batches(env, batch):
     """The per-thread MjData serve every length: what they simulated before leaves no trace."""
     config, weights = batch
-    env.evaluate(config, weights, 0.45, seed=2)
-    env.evaluate(config, weights, 0.31)
-    used = env.evaluate(config, weights, 0.37, seed=1, traces=True)
+    env.evaluate(config, weights, {"length": 0.45}, seed=2)
+    env.evaluate(config, weights, {"length": 0.31})
+    used = env.evaluate(config, weights, {"length": 0.37}, seed=1, traces=True)
     fresh = Evaluator(nthread=2)
     try:
         new = fresh.simulate(0.37, *env.controls(config, weights), seed=1, traces=True)

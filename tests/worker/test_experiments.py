@@ -32,6 +32,9 @@ def test_bad_arguments_exit_2_before_simulating(tmp_path, capsys):
     assert main(["experiment", "paper", "--out", str(tmp_path), "--level", "nope"]) == 2
     assert main(["experiment", "paper", "--out", str(tmp_path), "--seeds", "1"]) == 2
     assert "error" in capsys.readouterr().err
+    assert main(["experiment", "paper", "--outt", str(tmp_path)]) == 2  # argparse's own
+    assert main(["experiment", "nope"]) == 2
+    assert "no experiment 'nope' is installed" in capsys.readouterr().err
 
 
 @pytest.fixture(scope="module")

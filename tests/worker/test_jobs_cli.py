@@ -13,6 +13,10 @@ NOWHERE = "http://127.0.0.1:9"  # the discard port: nothing listens there
 @pytest.mark.parametrize("argv, message", [
     (["submit", "--service", NOWHERE], "give the task"),
     (["submit", "--service", NOWHERE, "--task", "length"], "NAME=NUMBER"),
+    (["submit", "--service", NOWHERE, "--length", "0.4", "--task", "length=0.4"], "twice"),
+    (["submit", "--service", NOWHERE, "--skill", "throw", "--task", "distance=inf"], "finite"),
+    (["run", "--service", NOWHERE, "--environment", "x=gpdmp.constants:DEFAULT_SKILL",
+      "--skill", "x"], "not an EnvironmentPlugin"),
     (["run", "--service", NOWHERE, "--environment", "ball-in-cup"], "SKILL=module:attribute"),
     (["run", "--service", NOWHERE, "--environment", "x=nomodule:plugin", "--skill", "x",
       "--once"], "cannot load"),

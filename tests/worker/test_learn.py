@@ -5,14 +5,17 @@ import json
 import numpy as np
 import pytest
 
+from gpdmp.constants import N_VALIDITY
+from gpdmp.environments.ball_in_cup.demonstration import imitate_demonstration, load_demonstration
 from gpdmp.environments.ball_in_cup.environment import (
     HELDOUT_STREAM_BASE,
-    N_VALIDITY,
     STOP_STREAM_BASE,
     Validity,
     valid_interval,
 )
-from gpdmp.worker.learn import imitate_demonstration, learn, load_demonstration, load_primitive
+from gpdmp.worker.learn import learn, load_primitive
+
+L37 = {"length": 0.37}
 
 
 def test_demonstration_is_500_hz_and_its_imitation_needs_rl(env_s1):
@@ -23,7 +26,7 @@ def test_demonstration_is_500_hz_and_its_imitation_needs_rl(env_s1):
     assert np.allclose(np.diff(t), 0.002) and pos.shape == (t.size, 2)
     dmp = imitate_demonstration()
     assert dmp.weights.shape == (2, 55)
-    res = env.evaluate(dmp.config, dmp.weights[None], 0.37)
+    res = env.evaluate(dmp.config, dmp.weights[None], L37)
     assert 0 < res.returns[0] < 0.9  # the ball gets above the rim ...
     assert not res.successes[0]      # ... but does not land: RL is needed
 
@@ -31,8 +34,8 @@ def test_demonstration_is_500_hz_and_its_imitation_needs_rl(env_s1):
 def test_short_learning_run_improves_the_return(env_s1):
     env = env_s1
     dmp = imitate_demonstration()
-    before = env.evaluate(dmp.config, dmp.weights[None], 0.37).returns[0]
-    learned = learn(env, dmp, 0.37, seed=0, max_rollouts=40)
+    before = env.evaluate(dmp.config, dmp.weights[None], L37).returns[0]
+    learned = learn(env, dmp, L37, seed=0, max_rollouts=40)
     assert learned.reward > before + 0.2
     assert learned.rollouts <= 40
     assert learned.curve[0][0] == 1 and len(learned.curve) == learned.rollouts
@@ -48,15 +51,16 @@ def test_stop_test_uses_fresh_draws_and_costs_less_than_exploration(env_s1, monk
     evaluate = env.evaluate
     calls = []
 
-    def recording(config, weights, length, *, seed=None, indices=None, **kwargs):
-        res = evaluate(config, weights, length, seed=seed, indices=indices, **kwargs)
+    def recording(config, weights, task, *, seed=None, indices=None, **kwargs):
+        assert task == L37  # the task dict reaches the environment as given
+        res = evaluate(config, weights, task, seed=seed, indices=indices, **kwargs)
         if seed != 3:
             idx = np.arange(len(weights)) if indices is None else np.asarray(indices)
             calls.append((seed, idx, res.successes.copy()))
         return res
 
     monkeypatch.setattr(env, "evaluate", recording)
-    learned = learn(env, imitate_demonstration(), 0.37, seed=3, max_rollouts=150)
+    learned = learn(env, imitate_demonstration(), L37, seed=3, max_rollouts=150)
     assert learned.converged and learned.valid
     stop = [(idx, ok) for seed, idx, ok in calls if seed == STOP_STREAM_BASE + 3]
     assert {seed for seed, _, _ in calls} == {None, STOP_STREAM_BASE + 3}
@@ -86,7 +90,7 @@ def test_progress_reports_stop_test_rollouts_and_can_abort(env_s1):
             raise Abort
 
     with pytest.raises(Abort):
-        learn(env_s1, imitate_demonstration(), 0.45, seed=0, max_rollouts=100,
+        learn(env_s1, imitate_demonstration(), {"length": 0.45}, seed=0, max_rollouts=100,
               progress=progress)
     assert [r["rollouts"] for r in seen] == [11, 12, 13]
     assert {"rollouts", "return", "best", "check_rollouts"} <= set(seen[-1])
@@ -94,9 +98,9 @@ def test_progress_reports_stop_test_rollouts_and_can_abort(env_s1):
 
 def test_primitive_json_round_trip(env, tmp_path):
     dmp = imitate_demonstration()
-    learned = learn(env, dmp, 0.37, seed=3, max_rollouts=12)
+    learned = learn(env, dmp, L37, seed=3, max_rollouts=12)
     path = tmp_path / "p.json"
-    path.write_text(json.dumps(learned.to_dict()))
+    path.write_text(json.dumps(learned.to_dict("ball-in-cup")))
     d = json.loads(path.read_text())
     assert d["task"] == {"length": 0.37} and d["skill"] == "ball-in-cup"
     assert {"reward", "rollouts", "learning_curve", "dmp"} <= set(d)
@@ -142,7 +146,7 @@ def test_cup_is_brought_to_rest_for_the_success_window(env):
 def test_learned_policy_is_valid_only_near_its_length(env):
     """Generalization matters at the default (calibrated) level, judged on held-out streams:
     the 0.37 m policy succeeds at 0.37 m and mostly fails 4 cm away on either side."""
-    learned = learn(env, imitate_demonstration(), 0.37, seed=4)
+    learned = learn(env, imitate_demonstration(), L37, seed=4)
     assert learned.converged and learned.valid
     rates = {x: env.heldout_successes(learned.config, learned.weights, x, 2, 10).mean()
              for x in (0.33, 0.37, 0.41)}
@@ -154,12 +158,12 @@ def test_heldout_streams_are_not_the_learners_streams(env):
     """Held-out draws differ from the stop test's and exploration's (stream numbers)."""
     dmp = imitate_demonstration()
     w = np.repeat(dmp.weights[None], 10, axis=0)
-    runs = [env.evaluate(dmp.config, w, 0.40, seed=s).returns
+    runs = [env.evaluate(dmp.config, w, {"length": 0.40}, seed=s).returns
             for s in (HELDOUT_STREAM_BASE, STOP_STREAM_BASE, 0)]
     assert not np.array_equal(runs[0], runs[1]) and not np.array_equal(runs[0], runs[2])
     ok = env.heldout_successes(dmp.config, dmp.weights, 0.40, 2, 10)
     assert ok.shape == (2, 10) and ok.dtype == bool
-    np.testing.assert_array_equal(ok[0], env.evaluate(dmp.config, w, 0.40,
+    np.testing.assert_array_equal(ok[0], env.evaluate(dmp.config, w, {"length": 0.40},
                                                        seed=HELDOUT_STREAM_BASE).successes)
 
 

@@ -43,10 +43,20 @@ def test_model_options_reach_the_mjcf():
     assert "$" not in build_mjcf(spec)
 
 
-@pytest.mark.parametrize("bad", [0.0, -0.37, float("nan"), float("inf"), 5.0, 0.01, "abc"])
-def test_absurd_lengths_are_rejected(bad):
+@pytest.mark.parametrize("bad", [0.0, -0.37, float("nan"), float("inf"), 0.01, "abc"])
+def test_lengths_the_scene_cannot_model_are_rejected(bad):
+    """Not a number, or no longer than the ball's radius (0.02 m): the ball would start in the
+    cup's floor."""
     with pytest.raises(ValueError, match="length"):
-        check_length(bad)
+        CupSpec(bad)
+    with pytest.raises(ValueError, match="length"):
+        check_length(bad, 0.02)
+
+
+def test_the_scene_checks_physics_only():
+    """A 5 m string is physics the scene models; whether it is ball-in-cup is the skill's
+    limits ([0.2, 0.6] m), checked by the service and by `gpdmp-worker learn` (test_cli)."""
+    assert check_length(5.0, 0.02) == 5.0 and CupSpec(5.0).length == 5.0
 
 
 def test_string_goes_slack_when_the_cup_drops():

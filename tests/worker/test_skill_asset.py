@@ -4,7 +4,7 @@ import json
 
 from gpdmp import assets
 from gpdmp.dmp import DMPConfig
-from gpdmp.worker.learn import imitate_demonstration
+from gpdmp.environments.ball_in_cup.demonstration import imitate_demonstration
 
 
 def test_bundled_skill_dmp_config_is_the_imitated_demonstrations():

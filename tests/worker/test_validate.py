@@ -6,20 +6,28 @@ import httpx
 import numpy as np
 import pytest
 
+from gpdmp.constants import MAX_SEED
+from gpdmp.environments.ball_in_cup.demonstration import imitate_demonstration
 from gpdmp.environments.ball_in_cup.environment import (
     HELDOUT_STREAM_BASE,
-    MAX_SEED,
     STOP_STREAM_BASE,
+    STREAMS,
 )
 from gpdmp.worker.cli import main
 from gpdmp.worker.client import ServiceClient
-from gpdmp.worker.learn import imitate_demonstration
-from gpdmp.worker.validate import HELD_OUT_SEED, parse_lengths
+from gpdmp.worker.tasks import parse_values
+
+HELD_OUT_SEED = STREAMS.heldout(0)  # validate's default stream
+
+
+def parse_lengths(text: str) -> list[float]:
+    return parse_values(text, "--lengths")
 
 
 def test_held_out_stream_is_no_learning_stream():
     assert HELD_OUT_SEED == HELDOUT_STREAM_BASE >= MAX_SEED
     assert not STOP_STREAM_BASE <= HELD_OUT_SEED < STOP_STREAM_BASE + MAX_SEED
+    assert STREAMS.stop_test(MAX_SEED - 1) < HELD_OUT_SEED  # no stop-test stream reaches it
 
 
 def test_parse_lengths():
@@ -66,8 +74,8 @@ def test_measures_in_the_simulation_and_posts_against_the_version(live_server, e
         length = result["task"]["length"]
         pred = httpx.get(f"{url}/predict", params={"length": length, "version": 1}).json()
         weights = np.repeat(np.array([[pred["weights"]["y"], pred["weights"]["z"]]]), 4, axis=0)
-        outcome = env.evaluate(demonstration.config, weights, length, seed=HELD_OUT_SEED,
-                                indices=np.arange(4))
+        outcome = env.evaluate(demonstration.config, weights, {"length": length},
+                               seed=HELD_OUT_SEED, indices=np.arange(4))
         assert result["trials"] == 4
         assert result["successes"] == int(outcome.successes.sum())
         assert result["mean_return"] == pytest.approx(float(outcome.returns.mean()))

@@ -1,4 +1,5 @@
-"""The ball-in-cup skill as a learning task: DMP weights in, returns, successes, validity out.
+"""The ball-in-cup environment: DMP weights and a task ``{"length": l}`` in, returns,
+successes, validity out.
 
 Glues the numerical core's DMP (``gpdmp.dmp.rollout_batch``) to the simulation
 (``gpdmp.environments.ball_in_cup.sim.evaluate.Evaluator``): the DMP's position and velocity at
@@ -13,18 +14,21 @@ success is being judged.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
+from gpdmp.constants import MAX_SEED, N_VALIDITY
 from gpdmp.dmp import DMPConfig, rollout_batch
 from gpdmp.environments.ball_in_cup.sim import perturb
 from gpdmp.environments.ball_in_cup.sim.evaluate import Evaluator, Result
 from gpdmp.environments.ball_in_cup.sim.levels import Level, get_level
-from gpdmp.environments.ball_in_cup.sim.scene import CupSpec
+from gpdmp.environments.ball_in_cup.sim.scene import CupSpec, check_length
+from gpdmp.worker.environment import Streams
 
 HOLD = 0.6            # s the cup is held still after the DMP (the last 10 % lie inside it)
 STOP_TIME = 0.05      # s time constant of the cup's stop at the start of the hold
-N_VALIDITY = 10       # the paper's validity test: this many consecutive perturbed successes
 # Perturbation streams. Every rollout's draw depends on (stream, index) only, so streams with
 # different numbers never share a draw:
 # - exploration of learning seed s: stream s, s in [0, 2**32);
@@ -37,18 +41,18 @@ N_VALIDITY = 10       # the paper's validity test: this many consecutive perturb
 VALIDITY_SEED = 2**40 + 1000
 STOP_STREAM_BASE = 2**41
 HELDOUT_STREAM_BASE = 2**42
-MAX_SEED = 2**32
 DIMS = ("y", "z")
+POSITION_STD = 0.025  # m: largest cup-position std of the exploration at beta = 1 (notes)
 # A swing is 2-3 s; a primitive far longer is a wrong file, and its rollouts (traces held in
 # memory, a DMP map of T x N per config) would exhaust the machine before failing.
 MAX_DURATION = 10.0   # s
 
 
-def check_seed(seed: int) -> int:
-    """Validate a learning seed (the exploration streams are [0, 2**32)); return it as int."""
-    if not 0 <= int(seed) < MAX_SEED:
-        raise ValueError(f"seed must be in [0, 2**32), got {seed}")
-    return int(seed)
+# The streams above as the learner and `gpdmp-worker validate` ask for them.
+STREAMS = Streams(exploration=lambda seed: seed,
+                  stop_test=lambda seed: STOP_STREAM_BASE + seed,
+                  heldout=lambda k: HELDOUT_STREAM_BASE + k)
+assert STOP_STREAM_BASE >= MAX_SEED  # no exploration stream is a stop-test stream
 
 
 @dataclasses.dataclass
@@ -75,7 +79,12 @@ class Validity:
 
 
 class BallInCupEnvironment:
-    """Ball-in-a-cup at any string length, for primitives with dims ("y", "z").
+    """Ball-in-a-cup at any string length, for primitives with dims ("y", "z"): the skill
+    ``ball-in-cup``'s environment (``gpdmp.worker.environment.Environment``); its task is
+    ``{"length": l}``, the string length in m.
+
+    The methods below :meth:`evaluate` (the validity test, held-out success rates) are this
+    plugin's own, for its experiments and benchmarks; they take the string length (m).
 
     Parameters
     ----------
@@ -102,6 +111,9 @@ class BallInCupEnvironment:
         self.evaluator = Evaluator(spec, perturbation, nthread)
         self.hold = hold
 
+    streams = STREAMS
+    position_std = POSITION_STD
+
     def close(self) -> None:
         """Stop the evaluator's thread pool."""
         self.evaluator.close()
@@ -115,6 +127,14 @@ class BallInCupEnvironment:
                              f"{self.evaluator.dt} s (one DMP step per sim step)")
         if config.duration > MAX_DURATION:
             raise ValueError(f"primitive duration {config.duration} s exceeds {MAX_DURATION} s")
+
+    def check_task(self, task: Mapping[str, Any]) -> None:
+        """Raise ValueError unless the scene can model ``task``: ``{"length": l}`` with l longer
+        than the ball's radius plus the perturbations' string jitter (a shorter string would
+        pull the ball into the cup's floor). Whether l belongs to the skill is the skill's
+        ``limits`` ([0.2, 0.6] m in assets/skills/ball-in-cup.json), checked by the service."""
+        spec, jitter = self.evaluator.spec, self.evaluator.perturbation.length_jitter
+        check_length(_length(task), spec.ball_radius + jitter)
 
     def n_steps(self, config: DMPConfig) -> int:
         """Steps T of a rollout of ``config``: the DMP's steps plus the hold."""
@@ -139,17 +159,17 @@ class BallInCupEnvironment:
         vel[:, n_dmp:] = v_end * decay
         return pos, vel
 
-    def evaluate(self, config: DMPConfig, weights: np.ndarray, length: float, *,
+    def evaluate(self, config: DMPConfig, weights: np.ndarray, task: Mapping[str, Any], *,
                  seed: int | None = None, indices: np.ndarray | None = None,
                  traces: bool = False) -> Result:
-        """Roll out P weight sets ``[P, 2, N]`` at string length ``length`` (m) in one call.
+        """Roll out P weight sets ``[P, 2, N]`` at the task ``{"length": l}`` (m) in one call.
 
         ``seed`` None = the unperturbed robot; otherwise rollout i of the batch
         gets perturbation ``indices[i]`` (default i) of stream ``seed``.
         """
         self.check_config(config)
         pos, vel = self.controls(config, np.asarray(weights, dtype=float))
-        return self.evaluator.simulate(length, pos, vel, seed=seed, indices=indices,
+        return self.evaluator.simulate(_length(task), pos, vel, seed=seed, indices=indices,
                                        traces=traces)
 
     def perturbed_successes(self, config: DMPConfig, weights: np.ndarray, length: float,
@@ -157,7 +177,7 @@ class BallInCupEnvironment:
         """Successes among the validity test's ``N_VALIDITY`` perturbed rollouts of ``weights
         [2, N]`` at ``length`` (fixed perturbations 0..N-1 of stream ``seed``)."""
         w = np.repeat(np.asarray(weights, dtype=float)[None], N_VALIDITY, axis=0)
-        return int(self.evaluate(config, w, length, seed=seed).successes.sum())
+        return int(self.evaluate(config, w, {"length": length}, seed=seed).successes.sum())
 
     def validity(self, config: DMPConfig, weights: np.ndarray, length: float,
                  seed: int = VALIDITY_SEED) -> Validity:
@@ -166,7 +186,8 @@ class BallInCupEnvironment:
         Valid = ``N_VALIDITY`` consecutive perturbed rollouts (:meth:`perturbed_successes`)
         all succeed; the unperturbed rollout is reported alongside.
         """
-        unperturbed = self.evaluate(config, np.asarray(weights, dtype=float)[None], length)
+        unperturbed = self.evaluate(config, np.asarray(weights, dtype=float)[None],
+                                    {"length": length})
         n_ok = self.perturbed_successes(config, weights, length, seed)
         return Validity(float(length), n_ok == N_VALIDITY, n_ok, float(unperturbed.returns[0]),
                         bool(unperturbed.successes[0]))
@@ -182,8 +203,17 @@ class BallInCupEnvironment:
         held-out perturbation streams ``HELDOUT_STREAM_BASE + k``, k < ``streams``, draws
         0..draws-1 of each (one batch per stream)."""
         w = np.repeat(np.asarray(weights, dtype=float)[None], draws, axis=0)
-        return np.stack([self.evaluate(config, w, length, seed=HELDOUT_STREAM_BASE + k).successes
+        return np.stack([self.evaluate(config, w, {"length": length},
+                                       seed=HELDOUT_STREAM_BASE + k).successes
                          for k in range(streams)])
+
+
+def _length(task: Mapping[str, Any]) -> float:
+    """The string length (m) of a ball-in-cup task ``{"length": l}``."""
+    if set(task) != {"length"}:
+        raise ValueError(f"a ball-in-cup task is {{'length': l}} (string length in m), "
+                         f"got {dict(task)}")
+    return task["length"]
 
 
 def valid_interval(verdicts: list[Validity], at: float) -> tuple[float, float] | None:

@@ -7,11 +7,13 @@ real robot; it keeps a job running long enough to kill, cancel or restart around
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 
 from gpdmp.environments.ball_in_cup.environment import BallInCupEnvironment
-from gpdmp.worker.environment import EnvironmentPlugin, ball_in_cup
+from gpdmp.environments.ball_in_cup.plugin import plugin as ball_in_cup
+from gpdmp.worker.environment import EnvironmentPlugin
 
 DELAY = float(os.environ.get("GPDMP_TEST_ROLLOUT_DELAY", "0.05"))  # s per rollout
 
@@ -28,12 +30,8 @@ class BrokenBallInCup(BallInCupEnvironment):
 
 
 def slow() -> EnvironmentPlugin:
-    builtin = ball_in_cup()
-    return EnvironmentPlugin(make=SlowBallInCup, demonstration=builtin.demonstration,
-                             task_value=builtin.task_value)
+    return dataclasses.replace(ball_in_cup, make=SlowBallInCup)
 
 
 def broken() -> EnvironmentPlugin:
-    builtin = ball_in_cup()
-    return EnvironmentPlugin(make=BrokenBallInCup, demonstration=builtin.demonstration,
-                             task_value=builtin.task_value)
+    return dataclasses.replace(ball_in_cup, make=BrokenBallInCup)

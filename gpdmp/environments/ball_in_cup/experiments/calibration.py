@@ -49,15 +49,18 @@ STREAMS, DRAWS = 2, 10
 def one_run(level: str, seed: int) -> dict:
     """Both baseline figures for one level and one seed."""
     from gpdmp.dmp import DMP
+    from gpdmp.environments.ball_in_cup.demonstration import imitate_demonstration
     from gpdmp.environments.ball_in_cup.environment import BallInCupEnvironment
-    from gpdmp.worker.learn import imitate_demonstration, learn
+    from gpdmp.worker.learn import learn
 
     env = BallInCupEnvironment(level=level, nthread=1)
     try:
         t0 = time.perf_counter()
-        base = learn(env, imitate_demonstration(), 0.37, seed=seed, max_rollouts=CAP)
+        base = learn(env, imitate_demonstration(), {"length": 0.37}, seed=seed,
+                     max_rollouts=CAP)
         sw = sweep(env, base.config, base.weights, LENGTHS, streams=STREAMS, draws=DRAWS)
-        restart = learn(env, DMP(base.config, base.weights), 0.40, seed=seed, max_rollouts=CAP)
+        restart = learn(env, DMP(base.config, base.weights), {"length": 0.40}, seed=seed,
+                        max_rollouts=CAP)
         return {"level": level, "seed": seed, "learn_037": learned_summary(base),
                 "sweep_037": sw, "range_037": valid_range(sw, 0.37),
                 "learn_040_from_037": learned_summary(restart),

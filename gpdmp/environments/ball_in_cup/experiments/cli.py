@@ -17,27 +17,35 @@ from pathlib import Path
 EXIT_BAD_INPUT = 2
 
 
-def add_parser(subparsers) -> argparse.ArgumentParser:
-    """Register ``experiment`` (with its one experiment ``paper``) on the worker's subparsers."""
-    exp = subparsers.add_parser("experiment", help="reproduce the paper's Section IV",
-                                description=__doc__.splitlines()[0])
-    sub = exp.add_subparsers(dest="experiment", required=True)
-    paper = sub.add_parser("paper", help="Sec. IV: incremental learning, speed-up, model "
-                           "selection, extrapolation, criteria",
-                           description="Run the paper's experiments through a local service on "
-                           "a temporary SQLite database; write report, tables and figures.")
-    paper.add_argument("--out", required=True, type=Path, help="output directory")
-    paper.add_argument("--quick", action="store_true",
-                       help="2 seeds, 3 cm grid, 2 targets, cap 150 (a smoke run, ~1 min)")
-    paper.add_argument("--seeds", type=int, default=None,
-                       help="number of seeds (0..N-1; default 8, --quick 2)")
-    paper.add_argument("--level", default=None,
-                       help="calibration level (gpdmp.environments.ball_in_cup.sim.levels; default "
-                            "the chosen one)")
-    paper.add_argument("--workers", type=int, default=2, help="parallel processes (default 2)")
-    paper.add_argument("--calibration", type=Path, default=None,
-                       help="calibration JSON to include in the report")
-    return paper
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="gpdmp-worker experiment paper",
+        description="Sec. IV: incremental learning, speed-up, model selection, extrapolation, "
+                    "criteria. Run the paper's experiments through a local service on a "
+                    "temporary SQLite database; write report, tables and figures.")
+    parser.add_argument("--out", required=True, type=Path, help="output directory")
+    parser.add_argument("--quick", action="store_true",
+                        help="2 seeds, 3 cm grid, 2 targets, cap 150 (a smoke run, ~1 min)")
+    parser.add_argument("--seeds", type=int, default=None,
+                        help="number of seeds (0..N-1; default 8, --quick 2)")
+    parser.add_argument("--level", default=None,
+                        help="calibration level (gpdmp.environments.ball_in_cup.sim.levels; "
+                             "default the chosen one)")
+    parser.add_argument("--workers", type=int, default=2,
+                        help="parallel processes (default 2)")
+    parser.add_argument("--calibration", type=Path, default=None,
+                        help="calibration JSON to include in the report")
+    return parser
+
+
+def main(argv: list[str]) -> int:
+    """``gpdmp-worker experiment paper ARGS`` (the entry point ``paper`` of the group
+    ``gpdmp.experiments``); returns the exit code (2: bad arguments)."""
+    try:
+        args = _parser().parse_args(argv)
+    except SystemExit as exc:  # argparse's own error (usage on stderr) or --help
+        return int(exc.code or 0)
+    return run(args)
 
 
 def run(args: argparse.Namespace) -> int:

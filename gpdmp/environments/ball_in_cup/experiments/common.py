@@ -19,7 +19,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from gpdmp.environments.ball_in_cup.environment import N_VALIDITY, BallInCupEnvironment
+from gpdmp.constants import N_VALIDITY
+from gpdmp.environments.ball_in_cup.environment import BallInCupEnvironment
 from gpdmp.worker.learn import Learned
 
 VALID_RATE = 0.9
@@ -75,7 +76,7 @@ def n_valid(result: dict) -> int:
 
 def learned_summary(out: Learned, wall: float | None = None) -> dict:
     """The JSON of one learning run (no weights)."""
-    d = {"length": out.length, "seed": out.seed, "converged": out.converged,
+    d = {"length": out.task["length"], "seed": out.seed, "converged": out.converged,
          "exploration_rollouts": out.rollouts, "stop_test_rollouts": out.check_rollouts,
          "total_rollouts": out.total_rollouts, "stop_tests": out.stop_tests,
          "nominal_return": out.reward, "nominal_success": out.success,

@@ -88,13 +88,15 @@ class Settings:
 
 def learn_base(seed: int, settings: Settings) -> dict:
     """0.37 m from the imitated demonstration; its weights and the run's summary."""
+    from gpdmp.environments.ball_in_cup.demonstration import imitate_demonstration
     from gpdmp.environments.ball_in_cup.environment import BallInCupEnvironment
-    from gpdmp.worker.learn import imitate_demonstration, learn
+    from gpdmp.worker.learn import learn
 
     env = BallInCupEnvironment(level=settings.level, nthread=1)
     try:
         t0 = time.perf_counter()
-        out = learn(env, imitate_demonstration(), BASE, seed=seed, max_rollouts=settings.cap,
+        out = learn(env, imitate_demonstration(), {"length": BASE}, seed=seed,
+                    max_rollouts=settings.cap,
                     progress=_progress(seed, BASE))
         return {"seed": seed, "weights": out.weights.tolist(),
                 "run": learned_summary(out, time.perf_counter() - t0)}
@@ -130,7 +132,8 @@ class _Run:
         from gpdmp.worker.learn import learn
 
         t0 = time.perf_counter()
-        out = learn(self.env, start, length, seed=self.seed, max_rollouts=self.settings.cap,
+        out = learn(self.env, start, {"length": length}, seed=self.seed,
+                    max_rollouts=self.settings.cap,
                     progress=_progress(self.seed, length))
         return out, learned_summary(out, time.perf_counter() - t0)
 
@@ -142,7 +145,8 @@ class _Run:
                                           reward=reward, rollouts=rollouts)["model_version"]
 
     def store_learned(self, skill: str, out) -> dict:
-        return self.store(skill, out.length, out.weights, out.reward, out.total_rollouts)
+        return self.store(skill, out.task["length"], out.weights, out.reward,
+                          out.total_rollouts)
 
     def start(self, skill: str, length: float, method: str = "model"):
         dmp, _ = self.client.predicted_dmp(skill, {"length": length}, method=method,
@@ -310,7 +314,7 @@ def speedup(run: _Run) -> dict:
         row = {}
         for method in ("model", "nearest"):
             start = run.start(SKILL, target, method)
-            r0 = run.env.evaluate(run.config, start.weights[None], target)
+            r0 = run.env.evaluate(run.config, start.weights[None], {"length": target})
             out, summary = run.learn(start, target)
             summary["start_nominal_return"] = float(r0.returns[0])
             row[method] = summary

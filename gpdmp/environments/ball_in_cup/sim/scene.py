@@ -21,10 +21,6 @@ from gpdmp import assets
 
 TEMPLATE = assets.path("ball_in_cup.xml")
 
-# A string shorter than the cup or longer than an arm's reach is not this task: reject early.
-MIN_LENGTH = 0.10
-MAX_LENGTH = 1.00
-
 # Sensor layout of the generated scene (sensordata columns).
 BALL = slice(0, 3)
 RIM = slice(3, 6)
@@ -94,7 +90,7 @@ class CupSpec:
     string_impedance: float = 0.9
 
     def __post_init__(self) -> None:
-        check_length(self.length)
+        check_length(self.length, self.ball_radius)
         if self.half_width <= self.ball_radius:
             raise ValueError(f"cup half-width {self.half_width} m must exceed the ball radius")
         for name in ("depth", "wall", "ball_radius", "ball_mass", "cup_mass", "timestep", "kp",
@@ -122,18 +118,23 @@ class CupSpec:
         return dataclasses.replace(self, length=float(length))
 
 
-def check_length(length: float) -> float:
-    """Validate a string length (m) and return it as float; raise ValueError if absurd."""
+def check_length(length: float, shortest: float = 0.0) -> float:
+    """Validate a string length (m) against what the scene can model; return it as float.
+
+    Only the physics is checked: a finite number above ``shortest`` (the ball's radius: a
+    shorter string would hang the ball inside the cup's floor, where it is anchored). Which
+    lengths belong to the skill is the skill definition's ``limits``, which the service checks.
+    """
     try:
         value = float(length)
     except (TypeError, ValueError):
         raise ValueError(f"string length must be a number, got {length!r}") from None
     if not math.isfinite(value) or value <= 0:
         raise ValueError(f"string length must be positive and finite, got {length!r}")
-    if not MIN_LENGTH <= value <= MAX_LENGTH:
-        raise ValueError(
-            f"string length {value} m is outside the modelled lengths "
-            f"[{MIN_LENGTH}, {MAX_LENGTH}] m")
+    if value <= shortest:
+        raise ValueError(f"string length {value} m is too short for the scene to model: it "
+                         f"must exceed {shortest:g} m (the ball would start inside the cup's "
+                         f"floor)")
     return value
 
 
