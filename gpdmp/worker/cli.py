@@ -25,7 +25,10 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from gpdmp.constants import DEFAULT_SKILL, MAX_ROLLOUTS
+from gpdmp.worker.tasks import check_task, parse_task, task_text
 
+# Each command imports what it needs inside its function: `gpdmp-worker --help` and a bad
+# argument stay instant (no numpy, MuJoCo, matplotlib or httpx loaded).
 if TYPE_CHECKING:
     from gpdmp.dmp import DMP
     from gpdmp.worker.environment import Environment, EnvironmentPlugin
@@ -99,7 +102,6 @@ def _validated(args: argparse.Namespace, plugin: EnvironmentPlugin, env: Environ
     unwritable --out or --plot would otherwise fail only after the whole learning run.
     """
     from gpdmp.worker.learn import check_seed, load_primitive
-    from gpdmp.worker.tasks import check_task, parse_task
 
     task = parse_task(args.task, args.length)
     if plugin.definition is not None:  # the skill's limits, as the service checks them
@@ -135,7 +137,6 @@ def _validated(args: argparse.Namespace, plugin: EnvironmentPlugin, env: Environ
 
 def _learn(args: argparse.Namespace) -> int:
     from gpdmp.worker.environment import parse_specs, plugin_for
-    from gpdmp.worker.tasks import task_text
 
     try:
         plugin = plugin_for(args.skill, parse_specs(args.environment))
@@ -175,7 +176,6 @@ def learn_with_progress(env, dmp, task, *, seed: int, max_rollouts: int, quiet: 
     from tqdm import tqdm
 
     from gpdmp.worker.learn import learn
-    from gpdmp.worker.tasks import task_text
 
     bar = tqdm(total=max_rollouts, unit="rollout", disable=quiet, file=sys.stderr,
                desc=f"PoWER {task_text(task)}")

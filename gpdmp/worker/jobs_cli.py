@@ -21,6 +21,7 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from gpdmp.constants import ENDED_STATUSES, JOB_INITS, JOB_STATUSES, MAX_ROLLOUTS, METHODS
 from gpdmp.logfmt import event
+from gpdmp.worker.tasks import parse_task
 
 EXIT_SERVICE = 1
 EXIT_BAD_INPUT = 2
@@ -183,8 +184,6 @@ def _run(args) -> int:
 
 
 def _submit(args) -> int:
-    from gpdmp.worker.tasks import parse_task
-
     task = parse_task(args.task, args.length)
     with service_client(args) as client:
         job = client.submit_job(task, skill=args.skill, init=args.init, method=args.method,

@@ -30,7 +30,8 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 from gpdmp.constants import DEFAULT_SKILL, METHODS, N_VALIDITY
-from gpdmp.worker.jobs_cli import environment_option, service_options
+from gpdmp.worker.jobs_cli import environment_option, service_client, service_options
+from gpdmp.worker.tasks import check_task, grid_tasks, parse_grid, parse_values, task_text
 
 MAX_TRIALS = 10_000  # the service's limit per task
 GRID_STEPS = 15      # a parameter's default grid: its nominal range in 15 steps (16 values)
@@ -72,10 +73,8 @@ def measure(env, config, weights_at: Callable[[dict], Any], tasks: list[dict[str
     One batched call per task: the policy repeated ``trials`` times, rollout i with
     perturbation i of stream ``seed``. Returns the service's result items.
     """
-    import numpy as np
+    import numpy as np  # here, not at the top: --help builds this parser without numpy
     from tqdm import tqdm
-
-    from gpdmp.worker.tasks import task_text
 
     results = []
     bar = tqdm(tasks, unit="task", disable=quiet, file=sys.stderr, desc="validity")
@@ -97,8 +96,6 @@ def _fail(message: str) -> int:
 def _tasks(definition: Mapping[str, Any], grid: dict[str, list[float]], option: str
            ) -> list[dict[str, Any]]:
     """The grid's tasks, each within the skill's limits; ValueError naming ``option``."""
-    from gpdmp.worker.tasks import check_task, grid_tasks
-
     try:
         tasks = grid_tasks(definition, grid, GRID_STEPS)
         for task in tasks:
@@ -114,8 +111,6 @@ def run(args: argparse.Namespace) -> int:
     from gpdmp.dmp import parse_weights
     from gpdmp.worker.client import ServiceError
     from gpdmp.worker.environment import parse_specs, plugin_for
-    from gpdmp.worker.jobs_cli import service_client
-    from gpdmp.worker.tasks import parse_grid, parse_values
 
     option = "--lengths" if args.lengths is not None else "--grid"
     try:
@@ -134,8 +129,6 @@ def run(args: argparse.Namespace) -> int:
         tasks = _tasks(plugin.definition, grid, option) if plugin.definition else None
     except ValueError as exc:
         return _fail(str(exc))
-    from gpdmp.worker.tasks import task_text
-
     with service_client(args) as client:
         try:
             # Pinned: an insert while we measure must not mix two versions in one evaluation.

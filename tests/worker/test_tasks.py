@@ -1,5 +1,7 @@
 """Tasks on the worker's command line: NAME=VALUE options, grids, the skill's limits."""
 
+from typing import Any
+
 import pytest
 
 from gpdmp.environments.ball_in_cup.plugin import DEFINITION as BALL_IN_CUP
@@ -36,12 +38,14 @@ def test_check_task_takes_the_skills_limits():
     check_task(BALL_IN_CUP, {"length": 0.6})
     check_task(PLANE, {"distance": 1.2, "height": 0.3})
     check_task(VECTOR, {"p": [0.1, 0.2, 0.3]})
-    for task, message in [({"length": 0.61}, r"outside the limits \[0.2, 0.6\] m"),
-                          ({"length": 0.1}, "outside the limits"),
-                          ({}, "'length' is required"),
-                          ({"length": 0.4, "width": 1}, "'width' is not a task parameter"),
-                          ({"length": [0.4]}, "expected a number"),
-                          ({"length": True}, "finite number")]:
+    cases: list[tuple[dict[str, Any], str]] = [
+        ({"length": 0.61}, r"outside the limits \[0.2, 0.6\] m"),
+        ({"length": 0.1}, "outside the limits"),
+        ({}, "'length' is required"),
+        ({"length": 0.4, "width": 1}, "'width' is not a task parameter"),
+        ({"length": [0.4]}, "expected a number"),
+        ({"length": True}, "finite number")]
+    for task, message in cases:
         with pytest.raises(ValueError, match=message):
             check_task(BALL_IN_CUP, task)
     with pytest.raises(ValueError, match="a list of 3 numbers"):
