@@ -184,10 +184,16 @@ class Environments:
             if skill not in self._factories:
                 raise KeyError(f"no environment for skill '{skill}' in this worker (installed: "
                                f"{', '.join(self.skills) or 'none'})")
-            plugin = self._factories[skill]()
-            # An entry point may name the plugin or a callable returning it.
-            if not isinstance(plugin, EnvironmentPlugin) and callable(plugin):
-                plugin = plugin()
+            try:
+                plugin = self._factories[skill]()
+                # An entry point may name the plugin or a callable returning it.
+                if not isinstance(plugin, EnvironmentPlugin) and callable(plugin):
+                    plugin = plugin()
+            except ValueError:
+                raise
+            except Exception as exc:  # noqa: BLE001 (a lab's package failing to import)
+                raise ValueError(f"the environment plugin of skill '{skill}' does not load: "
+                                 f"{type(exc).__name__}: {exc}") from exc
             if not isinstance(plugin, EnvironmentPlugin):
                 raise ValueError(f"the environment plugin of skill '{skill}' is a "
                                  f"{type(plugin).__name__}, not an EnvironmentPlugin")

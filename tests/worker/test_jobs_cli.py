@@ -17,6 +17,8 @@ NOWHERE = "http://127.0.0.1:9"  # the discard port: nothing listens there
     (["submit", "--service", NOWHERE, "--skill", "throw", "--task", "distance=inf"], "finite"),
     (["run", "--service", NOWHERE, "--environment", "x=gpdmp.constants:DEFAULT_SKILL",
       "--skill", "x"], "not an EnvironmentPlugin"),
+    (["run", "--service", NOWHERE, "--environment", "x=gpdmp.worker.learn:check_seed",
+      "--skill", "x"], "does not load"),  # a callable that raises
     (["run", "--service", NOWHERE, "--environment", "ball-in-cup"], "SKILL=module:attribute"),
     (["run", "--service", NOWHERE, "--environment", "x=nomodule:plugin", "--skill", "x",
       "--once"], "cannot load"),
