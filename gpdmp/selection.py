@@ -38,9 +38,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass
-from typing import Any, Literal, get_args
+import types
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Annotated, Any, Literal, Union, get_args, get_origin, get_type_hints
 
+import annotated_types as at
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -52,61 +55,142 @@ __all__ = ["CRITERIA", "NOISE_SCALES", "Admissibility", "Criterion", "SelectionR
 
 Criterion = Literal["modified_bic", "aic", "bic", "aicc", "loo"]
 Admissibility = Literal["j_below_k", "j_at_most_k"]
+NoiseScaleRule = Literal["linear_mle", "replicates"]
 CRITERIA: tuple[Criterion, ...] = get_args(Criterion)
 ADMISSIBILITY: tuple[Admissibility, ...] = get_args(Admissibility)
-NOISE_SCALES = ("linear_mle", "replicates")
+NOISE_SCALES: tuple[NoiseScaleRule, ...] = get_args(NoiseScaleRule)
+MAX_ORDER = 10
+# Bounds of s and of the variance floor: far enough from 0 and from overflow that RSS / s and
+# K N log(sigma^2) stay finite for any weights the service accepts (|w| <= 1e12).
+NoiseScale = Annotated[float, at.Interval(ge=1e-12, le=1e12)]
+REPLICATE_SCALE_MIN = 1e-12
+ReplicateScale = Annotated[float, at.Interval(ge=REPLICATE_SCALE_MIN, le=1e30)]
+VarianceFloor = Annotated[float, at.Interval(ge=1e-30, le=1.0)]
 
 
 @dataclass(frozen=True)
 class SelectionSettings:
-    """How the order of each dimension is chosen.
+    """How the order of each dimension is chosen; the one statement of the options' rules.
 
-    criterion : one of CRITERIA; max_order : highest order considered;
+    criterion : one of CRITERIA; max_order : highest order considered (0..MAX_ORDER);
     admissible : "j_below_k" | "j_at_most_k"; noise_scale : "linear_mle", "replicates" or a
-    positive float s; replicate_scale : with "replicates", s per dimension [D] (from
+    fixed s; replicate_scale : with "replicates", s per dimension [D] (from
     `replicate_noise_scale`), else None; variance_floor : relative floor for the MLE variance
     in aic/bic/aicc.
+
+    Every field's type and bounds are its annotation (``typing.Literal`` and annotated_types
+    constraints): checked here on construction, and read by pydantic, so the service's API
+    schema (gpdmp.service.schemas.SelectionDefinition) is derived from this class and states
+    the same rules.
     """
 
-    criterion: str = "modified_bic"
-    max_order: int = 4
-    admissible: str = "j_below_k"
-    noise_scale: str | float = "linear_mle"
-    variance_floor: float = 1e-12
-    replicate_scale: tuple[float, ...] | None = None
+    criterion: Criterion = "modified_bic"
+    max_order: Annotated[int, at.Interval(ge=0, le=MAX_ORDER)] = 4
+    admissible: Admissibility = "j_below_k"
+    noise_scale: NoiseScaleRule | NoiseScale = field(default="linear_mle", metadata={
+        "doc": "'linear_mle' (s from the linear fit), 'replicates' (s per dimension fixed "
+               "beforehand: replicate_scale) or a fixed noise scale s"})
+    replicate_scale: Annotated[tuple[ReplicateScale, ...], at.MinLen(1)] | None = field(
+        default=None, metadata={
+            "doc": "with noise_scale 'replicates': s per DMP dimension, e.g. from "
+                   "gpdmp.selection.replicate_noise_scale over primitives learned at one task"})
+    variance_floor: VarianceFloor = 1e-12
 
     def __post_init__(self) -> None:
-        if self.criterion not in CRITERIA:
-            raise ValueError(f"criterion must be one of {CRITERIA}, got {self.criterion!r}")
-        if self.admissible not in ADMISSIBILITY:
-            raise ValueError(f"admissible must be one of {ADMISSIBILITY}, got {self.admissible!r}")
-        if not (isinstance(self.max_order, int) and 0 <= self.max_order <= 10):
-            raise ValueError(f"max_order must be an integer in 0..10, got {self.max_order!r}")
-        if isinstance(self.noise_scale, str):
-            if self.noise_scale not in NOISE_SCALES:
-                raise ValueError(f"noise_scale must be one of {NOISE_SCALES} or a positive "
-                                 f"number, got {self.noise_scale!r}")
-        elif not (math.isfinite(self.noise_scale) and self.noise_scale > 0):
-            raise ValueError(f"noise_scale must be positive, got {self.noise_scale}")
-        if self.noise_scale == "replicates":
-            scale = self.replicate_scale
-            if (not isinstance(scale, tuple) or not scale
-                    or not all(isinstance(v, int | float) and not isinstance(v, bool)
-                               and math.isfinite(v) and v > 0 for v in scale)):
-                raise ValueError("noise_scale 'replicates' needs replicate_scale: one positive "
-                                 f"s per dimension, got {scale!r}")
-        elif self.replicate_scale is not None:
-            raise ValueError("replicate_scale is only used with noise_scale 'replicates'")
+        hints = get_type_hints(type(self), include_extras=True)
+        for f in dataclasses.fields(self):
+            _check(getattr(self, f.name), hints[f.name], f.name)
+        if (self.noise_scale == "replicates") != (self.replicate_scale is not None):
+            raise ValueError("replicate_scale goes with noise_scale 'replicates', and only "
+                             f"there (got noise_scale {self.noise_scale!r}, replicate_scale "
+                             f"{self.replicate_scale!r})")
+
+    def check_dimensions(self, n_dims: int) -> None:
+        """ValueError unless the settings fit D = ``n_dims`` dimensions (replicate_scale has
+        one s per dimension)."""
+        if self.replicate_scale is not None and len(self.replicate_scale) != n_dims:
+            raise ValueError(f"replicate_scale has {len(self.replicate_scale)} values for "
+                             f"{n_dims} dimensions")
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        d = dataclasses.asdict(self)
+        if self.replicate_scale is not None:
+            d["replicate_scale"] = list(self.replicate_scale)  # JSON has no tuples
+        return d
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> SelectionSettings:
+    def from_dict(cls, d: Mapping[str, Any]) -> SelectionSettings:
+        """The inverse of to_dict; missing keys take their defaults, unknown ones are refused."""
         d = dict(d)
-        if isinstance(d.get("replicate_scale"), list):   # JSON has no tuples
+        unknown = sorted(set(d) - {f.name for f in dataclasses.fields(cls)})
+        if unknown:
+            raise ValueError(f"unknown selection settings {unknown}")
+        if isinstance(d.get("replicate_scale"), list):
             d["replicate_scale"] = tuple(d["replicate_scale"])
         return cls(**d)
+
+
+_BOUND_WORDS = {at.Ge: ">= {:g}", at.Gt: "> {:g}", at.Le: "<= {:g}", at.Lt: "< {:g}",
+                at.MinLen: "of at least {} items", at.MaxLen: "of at most {} items"}
+
+
+def _describe(hint: Any) -> str:
+    """What an annotation allows, in words (for the messages of `_check`)."""
+    origin, args = get_origin(hint), get_args(hint)
+    if origin is Annotated:
+        bounds = [_BOUND_WORDS[type(c)].format(getattr(c, dataclasses.fields(c)[0].name))
+                  for c in _constraints(args[1:])]
+        return _describe(args[0]) + (f" {' and '.join(bounds)}" if bounds else "")
+    if origin is Literal:
+        return " or ".join(repr(a) for a in args)
+    if origin in (Union, types.UnionType):
+        return " or ".join(_describe(a) for a in args)
+    if origin is tuple:
+        return f"a list ({_describe(args[0])})"
+    return {int: "an integer", float: "a finite number", type(None): "None"}.get(hint, str(hint))
+
+
+def _constraints(metadata: Sequence[Any]) -> list[Any]:
+    """annotated_types constraints, groups (Interval, Len) unpacked."""
+    out: list[Any] = []
+    for m in metadata:
+        out.extend(m if isinstance(m, at.GroupedMetadata) else [m])
+    return out
+
+
+def _violates(value: Any, hint: Any) -> bool:
+    origin, args = get_origin(hint), get_args(hint)
+    if origin is Annotated:
+        if _violates(value, args[0]):
+            return True
+        for c in _constraints(args[1:]):
+            if (isinstance(c, at.Ge) and not value >= c.ge or isinstance(c, at.Gt)
+                    and not value > c.gt or isinstance(c, at.Le) and not value <= c.le
+                    or isinstance(c, at.Lt) and not value < c.lt
+                    or isinstance(c, at.MinLen) and len(value) < c.min_length
+                    or isinstance(c, at.MaxLen) and len(value) > c.max_length):
+                return True
+        return False
+    if origin is Literal:
+        return not any(value == a and type(value) is type(a) for a in args)
+    if origin in (Union, types.UnionType):
+        return all(_violates(value, a) for a in args)
+    if origin is tuple:
+        return not isinstance(value, tuple) or any(_violates(v, args[0]) for v in value)
+    if hint is int:
+        return not isinstance(value, int) or isinstance(value, bool)
+    if hint is float:
+        return (not isinstance(value, int | float) or isinstance(value, bool)
+                or not math.isfinite(value))
+    if hint is type(None):
+        return value is not None
+    raise TypeError(f"no check for the annotation {hint!r}")  # a new field's type: add it
+
+
+def _check(value: Any, hint: Any, name: str) -> None:
+    """ValueError naming the field unless ``value`` fits the annotation ``hint``."""
+    if _violates(value, hint):
+        raise ValueError(f"{name} must be {_describe(hint)}, got {value!r}")
 
 
 def replicate_noise_scale(replicates: ArrayLike) -> tuple[float, ...]:
@@ -115,8 +199,8 @@ def replicate_noise_scale(replicates: ArrayLike) -> tuple[float, ...]:
     s_d = largest eigenvalue of the replicates' sample covariance about their mean,
     E_d^T E_d / (R - 1) with E_d = W_d - mean(W_d) [R, N]: the same statistic as the
     "linear_mle" reading (largest eigenvalue of a residual covariance), but of pure learning
-    noise, with R - 1 degrees of freedom (one mean estimated). Floored at the smallest positive
-    double so identical replicates still give a valid (tiny) s.
+    noise, with R - 1 degrees of freedom (one mean estimated). Floored at the smallest s the
+    settings accept (1e-12) so identical replicates still give a valid (tiny) s.
     """
     w = np.asarray(replicates, dtype=float)
     if w.ndim != 3 or w.shape[0] < 2:
@@ -127,7 +211,7 @@ def replicate_noise_scale(replicates: ArrayLike) -> tuple[float, ...]:
     out = []
     for d in range(w.shape[1]):
         e = w[:, d] - w[:, d].mean(axis=0)
-        out.append(max(_largest_mle_eig(e) * r / (r - 1), np.finfo(float).tiny))
+        out.append(max(_largest_mle_eig(e) * r / (r - 1), REPLICATE_SCALE_MIN))
     return tuple(float(v) for v in out)
 
 
@@ -149,15 +233,60 @@ class SelectionResult:
         """Orders another criterion of the table would pick (lowest cost; ties: lower order)."""
         return _lowest(self.table[criterion])
 
-    def to_dict(self) -> dict[str, Any]:
-        def num(v: float) -> float | str:
-            return v if math.isfinite(v) else ("inf" if v > 0 else "-inf")
+    def to_dict(self, dims: Sequence[str] | None = None) -> dict[str, Any]:
+        """The one JSON form (the service stores and serves it), keyed by the dimensions' names
+        ``dims`` (default "0", "1", ...)::
 
-        return {"criterion": self.criterion, "orders": list(self.orders),
-                "chosen": {c: list(self.chosen(c)) for c in self.table},
-                "noise_scale": list(self.noise_scale), "n_samples": self.n_samples,
-                "table": {c: [{str(p): num(v) for p, v in col.items()} for col in cols]
-                          for c, cols in self.table.items()}}
+            {"criterion": "modified_bic", "orders": {"y": 2, "z": 0},
+             "choices": {"modified_bic": {"y": 2, "z": 0}, "aic": {"y": 4, "z": 0}, ...},
+             "table": {"modified_bic": {"y": {"0": 812.5, "1": 40.1, ...}, "z": {...}}, ...},
+             "noise_scale": {"y": 0.013, "z": 0.002}, "n_samples": 5}
+
+        ``choices`` holds every criterion's choice (`chosen`); a cost is null where it is
+        infinite (the order cannot be scored: AICc with K - J - 1 <= 0, LOO with a leverage
+        of 1); orders are strings (JSON object keys).
+        """
+        names = _names(dims, len(self.orders))
+
+        def by_dim(values: Sequence[Any]) -> dict[str, Any]:
+            return dict(zip(names, values, strict=True))
+
+        return {
+            "criterion": self.criterion,
+            "orders": by_dim([int(o) for o in self.orders]),
+            "choices": {c: by_dim([int(o) for o in self.chosen(c)]) for c in self.table},
+            "table": {c: by_dim([{str(p): _number(v) for p, v in sorted(col.items())}
+                                 for col in cols]) for c, cols in self.table.items()},
+            "noise_scale": by_dim([_number(v) for v in self.noise_scale]),
+            "n_samples": int(self.n_samples),
+        }
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any], dims: Sequence[str] | None = None
+                  ) -> SelectionResult:
+        """The inverse of to_dict. ``dims`` gives the dimensions' order (a JSON object's key
+        order is not kept by every store: PostgreSQL's JSONB sorts keys); default: the order of
+        ``noise_scale``'s keys. The orders and choices are derived from the table, so a form
+        without them (the service's model versions before migration 0006) reads the same."""
+        names = list(dims) if dims is not None else list(d["noise_scale"])
+        table = {c: [{int(p): math.inf if v is None else float(v) for p, v in cols[n].items()}
+                     for n in names] for c, cols in d["table"].items()}
+        return cls(criterion=d["criterion"], orders=_lowest(table[d["criterion"]]), table=table,
+                   noise_scale=tuple(math.inf if d["noise_scale"][n] is None
+                                     else float(d["noise_scale"][n]) for n in names),
+                   n_samples=int(d["n_samples"]))
+
+
+def _names(dims: Sequence[str] | None, n_dims: int) -> list[str]:
+    names = [str(d) for d in range(n_dims)] if dims is None else list(dims)
+    if len(names) != n_dims:
+        raise ValueError(f"{len(names)} dimension names for {n_dims} dimensions")
+    return names
+
+
+def _number(value: float) -> float | None:
+    # JSON (and PostgreSQL's JSONB) has no infinity: null is an infinite cost.
+    return float(value) if math.isfinite(value) else None
 
 
 def _lowest(columns: list[dict[int, float]]) -> tuple[int, ...]:
@@ -225,11 +354,8 @@ def select_orders(tasks: ArrayLike, weights: ArrayLike, settings: SelectionSetti
     fits = {p: _fits(xn, w, p) for p in orders}
 
     # Noise scale s per dimension for the modified BIC.
-    if settings.noise_scale == "replicates":
-        assert settings.replicate_scale is not None  # SelectionSettings.__post_init__ checks it
-        if len(settings.replicate_scale) != n_dims:
-            raise ValueError(f"replicate_scale has {len(settings.replicate_scale)} values for "
-                             f"{n_dims} dimensions")
+    settings.check_dimensions(n_dims)
+    if settings.replicate_scale is not None:  # noise_scale "replicates" (SelectionSettings)
         scales = [float(v) for v in settings.replicate_scale]
     elif isinstance(settings.noise_scale, str):
         scales = []

@@ -9,23 +9,17 @@ from contextlib import asynccontextmanager
 
 import anyio
 import anyio.to_thread
-from fastapi import FastAPI, Request
+from fastapi import FastAPI
 from fastapi.concurrency import run_in_threadpool
-from fastapi.exception_handlers import http_exception_handler
-from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
 from sqlalchemy import Engine, select
-from sqlalchemy.exc import OperationalError, SQLAlchemyError
-from sqlalchemy.exc import TimeoutError as PoolTimeout
-from starlette.exceptions import HTTPException
+from sqlalchemy.exc import SQLAlchemyError
 
 from gpdmp.logfmt import event
-from gpdmp.service import jobs
+from gpdmp.service import http_errors, jobs
 from gpdmp.service.auth import BearerToken
 from gpdmp.service.caches import Caches
 from gpdmp.service.config import Settings, is_loopback
 from gpdmp.service.db import make_engine, read_session, write_session
-from gpdmp.service.errors import encodable, validation_details
 from gpdmp.service.limits import BodySizeLimit
 from gpdmp.service.migrate import check_schema
 from gpdmp.service.request_id import RequestId
@@ -157,28 +151,7 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
     # middlewares above included) carries X-Request-ID, and every line logged for it.
     app.add_middleware(RequestId)
 
-    @app.exception_handler(RequestValidationError)
-    async def _invalid(_request: Request, exc: RequestValidationError) -> JSONResponse:
-        return JSONResponse(status_code=422, content={"detail": validation_details(exc.errors())})
-
-    @app.exception_handler(HTTPException)
-    async def _http_error(request: Request, exc: HTTPException):
-        cause = exc.__cause__
-        if exc.status_code == 400 and cause is not None:
-            # FastAPI's "There was an error parsing the body" (e.g. a body that is not UTF-8):
-            # say why, in text that can itself be encoded.
-            return JSONResponse(status_code=400, content={"detail": [{
-                "loc": ["body"], "type": "body_unparseable",
-                "msg": encodable(f"request body could not be parsed: {cause}")}]})
-        return await http_exception_handler(request, exc)
-
-    @app.exception_handler(OperationalError)
-    @app.exception_handler(PoolTimeout)
-    async def _database_unavailable(_request: Request, exc: Exception) -> JSONResponse:
-        # Locked or unreachable database, or no pool connection within pool_timeout_s.
-        event(log, "database_unavailable", logging.WARNING, error=str(exc))
-        return JSONResponse(status_code=503, headers={"Retry-After": "1"},
-                            content={"detail": "database busy or unreachable; retry"})
+    http_errors.install(app)
 
     # /health is never guarded and answers its own 503; the body limit runs before it too.
     app.include_router(health.router, responses=BODY_TOO_LARGE)

@@ -3,6 +3,10 @@
 Every cache is keyed by database ids (skill, primitive, model version), so it belongs to one
 database: two applications in one process (tests, or two databases served side by side) each
 own theirs instead of sharing module-level state that one of them would have to clear.
+
+Only the app and the routes see this bag; the domain functions take the one cache they use
+(the spec cache, the stack cache, the predictor cache), so no module below the routes imports
+this one.
 """
 
 from __future__ import annotations
@@ -14,32 +18,7 @@ from fastapi import Depends, Request
 from gpdmp.service.config import Settings
 from gpdmp.service.fitting import StackCache
 from gpdmp.service.prediction import PredictorCache
-from gpdmp.service.skills import SkillSpec
-from gpdmp.service.tables import Skill
-
-
-class SpecCache:
-    """Parsed skill specs by skill id: skills never change after creation.
-
-    A deleted skill's id can be reused on SQLite (by a skill of the same name, even): an entry is
-    only used when the name and the creation time match too. A plain dict: a lost race between
-    two threads parses the same spec twice, which is harmless.
-    """
-
-    def __init__(self) -> None:
-        self._specs: dict[int, SkillSpec] = {}
-
-    def cached(self, skill_id: int, name: str, created_at: object) -> SkillSpec | None:
-        spec = self._specs.get(skill_id)
-        if spec is not None and spec.name == name and spec.created_at == created_at:
-            return spec
-        return None
-
-    def of(self, skill: Skill) -> SkillSpec:
-        spec = self.cached(skill.id, skill.name, skill.created_at)
-        if spec is None:
-            spec = self._specs[skill.id] = SkillSpec.of(skill)
-        return spec
+from gpdmp.service.skills import SpecCache
 
 
 class Caches:

@@ -149,15 +149,16 @@ class Writer:
             return self._run(transaction)
 
     def _run(self, transaction: Callable[[Session], T]) -> T:
-        for attempt in range(self.attempts):
+        attempt = 1
+        while True:
             with write_session(self.engine) as session:
                 try:
                     return transaction(session)
                 except IntegrityError:
                     session.rollback()
-                    if attempt == self.attempts - 1:
+                    if attempt >= self.attempts:
                         raise
-        raise AssertionError("unreachable")
+            attempt += 1
 
 
 async def _get_writer(request: Request) -> Writer:

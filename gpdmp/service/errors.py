@@ -1,69 +1,74 @@
-"""Error answers in one shape: 422 names the field and the reason, 404/409 say what is missing."""
+"""The service's domain errors: what a refused request means, without a word of HTTP.
+
+The queue, the repository, the skills, validity and prediction modules raise these; one
+exception handler of the app (gpdmp.service.http_errors) answers them, so the status codes are
+chosen in one place::
+
+    ServiceError
+    ├── NotFound             404  no such skill, primitive, model version, evaluation
+    │   └── JobNotFound      404  no such job
+    ├── Conflict             409  the request clashes with what is stored
+    │   └── QueueRefusal     409  a job's move refused by the queue (job, state, event, reason)
+    │       ├── NotAllowed   409  the queue's table refuses this event in the job's state
+    │       └── LeaseLost    409  the caller does not hold the job's current lease
+    └── Invalid              422  a field's value is refused: where (loc) and why (msg)
+"""
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
-from fastapi import HTTPException
-from fastapi.exceptions import RequestValidationError
+
+class ServiceError(Exception):
+    """A request the service refuses; ``message`` says why, for the caller."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__(message)
+        self.message = message
 
 
-def invalid(loc: Sequence[str | int], msg: str, value: object = None) -> RequestValidationError:
-    """A 422 in FastAPI's own format: {"detail": [{"loc": [...], "msg": ..., "type": ...}]}."""
-    error: dict[str, object] = {"loc": tuple(loc), "msg": msg, "type": "value_error"}
-    if value is not None:
-        error["input"] = _json_safe(value)
-    return RequestValidationError([error])
+class NotFound(ServiceError):
+    """What the request names does not exist (``what``, e.g. "skill 'x'")."""
+
+    def __init__(self, what: str) -> None:
+        super().__init__(f"{what} not found")
+        self.what = what
 
 
-def _json_safe(value: object) -> object:
-    # The echoed input must itself be valid JSON: NaN and infinity become strings.
-    if isinstance(value, float) and not math.isfinite(value):
-        return str(value)
-    if isinstance(value, list):
-        return [_json_safe(v) for v in value]
-    return value
+class JobNotFound(NotFound):
+    def __init__(self, job_id: int) -> None:
+        super().__init__(f"job {job_id}")
+        self.job_id = job_id
 
 
-def encodable(text: str) -> str:
-    """``text`` with lone surrogates written as escapes (\\udc80): UTF-8 can encode the rest."""
-    try:
-        text.encode("utf-8")
-        return text
-    except UnicodeEncodeError:
-        return text.encode("utf-8", "backslashreplace").decode("utf-8")
+class Conflict(ServiceError):
+    """The request is well formed but clashes with the stored state (a skill of that name
+    exists, no model version to predict from yet, ...)."""
 
 
-def _loc_item(item: object) -> object:
-    return encodable(item) if isinstance(item, str) else item
+class QueueRefusal(Conflict):
+    """A job's move refused by the queue: ``reason`` (the table's own words, or the lease
+    check's) for ``event`` on a job in ``state``."""
+
+    def __init__(self, job_id: int, reason: str, *, state: str | None = None,
+                 event: str | None = None) -> None:
+        super().__init__(f"job {job_id}: {reason}")
+        self.job_id, self.reason, self.state, self.event = job_id, reason, state, event
 
 
-def validation_details(errors: Sequence[dict]) -> list[dict]:
-    """JSON-safe 422 details: the field and the reason.
-
-    An input is echoed only if it is a number (an int of at most 64 bits: json cannot write
-    a 5000-digit one) or a short string UTF-8 can encode; never NaN, a whole body or a lone
-    surrogate. Field names and messages (a dict key can be anything) are escaped to encode.
-    """
-    out = []
-    for error in errors:
-        item = {"loc": [_loc_item(x) for x in error.get("loc", ())],
-                "msg": encodable(str(error.get("msg", ""))), "type": error.get("type", "")}
-        if item["type"] == "json_invalid" and "error" in (error.get("ctx") or {}):
-            # FastAPI's bare "JSON decode error": add the parser's reason and position.
-            item["msg"] = encodable(f"{item['msg']}: {error['ctx']['error']}")
-        value = error.get("input")
-        if isinstance(value, bool | float) or (isinstance(value, int) and abs(value) < 2**63) or (
-                isinstance(value, str) and len(value) <= 100 and encodable(value) == value):
-            item["input"] = _json_safe(value)
-        out.append(item)
-    return out
+class NotAllowed(QueueRefusal):
+    """The queue's table (``gpdmp.service.jobs.TRANSITIONS``) refuses ``event`` in ``state``."""
 
 
-def not_found(what: str) -> HTTPException:
-    return HTTPException(status_code=404, detail=f"{what} not found")
+class LeaseLost(QueueRefusal):
+    """The lease token is not the job's current one: stale (the job was claimed again or its
+    lease expired), wrong, or the job has no lease any more. Nothing was changed."""
 
 
-def conflict(msg: str) -> HTTPException:
-    return HTTPException(status_code=409, detail=msg)
+class Invalid(ServiceError):
+    """A refused value: ``loc`` names the field (e.g. ("body", "task", "length")), ``msg`` the
+    reason, ``value`` the refused input (echoed when it can be, see http_errors)."""
+
+    def __init__(self, loc: Sequence[str | int], msg: str, value: object = None) -> None:
+        super().__init__(msg)
+        self.loc, self.msg, self.value = tuple(loc), msg, value

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import threading
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -12,7 +11,7 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from gpdmp.selection import SelectionSettings, fit_global_model
+from gpdmp.selection import fit_global_model
 from gpdmp.service.skills import SkillSpec
 from gpdmp.service.tables import Primitive
 
@@ -29,7 +28,8 @@ class Stack:
 @dataclass(frozen=True)
 class Fit:
     """What one refit stores in its model version: the orders, the global model and the
-    selection result (gpdmp.selection.SelectionResult as JSON)."""
+    selection result (gpdmp.selection.SelectionResult.to_dict, keyed by the skill's DMP
+    dimensions: the one JSON form, which GET /model serves as it is)."""
 
     orders: dict[str, int] | None
     model: dict[str, Any] | None
@@ -118,35 +118,16 @@ class StackCache:
 
 
 
-def _finite(value: float) -> float | None:
-    # JSON (and PostgreSQL JSONB) has no infinity: null means "undefined for this order".
-    return float(value) if math.isfinite(value) else None
-
-
 def refit(spec: SkillSpec, stack: Stack) -> Fit:
     """Select the orders and fit the global model on the stack; nothing to fit when K = 0."""
     if not stack.ids:
         return Fit(orders=None, model=None, selection_result=None, task_bounds=None)
-    settings = SelectionSettings.from_dict(spec.selection)
-    model, result = fit_global_model(stack.tasks, stack.weights, settings)
-    dims = spec.dims
-    table = {
-        criterion: {
-            dims[d]: {str(order): _finite(v) for order, v in sorted(column.items())}
-            for d, column in enumerate(columns)
-        }
-        for criterion, columns in result.table.items()
-    }
+    model, result = fit_global_model(stack.tasks, stack.weights, spec.selection)
+    selection_result = result.to_dict(spec.dims)
     return Fit(
-        orders={dim: int(o) for dim, o in zip(dims, result.orders, strict=True)},
+        orders=selection_result["orders"],
         model=model.to_dict(),
-        selection_result={
-            "criterion": result.criterion,
-            "table": table,
-            "noise_scale": {d: _finite(s)
-                            for d, s in zip(dims, result.noise_scale, strict=True)},
-            "n_samples": result.n_samples,
-        },
+        selection_result=selection_result,
         task_bounds=[[float(lo), float(hi)] for lo, hi in
                      zip(stack.tasks.min(axis=0), stack.tasks.max(axis=0), strict=True)],
     )

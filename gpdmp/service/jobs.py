@@ -1,4 +1,5 @@
-"""The learning-job queue: every state change of a job as one function over a write session.
+"""The learning-job queue: its rules (``TRANSITIONS``) and every state change of a job as one
+function over a write session.
 
 A job is submitted ``queued``; a worker claims it (``running``, with a lease: a random token
 and an expiry); while it learns it heartbeats (extending the lease, reporting progress, hearing
@@ -6,11 +7,15 @@ of a cancellation); it completes (the primitive is stored, the model refitted an
 ``done``, all in the caller's single transaction) or fails. A retryable failure or an expired
 lease queues the job again until it has been claimed ``max_attempts`` times, then it is
 ``dead``; a failure that is not retryable makes it ``failed``; a cancellation ends it
-``cancelled`` wherever it is. Every transition is listed in ``TRANSITIONS``; ``_move`` refuses
-any other.
+``cancelled`` wherever it is.
+
+``TRANSITIONS`` holds every (state, event) pair: allowed with its target (the first whose guard
+holds), answered without a change (a repeat, or news for the caller), or refused with its error
+(gpdmp.service.errors: NotAllowed, LeaseLost). `decide` reads it; the functions below only
+gather the facts (is this the current lease, was the failure retryable) and apply its answer.
 
 Fencing: the service keeps only the SHA-256 of a lease token. A claim, an expiry and a
-failure replace or clear it, so a worker holding an old lease is refused (409) and changes
+failure replace or clear it, so a worker holding an old lease is refused (LeaseLost) and changes
 nothing; the holder of the current lease may repeat a complete (network retry) and gets the
 same answer without a second primitive.
 
@@ -28,25 +33,27 @@ import hashlib
 import logging
 import secrets
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any, Literal, get_args
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from gpdmp.constants import ENDED_STATUSES, JOB_STATUSES
-from gpdmp.logfmt import event
-from gpdmp.service.errors import conflict, invalid, not_found
+from gpdmp.constants import ENDED_STATUSES, JOB_STATUSES, JobStatus
+from gpdmp.logfmt import event as log_event
+from gpdmp.service.errors import Invalid, JobNotFound, LeaseLost, NotAllowed, NotFound
+from gpdmp.service.fitting import StackCache
+from gpdmp.service.pages import Page, keyset
 from gpdmp.service.repository import (
+    Keyed,
     add_primitive,
     get_skill,
-    get_version,
-    primitive_out,
     remember_key,
     replay,
+    row_by_id,
     skill_by_id,
-    spec_of,
-    version_summary,
+    version_row,
 )
 from gpdmp.service.schemas import (
     HeartbeatAnswer,
@@ -56,48 +63,157 @@ from gpdmp.service.schemas import (
     JobFail,
     JobHeartbeat,
     JobOut,
+    JobPage,
     JobProgress,
+    ModelVersionSummary,
+    PrimitiveOut,
 )
-from gpdmp.service.tables import Job, Primitive, Skill
-
-if TYPE_CHECKING:
-    from gpdmp.service.caches import Caches
+from gpdmp.service.skills import SpecCache
+from gpdmp.service.tables import Job, ModelVersion, Primitive, Skill
 
 log = logging.getLogger(__name__)
 
 QUEUED, RUNNING, DONE, FAILED, DEAD, CANCELLED = JOB_STATUSES
 ENDED = frozenset(ENDED_STATUSES)
-# (from, to) -> the events that may make that move. Nothing leaves an ended state.
-TRANSITIONS: dict[tuple[str | None, str], frozenset[str]] = {
-    (None, QUEUED): frozenset({"submit"}),
-    (QUEUED, RUNNING): frozenset({"claim"}),
-    (RUNNING, RUNNING): frozenset({"heartbeat"}),
-    (RUNNING, DONE): frozenset({"complete"}),
-    (RUNNING, QUEUED): frozenset({"fail", "release", "expire"}),
-    (RUNNING, FAILED): frozenset({"fail"}),
-    (RUNNING, DEAD): frozenset({"fail", "expire"}),
-    (QUEUED, CANCELLED): frozenset({"cancel"}),
-    (RUNNING, CANCELLED): frozenset({"cancel"}),
-}
+Event = Literal["submit", "claim", "heartbeat", "complete", "fail", "release", "expire",
+                "cancel"]
+EVENTS: tuple[Event, ...] = get_args(Event)
+# The worker's events: only the holder of the job's current lease may send them (a token that
+# is not the current one is LeaseLost in every state, before the table is read).
+LEASED: frozenset[Event] = frozenset({"heartbeat", "complete", "fail", "release"})
 EXPIRED_ERROR = "lease expired: the worker stopped heartbeating"
 
 
-def _log(name: str, job: Job, skill: str, level: int = logging.INFO, **pairs: Any) -> None:
+# ---- the rules ----------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Facts:
+    """What a guard may ask about a move: was the failure retryable, are attempts left."""
+
+    retryable: bool = True
+    attempts_left: bool = True
+
+
+@dataclass(frozen=True)
+class Guard:
+    name: str
+    holds: Callable[[Facts], bool]
+
+
+RETRY = Guard("retryable, attempts left", lambda f: f.retryable and f.attempts_left)
+RETRYABLE = Guard("retryable, no attempt left", lambda f: f.retryable)
+ATTEMPTS_LEFT = Guard("attempts left", lambda f: f.attempts_left)
+
+
+@dataclass(frozen=True)
+class Go:
+    """Allowed: the job moves to ``to`` (the same state for a heartbeat) if ``when`` holds."""
+
+    to: JobStatus
+    when: Guard | None = None
+
+
+@dataclass(frozen=True)
+class Stay:
+    """Answered, nothing changes: a repeat, or news the caller must hear."""
+
+    reason: str
+
+
+@dataclass(frozen=True)
+class Refuse:
+    error: type[NotAllowed] | type[LeaseLost]
+    reason: str
+
+
+Rule = tuple[Go, ...] | Stay | Refuse
+State = JobStatus | None  # None: the job does not exist yet (only "submit" applies)
+
+
+def _rules() -> dict[tuple[State, Event], Rule]:
+    no_lease = "no lease: the job is {} (its lease expired, was handed back or has ended)"
+    table: dict[tuple[State, Event], Rule] = {}
+    for state in (None, *JOB_STATUSES):
+        for ev in EVENTS:  # the defaults, overridden below where something else applies
+            if state is None:
+                rule: Rule = Refuse(NotAllowed, "a job is submitted before anything else")
+            elif ev == "submit":
+                rule = Refuse(NotAllowed, "the job has been submitted already")
+            elif state in ENDED:
+                rule = Refuse(NotAllowed, f"the job has ended ({state})")
+            elif ev == "claim":
+                rule = Refuse(NotAllowed, f"only a queued job can be claimed; it is {state}")
+            elif ev == "expire":
+                rule = Refuse(NotAllowed, f"only a running job's lease expires; it is {state}")
+            else:
+                rule = Refuse(NotAllowed, f"{ev} is not possible while the job is {state}")
+            table[state, ev] = rule
+    for state in (QUEUED, FAILED, DEAD):  # a claim, an expiry and a failure clear the lease
+        for ev in LEASED:
+            table[state, ev] = Refuse(LeaseLost, no_lease.format(state))
+    table.update({
+        (None, "submit"): (Go(QUEUED),),
+        (QUEUED, "claim"): (Go(RUNNING),),
+        (QUEUED, "cancel"): (Go(CANCELLED),),
+        (RUNNING, "heartbeat"): (Go(RUNNING),),
+        (RUNNING, "complete"): (Go(DONE),),
+        (RUNNING, "fail"): (Go(QUEUED, RETRY), Go(DEAD, RETRYABLE), Go(FAILED)),
+        (RUNNING, "release"): (Go(QUEUED),),  # the attempt does not count
+        (RUNNING, "expire"): (Go(QUEUED, ATTEMPTS_LEFT), Go(DEAD)),
+        (RUNNING, "cancel"): (Go(CANCELLED),),
+        (DONE, "complete"): Stay("a repeated complete: the first answer, nothing stored again"),
+        (DONE, "cancel"): Refuse(NotAllowed, "the job has already ended (done)"),
+        (FAILED, "cancel"): Refuse(NotAllowed, "the job has already ended (failed)"),
+        (DEAD, "cancel"): Refuse(NotAllowed, "the job has already ended (dead)"),
+        (CANCELLED, "heartbeat"): Stay("cancelled: the worker hears it and stops"),
+        (CANCELLED, "complete"): Refuse(NotAllowed,
+                                        "the job is cancelled: its result is not stored"),
+        (CANCELLED, "fail"): Stay("cancelled: a failure changes nothing"),
+        (CANCELLED, "release"): Stay("cancelled: a hand-back changes nothing"),
+        (CANCELLED, "cancel"): Stay("cancelled already"),
+    })
+    return table
+
+
+# Every (state, event) pair: the moves allowed (the first whose guard holds), or Stay, or Refuse.
+# Nothing leaves an ended state except to answer a repeat.
+TRANSITIONS: dict[tuple[State, Event], Rule] = _rules()
+
+
+def decide(job_id: int, state: State, ev: Event, facts: Facts = Facts()) -> JobStatus | None:
+    """The table's answer for ``ev`` on a job in ``state``: the state to move to, or None to
+    answer without a change; raises the table's refusal (NotAllowed, LeaseLost)."""
+    rule = TRANSITIONS[state, ev]
+    if isinstance(rule, Refuse):
+        raise rule.error(job_id, rule.reason, state=state, event=ev)
+    if isinstance(rule, Stay):
+        return None
+    return next(go.to for go in rule if go.when is None or go.when.holds(facts))
+
+
+# ---- applying them ------------------------------------------------------------------------------
+
+def _log(name: str, job: Job, level: int = logging.INFO, **pairs: Any) -> None:
     """One line per transition (``job_<event>``), with the state the job is left in."""
-    event(log, f"job_{name}", level, job=job.id, skill=skill, status=job.status, **pairs)
+    log_event(log, f"job_{name}", level, job=job.id, skill=job.skill, status=job.status,
+              **pairs)
 
 
 def _first_line(error: str | None, limit: int = 200) -> str | None:
     return None if error is None else error.partition("\n")[0][:limit]
 
 
-def _move(job: Job, to: str, event: str, now: dt.datetime) -> None:
-    if event not in TRANSITIONS.get((job.status, to), ()):
-        raise AssertionError(f"job {job.id}: {event} may not move {job.status} -> {to}")
+def _step(job: Job, ev: Event, now: dt.datetime, facts: Facts = Facts()) -> bool:
+    """Apply the table's answer to ``job``: True if it moved (status and times set), False if
+    nothing changes; raises its refusal."""
+    to = decide(job.id, job.status, ev, facts)
+    if to is None:
+        return False
     job.status = to
     job.updated_at = now
     if to in ENDED:
         job.finished_at = now
+    return True
 
 
 def token_hash(token: str) -> str:
@@ -125,64 +241,65 @@ def thinned(progress: dict[str, Any] | None, points: int = LIST_CURVE_POINTS
     return {**progress, "curve": [curve[i] for i in keep]}
 
 
-def job_out(job: Job, skill_name: str, *, full_curve: bool = True) -> JobOut:
-    return JobOut(
-        id=job.id, skill=skill_name, task=job.task, init=job.init, method=job.method,
-        seed=job.seed, max_rollouts=job.max_rollouts, status=job.status, attempts=job.attempts,
-        max_attempts=job.max_attempts, worker=job.worker, lease_expires_at=job.lease_expires_at,
-        progress=job.progress if full_curve else thinned(job.progress),
-        start_version=job.start_version, primitive_id=job.primitive_id,
-        version=job.version, error=job.error, created_at=job.created_at,
-        updated_at=job.updated_at, finished_at=job.finished_at,
-    )
-
-
-def skill_name(session: Session, job: Job) -> str:
-    return session.execute(select(Skill.name).where(Skill.id == job.skill_id)).scalar_one()
-
+def job_out(job: Job) -> JobOut:
+    return JobOut.model_validate(job, from_attributes=True)
 
 
 # ---- the user's side ----------------------------------------------------------------------------
 
-def submit(session: Session, caches: Caches, body: JobCreate, idempotency_key: str | None, *,
-           max_attempts: int, now: dt.datetime) -> tuple[dict[str, Any], bool]:
-    """Queue a job; commit. -> (answer, replayed). The task is checked against the skill here,
-    so a job that cannot be stored later is never queued."""
+def submit(session: Session, specs: SpecCache, body: JobCreate, idempotency_key: str | None, *,
+           max_attempts: int, now: dt.datetime) -> Keyed:
+    """Queue a job; commit. The task is checked against the skill here, so a job that cannot
+    be stored later is never queued."""
     skill = get_skill(session, body.skill)
     stored, digest = replay(session, idempotency_key, "POST /jobs",
                             {**body.model_dump(mode="json"), "skill": skill.name})
     if stored is not None:
-        return stored, True
-    spec = spec_of(caches, skill)
+        return Keyed(stored, replayed=True)
+    spec = specs.of(skill)
     vector = spec.parse_task(body.task, ("body", "task"))
     job = Job(skill_id=skill.id, task=spec.task_dict(vector), init=body.init, method=body.method,
               seed=body.seed, max_rollouts=body.max_rollouts, status=None, attempts=0,
               max_attempts=max_attempts, created_at=now)
-    _move(job, QUEUED, "submit", now)
+    _step(job, "submit", now)
     session.add(job)
     session.flush()
-    answer = job_out(job, skill.name).model_dump(mode="json")
+    answer = job_out(job).model_dump(mode="json")
     remember_key(session, idempotency_key, "POST /jobs", digest, 202, answer)
     session.commit()
-    _log("submit", job, skill.name, init=job.init, method=job.method, seed=job.seed)
-    return answer, False
+    _log("submit", job, init=job.init, method=job.method, seed=job.seed)
+    return Keyed(answer, replayed=False)
+
+
+def read(session: Session, job_id: int) -> JobOut:
+    return job_out(row_by_id(session, Job, job_id, JobNotFound(job_id)))
+
+
+def list_jobs(session: Session, skill: str | None, status: JobStatus | None, where: Page
+              ) -> JobPage:
+    """Jobs in id order, one keyset page; each learning curve thinned (`thinned`)."""
+    query = select(Job)
+    if skill:
+        query = query.where(Job.skill_id == get_skill(session, skill).id)
+    if status:
+        query = query.where(Job.status == status)
+    rows, next_after = keyset(session, query, Job.id, where)
+    return JobPage(items=[job_out(j).model_copy(update={"progress": thinned(j.progress)})
+                          for j in rows], next_after=next_after)
 
 
 def cancel(session: Session, job_id: int, *, now: dt.datetime) -> JobOut:
     """Cancel a queued or running job; commit. Its worker hears of it on its next heartbeat,
-    and its complete is refused. Cancelling a cancelled job changes nothing; an ended one 409."""
+    and its complete is refused. Cancelling a cancelled job changes nothing."""
     job = _locked(session, job_id)
-    if job.status == CANCELLED:
-        answer = job_out(job, skill_name(session, job))
+    if not _step(job, "cancel", now):
+        answer = job_out(job)
         session.rollback()
         return answer
-    if job.status in ENDED:
-        raise conflict(f"job {job_id} has already ended ({job.status})")
-    _move(job, CANCELLED, "cancel", now)
     job.error = "cancelled"
-    answer = job_out(job, skill_name(session, job))
+    answer = job_out(job)
     session.commit()
-    _log("cancel", job, answer.skill, worker=job.worker)
+    _log("cancel", job, worker=job.worker)
     return answer
 
 
@@ -202,33 +319,33 @@ def expire(session: Session, now: dt.datetime, job_id: int | None = None) -> int
     if job_id is not None:
         query = query.where(Job.id == job_id)
     count = 0
-    for job in session.scalars(query.order_by(Job.id).with_for_update(skip_locked=True)):
+    for job in session.scalars(query.order_by(Job.id).with_for_update(skip_locked=True, of=Job)):
         _end_attempt(job, "expire", EXPIRED_ERROR, retryable=True, now=now)
         # Logged at the flush: every caller commits right after it.
-        _log("expire", job, skill_name(session, job), logging.WARNING, worker=job.worker,
-             attempts=job.attempts, max_attempts=job.max_attempts)
+        _log("expire", job, logging.WARNING, worker=job.worker, attempts=job.attempts,
+             max_attempts=job.max_attempts)
         count += 1
     session.flush()
     return count
 
 
-def _end_attempt(job: Job, event: str, error: str, *, retryable: bool,
+def _end_attempt(job: Job, ev: Event, error: str, *, retryable: bool,
                  now: dt.datetime) -> None:
+    _step(job, ev, now, Facts(retryable=retryable,
+                              attempts_left=job.attempts < job.max_attempts))
     job.error = error
     job.lease_token_hash = None
     job.lease_expires_at = None
-    if not retryable:
-        _move(job, FAILED, event, now)
-    elif job.attempts >= job.max_attempts:
-        _move(job, DEAD, event, now)
-    else:
-        _move(job, QUEUED, event, now)
 
 
 def claim(session: Session, worker: str, skills: list[str] | None, *, lease_seconds: float,
           now: dt.datetime) -> Claimed | None:
     """Hand the oldest queued job (of ``skills``, if given) to ``worker``; commit.
-    None when nothing is queued."""
+    None when nothing is queued. Invalid for a filter naming a skill that does not exist (a
+    typo would idle forever)."""
+    for i, name in enumerate(skills or ()):
+        if session.scalar(select(Skill.id).where(Skill.name == name)) is None:
+            raise Invalid(("body", "skills", i), f"unknown skill '{name}'", name)
     expire(session, now)
     query = select(Job).where(Job.status == QUEUED)
     if skills:
@@ -239,7 +356,7 @@ def claim(session: Session, worker: str, skills: list[str] | None, *, lease_seco
         session.commit()  # the expiries above
         return None
     token = secrets.token_urlsafe(32)
-    _move(job, RUNNING, "claim", now)
+    _step(job, "claim", now)
     job.attempts += 1
     job.worker = worker
     job.lease_token_hash = token_hash(token)
@@ -247,32 +364,28 @@ def claim(session: Session, worker: str, skills: list[str] | None, *, lease_seco
     job.error = None
     job.progress = None  # a new attempt learns from scratch
     job.start_version = None
-    answer = job_out(job, skill_name(session, job))
+    answer = job_out(job)
     session.commit()
-    _log("claim", job, answer.skill, worker=worker, attempts=job.attempts,
-         max_attempts=job.max_attempts)
+    _log("claim", job, worker=worker, attempts=job.attempts, max_attempts=job.max_attempts)
     return Claimed(answer, token)
 
 
 def _locked(session: Session, job_id: int) -> Job:
-    job = session.scalar(select(Job).where(Job.id == job_id).with_for_update())
-    if job is None:
-        raise not_found(f"job {job_id}")
-    return job
+    return row_by_id(session, Job, job_id, JobNotFound(job_id), lock=True)
 
 
 def _leased(session: Session, job_id: int, token: str, now: dt.datetime) -> Job:
-    """The job, if ``token`` is its current lease (409 otherwise, nothing changed). A lease
-    past its expiry is expired here first, so the outcome never depends on the reaper's
+    """The job, if ``token`` is its current lease (LeaseLost otherwise, nothing changed). A
+    lease past its expiry is expired here first, so the outcome never depends on the reaper's
     timing."""
     job = _locked(session, job_id)
     if expire(session, now, job_id):
         session.commit()
-        raise conflict(f"job {job_id}: the lease expired; the job was "
-                       f"{'queued again' if job.status == QUEUED else job.status}")
+        raise LeaseLost(job_id, "the lease expired; the job was "
+                        f"{'queued again' if job.status == QUEUED else job.status}")
     if job.lease_token_hash is None or not secrets.compare_digest(
             job.lease_token_hash, token_hash(token)):
-        raise conflict(f"job {job_id}: not the current lease (stale or wrong lease_token)")
+        raise LeaseLost(job_id, "not the current lease (stale or wrong lease_token)")
     return job
 
 
@@ -283,14 +396,11 @@ def _progress(progress: JobProgress | None) -> dict[str, Any] | None:
 def heartbeat(session: Session, job_id: int, body: JobHeartbeat, *, lease_seconds: float,
               now: dt.datetime) -> HeartbeatAnswer:
     """Extend the lease and record progress; commit. A cancelled job answers ``cancelled``
-    (the worker stops); any other ended job or a wrong lease is a 409."""
+    (the worker stops)."""
     job = _leased(session, job_id, body.lease_token, now)
-    if job.status == CANCELLED:
+    if not _step(job, "heartbeat", now):  # cancelled
         session.rollback()
         return HeartbeatAnswer(cancelled=True, lease_expires_at=None)
-    if job.status != RUNNING:
-        raise conflict(f"job {job_id} has ended ({job.status})")
-    _move(job, RUNNING, "heartbeat", now)
     job.lease_expires_at = now + dt.timedelta(seconds=lease_seconds)
     if body.progress is not None:
         job.progress = _progress(body.progress)
@@ -300,55 +410,58 @@ def heartbeat(session: Session, job_id: int, body: JobHeartbeat, *, lease_second
     session.commit()
     if log.isEnabledFor(logging.DEBUG):  # a line per heartbeat only when asked for
         rollouts = (job.progress or {}).get("rollouts")
-        _log("heartbeat", job, skill_name(session, job), logging.DEBUG, rollouts=rollouts)
+        _log("heartbeat", job, logging.DEBUG, rollouts=rollouts)
     return answer
 
 
-def complete(session: Session, caches: Caches, job_id: int, body: JobComplete, *,
-             now: dt.datetime) -> dict[str, Any]:
+def complete(session: Session, specs: SpecCache, stacks: StackCache, job_id: int,
+             body: JobComplete, *, now: dt.datetime) -> JobDone:
     """Store the learned primitive with ``job_id``, refit, mark the job done: one transaction.
 
     Repeated with the same lease (a retry after a lost answer) it returns the first answer and
-    stores nothing. A cancelled job's late complete is refused (409) and stores nothing.
+    stores nothing. A cancelled job's late complete is refused and stores nothing.
     """
     started = time.perf_counter()
     job = _leased(session, job_id, body.lease_token, now)
-    if job.status == DONE:
+    if decide(job.id, job.status, "complete") is None:  # done: a repeat
         answer = _done_answer(session, job)
         session.rollback()
         return answer
-    if job.status != RUNNING:
-        raise conflict(f"job {job_id} is {job.status}: its result is not stored")
     skill = skill_by_id(session, job.skill_id, lock=True)
-    progress = _progress(body.progress)
-    added = add_primitive(session, caches, skill, job.task, body.weights, source="learned",
-                          reward=body.reward, rollouts=body.progress.rollouts, job_id=job.id)
-    _move(job, DONE, "complete", now)
-    job.progress = progress
+    added = add_primitive(session, stacks, specs.of(skill), skill, job.task, body.weights,
+                          source="learned", reward=body.reward,
+                          rollouts=body.progress.rollouts, job_id=job.id)
+    _step(job, "complete", now)
+    job.progress = _progress(body.progress)
     job.primitive_id = added.primitive.id
     job.version = added.version.version
     job.lease_expires_at = None  # the lease hash stays: it identifies a repeated complete
     job.error = None
     session.flush()
-    done = JobDone(job=job_out(job, skill.name),
-                   primitive=primitive_out(added.primitive, skill.name),
-                   model_version=version_summary(added.version, skill.name))
+    done = _done(job, added.primitive, added.version)
     session.commit()
-    added.committed(caches, skill.name, started, source="learned", job=job.id)
-    _log("complete", job, skill.name, worker=job.worker, primitive=added.primitive.id,
+    added.committed(stacks, started, source="learned", job=job.id)
+    _log("complete", job, worker=job.worker, primitive=added.primitive.id,
          version=added.version.version, rollouts=body.progress.rollouts, reward=body.reward)
-    return done.model_dump(mode="json")
+    return done
 
 
-def _done_answer(session: Session, job: Job) -> dict[str, Any]:
-    skill = skill_by_id(session, job.skill_id)
-    # A done job has both (set with its status in `complete`).
-    assert job.primitive_id is not None and job.version is not None
-    primitive = session.get_one(Primitive, job.primitive_id)
-    version = get_version(session, skill, job.version)
-    assert version is not None  # version >= 1: the job added a primitive
-    return JobDone(job=job_out(job, skill.name), primitive=primitive_out(primitive, skill.name),
-                   model_version=version_summary(version, skill.name)).model_dump(mode="json")
+def _done_answer(session: Session, job: Job) -> JobDone:
+    """The answer of a done job's complete, from what it stored."""
+    if job.primitive_id is None or job.version is None:  # set with its status in `complete`
+        raise NotAllowed(job.id, "the job is done but its primitive is missing",
+                         state=job.status, event="complete")
+    primitive = row_by_id(session, Primitive, job.primitive_id,
+                          NotFound(f"primitive {job.primitive_id}"))
+    return _done(job, primitive, version_row(session, skill_by_id(session, job.skill_id),
+                                             job.version))
+
+
+def _done(job: Job, primitive: Primitive, version: ModelVersion) -> JobDone:
+    return JobDone(job=job_out(job),
+                   primitive=PrimitiveOut.model_validate(primitive, from_attributes=True),
+                   model_version=ModelVersionSummary.model_validate(version,
+                                                                    from_attributes=True))
 
 
 def fail(session: Session, job_id: int, body: JobFail, *, now: dt.datetime) -> JobOut:
@@ -356,30 +469,19 @@ def fail(session: Session, job_id: int, body: JobFail, *, now: dt.datetime) -> J
     its attempts are used up); not retryable: failed; ``release``: queued again and the attempt
     not counted. On a cancelled job it changes nothing."""
     job = _leased(session, job_id, body.lease_token, now)
-    if job.status == CANCELLED:
-        answer = job_out(job, skill_name(session, job))
+    ev: Event = "release" if body.release else "fail"
+    if decide(job.id, job.status, ev) is None:  # cancelled
+        answer = job_out(job)
         session.rollback()
         return answer
-    if job.status != RUNNING:
-        raise conflict(f"job {job_id} has ended ({job.status})")
     if body.progress is not None:
         job.progress = _progress(body.progress)
     if body.release:
         job.attempts -= 1
-        _end_attempt(job, "release", body.error, retryable=True, now=now)
-    else:
-        _end_attempt(job, "fail", body.error, retryable=body.retryable, now=now)
-    answer = job_out(job, skill_name(session, job))
+    _end_attempt(job, ev, body.error, retryable=body.retryable, now=now)
+    answer = job_out(job)
     session.commit()
-    _log("release" if body.release else "fail", job, answer.skill,
-         logging.INFO if body.release else logging.WARNING, worker=job.worker,
+    _log(ev, job, logging.INFO if body.release else logging.WARNING, worker=job.worker,
          retryable=body.retryable, attempts=job.attempts, max_attempts=job.max_attempts,
          error=_first_line(body.error))
     return answer
-
-
-def check_skills(session: Session, names: list[str] | None) -> None:
-    """422 for a claim filter naming a skill that does not exist (a typo would idle forever)."""
-    for i, name in enumerate(names or ()):
-        if session.scalar(select(Skill.id).where(Skill.name == name)) is None:
-            raise invalid(("body", "skills", i), f"unknown skill '{name}'", name)

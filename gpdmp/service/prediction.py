@@ -6,24 +6,20 @@ import threading
 from collections import OrderedDict
 from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, cast
+from typing import Any, cast
 
 import numpy as np
 from sqlalchemy.orm import Session
 
-from gpdmp.service.errors import conflict, invalid
+from gpdmp.baselines import Estimator, make_estimator
+from gpdmp.dmp import DMP
+from gpdmp.model import PolynomialModel
+from gpdmp.service.errors import Conflict, Invalid
 from gpdmp.service.fitting import StackCache
 from gpdmp.service.repository import get_version
 from gpdmp.service.schemas import Method, Prediction
 from gpdmp.service.skills import SkillSpec
 from gpdmp.service.tables import ModelVersion
-
-if TYPE_CHECKING:
-    from gpdmp.service.caches import Caches
-
-from gpdmp.baselines import Estimator, make_estimator
-from gpdmp.dmp import DMP
-from gpdmp.model import PolynomialModel
 
 
 @dataclass(frozen=True)
@@ -121,19 +117,18 @@ class PredictorCache:
     def _build(self, session: Session, skill: SkillSpec, version: int, method: str,
                max_gpr: int) -> Predictor:
         row: ModelVersion | None = get_version(session, skill, version)
-        if row is None or row.n_primitives == 0:
+        if row is None or row.n_primitives == 0 or row.model is None:
             where = "" if row is None else f" in model version {version}"
-            raise conflict(f"skill '{skill.name}' has no primitives{where}: nothing to predict "
+            raise Conflict(f"skill '{skill.name}' has no primitives{where}: nothing to predict "
                            "from yet; POST /primitives first")
         if method == "gpr" and row.n_primitives > max_gpr:
             # Measured: the GPR baseline's fit (marginal-likelihood restarts, O(K^3)) took 0.5 s
             # at K = 100 and 141 s at K = 1000.
-            raise conflict(f"the gpr baseline is limited to {max_gpr} primitives "
+            raise Conflict(f"the gpr baseline is limited to {max_gpr} primitives "
                            f"(GPDMP_MAX_GPR_PRIMITIVES); model version {version} has "
                            f"{row.n_primitives}")
         estimator: Estimator
         if method == "model":
-            assert row.model is not None  # a version with primitives has a fitted model
             estimator = PolynomialModel.from_dict(row.model)
         else:
             stack = self.stacks.stack(session, skill, list(row.primitive_ids))
@@ -146,14 +141,14 @@ def _check_finite(values: np.ndarray, spec: SkillSpec) -> None:
     # Far outside the fitted bounds the polynomial's powers can overflow: JSON has no infinity,
     # and the caller asked for a task the model cannot answer.
     if not np.all(np.isfinite(values)):
-        raise invalid(("query", spec.params[0].name), "the prediction for this task is not "
+        raise Invalid(("query", spec.params[0].name), "the prediction for this task is not "
                       "finite (too far outside the bounds of the fitted primitives)")
 
 
-def predict(session: Session, caches: Caches, spec: SkillSpec, version: int, task: np.ndarray, *,
-            method: str, trajectory: bool, max_gpr: int) -> Prediction:
-    """Weights [D, N] for ``task`` [P] from model version ``version`` (409 while it is 0)."""
-    predictor = caches.predictors.get(session, spec, version, method, max_gpr=max_gpr)
+def predict(session: Session, predictors: PredictorCache, spec: SkillSpec, version: int,
+            task: np.ndarray, *, method: str, trajectory: bool, max_gpr: int) -> Prediction:
+    """Weights [D, N] for ``task`` [P] from model version ``version`` (Conflict while it is 0)."""
+    predictor = predictors.get(session, spec, version, method, max_gpr=max_gpr)
     with np.errstate(over="ignore", invalid="ignore"):  # checked: _check_finite
         weights = predictor.estimator.predict(task[None])[0]  # [D, N]
     _check_finite(weights, spec)

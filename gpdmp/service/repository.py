@@ -7,7 +7,7 @@ import json
 import logging
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any, TypeVar
 
 import numpy as np
 from sqlalchemy import select, text
@@ -15,23 +15,37 @@ from sqlalchemy.orm import Session
 
 from gpdmp.constants import DEFAULT_SKILL
 from gpdmp.logfmt import event
-from gpdmp.service.errors import invalid, not_found
-from gpdmp.service.fitting import Stack, refit
+from gpdmp.service.errors import Invalid, NotFound
+from gpdmp.service.fitting import Stack, StackCache, refit
 from gpdmp.service.schemas import ModelVersionSummary, PrimitiveCreate, PrimitiveOut, PrimitiveWrite
-from gpdmp.service.skills import SkillSpec
-from gpdmp.service.tables import IdempotencyKey, ModelVersion, Primitive, Skill, utcnow
-
-if TYPE_CHECKING:
-    from gpdmp.service.caches import Caches
+from gpdmp.service.skills import SkillSpec, SpecCache
+from gpdmp.service.tables import Base, IdempotencyKey, ModelVersion, Primitive, Skill, utcnow
+from gpdmp.service.types import in_db_range
 
 log = logging.getLogger(__name__)
+Row = TypeVar("Row", bound=Base)
 _CURRENT = text("SELECT id, current_version, created_at FROM skills WHERE name = :name").columns(
     Skill.id, Skill.current_version, Skill.created_at)  # typed: created_at as aware UTC
 
 
-def spec_of(caches: Caches, skill: Skill) -> SkillSpec:
-    """Skills never change after creation, so their parsed spec is cached (``caches.specs``)."""
-    return caches.specs.of(skill)
+@dataclass(frozen=True)
+class Keyed:
+    """The answer of a create that honours an Idempotency-Key: ``content`` is JSON as sent the
+    first time (a replay returns it exactly, old field names included: migration 0005), and
+    ``replayed`` says whether this is that stored answer."""
+
+    content: dict[str, Any]
+    replayed: bool
+
+
+def row_by_id(session: Session, table: type[Row], row_id: int, missing: NotFound, *,
+              lock: bool = False) -> Row:
+    """The row of ``table`` with this id, else ``missing`` raised; ``lock``: SELECT ... FOR
+    UPDATE. An id outside the INTEGER range is no row's: refused without asking the database."""
+    row = session.get(table, in_db_range(row_id, missing), with_for_update=lock or None)
+    if row is None:
+        raise missing
+    return row
 
 
 def get_skill(session: Session, name: str | None, *, lock: bool = False) -> Skill:
@@ -45,7 +59,7 @@ def get_skill(session: Session, name: str | None, *, lock: bool = False) -> Skil
         query = query.with_for_update()
     skill = session.scalar(query)
     if skill is None:
-        raise not_found(f"skill '{name or DEFAULT_SKILL}'")
+        raise NotFound(f"skill '{name or DEFAULT_SKILL}'")
     return skill
 
 
@@ -55,55 +69,41 @@ def skill_by_id(session: Session, skill_id: int, *, lock: bool = False) -> Skill
     return session.execute(query.with_for_update() if lock else query).scalar_one()
 
 
-def current_skill(session: Session, caches: Caches, name: str | None) -> tuple[SkillSpec, int]:
+def current_skill(session: Session, specs: SpecCache, name: str | None
+                  ) -> tuple[SkillSpec, int]:
     """The skill's spec and current model version with one narrow indexed read (hot path)."""
     name = name or DEFAULT_SKILL
     # Plain SQL: building and cache-keying an ORM select costs more than the indexed read.
     row = session.execute(_CURRENT, {"name": name}).first()
     if row is None:
-        raise not_found(f"skill '{name}'")
-    spec = (caches.specs.cached(row.id, name, row.created_at)
-            or caches.specs.of(session.get_one(Skill, row.id)))
+        raise NotFound(f"skill '{name}'")
+    spec = (specs.cached(row.id, name, row.created_at)
+            or specs.of(session.get_one(Skill, row.id)))
     return spec, row.current_version
 
 
-def get_version(session: Session, skill: Skill | SkillSpec, number: int) -> ModelVersion | None:
-    """Model version ``number`` of the skill (404 if there is none); None for version 0."""
-    if number == 0:
-        return None
+def version_row(session: Session, skill: Skill | SkillSpec, number: int) -> ModelVersion:
+    """Model version ``number`` (>= 1) of the skill, or NotFound."""
     row = session.scalar(
         select(ModelVersion).where(ModelVersion.skill_id == skill.id,
                                    ModelVersion.version == number)
     )
     if row is None:
-        raise not_found(f"model version {number} of skill '{skill.name}'")
+        raise NotFound(f"model version {number} of skill '{skill.name}'")
     return row
 
 
-def primitive_out(primitive: Primitive, skill_name: str) -> PrimitiveOut:
-    return PrimitiveOut(
-        id=primitive.id, skill=skill_name, task=primitive.task, weights=primitive.weights,
-        source=primitive.source, reward=primitive.reward, rollouts=primitive.rollouts,
-        job_id=primitive.job_id, client_ref=primitive.client_ref,
-        created_at=primitive.created_at,
-        retracted=primitive.retracted_at is not None, retracted_at=primitive.retracted_at,
-        retracted_reason=primitive.retracted_reason,
-    )
+def get_version(session: Session, skill: Skill | SkillSpec, number: int) -> ModelVersion | None:
+    """Model version ``number`` of the skill (NotFound if there is none); None for version 0."""
+    return None if number == 0 else version_row(session, skill, number)
 
 
-def version_summary(row: ModelVersion, skill_name: str) -> ModelVersionSummary:
-    return ModelVersionSummary(
-        skill=skill_name, version=row.version, cause=row.cause, primitive_id=row.primitive_id,
-        n_primitives=row.n_primitives, orders=row.orders, created_at=row.created_at,
-    )
-
-
-def _answer(primitive: Primitive, version: ModelVersion | None, skill_name: str) -> dict[str, Any]:
-    """The JSON answer of an insert or a retraction: the primitive and the version it made."""
+def _answer(primitive: Primitive, version: ModelVersion | None) -> PrimitiveWrite:
+    """The answer of an insert or a retraction: the primitive and the version it made."""
     return PrimitiveWrite(
-        primitive=primitive_out(primitive, skill_name),
-        model_version=version_summary(version, skill_name) if version else None,
-    ).model_dump(mode="json")
+        primitive=PrimitiveOut.model_validate(primitive, from_attributes=True),
+        model_version=(None if version is None
+                       else ModelVersionSummary.model_validate(version, from_attributes=True)))
 
 
 def _current_ids(session: Session, skill: Skill) -> list[int]:
@@ -126,8 +126,7 @@ def _new_version(session: Session, spec: SkillSpec, skill: Skill, stack: Stack, 
         skill_id=skill.id, version=skill.current_version, cause=cause,
         primitive_id=primitive_id, primitive_ids=list(stack.ids), n_primitives=len(stack.ids),
         orders=fit.orders, model=fit.model, selection_result=fit.selection_result,
-        selection=spec.selection,
-        task_bounds=fit.task_bounds,
+        selection=spec.selection.to_dict(), task_bounds=fit.task_bounds,
     )
     session.add(row)
     return row, fit_ms
@@ -151,7 +150,7 @@ def _request_hash(payload: dict[str, Any]) -> str:
 def _replay(session: Session, key: str, endpoint: str, digest: str) -> IdempotencyKey | None:
     stored = session.get(IdempotencyKey, key)
     if stored is not None and (stored.endpoint != endpoint or stored.request_hash != digest):
-        raise invalid(("header", "Idempotency-Key"),
+        raise Invalid(("header", "Idempotency-Key"),
                       "key was already used with a different request")
     return stored
 
@@ -168,24 +167,24 @@ class Added:
     row: tuple[np.ndarray, np.ndarray]  # its task [P] and weights [D, N]
     fit_ms: float  # the refit's time
 
-    def answer(self, skill_name: str) -> dict[str, Any]:
-        return _answer(self.primitive, self.version, skill_name)
+    def answer(self) -> PrimitiveWrite:
+        return _answer(self.primitive, self.version)
 
-    def committed(self, caches: Caches, skill_name: str, started: float, **extra: Any) -> None:
+    def committed(self, stacks: StackCache, started: float, **extra: Any) -> None:
         """After the commit (both insert paths): cache the new stack, log the insert line."""
-        caches.stacks.remember(self.spec, self.stack, {self.primitive.id: self.row})
-        log_version("insert", skill_name, self.version, started=started, fit_ms=self.fit_ms,
-                    **extra)
+        stacks.remember(self.spec, self.stack, {self.primitive.id: self.row})
+        log_version("insert", self.spec.name, self.version, started=started,
+                    fit_ms=self.fit_ms, **extra)
 
 
-def add_primitive(session: Session, caches: Caches, skill: Skill, task: dict[str, Any],
-                  weights: dict[str, list[float]], *, loc: tuple[str, ...] = ("body",),
-                  source: str, reward: float | None, rollouts: int | None,
-                  client_ref: str | None = None, job_id: int | None = None) -> Added:
-    """Check and store a primitive of ``skill`` (locked by the caller), refit, add the new model
-    version; flush, do not commit. The one insert path of POST /primitives and of a completed
-    job, so both store, refit and version alike."""
-    spec = spec_of(caches, skill)
+def add_primitive(session: Session, stacks: StackCache, spec: SkillSpec, skill: Skill,
+                  task: dict[str, Any], weights: dict[str, list[float]], *,
+                  loc: tuple[str, ...] = ("body",), source: str, reward: float | None,
+                  rollouts: int | None, client_ref: str | None = None,
+                  job_id: int | None = None) -> Added:
+    """Check and store a primitive of ``skill`` (locked by the caller; ``spec`` its parsed
+    spec), refit, add the new model version; flush, do not commit. The one insert path of
+    POST /primitives and of a completed job, so both store, refit and version alike."""
     vector = spec.parse_task(task, (*loc, "task"))
     matrix = spec.parse_weights(weights, (*loc, "weights"))
     primitive = Primitive(
@@ -194,7 +193,7 @@ def add_primitive(session: Session, caches: Caches, skill: Skill, task: dict[str
     )
     session.add(primitive)
     session.flush()
-    before = caches.stacks.stack(session, spec, _current_ids(session, skill))  # [K, P], [K, D, N]
+    before = stacks.stack(session, spec, _current_ids(session, skill))  # [K, P], [K, D, N]
     stack = Stack(ids=(*before.ids, primitive.id),
                   tasks=np.concatenate([before.tasks, vector[None]]),
                   weights=np.concatenate([before.weights, matrix[None]]))
@@ -203,9 +202,9 @@ def add_primitive(session: Session, caches: Caches, skill: Skill, task: dict[str
     return Added(primitive, version, spec, stack, (vector, matrix), fit_ms)
 
 
-def insert_primitive(session: Session, caches: Caches, body: PrimitiveCreate,
-                     idempotency_key: str | None) -> tuple[dict[str, Any], bool]:
-    """Store a primitive, refit, record the new model version; commit. -> (answer, replayed).
+def insert_primitive(session: Session, specs: SpecCache, stacks: StackCache,
+                     body: PrimitiveCreate, idempotency_key: str | None) -> Keyed:
+    """Store a primitive, refit, record the new model version; commit.
 
     ``session`` must be a write session (gpdmp.service.db.write_session); everything happens in its
     single transaction, so a version is fitted on exactly the primitives committed before it.
@@ -215,14 +214,15 @@ def insert_primitive(session: Session, caches: Caches, body: PrimitiveCreate,
     stored, digest = replay(session, idempotency_key, "POST /primitives",
                             {**body.model_dump(mode="json"), "skill": skill.name})
     if stored is not None:
-        return stored, True
-    added = add_primitive(session, caches, skill, body.task, body.weights, source=body.source,
-                          reward=body.reward, rollouts=body.rollouts, client_ref=body.client_ref)
-    response = added.answer(skill.name)
+        return Keyed(stored, replayed=True)
+    added = add_primitive(session, stacks, specs.of(skill), skill, body.task, body.weights,
+                          source=body.source, reward=body.reward, rollouts=body.rollouts,
+                          client_ref=body.client_ref)
+    response = added.answer().model_dump(mode="json")
     remember_key(session, idempotency_key, "POST /primitives", digest, 201, response)
     session.commit()
-    added.committed(caches, skill.name, started, source=body.source)
-    return response, False
+    added.committed(stacks, started, source=body.source)
+    return Keyed(response, replayed=False)
 
 
 def replay(session: Session, key: str | None, endpoint: str, request: dict[str, Any]
@@ -247,29 +247,26 @@ def remember_key(session: Session, key: str | None, endpoint: str, digest: str |
                                    status_code=status_code, response=response))
 
 
-def retract_primitive(session: Session, caches: Caches, primitive_id: int,
-                      reason: str | None) -> dict[str, Any]:
+def retract_primitive(session: Session, specs: SpecCache, stacks: StackCache,
+                      primitive_id: int, reason: str | None) -> PrimitiveWrite:
     """Retract (never delete) a primitive and refit without it; commit. Idempotent."""
     started = time.perf_counter()
-    primitive = session.get(Primitive, primitive_id)
-    if primitive is None:
-        raise not_found(f"primitive {primitive_id}")
+    primitive = row_by_id(session, Primitive, primitive_id, NotFound(f"primitive {primitive_id}"))
     skill = skill_by_id(session, primitive.skill_id, lock=True)
     session.refresh(primitive)  # re-read under the lock
     if primitive.retracted_at is not None:
-        answer = _answer(primitive, get_version(session, skill, skill.current_version),
-                         skill.name)
+        answer = _answer(primitive, get_version(session, skill, skill.current_version))
         session.rollback()
         return answer
-    spec = spec_of(caches, skill)
+    spec = specs.of(skill)
     primitive.retracted_at = utcnow()
     primitive.retracted_reason = reason
     ids = [i for i in _current_ids(session, skill) if i != primitive_id]
-    stack = caches.stacks.stack(session, spec, ids)
+    stack = stacks.stack(session, spec, ids)
     version, fit_ms = _new_version(session, spec, skill, stack, "retract", primitive_id)
     session.flush()
-    answer = _answer(primitive, version, skill.name)
+    answer = _answer(primitive, version)
     session.commit()
-    caches.stacks.remember(spec, stack)
+    stacks.remember(spec, stack)
     log_version("retract", skill.name, version, started=started, fit_ms=fit_ms)
     return answer

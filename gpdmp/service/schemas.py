@@ -2,26 +2,41 @@
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as dt
 import math
-from typing import Annotated, Any, Literal
+import types
+from typing import (
+    TYPE_CHECKING,
+    Annotated,
+    Any,
+    Literal,
+    Union,
+    get_args,
+    get_origin,
+    get_type_hints,
+)
 
 from pydantic import (
     BaseModel,
+    BeforeValidator,
     ConfigDict,
     Field,
+    PrivateAttr,
     StringConstraints,
+    create_model,
     field_validator,
     model_validator,
 )
 
 from gpdmp.constants import MAX_JOB_ROLLOUTS, MAX_ROLLOUTS, JobInit, JobStatus, Method
-from gpdmp.selection import Admissibility, Criterion
+from gpdmp.selection import SelectionSettings
 from gpdmp.service.types import (
     DbInt,
     DimensionName,
     ParameterName,
     SkillName,
+    encodable_json,
     safe_text,
 )
 
@@ -122,27 +137,57 @@ class DMPDefinition(Strict):
         return self
 
 
-class SelectionDefinition(Strict):
-    """gpdmp.selection.SelectionSettings as a dict; every option type- and bounds-checked."""
+def _json_form(hint: Any) -> Any:
+    """A core annotation as JSON carries it: a tuple is a JSON array, read as a list (strict
+    mode reads nothing else as a list); constraints and unions are kept."""
+    origin, args = get_origin(hint), get_args(hint)
+    if origin is Annotated:
+        return Annotated[(_json_form(args[0]), *hint.__metadata__)]
+    if origin is tuple:
+        return list[_json_form(args[0])]  # type: ignore[misc]
+    if origin in (Union, types.UnionType):
+        return Union[tuple(_json_form(a) for a in args)]  # noqa: UP007 (built at run time)
+    return hint
 
-    criterion: Criterion = "modified_bic"
-    max_order: int = Field(default=4, ge=0, le=10, strict=True)
-    admissible: Admissibility = "j_below_k"
-    noise_scale: (Literal["linear_mle", "replicates"]
-                  | Annotated[Finite, Field(ge=1e-12, le=1e12)]) = Field(
-        default="linear_mle", description="'linear_mle' (s from the linear fit), 'replicates' "
-        "(s per dimension fixed beforehand: replicate_scale) or a fixed noise scale s")
-    replicate_scale: Annotated[list[Annotated[Finite, Field(ge=1e-12, le=1e30)]],
-                               Field(min_length=1, max_length=MAX_DIMS)] | None = Field(
-        default=None, description="with noise_scale 'replicates': s per DMP dimension, e.g. "
-        "from gpdmp.selection.replicate_noise_scale over primitives learned at one task")
-    variance_floor: Annotated[Finite, Field(ge=1e-30, le=1.0)] = 1e-12
+
+class _SettingsJSON(BaseModel):
+    """The JSON form of a core settings dataclass: its fields, types, bounds and defaults read
+    from the dataclass (pydantic understands its annotations), strictly (no "4" or true for a
+    number); after validation the core type is built, so its cross-field rules apply too (their
+    ValueError is a 422 at this object)."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
+    _core: Any = PrivateAttr(default=None)
 
     @model_validator(mode="after")
-    def _replicates(self) -> SelectionDefinition:
-        if (self.noise_scale == "replicates") != (self.replicate_scale is not None):
-            raise ValueError("replicate_scale goes with noise_scale 'replicates', and only there")
+    def _build_core(self) -> _SettingsJSON:
+        self._core = SelectionSettings.from_dict(self.model_dump())
         return self
+
+    def core(self) -> SelectionSettings:
+        return self._core
+
+
+def _derived(core: type, name: str, doc: str) -> type[_SettingsJSON]:
+    hints = get_type_hints(core, include_extras=True)
+    fields: dict[str, Any] = {
+        f.name: (_json_form(hints[f.name]),
+                 Field(default=f.default, description=f.metadata.get("doc")))
+        for f in dataclasses.fields(core)}
+    return create_model(name, __base__=_SettingsJSON, __doc__=doc, __module__=__name__,
+                        **fields)
+
+
+if TYPE_CHECKING:  # what the type checker sees of the class built below
+    class SelectionDefinition(_SettingsJSON):
+        criterion: str = "modified_bic"
+        max_order: int = 4
+        replicate_scale: list[float] | None = None
+else:
+    SelectionDefinition = _derived(
+        SelectionSettings, "SelectionDefinition",
+        "gpdmp.selection.SelectionSettings as JSON: the fields, types, bounds and rules of "
+        "the core type itself.")
 
 
 class SkillCreate(Strict):
@@ -169,10 +214,10 @@ class SkillCreate(Strict):
 
     @model_validator(mode="after")
     def _one_scale_per_dimension(self) -> SkillCreate:
-        scale = self.selection.replicate_scale
-        if scale is not None and len(scale) != len(self.dmp.dims):
-            raise ValueError(f"selection.replicate_scale has {len(scale)} values for "
-                             f"{len(self.dmp.dims)} DMP dimensions")
+        try:
+            self.selection.core().check_dimensions(len(self.dmp.dims))
+        except ValueError as exc:
+            raise ValueError(f"selection.{exc} (DMP dimensions)") from None
         return self
 
     @model_validator(mode="after")
@@ -185,12 +230,16 @@ class SkillCreate(Strict):
         return self
 
 
+# Rows stored before the edge refused lone surrogates (issue 8) are answered escaped.
+Escaped = BeforeValidator(encodable_json)
+
+
 class SkillOut(BaseModel):
     name: str
-    description: str
-    parameters: list[dict[str, Any]]
-    dmp: dict[str, Any]
-    selection: dict[str, Any]
+    description: Annotated[str, Escaped]
+    parameters: Annotated[list[dict[str, Any]], Escaped]
+    dmp: Annotated[dict[str, Any], Escaped]
+    selection: Annotated[dict[str, Any], Escaped]
     max_abs_weight: float
     current_version: int
     created_at: dt.datetime
@@ -256,13 +305,24 @@ class ModelHistory(BaseModel):
     next_after: int | None
 
 
-class ModelOut(ModelVersionSummary):
-    primitive_ids: list[int]
-    criterion: str | None
+class SelectionResultOut(BaseModel):
+    """gpdmp.selection.SelectionResult.to_dict(dims): the one JSON form of a selection, as
+    stored in a model version and served here (null throughout while no primitive is fitted)."""
+
+    criterion: str | None = Field(description="the criterion the orders were chosen by")
+    orders: dict[str, int] | None = Field(description="dimension -> the chosen order")
+    choices: dict[str, dict[str, int]] | None = Field(
+        description="criterion -> dimension -> the order that criterion would choose")
     table: dict[str, dict[str, dict[str, float | None]]] | None = Field(
-        description="criterion -> dimension -> order -> value (null: undefined, e.g. det 0)"
-    )
-    noise_scale: dict[str, float | None] | None
+        description="criterion -> dimension -> order -> cost (null: infinite, the order cannot "
+        "be scored, e.g. AICc with K - J - 1 <= 0)")
+    noise_scale: dict[str, float | None] | None = Field(
+        description="dimension -> the noise scale s of the modified BIC")
+    n_samples: int | None = Field(description="K, the primitives the selection was made on")
+
+
+class ModelOut(SelectionResultOut, ModelVersionSummary):
+    primitive_ids: list[int]
     task_bounds: dict[str, list[float] | list[list[float]]] | None
     selection: dict[str, Any] = Field(description="the selection settings it was fitted with")
     model: dict[str, Any] | None = Field(description="PolynomialModel.to_dict(): V, normalisation")

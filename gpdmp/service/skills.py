@@ -1,4 +1,5 @@
-"""Skills: definitions from assets/skills/, validation of tasks and weights against a skill."""
+"""Skills: definitions from assets/skills/, validation of tasks and weights against a skill, and
+the cache of their parsed specs."""
 
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ from sqlalchemy.orm import Session
 from gpdmp import assets
 from gpdmp.dmp import DMPConfig, WeightsError, parse_weights
 from gpdmp.selection import SelectionSettings
-from gpdmp.service.errors import invalid
+from gpdmp.service.errors import Invalid
 from gpdmp.service.schemas import TASK_ABS_MAX, SkillCreate, TaskParameter
 from gpdmp.service.tables import Skill
 
@@ -34,7 +35,7 @@ class SkillSpec:
     name: str
     params: tuple[TaskParameter, ...]
     config: DMPConfig
-    selection: dict[str, Any]
+    selection: SelectionSettings  # parsed once per skill, used by every refit
     max_abs_weight: float
     created_at: dt.datetime
 
@@ -45,7 +46,7 @@ class SkillSpec:
             name=skill.name,
             params=tuple(TaskParameter.model_validate(p) for p in skill.parameters),
             config=DMPConfig.from_dict(skill.dmp),
-            selection=skill.selection,
+            selection=SelectionSettings.from_dict(skill.selection),
             max_abs_weight=skill.max_abs_weight,
             created_at=skill.created_at,
         )
@@ -96,23 +97,23 @@ class SkillSpec:
         """Task dict -> flattened vector [P], or a 422 naming the parameter and the reason."""
         extra = sorted(set(task) - {p.name for p in self.params})
         if extra:
-            raise invalid((*loc, extra[0]), f"unknown task parameter of skill '{self.name}'")
+            raise Invalid((*loc, extra[0]), f"unknown task parameter of skill '{self.name}'")
         for p in self.params:
             if p.name not in task:
-                raise invalid((*loc, p.name), "task parameter is required")
+                raise Invalid((*loc, p.name), "task parameter is required")
             raw = task[p.name]
             items = raw if isinstance(raw, list) else [raw]
             if (p.size == 1 and isinstance(raw, list)) or len(items) != p.size:
                 expected = "a number" if p.size == 1 else f"a list of {p.size} numbers"
-                raise invalid((*loc, p.name), f"expected {expected}", raw)
+                raise Invalid((*loc, p.name), f"expected {expected}", raw)
             for x in items:
                 if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
-                    raise invalid((*loc, p.name), "must be a finite number", raw)
+                    raise Invalid((*loc, p.name), "must be a finite number", raw)
                 if abs(x) > TASK_ABS_MAX:
-                    raise invalid((*loc, p.name), f"|value| above {TASK_ABS_MAX:g}", raw)
+                    raise Invalid((*loc, p.name), f"|value| above {TASK_ABS_MAX:g}", raw)
                 if p.limits and not p.limits[0] <= x <= p.limits[1]:
                     where = f"[{p.limits[0]}, {p.limits[1]}] {p.unit}".rstrip()
-                    raise invalid((*loc, p.name), f"outside the limits {where}", raw)
+                    raise Invalid((*loc, p.name), f"outside the limits {where}", raw)
         return np.asarray(self.flatten(task), dtype=float)
 
     def task_dict(self, vector: np.ndarray) -> dict[str, float | list[float]]:
@@ -135,11 +136,11 @@ class SkillSpec:
         try:
             rows = parse_weights(self.config, weights)
         except WeightsError as exc:
-            raise invalid((*loc, *exc.loc), exc.reason, exc.value) from None
+            raise Invalid((*loc, *exc.loc), exc.reason, exc.value) from None
         above = np.argwhere(np.abs(rows) > self.max_abs_weight)
         if above.size:
             d, i = (int(k) for k in above[0])
-            raise invalid((*loc, self.dims[d], i), f"|weight| above the skill's max_abs_weight "
+            raise Invalid((*loc, self.dims[d], i), f"|weight| above the skill's max_abs_weight "
                           f"{self.max_abs_weight:g}", float(rows[d, i]))
         return rows
 
@@ -154,7 +155,7 @@ def validate_definition(body: SkillCreate) -> None:
         try:
             parse(getattr(body, field).model_dump())
         except (TypeError, ValueError, KeyError) as exc:
-            raise invalid(("body", field), f"rejected by gpdmp: {exc}") from exc
+            raise Invalid(("body", field), f"rejected by gpdmp: {exc}") from exc
 
 
 def create_skill(session: Session, body: SkillCreate) -> Skill | None:
@@ -168,7 +169,7 @@ def create_skill(session: Session, body: SkillCreate) -> Skill | None:
         description=body.description,
         parameters=[p.model_dump(exclude_none=True) for p in body.parameters],
         dmp=body.dmp.model_dump(),
-        selection=body.selection.model_dump(),
+        selection=body.selection.core().to_dict(),
         max_abs_weight=body.max_abs_weight,
         current_version=0,
     )
@@ -179,6 +180,30 @@ def create_skill(session: Session, body: SkillCreate) -> Skill | None:
         session.rollback()
         return None
     return skill
+
+
+class SpecCache:
+    """Parsed skill specs by skill id: skills never change after creation.
+
+    A deleted skill's id can be reused on SQLite (by a skill of the same name, even): an entry is
+    only used when the name and the creation time match too. A plain dict: a lost race between
+    two threads parses the same spec twice, which is harmless.
+    """
+
+    def __init__(self) -> None:
+        self._specs: dict[int, SkillSpec] = {}
+
+    def cached(self, skill_id: int, name: str, created_at: object) -> SkillSpec | None:
+        spec = self._specs.get(skill_id)
+        if spec is not None and spec.name == name and spec.created_at == created_at:
+            return spec
+        return None
+
+    def of(self, skill: Skill) -> SkillSpec:
+        spec = self.cached(skill.id, skill.name, skill.created_at)
+        if spec is None:
+            spec = self._specs[skill.id] = SkillSpec.of(skill)
+        return spec
 
 
 def bundled_definitions() -> list[SkillCreate]:

@@ -2,6 +2,11 @@
 learning jobs, validity evaluations.
 
 Named tables, not models: "model" in this project means the global model only (README, Glossary).
+
+Rows name their skill as the API does: ``skill`` is the skill's name (read-only, loaded with the
+row by a subquery on the skill's primary key, correlated only to the row's own table: a query
+that joins skills keeps its own), so the answer models of
+gpdmp.service.schemas are read from a row with ``model_validate(row, from_attributes=True)``.
 """
 
 from __future__ import annotations
@@ -12,6 +17,7 @@ from typing import Any
 from sqlalchemy import (
     JSON,
     BigInteger,
+    CheckConstraint,
     DateTime,
     Float,
     ForeignKey,
@@ -21,10 +27,13 @@ from sqlalchemy import (
     String,
     Text,
     UniqueConstraint,
+    select,
 )
 from sqlalchemy.dialects.postgresql import JSONB
-from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+from sqlalchemy.orm import DeclarativeBase, Mapped, column_property, mapped_column
 from sqlalchemy.types import TypeDecorator
+
+from gpdmp.constants import JOB_STATUSES, JobStatus
 
 # JSONB on PostgreSQL (indexable, compact), JSON text elsewhere.
 JSONType = JSON().with_variant(JSONB(), "postgresql")
@@ -107,6 +116,13 @@ class Primitive(Base):
         UTCDateTime(), nullable=True
     )
     retracted_reason: Mapped[str | None] = mapped_column(Text, nullable=True)
+    skill: Mapped[str] = column_property(
+        select(Skill.name).where(Skill.id == skill_id).correlate_except(Skill)
+        .scalar_subquery())
+
+    @property
+    def retracted(self) -> bool:
+        return self.retracted_at is not None
 
 
 class ModelVersion(Base):
@@ -132,6 +148,9 @@ class ModelVersion(Base):
     # Per task component [lo, hi] of the primitives fitted on: predictions outside extrapolate.
     task_bounds: Mapped[list[list[float]] | None] = mapped_column(JSONType, nullable=True)
     created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    skill: Mapped[str] = column_property(
+        select(Skill.name).where(Skill.id == skill_id).correlate_except(Skill)
+        .scalar_subquery())
 
 
 class IdempotencyKey(Base):
@@ -157,7 +176,12 @@ class Job(Base):
     """
 
     __tablename__ = "jobs"
-    __table_args__ = (Index("ix_jobs_status_id", "status", "id"),)
+    __table_args__ = (
+        Index("ix_jobs_status_id", "status", "id"),
+        # The database refuses a status outside the queue's (migration 0006).
+        CheckConstraint(f"status IN ({', '.join(repr(s) for s in JOB_STATUSES)})",
+                        name="status"),
+    )
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     skill_id: Mapped[int] = mapped_column(ForeignKey("skills.id", ondelete="RESTRICT"))
@@ -166,7 +190,7 @@ class Job(Base):
     method: Mapped[str] = mapped_column(String(16))  # estimator of /predict when init = model
     seed: Mapped[int] = mapped_column(BigInteger)  # learning seeds span [0, 2**32)
     max_rollouts: Mapped[int] = mapped_column(Integer)
-    status: Mapped[str] = mapped_column(String(16))
+    status: Mapped[JobStatus] = mapped_column(String(16))
     attempts: Mapped[int] = mapped_column(Integer, default=0)  # claims so far
     max_attempts: Mapped[int] = mapped_column(Integer)
     worker: Mapped[str | None] = mapped_column(String(128), nullable=True)
@@ -183,6 +207,9 @@ class Job(Base):
     created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime(), default=utcnow)
     updated_at: Mapped[dt.datetime] = mapped_column(UTCDateTime(), default=utcnow)
     finished_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime(), nullable=True)
+    skill: Mapped[str] = column_property(
+        select(Skill.name).where(Skill.id == skill_id).correlate_except(Skill)
+        .scalar_subquery())
 
 
 class ValidityEvaluation(Base):
@@ -204,3 +231,11 @@ class ValidityEvaluation(Base):
     # [{"task": {"length": 0.3}, "successes": 7, "trials": 10, "mean_return": 0.8}, ...]
     results: Mapped[list[dict[str, Any]]] = mapped_column(JSONType)
     created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    # The number of the model version tested, and its skill's name.
+    version: Mapped[int] = column_property(
+        select(ModelVersion.version).where(ModelVersion.id == model_version_id)
+        .correlate_except(ModelVersion).scalar_subquery())
+    skill: Mapped[str] = column_property(
+        select(Skill.name).join(ModelVersion, ModelVersion.skill_id == Skill.id)
+        .where(ModelVersion.id == model_version_id).correlate_except(Skill, ModelVersion)
+        .scalar_subquery())

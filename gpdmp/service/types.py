@@ -6,16 +6,17 @@ endpoints) instead of a bare ``int`` or ``str``:
 - ``DbInt`` (0 .. 2^31 - 1): any integer that is stored or compared in an INTEGER column
   (counts, keyset cursors such as ``?after=``). ``VersionNumber`` is the same from 1.
 - ``RowId`` (path parameter): a row id. A well-formed integer outside 1 .. 2^31 - 1 cannot be
-  an id, so call ``exists_in_db_range(value)`` and answer 404 when it is false (a non-integer
-  is 422 as usual); the OpenAPI document states the bounds.
+  an id: the lookup (``in_db_range``, used by gpdmp.service.repository.row_by_id) answers 404
+  for it without asking the database (a non-integer is 422 as usual); the OpenAPI document
+  states the bounds.
 - ``SafeStr`` / ``Annotated[str, safe_text(max_length)]``: free text without NUL (PostgreSQL
   cannot store it, SQLite can: both backends must behave alike) and without lone UTF-16
   surrogates (no response could encode them); always give a length limit.
 - ``SkillName``, ``ParameterName``, ``DimensionName``: identifiers with length limits.
 - ``query_number(name, raw)``: a finite number from a query parameter parsed by hand.
 
-A refused value is a 422 naming the field and the reason (gpdmp.service.errors.validation_details
-never echoes what cannot be encoded).
+A refused value is a 422 naming the field and the reason (gpdmp.service.http_errors never
+echoes what cannot be encoded).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from typing import Annotated
 from fastapi import Path
 from pydantic import Field, StringConstraints
 
-from gpdmp.service.errors import invalid
+from gpdmp.service.errors import Invalid, NotFound
 
 # PostgreSQL's INTEGER is 32-bit (SQLite's 64-bit): the narrower backend sets the bounds.
 DB_INT_MAX = 2**31 - 1
@@ -38,8 +39,16 @@ RowId = Annotated[int, Path(description=f"row id, 1 .. {DB_INT_MAX}; outside: 40
 
 
 def exists_in_db_range(row_id: int) -> bool:
-    """False for an id that no row can have (the route answers 404 without asking the DB)."""
+    """False for an id that no row can have (no need to ask the database)."""
     return 1 <= row_id <= DB_INT_MAX
+
+
+def in_db_range(row_id: int, missing: NotFound) -> int:
+    """``row_id``, or ``missing`` raised (404) for an id outside the INTEGER range, which no row
+    can have (PostgreSQL would refuse to compare it with an INTEGER column: a 500)."""
+    if not exists_in_db_range(row_id):
+        raise missing
+    return row_id
 
 
 # The pattern refuses NUL; matching it needs valid Unicode, so a lone surrogate is refused too
@@ -71,5 +80,27 @@ def query_number(name: str, raw: str) -> float:
     except ValueError:
         value = math.nan
     if not math.isfinite(value):  # NaN compares differently in SQLite and PostgreSQL
-        raise invalid(("query", name), "must be a finite number", raw)
+        raise Invalid(("query", name), "must be a finite number", raw)
+    return value
+
+
+def encodable(text: str) -> str:
+    """``text`` with lone surrogates written as escapes (\\udc80): UTF-8 can encode the rest."""
+    try:
+        text.encode("utf-8")
+        return text
+    except UnicodeEncodeError:
+        return text.encode("utf-8", "backslashreplace").decode("utf-8")
+
+
+def encodable_json(value: object) -> object:
+    """``encodable`` through a JSON value: every string (keys included) made encodable. Rows
+    stored before the edge refused lone surrogates (issue 8) must not make a whole answer
+    unencodable: such text is shown escaped."""
+    if isinstance(value, str):
+        return encodable(value)
+    if isinstance(value, list):
+        return [encodable_json(v) for v in value]
+    if isinstance(value, dict):
+        return {encodable(k): encodable_json(v) for k, v in value.items()}
     return value

@@ -8,20 +8,19 @@ The paper's validity test passes where every trial succeeds (``valid``).
 from __future__ import annotations
 
 import datetime as dt
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import Annotated, Any
 
 from pydantic import BaseModel, Field, model_validator
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from gpdmp.service.errors import invalid, not_found
-from gpdmp.service.repository import get_skill, get_version, spec_of
+from gpdmp.service.errors import Invalid, NotFound
+from gpdmp.service.pages import Page, keyset
+from gpdmp.service.repository import get_skill, row_by_id, version_row
 from gpdmp.service.schemas import Finite, Method, Strict, TaskValue
-from gpdmp.service.tables import ModelVersion, Skill, ValidityEvaluation
+from gpdmp.service.skills import SpecCache
+from gpdmp.service.tables import ModelVersion, ValidityEvaluation
 from gpdmp.service.types import ParameterName, SkillName, VersionNumber
-
-if TYPE_CHECKING:
-    from gpdmp.service.caches import Caches
 
 MAX_TRIALS = 10_000
 MAX_RESULTS = 1_000
@@ -63,6 +62,14 @@ class ValidityResultOut(BaseModel):
     mean_return: float | None
     valid: bool = Field(description="every trial succeeded (the paper's validity test)")
 
+    @model_validator(mode="before")
+    @classmethod
+    def _valid(cls, stored: Any) -> Any:
+        # Stored without it: it follows from the counts.
+        if isinstance(stored, dict) and "valid" not in stored:
+            return {**stored, "valid": stored["successes"] == stored["trials"]}
+        return stored
+
 
 class ValidityOut(BaseModel):
     id: int
@@ -79,59 +86,48 @@ class ValidityPage(BaseModel):
     next_after: int | None = Field(description="pass as ?after= for the next page; null at end")
 
 
-def validity_out(row: ValidityEvaluation, version: int, skill_name: str) -> ValidityOut:
-    results = [ValidityResultOut(**r, valid=r["successes"] == r["trials"]) for r in row.results]
-    return ValidityOut(id=row.id, skill=skill_name, version=version, method=row.method,
-                       seed=row.seed, results=results, created_at=row.created_at)
-
-
-def add_evaluation(session: Session, caches: Caches, body: ValidityCreate) -> ValidityOut:
-    """Store one evaluation of an existing model version; commit. 404 for an unknown version,
-    422 for a task the skill refuses or one tried twice in the same evaluation."""
+def add_evaluation(session: Session, specs: SpecCache, body: ValidityCreate) -> ValidityOut:
+    """Store one evaluation of an existing model version; commit. NotFound for an unknown
+    version, Invalid for a task the skill refuses or one tried twice in the same evaluation."""
     skill = get_skill(session, body.skill)
-    version = get_version(session, skill, body.version)
-    assert version is not None  # body.version >= 1 (VersionNumber)
-    spec = spec_of(caches, skill)
+    version = version_row(session, skill, body.version)
+    spec = specs.of(skill)
     results, seen = [], set()
     for i, result in enumerate(body.results):
         loc = ("body", "results", i, "task")
         task = spec.task_dict(spec.parse_task(result.task, loc))
         key = tuple(spec.flatten(task))
         if key in seen:
-            raise invalid(loc, "task tried twice in one evaluation")
+            raise Invalid(loc, "task tried twice in one evaluation")
         seen.add(key)
         results.append({**result.model_dump(), "task": task})
     row = ValidityEvaluation(model_version_id=version.id, method=body.method, seed=body.seed,
                              results=results)
     session.add(row)
+    session.flush()
+    answer = ValidityOut.model_validate(row, from_attributes=True)  # read in the transaction
     session.commit()
-    return validity_out(row, version.version, skill.name)
-
-
-_WITH_VERSION = (select(ValidityEvaluation, ModelVersion.version, Skill.name)
-                 .join(ModelVersion, ModelVersion.id == ValidityEvaluation.model_version_id)
-                 .join(Skill, Skill.id == ModelVersion.skill_id))
+    return answer
 
 
 def list_evaluations(session: Session, skill_name: str | None, version: int | None,
-                     method: str | None, after: int | None, limit: int) -> ValidityPage:
+                     method: str | None, page: Page) -> ValidityPage:
     """A skill's evaluations in id order (of one version, or of all), one keyset page."""
     skill = get_skill(session, skill_name)
-    query = _WITH_VERSION.where(ModelVersion.skill_id == skill.id)
+    query = (select(ValidityEvaluation)
+             .join(ModelVersion, ModelVersion.id == ValidityEvaluation.model_version_id)
+             .where(ModelVersion.skill_id == skill.id))
     if version is not None:
-        get_version(session, skill, version)  # 404 for a version that does not exist
+        version_row(session, skill, version)  # NotFound for a version that does not exist
         query = query.where(ModelVersion.version == version)
     if method is not None:
         query = query.where(ValidityEvaluation.method == method)
-    if after is not None:
-        query = query.where(ValidityEvaluation.id > after)
-    rows = session.execute(query.order_by(ValidityEvaluation.id).limit(limit + 1)).all()
-    items = [validity_out(*row) for row in rows[:limit]]
-    return ValidityPage(items=items, next_after=items[-1].id if len(rows) > limit else None)
+    rows, next_after = keyset(session, query, ValidityEvaluation.id, page)
+    return ValidityPage(items=[ValidityOut.model_validate(r, from_attributes=True) for r in rows],
+                        next_after=next_after)
 
 
 def read_evaluation(session: Session, evaluation_id: int) -> ValidityOut:
-    row = session.execute(_WITH_VERSION.where(ValidityEvaluation.id == evaluation_id)).first()
-    if row is None:
-        raise not_found(f"validity evaluation {evaluation_id}")
-    return validity_out(*row)
+    row = row_by_id(session, ValidityEvaluation, evaluation_id,
+                    NotFound(f"validity evaluation {evaluation_id}"))
+    return ValidityOut.model_validate(row, from_attributes=True)

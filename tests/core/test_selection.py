@@ -1,10 +1,12 @@
 """Global model fitting and model selection: known answers and the documented edge cases."""
 
+import json
+
 import numpy as np
 import pytest
 
 from gpdmp import PolynomialModel, SelectionSettings, fit_global_model, select_orders
-from gpdmp.selection import admissible_orders, replicate_noise_scale
+from gpdmp.selection import SelectionResult, admissible_orders, replicate_noise_scale
 
 
 def smooth_noise(rng, k, n, scale):
@@ -93,8 +95,9 @@ def test_table_has_every_criterion_and_order_and_finite_values():
     six = select_orders(l[:6], w[:6])
     assert six.table["aicc"][0][4] == float("inf")     # K - J - 1 = 0
     assert np.isfinite(six.table["aicc"][0][3])
-    d = sel.to_dict()
-    assert d["orders"] == list(sel.orders)
+    d = sel.to_dict(["y", "z"])
+    assert d["orders"] == dict(zip(["y", "z"], sel.orders, strict=True))
+    assert six.to_dict(["y", "z"])["table"]["aicc"]["y"]["4"] is None  # JSON has no infinity
 
 
 def test_small_k_and_noise_scale_fallbacks():
@@ -146,7 +149,7 @@ def test_bad_inputs():
     with pytest.raises(ValueError):
         select_orders([0.3, np.nan], np.ones((2, 2, 55)))
     with pytest.raises(ValueError):
-        SelectionSettings(criterion="xic")
+        SelectionSettings(criterion="xic")  # type: ignore[arg-type]
     with pytest.raises(ValueError):
         SelectionSettings(noise_scale=-1.0)
 
@@ -204,3 +207,36 @@ def test_replicates_option_needs_one_scale_per_dimension():
     settings = SelectionSettings(noise_scale="replicates", replicate_scale=(1.0,))
     with pytest.raises(ValueError, match="dimensions"):
         select_orders(np.linspace(0.3, 0.4, 4), np.zeros((4, 2, 3)), settings)
+
+
+def test_the_json_form_states_every_criterions_choice_and_reads_back():
+    rng = np.random.default_rng(6)
+    l = np.linspace(0.3, 0.45, 6)
+    w = np.stack([np.outer((l - 0.3) ** 2 * 100, np.ones(9)), rng.normal(size=(6, 9))], axis=1)
+    sel = select_orders(l, w)
+    d = sel.to_dict(["y", "z"])
+    assert set(d) == {"criterion", "orders", "choices", "table", "noise_scale", "n_samples"}
+    assert d["choices"] == {c: dict(zip(["y", "z"], sel.chosen(c), strict=True))
+                            for c in sel.table}
+    assert d["choices"][d["criterion"]] == d["orders"]
+    assert d["table"]["aicc"]["y"]["4"] is None and sel.table["aicc"][0][4] == float("inf")
+    assert SelectionResult.from_dict(d, ["y", "z"]) == sel
+    # The dimensions' order comes from `dims`, not from the keys (JSONB sorts them).
+    swapped = {**d, "noise_scale": dict(reversed(d["noise_scale"].items()))}
+    assert SelectionResult.from_dict(swapped, ["y", "z"]) == sel
+    # The form the service stored before (no orders, no choices) reads the same: both follow
+    # from the table.
+    old = {k: v for k, v in d.items() if k not in ("orders", "choices")}
+    assert SelectionResult.from_dict(old, ["y", "z"]) == sel
+    assert SelectionResult.from_dict(json.loads(json.dumps(d))).to_dict(["y", "z"]) == d
+    with pytest.raises(ValueError):
+        sel.to_dict(["y"])
+
+
+@pytest.mark.parametrize("bad", [{"max_order": 11}, {"max_order": True}, {"max_order": 2.0},
+                                 {"noise_scale": 1e-13}, {"noise_scale": float("nan")},
+                                 {"variance_floor": 2.0}, {"admissible": "any"},
+                                 {"colour": 1}])
+def test_settings_refuse_what_their_annotations_refuse(bad):
+    with pytest.raises(ValueError):
+        SelectionSettings.from_dict(bad)

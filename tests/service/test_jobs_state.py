@@ -14,7 +14,6 @@ import threading
 
 import httpx
 import pytest
-from fastapi import HTTPException
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, invariant, precondition, rule
@@ -23,6 +22,7 @@ from sqlalchemy import func, select
 from gpdmp.service import jobs
 from gpdmp.service.caches import Caches
 from gpdmp.service.db import make_engine, read_session, write_session
+from gpdmp.service.errors import QueueRefusal
 from gpdmp.service.migrate import upgrade
 from gpdmp.service.schemas import JobComplete, JobCreate, JobFail, JobHeartbeat
 from gpdmp.service.skills import ensure_default_skills
@@ -35,18 +35,11 @@ WORKERS = ("w0", "w1", "w2")
 CLOCK = [dt.datetime(2026, 1, 1, tzinfo=dt.UTC)]
 
 
-def test_the_transition_table_never_leaves_an_ended_state():
-    assert all(src not in jobs.ENDED for src, _ in jobs.TRANSITIONS)
-    reachable = {dst for _, dst in jobs.TRANSITIONS}
-    assert reachable == {jobs.QUEUED, jobs.RUNNING, *jobs.ENDED}
-
-
 def _refused(call) -> bool:
-    """Run ``call``; True if the queue refused it with a 409."""
+    """Run ``call``; True if the queue refused it (NotAllowed or LeaseLost: a 409)."""
     try:
         call()
-    except HTTPException as exc:
-        assert exc.status_code == 409, exc.detail
+    except QueueRefusal:
         return True
     return False
 
@@ -82,8 +75,9 @@ def queue_machine(engine, weights: dict[str, list[float]]):
         def submit(self) -> None:
             body = JobCreate(task={"length": 0.40}, init="demonstration")
             with write_session(engine) as session:
-                answer, _ = jobs.submit(session, caches, body, None, max_attempts=3, now=self.now)
-            self.ids.append(answer["id"])
+                answer = jobs.submit(session, caches.specs, body, None, max_attempts=3,
+                                     now=self.now)
+            self.ids.append(answer.content["id"])
 
         @rule(worker=st.sampled_from(WORKERS))
         def claim(self, worker: str) -> None:
@@ -125,8 +119,8 @@ def queue_machine(engine, weights: dict[str, list[float]]):
             body = JobComplete(lease_token=token, weights=weights, reward=0.9,
                                progress={"rollouts": 20})
             with write_session(engine) as session:
-                refused = _refused(lambda: jobs.complete(session, caches, job_id, body,
-                                                         now=self.now))
+                refused = _refused(lambda: jobs.complete(session, caches.specs, caches.stacks,
+                                                         job_id, body, now=self.now))
             assert refused != expected
 
         @precondition(lambda self: self.held)

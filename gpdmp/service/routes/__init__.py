@@ -2,21 +2,44 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Annotated, Any
 
+from fastapi import Depends, Query
 from fastapi.responses import JSONResponse
 
+from gpdmp.service.pages import Page
+from gpdmp.service.repository import Keyed
 from gpdmp.service.schemas import ErrorMessage, FieldErrors
+from gpdmp.service.types import DbInt
 
 
-def created(status_code: int, content: dict[str, Any], location: str,
-            replayed: bool) -> JSONResponse:
+def created(status_code: int, answer: Keyed, location: str) -> JSONResponse:
     """The answer of a create honouring an Idempotency-Key: ``Location`` of the new resource,
     and ``Idempotent-Replayed: true`` when it is the stored answer of an earlier request."""
     headers = {"Location": location}
-    if replayed:
+    if answer.replayed:
         headers["Idempotent-Replayed"] = "true"
-    return JSONResponse(status_code=status_code, content=content, headers=headers)
+    return JSONResponse(status_code=status_code, content=answer.content, headers=headers)
+
+
+# Keyset pagination (gpdmp.service.pages), the query of every list: ``?after=&limit=``. Async
+# dependencies: a sync one would cost a thread-pool hop per request.
+async def _page(
+    after: Annotated[DbInt | None, Query(description="keyset cursor: next_after")] = None,
+    limit: Annotated[int, Query(ge=1, le=500)] = 100,
+) -> Page:
+    return Page(after=after, limit=limit)
+
+
+async def _version_page(
+    after: Annotated[DbInt | None, Query(description="keyset cursor: a version number")] = None,
+    limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+) -> Page:
+    return Page(after=after, limit=limit)
+
+
+Paged = Annotated[Page, Depends(_page)]
+PagedVersions = Annotated[Page, Depends(_version_page)]  # model versions: cheap rows, longer pages
 
 
 # ---- declared answers (the OpenAPI document's `responses`) ---------------------------------------

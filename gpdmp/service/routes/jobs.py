@@ -6,16 +6,13 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Header, Query, Request, Response
+from fastapi import APIRouter, Header, Request, Response
 from fastapi.responses import JSONResponse
-from sqlalchemy import select
 
 from gpdmp.service import jobs
 from gpdmp.service.caches import AppCaches
 from gpdmp.service.db import ReadSession, WriteTransaction
-from gpdmp.service.errors import not_found
-from gpdmp.service.repository import get_skill
-from gpdmp.service.routes import INVALID, WITH_BODY, created, error, location
+from gpdmp.service.routes import INVALID, WITH_BODY, Paged, created, error, location
 from gpdmp.service.schemas import (
     HeartbeatAnswer,
     JobClaim,
@@ -29,8 +26,8 @@ from gpdmp.service.schemas import (
     JobStatus,
     Lease,
 )
-from gpdmp.service.tables import Job, Skill, utcnow
-from gpdmp.service.types import DbInt, RowId, SkillName, exists_in_db_range, safe_text
+from gpdmp.service.tables import utcnow
+from gpdmp.service.types import RowId, SkillName, safe_text
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
 _CONFLICT = error(409, "not the current lease, or the job has ended")
@@ -39,13 +36,6 @@ _UNKNOWN = error(404, "unknown job")
 
 def _settings(request: Request):
     return request.app.state.settings
-
-
-def _known(job_id: int) -> int:
-    """404 at once for an id no row can have (outside the database's INTEGER bounds)."""
-    if not exists_in_db_range(job_id):
-        raise not_found(f"job {job_id}")
-    return job_id
 
 
 @router.post("", status_code=202, response_model=JobOut, operation_id="submit_job",
@@ -60,48 +50,34 @@ def submit_job(
     """Queue a learning job. A repeat with the same ``Idempotency-Key`` returns the first job
     and queues nothing new; the same key with a different body is refused (422)."""
     max_attempts = _settings(request).job_max_attempts
-    answer, replayed = write(lambda session: jobs.submit(
-        session, caches, body, idempotency_key, max_attempts=max_attempts, now=utcnow()))
-    return created(202, answer, f"/jobs/{answer['id']}", replayed)
+    answer = write(lambda session: jobs.submit(
+        session, caches.specs, body, idempotency_key, max_attempts=max_attempts, now=utcnow()))
+    return created(202, answer, f"/jobs/{answer.content['id']}")
 
 
 @router.get("", response_model=JobPage, operation_id="list_jobs",
             responses={**INVALID, **error(404, "unknown skill")})
 def list_jobs(
     session: ReadSession,
+    page: Paged,
     status: JobStatus | None = None,
     skill: SkillName | None = None,
-    after: Annotated[DbInt | None, Query(description="keyset cursor: next_after")] = None,
-    limit: Annotated[int, Query(ge=1, le=500)] = 100,
 ) -> JobPage:
     """Jobs in id order (oldest first), one page at a time. Each job's learning curve is
     thinned to at most 100 points here; ``GET /jobs/{id}`` has it in full."""
-    query = select(Job, Skill.name).join(Skill, Skill.id == Job.skill_id)
-    if skill:
-        query = query.where(Job.skill_id == get_skill(session, skill).id)
-    if status:
-        query = query.where(Job.status == status)
-    if after is not None:
-        query = query.where(Job.id > after)
-    rows = session.execute(query.order_by(Job.id).limit(limit + 1)).all()
-    items = [jobs.job_out(job, name, full_curve=False) for job, name in rows[:limit]]
-    return JobPage(items=items, next_after=items[-1].id if len(rows) > limit else None)
+    return jobs.list_jobs(session, skill, status, page)
 
 
 @router.get("/{job_id}", response_model=JobOut, operation_id="get_job",
             responses={**INVALID, **_UNKNOWN})
 def read_job(job_id: RowId, session: ReadSession) -> JobOut:
-    job = session.get(Job, _known(job_id))
-    if job is None:
-        raise not_found(f"job {job_id}")
-    return jobs.job_out(job, jobs.skill_name(session, job))
+    return jobs.read(session, job_id)
 
 
 @router.post("/{job_id}/cancel", response_model=JobOut, operation_id="cancel_job",
              responses={**INVALID, **_UNKNOWN, **error(409, "the job has already ended")})
 def cancel_job(job_id: RowId, write: WriteTransaction) -> JobOut:
     """Cancel a queued or running job; its worker stops at its next heartbeat."""
-    _known(job_id)
     return write(lambda session: jobs.cancel(session, job_id, now=utcnow()))
 
 
@@ -113,7 +89,6 @@ def claim_job(body: JobClaim, request: Request, write: WriteTransaction) -> Resp
     lease_seconds = _settings(request).job_lease_seconds
 
     def transaction(session):
-        jobs.check_skills(session, body.skills)
         claimed = jobs.claim(session, body.worker, body.skills, lease_seconds=lease_seconds,
                              now=utcnow())
         if claimed is None:
@@ -133,7 +108,6 @@ def heartbeat_job(job_id: RowId, body: JobHeartbeat, request: Request,
                   write: WriteTransaction) -> HeartbeatAnswer:
     """Extend the lease and report progress; ``cancelled: true`` tells the worker to stop."""
     lease_seconds = _settings(request).job_lease_seconds
-    _known(job_id)
     return write(lambda session: jobs.heartbeat(session, job_id, body,
                                                 lease_seconds=lease_seconds, now=utcnow()))
 
@@ -141,17 +115,15 @@ def heartbeat_job(job_id: RowId, body: JobHeartbeat, request: Request,
 @router.post("/{job_id}/complete", response_model=JobDone, operation_id="complete_job",
              responses={**WITH_BODY, **_UNKNOWN, **_CONFLICT})
 def complete_job(job_id: RowId, body: JobComplete, write: WriteTransaction,
-                 caches: AppCaches) -> JSONResponse:
+                 caches: AppCaches) -> JobDone:
     """Store the learned primitive (with ``job_id``), refit, and mark the job done, atomically.
     A repeat with the same lease returns the same primitive and stores nothing."""
-    _known(job_id)
-    return JSONResponse(write(lambda session: jobs.complete(session, caches, job_id, body,
-                                                            now=utcnow())))
+    return write(lambda session: jobs.complete(session, caches.specs, caches.stacks, job_id,
+                                               body, now=utcnow()))
 
 
 @router.post("/{job_id}/fail", response_model=JobOut, operation_id="fail_job",
              responses={**WITH_BODY, **_UNKNOWN, **_CONFLICT})
 def fail_job(job_id: RowId, body: JobFail, write: WriteTransaction) -> JobOut:
     """Report a failed attempt: retried while attempts remain (``retryable``), else ended."""
-    _known(job_id)
     return write(lambda session: jobs.fail(session, job_id, body, now=utcnow()))

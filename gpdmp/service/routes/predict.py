@@ -2,21 +2,19 @@
 
 from __future__ import annotations
 
-from typing import get_args
-
 from fastapi import APIRouter, Request, Response
 from pydantic import TypeAdapter, ValidationError
 
+from gpdmp.constants import METHODS
 from gpdmp.service.db import read_session
-from gpdmp.service.errors import invalid
+from gpdmp.service.errors import Invalid
 from gpdmp.service.prediction import predict
 from gpdmp.service.repository import current_skill
 from gpdmp.service.routes import INVALID, error
-from gpdmp.service.schemas import PREDICT_OPTIONS, TASK_ABS_MAX, Method, Prediction
+from gpdmp.service.schemas import PREDICT_OPTIONS, TASK_ABS_MAX, Prediction
 from gpdmp.service.types import DB_INT_MAX, SkillName, VersionNumber, query_number
 
 router = APIRouter(tags=["predict"])
-METHODS = get_args(Method)
 
 
 def _query(name: str, description: str, schema: dict) -> dict:
@@ -32,6 +30,7 @@ _PARAMETERS = [
            "other skills: their own names, vectors comma-separated",
            {"type": "number", "minimum": -TASK_ABS_MAX, "maximum": TASK_ABS_MAX}),
     _query("skill", "default: ball-in-cup", TypeAdapter(SkillName).json_schema()),
+    # The dashboard reads the methods from this enum (gpdmp.constants.METHODS).
     _query("method", "global model or a baseline on the same primitives",
            {"type": "string", "enum": list(METHODS), "default": "model"}),
     _query("version", "model version (default: current)",
@@ -46,7 +45,7 @@ def _checked(adapter: TypeAdapter, name: str, raw: str):
     try:
         return adapter.validate_strings(raw)
     except ValidationError as exc:
-        raise invalid(("query", name), exc.errors()[0]["msg"], raw) from None
+        raise Invalid(("query", name), exc.errors()[0]["msg"], raw) from None
 
 
 _VERSION = TypeAdapter(VersionNumber)
@@ -79,22 +78,22 @@ def predict_weights(request: Request) -> Response:
     query = request.query_params
     method = query.get("method", "model")
     if method not in METHODS:
-        raise invalid(("query", "method"), f"must be one of {list(METHODS)}", method)
+        raise Invalid(("query", "method"), f"must be one of {list(METHODS)}", method)
     version = _checked(_VERSION, "version", query["version"]) if "version" in query else None
     skill = _checked(_SKILL, "skill", query["skill"]) if "skill" in query else None
     include = query.get("include")
     if include not in (None, "trajectory"):
-        raise invalid(("query", "include"), "must be 'trajectory'", include)
+        raise Invalid(("query", "include"), "must be 'trajectory'", include)
     trajectory = include == "trajectory"
     # The session is opened here rather than through the ReadSession dependency: resolving a
     # generator dependency cost ~12 % of /predict's throughput under load (measured), and this
     # is the hot path. /health does the same.
     with read_session(request.app.state.engine) as session:
         caches = request.app.state.caches  # not a dependency either, for the same reason
-        spec, current = current_skill(session, caches, skill)
+        spec, current = current_skill(session, caches.specs, skill)
         vector = spec.parse_task(_task(query), ("query",))
         number = current if version is None else version
-        result = predict(session, caches, spec, number, vector, method=method,
+        result = predict(session, caches.predictors, spec, number, vector, method=method,
                          trajectory=trajectory,
                          max_gpr=request.app.state.settings.max_gpr_primitives)
     # Serialised by pydantic-core directly: jsonable_encoder on 110 floats costs more than the

@@ -10,7 +10,7 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from gpdmp.service.db import ReadSession, WriteTransaction
-from gpdmp.service.errors import conflict, encodable
+from gpdmp.service.errors import Conflict
 from gpdmp.service.repository import get_skill
 from gpdmp.service.routes import INVALID, WITH_BODY, error
 from gpdmp.service.schemas import SkillCreate, SkillOut
@@ -22,35 +22,16 @@ router = APIRouter(prefix="/skills", tags=["skills"])
 NameInPath = Annotated[SkillName, Path(description="the skill's name")]
 
 
-def _encodable(value):
-    # Rows stored before the edge refused lone surrogates (issue 8) must not make the whole
-    # listing unencodable: such text is shown escaped; such a skill can be deleted.
-    if isinstance(value, str):
-        return encodable(value)
-    if isinstance(value, list):
-        return [_encodable(v) for v in value]
-    if isinstance(value, dict):
-        return {encodable(k): _encodable(v) for k, v in value.items()}
-    return value
-
-
-def skill_out(skill: Skill) -> SkillOut:
-    return SkillOut(name=skill.name, description=encodable(skill.description),
-                    parameters=_encodable(skill.parameters), dmp=_encodable(skill.dmp),
-                    selection=_encodable(skill.selection),
-                    max_abs_weight=skill.max_abs_weight,
-                    current_version=skill.current_version, created_at=skill.created_at)
-
-
 @router.get("", response_model=list[SkillOut], operation_id="list_skills")
 def list_skills(session: ReadSession) -> list[SkillOut]:
-    return [skill_out(s) for s in session.scalars(select(Skill).order_by(Skill.name))]
+    return [SkillOut.model_validate(s, from_attributes=True)
+            for s in session.scalars(select(Skill).order_by(Skill.name))]
 
 
 @router.get("/{name}", response_model=SkillOut, operation_id="get_skill",
             responses={**INVALID, **error(404, "unknown skill")})
 def read_skill(name: NameInPath, session: ReadSession) -> SkillOut:
-    return skill_out(get_skill(session, name))
+    return SkillOut.model_validate(get_skill(session, name), from_attributes=True)
 
 
 _SKILL = "#/paths/~1skills~1{name}"
@@ -66,24 +47,24 @@ _NAME = {"name": "$response.body#/name"}
 def add_skill(body: SkillCreate, write: WriteTransaction) -> SkillOut:
     skill = write(lambda session: create_skill(session, body))
     if skill is None:
-        raise conflict(f"skill '{body.name}' already exists")
-    return skill_out(skill)
+        raise Conflict(f"skill '{body.name}' already exists")
+    return SkillOut.model_validate(skill, from_attributes=True)
 
 
 def _delete_skill(session: Session, name: str) -> None:
     skill = get_skill(session, name, lock=True)
     if session.scalar(select(exists().where(Primitive.skill_id == skill.id))):
-        raise conflict(f"skill '{name}' holds primitives (retracted ones count: they are kept "
+        raise Conflict(f"skill '{name}' holds primitives (retracted ones count: they are kept "
                        "for audit); only a skill without primitives can be deleted")
     if session.scalar(select(exists().where(Job.skill_id == skill.id))):
-        raise conflict(f"skill '{name}' has learning jobs (ended ones count: they are kept "
+        raise Conflict(f"skill '{name}' has learning jobs (ended ones count: they are kept "
                        "with their learning curves); only a skill without jobs can be deleted")
     session.delete(skill)
     try:
         session.commit()
     except IntegrityError as exc:  # another table's row still refers to the skill
         session.rollback()
-        raise conflict(f"skill '{name}' is still referred to: {exc.orig}") from None
+        raise Conflict(f"skill '{name}' is still referred to: {exc.orig}") from None
 
 
 @router.delete("/{name}", status_code=204, response_class=Response, operation_id="delete_skill",

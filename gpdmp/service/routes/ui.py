@@ -45,8 +45,7 @@ def install(app: FastAPI) -> set[str]:
 
     @app.get(DOCS_PATH, include_in_schema=False)
     def _docs() -> HTMLResponse:
-        assert app.openapi_url is not None  # the app keeps FastAPI's /openapi.json
-        return docs_page(app.openapi_url, app.title)
+        return docs_page(app.openapi_url or "/openapi.json", app.title)
 
     app.include_router(router)
     app.mount(UI_PATH, StaticFiles(directory=STATIC_DIR, html=True), name="ui")

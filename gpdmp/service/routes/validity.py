@@ -9,10 +9,9 @@ from fastapi.responses import JSONResponse
 
 from gpdmp.service.caches import AppCaches
 from gpdmp.service.db import ReadSession, WriteTransaction
-from gpdmp.service.errors import not_found
-from gpdmp.service.routes import INVALID, WITH_BODY, error, location
+from gpdmp.service.routes import INVALID, WITH_BODY, Paged, error, location
 from gpdmp.service.schemas import Method
-from gpdmp.service.types import DbInt, RowId, SkillName, VersionNumber, exists_in_db_range
+from gpdmp.service.types import RowId, SkillName, VersionNumber
 from gpdmp.service.validity import (
     ValidityCreate,
     ValidityOut,
@@ -31,7 +30,7 @@ router = APIRouter(prefix="/model/validity", tags=["model"])
 def add_validity(body: ValidityCreate, write: WriteTransaction, caches: AppCaches) -> JSONResponse:
     """Store where a model version (predicting with ``method``) was tested valid: per task,
     ``successes`` of ``trials`` perturbed rollouts on perturbation stream ``seed``."""
-    out = write(lambda session: add_evaluation(session, caches, body))
+    out = write(lambda session: add_evaluation(session, caches.specs, body))
     return JSONResponse(status_code=201, content=out.model_dump(mode="json"),
                         headers={"Location": f"/model/validity/{out.id}"})
 
@@ -40,19 +39,16 @@ def add_validity(body: ValidityCreate, write: WriteTransaction, caches: AppCache
             responses={**INVALID, **error(404, "unknown skill or model version")})
 def list_validity(
     session: ReadSession,
+    page: Paged,
     skill: SkillName | None = None,
     version: Annotated[VersionNumber | None, Query(description="default: every version")] = None,
     method: Method | None = None,
-    after: Annotated[DbInt | None, Query(description="keyset cursor: next_after")] = None,
-    limit: Annotated[int, Query(ge=1, le=500)] = 100,
 ) -> ValidityPage:
     """A skill's validity evaluations in id order, of one model version or of all."""
-    return list_evaluations(session, skill, version, method, after, limit)
+    return list_evaluations(session, skill, version, method, page)
 
 
 @router.get("/{evaluation_id}", response_model=ValidityOut, operation_id="get_validity",
             responses={**INVALID, **error(404, "unknown validity evaluation")})
 def read_validity(evaluation_id: RowId, session: ReadSession) -> ValidityOut:
-    if not exists_in_db_range(evaluation_id):
-        raise not_found(f"validity evaluation {evaluation_id}")
     return read_evaluation(session, evaluation_id)
