@@ -166,3 +166,76 @@ def test_a_populated_database_from_the_first_revision_upgrades_to_head(database_
         assert parameters == [{"name": "length", "nominal": [0.3, 0.45]}]
     finally:
         engine.dispose()
+
+
+def _insert_job(connection, jobs: sa.Table, job_id: int, status: str, now: dt.datetime) -> None:
+    connection.execute(jobs.insert().values(
+        id=job_id, skill_id=1, task={"length": 0.4}, init="model", method="model", seed=0,
+        max_rollouts=10, status=status, attempts=0, max_attempts=3, created_at=now,
+        updated_at=now))
+
+
+def test_job_status_check_keeps_the_data_and_refuses_a_bad_status(database_url,
+                                                                   test_client_class):
+    """0006: a database filled at 0005 (a job in every status, a model version whose selection
+    result has the form before 0006) upgrades with its data; the database then refuses a status
+    outside the queue's, and the old version is served in today's form (with every criterion's
+    choice); downgraded, the constraint is gone and the data stays."""
+    engine = make_engine(database_url)
+    now = dt.datetime(2026, 12, 17, tzinfo=dt.UTC)
+    statuses = ("queued", "running", "done", "failed", "dead", "cancelled")
+    # The stored form before 0006: no "orders", no "choices" (both follow from the table).
+    table = {"modified_bic": {"y": {"0": 5.0, "1": 2.0}}, "aic": {"y": {"0": 1.0, "1": 3.0}},
+             "aicc": {"y": {"0": 1.5, "1": None}}}
+    result = {"criterion": "modified_bic", "table": table, "noise_scale": {"y": 0.1},
+              "n_samples": 3}
+    try:
+        upgrade(database_url, "0005")
+        old = sa.MetaData()
+        old.reflect(engine)
+        with engine.begin() as connection:
+            connection.execute(old.tables["skills"].insert().values(
+                id=1, name="s", description="", dmp={
+                    "dims": ["y"], "duration": 1.0, "start": [0.0], "goal": [1.0],
+                    "n_kernels": 2}, parameters=[{"name": "length", "size": 1}],
+                selection={"criterion": "modified_bic"}, max_abs_weight=1e6, current_version=1,
+                created_at=now))
+            for i, status in enumerate(statuses, 1):
+                _insert_job(connection, old.tables["jobs"], i, status, now)
+            connection.execute(old.tables["primitives"].insert().values(
+                id=1, skill_id=1, task={"length": 0.4}, weights={"y": [0.0, 1.0]},
+                source="manual", created_at=now))
+            connection.execute(old.tables["model_versions"].insert().values(
+                id=1, skill_id=1, version=1, cause="insert", primitive_id=1, primitive_ids=[1],
+                n_primitives=1, orders={"y": 1}, model=None, selection_result=result,
+                selection={"criterion": "modified_bic"}, task_bounds=[[0.4, 0.4]],
+                created_at=now))
+        upgrade(database_url)
+        assert current_revision(engine) == head_revision() == "0006"
+        new = sa.MetaData()
+        new.reflect(engine)
+        with engine.connect() as connection:
+            kept = connection.execute(sa.select(new.tables["jobs"].c.status)
+                                      .order_by(new.tables["jobs"].c.id)).scalars().all()
+        assert tuple(kept) == statuses
+        with pytest.raises(sa.exc.IntegrityError), engine.begin() as connection:
+            _insert_job(connection, new.tables["jobs"], 99, "lost", now)
+        app = create_app(Settings(database_url=database_url))
+        with test_client_class(app) as client:
+            model = client.get("/model", params={"skill": "s"}).json()
+        assert model["orders"] == {"y": 1} and model["criterion"] == "modified_bic"
+        assert model["choices"] == {"modified_bic": {"y": 1}, "aic": {"y": 0}, "aicc": {"y": 0}}
+        assert model["table"] == table and model["n_samples"] == 3
+
+        downgrade(database_url, "0005")
+        assert current_revision(engine) == "0005"
+        with engine.begin() as connection:
+            _insert_job(connection, old.tables["jobs"], 99, "lost", now)  # no constraint now
+            count = connection.execute(sa.text("SELECT count(*) FROM jobs")).scalar()
+        assert count == len(statuses) + 1
+        # A database holding such a row is not migrated: nothing changes, the rows are named.
+        with pytest.raises(RuntimeError, match=r"99 \('lost'\)"):
+            upgrade(database_url)
+        assert current_revision(engine) == "0005"
+    finally:
+        engine.dispose()
