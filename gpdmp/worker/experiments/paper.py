@@ -184,13 +184,10 @@ class _Run:
         k = len(lengths)
         info = self.client.model(skill)
         dims = list(self.config.dims)
-        # Every criterion's choice, recomputed with the core on the stored primitives and the
-        # skill's own settings (the service's refit runs the same code; its choice is checked).
-        sel = select_orders(lengths, weights, SelectionSettings.from_dict(info["selection"]))
-        if list(sel.orders) != [info["orders"][d] for d in dims]:
-            raise RuntimeError(f"service orders {info['orders']} != core {sel.orders}")
-        chosen = {c: list(sel.chosen(c)) for c in sel.table}
-        # The replicate-s arm of the modified BIC on this database (for the incremental one the
+        # Every criterion's choice as the service's refit made it (GET /model: "choices").
+        chosen = {c: [by_dim[d] for d in dims] for c, by_dim in info["choices"].items()}
+        # The replicate-s arm of the modified BIC on this database: settings no stored skill
+        # has for the non-incremental database, so computed here (for the incremental one the
         # REPLICATES skill's service refit gives the same; reported in `replicate_arm`).
         rep = SelectionSettings(noise_scale="replicates",
                                 replicate_scale=tuple(self.replicate_scale))
@@ -203,7 +200,9 @@ class _Run:
             model = PolynomialModel(orders).fit(lengths, weights)
             return lambda x: model.predict([x])[0]
 
-        out = {"K": k, "db_lengths": lengths.tolist(), "table": sel.to_dict()["table"],
+        # The table per criterion as a list over dimensions, as the report reads it.
+        table = {c: [by_dim[d] for d in dims] for c, by_dim in info["table"].items()}
+        out = {"K": k, "db_lengths": lengths.tolist(), "table": table,
                "orders": [info["orders"][d] for d in dims], "chosen": chosen,
                "noise_scale": [info["noise_scale"][d] for d in dims],
                "selection": info["selection"], "models": {}}
