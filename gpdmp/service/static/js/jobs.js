@@ -1,13 +1,17 @@
 // Learning jobs (the service's job queue): submit, follow live progress (rollouts, best return,
-// learning curve), cancel. Shown only where the service's OpenAPI lists /jobs.
+// learning curve), cancel. Shown only where the service's OpenAPI lists /jobs. A job has ended
+// when the service has set its `finished_at` (done, failed, dead or cancelled: nothing changes
+// it any more); the form's task boxes come from the skill, its options from the OpenAPI document.
 import { api, apiAll, ApiError } from "./api.js";
 import { $, fill, h, num } from "./dom.js";
+import { initLabel, style } from "./methods.js";
 import { plot } from "./plot.js";
+import * as task from "./task.js";
 
 const ACTIVE_MS = 1000;  // poll while a job is queued or running
 const IDLE_MS = 5000;
 const SHOWN = 30;        // newest jobs in the table
-const ENDED = new Set(["done", "failed", "dead", "cancelled"]);
+const ended = (job) => job.finished_at !== null && job.finished_at !== undefined;
 
 let enabled = false;
 let selected = null;     // job id whose learning curve is plotted
@@ -20,6 +24,8 @@ export async function init(state, available) {
   stateRef = state;
   $("#jobs-panel").hidden = !available;
   if (!available) return;
+  $("#job-init").replaceChildren(...state.inits.map((i) => h("option", { value: i }, initLabel(i))));
+  $("#job-method").replaceChildren(...state.methods.map((m) => h("option", { value: m }, style(m).label)));
   $("#job-form").addEventListener("submit", (event) => {
     event.preventDefault();
     submit(state);
@@ -31,12 +37,16 @@ export async function init(state, available) {
   });
 }
 
+// A new skill: one number box per task component, starting at the prediction's task.
 export function configure(state) {
   if (!enabled) return;
-  const box = $("#job-length");
-  const [lo, hi] = state.axis;
-  Object.assign(box, { min: String(lo), max: String(hi), step: "0.001" });
-  if (!box.value) box.value = String(state.length ?? lo);
+  $("#job-task").replaceChildren(...state.components.map((c) => {
+    const [lo, hi] = state.axes[c.key];
+    return h("label", {}, `${task.withUnit(c)} `, h("input", {
+      type: "number", id: `job-${c.key}`, name: `task-${c.key}`, required: true, min: String(lo),
+      max: String(hi), step: String(task.step(state.axes[c.key])), value: String(task.valueOf(state.task, c)),
+    }));
+  }));
   schedule(0);
 }
 
@@ -53,7 +63,7 @@ async function poll() {
   } catch (error) {
     $("#job-form-status").textContent = `jobs: ${error.message}`;
   }
-  schedule(jobs.some((j) => !ENDED.has(j.status)) ? ACTIVE_MS : IDLE_MS);
+  schedule(jobs.some((j) => !ended(j)) ? ACTIVE_MS : IDLE_MS);
 }
 
 function details(error) {
@@ -66,12 +76,9 @@ async function submit(state) {
   const status = $("#job-form-status");
   // By name through namedItem: form.elements.length is the number of controls.
   const value = (name) => form.elements.namedItem(name).value;
-  const body = {
-    skill: state.skill.name,
-    task: { [state.param.name]: Number(value("task")) },
-    init: value("init"),
-    method: value("method"),
-  };
+  let jobTask = {};
+  for (const c of state.components) jobTask = task.withValue(jobTask, c, Number(value(`task-${c.key}`)));
+  const body = { skill: state.skill.name, task: jobTask, init: value("init"), method: value("method") };
   for (const name of ["seed", "max_rollouts"]) if (value(name) !== "") body[name] = Number(value(name));
   status.textContent = "queueing...";  // so the answer below is told from an earlier one
   try {
@@ -106,14 +113,13 @@ function resultCell(job) {
 }
 
 function render() {
-  const param = stateRef.param.name;
   const shown = [...jobs].reverse().slice(0, SHOWN);
   fill($("#jobs tbody"), shown.map((job) => h("tr", {
     id: `job-${job.id}`, class: job.id === selected ? "selected" : null,
     dataset: { jobId: job.id, status: job.status },
   },
   h("td", {}, job.id),
-  h("td", {}, num(job.task?.[param])),
+  h("td", {}, task.text(stateRef, job.task ?? {}, num)),
   h("td", {}, `${job.init}${job.init === "demonstration" ? "" : ` (${job.method})`}`
     + (job.start_version ? ` v${job.start_version}` : "")),
   h("td", { class: `status status-${job.status}` }, job.status),
@@ -123,7 +129,7 @@ function render() {
   h("td", {}, resultCell(job)),
   h("td", {},
     h("button", { type: "button", onclick: () => select(job.id), "aria-label": `learning curve of job ${job.id}` }, "curve"),
-    ENDED.has(job.status) ? null
+    ended(job) ? null
       : h("button", { type: "button", class: "cancel", onclick: () => cancel(job.id), "aria-label": `cancel job ${job.id}` }, "cancel")))));
   const job = jobs.find((j) => j.id === selected) ?? shown[0];
   const curve = job?.progress?.curve ?? [];

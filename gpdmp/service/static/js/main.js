@@ -1,31 +1,33 @@
 // The dashboard: loads a skill through the public JSON API and renders every panel; polls the
 // skill's current model version so inserts and retractions (e.g. by jobs) show up by themselves.
+// What a skill is (its task components, its DMP dimensions) comes from GET /skills/{name}; which
+// prediction methods and job options exist from the OpenAPI document. `?skill=NAME` opens that
+// skill.
 import { api, apiAll } from "./api.js";
 import { $, h, setStatus } from "./dom.js";
 import * as jobs from "./jobs.js";
+import { fromOpenApi } from "./methods.js";
 import * as model from "./model.js";
 import { plotData } from "./plot.js";
 import * as prediction from "./prediction.js";
 import * as primitives from "./primitives.js";
+import * as task from "./task.js";
 import * as validity from "./validity.js";
 
 const POLL_MS = 3000;
 
-// Everything the panels show, as the API returned it. `param` is the skill's (first scalar)
-// task parameter, e.g. {name: "length", unit: "m", nominal: [0.3, 0.45], limits: [0.2, 0.6]}.
-// `length` is the task parameter's value the prediction panel shows; `axis` its slider range.
+// Everything the panels show, as the API returned it. `components` are the skill's task
+// components (js/task.js), `axes` their ranges by key, `task` the prediction panel's task (a
+// task dict, as the API takes it), `axis` the component the task-axis plots run along and
+// `plane` the two that span the task plane (indices into `components`).
 const state = {
-  skill: null, param: null, version: 0, model: null, primitives: [], history: [], axis: [0, 1],
-  length: undefined,
+  skill: null, components: [], dims: [], axes: {}, task: {}, axis: 0, plane: [0, 1],
+  version: 0, model: null, primitives: [], history: [],
+  methods: [], defaultMethod: "model", inits: [],
 };
 window.gpdmp = { state, plotData };
 
-function taskAxis(param) {
-  const [lo, hi] = param.limits ?? param.nominal ?? [0, 1];
-  return [lo, hi];
-}
-
-async function refresh() {
+async function fetchAll() {
   const { skill } = state;
   const [items, history] = await Promise.all([
     apiAll("/primitives", { skill: skill.name, include_retracted: true }),
@@ -36,27 +38,43 @@ async function refresh() {
   state.version = version;
   state.primitives = items;
   state.history = history;
+}
+
+function renderAll() {
   primitives.render(state);
   model.render(state);
   prediction.render(state);
+}
+
+async function refresh() {
+  await fetchAll();
+  renderAll();
   await validity.load(state);
-  setStatus(version ? `model version ${version}` : "no primitives yet", "ok");
+  setStatus(state.version ? `model version ${state.version}` : "no primitives yet", "ok");
 }
 
 async function loadSkill(name) {
   const skill = await api(`/skills/${encodeURIComponent(name)}`);
   state.skill = skill;
-  state.param = skill.parameters.find((p) => (p.size ?? 1) === 1) ?? null;
-  if (!state.param) {
-    setStatus(`skill ${name}: the dashboard needs a scalar task parameter`, "error");
-    return;
-  }
-  state.axis = taskAxis(state.param);
-  for (const node of document.querySelectorAll(".param-name")) node.textContent =
-    `${state.param.name} (${state.param.unit || "-"})`;
+  state.components = task.components(skill);
+  state.dims = skill.dmp.dims;
+  state.axis = 0;
+  state.plane = [0, Math.min(1, state.components.length - 1)];
+  await fetchAll();
+  // Ranges from the skill's limits (else its nominal range, else the fitted primitives).
+  state.axes = Object.fromEntries(state.components.map((c) => [c.key, task.axis(c, state.model)]));
+  state.task = task.middle(state);
   prediction.configure(state);
+  primitives.configure(state, () => {
+    primitives.render(state);
+    validity.show(state);
+  });
+  validity.configure(state);
   jobs.configure(state);
-  await refresh();
+  renderAll();
+  await validity.load(state);
+  setStatus(state.version ? `model version ${state.version}` : "no primitives yet", "ok");
+  document.body.dataset.skill = skill.name;  // tests wait for this
 }
 
 async function poll() {
@@ -71,9 +89,11 @@ async function poll() {
 }
 
 async function start() {
-  prediction.init(state, primitives.markLength);
-  validity.init(state);
   const [skills, openapi] = await Promise.all([api("/skills"), api("/openapi.json")]);
+  Object.assign(state, fromOpenApi(openapi));
+  prediction.init(state, () => primitives.markTask(state));
+  prediction.methods(state);
+  validity.init(state);
   // The jobs panel appears only where the service has the job queue (its OpenAPI says so).
   await jobs.init(state, "/jobs" in openapi.paths);
   const select = $("#skill");
@@ -83,7 +103,9 @@ async function start() {
     setStatus("the service has no skills", "error");
     return;
   }
-  const preferred = skills.find((s) => s.name === "ball-in-cup") ?? skills[0];
+  const asked = new URLSearchParams(window.location.search).get("skill");
+  const preferred = skills.find((s) => s.name === asked) ?? skills.find((s) => s.name === "ball-in-cup")
+    ?? skills[0];
   select.value = preferred.name;
   await loadSkill(preferred.name);
   document.body.dataset.ready = "true";  // tests wait for this

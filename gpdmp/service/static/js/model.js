@@ -1,8 +1,8 @@
 // The model panel (orders per dimension and every criterion's cost per order) and the version
 // history (orders and K over versions, what each insert or retraction changed).
 import { $, fill, h, num, orders, when } from "./dom.js";
-import { plot, uPlot } from "./plot.js";
-import { taskBounds } from "./primitives.js";
+import { destroyOthers, plot, uPlot } from "./plot.js";
+import * as task from "./task.js";
 
 const CRITERION_COLORS = ["#1f63b4", "#d97000", "#23913a", "#b8323c", "#7b4fb0", "#6b6b6b"];
 const DIM_COLORS = ["#1f63b4", "#d97000", "#23913a", "#b8323c"];
@@ -26,15 +26,17 @@ export function render(state) {
   if (!m) {
     $("#model-summary").textContent = "No model version yet: store a primitive (POST /primitives).";
     container.replaceChildren();
+    destroyOthers("criteria-", []);
     $("#criteria-table").replaceChildren();
     return;
   }
-  const fitted = taskBounds(m, state.param);
+  const fitted = state.components.map((c) => [c, task.bounds(m, c)]).filter(([, b]) => b)
+    .map(([c, b]) => `${state.components.length > 1 ? `${c.label} ` : ""}${num(b[0])}-${num(b[1])} ${c.unit}`.trim());
   $("#model-summary").replaceChildren(
     `Version ${m.version} (${m.cause} of primitive ${m.primitive_id}), fitted on K = ${m.n_primitives}`
     + ` primitives; orders chosen by ${m.criterion}: `,
     h("strong", { id: "model-orders" }, orders(m.orders)),
-    fitted ? `; task bounds ${num(fitted[0])}-${num(fitted[1])} ${state.param.unit}` : "",
+    fitted.length ? `; task bounds ${fitted.join(", ")}` : "",
   );
   const table = m.table ?? {};
   const criteria = Object.keys(table);
@@ -43,6 +45,7 @@ export function render(state) {
   // would pick), on an asinh scale: the criteria differ by orders of magnitude.
   const divs = dims.map((dim) => $(`#plot-criteria-${dim}`) ?? h("div", { class: "plot", id: `plot-criteria-${dim}` }));
   container.replaceChildren(...divs);
+  destroyOthers("criteria-", dims.map((dim) => `criteria-${dim}`));  // another skill's dimensions
   dims.forEach((dim, i) => {
     const ordersOf = [...new Set(criteria.flatMap((c) => Object.keys(table[c][dim] ?? {})))].map(Number).sort((a, b) => a - b);
     const relative = criteria.map((c) => {

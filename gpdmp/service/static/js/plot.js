@@ -3,7 +3,7 @@
 import uPlot from "../vendor/uplot/uPlot.esm.js";
 
 export { uPlot };
-export const METHOD_COLORS = { model: "#1f63b4", lwr: "#d97000", gpr: "#23913a", nearest: "#b8323c" };
+export const ACCENT = "#1f63b4";
 export const FAINT = "rgba(70, 70, 70, 0.2)";
 export const GREY = "#9a9a9a";
 
@@ -112,6 +112,12 @@ export function plot(name, el, spec, data) {
   p.resize.observe(el);
   plots[name] = p;
   return p;
+}
+
+// Destroy every plot whose name starts with `prefix` and is not in `keep` (e.g. the plots of
+// the previous skill's DMP dimensions).
+export function destroyOthers(prefix, keep) {
+  for (const name of Object.keys(plots)) if (name.startsWith(prefix) && !keep.includes(name)) destroy(name);
 }
 
 export function destroy(name) {

@@ -1,95 +1,109 @@
-// The prediction panel: a slider and a number box for the task parameter; y(t), z(t) and the
-// y-z path predicted by each chosen method (GET /predict?include=trajectory at the displayed
-// model version), the stored primitives' own trajectories faint behind.
+// The prediction panel: a slider and a number box per task component; per DMP dimension d(t),
+// and the path of the first two dimensions, as predicted by each chosen method
+// (GET /predict?include=trajectory at the displayed model version), the stored primitives' own
+// trajectories faint behind. The task's components and the dimensions come from the skill,
+// the methods from the OpenAPI document.
 import { api } from "./api.js";
 import { $, debounce, fill, h, num, orders, setStatus } from "./dom.js";
-import { FAINT, METHOD_COLORS, plot, xyPath } from "./plot.js";
-import { taskBounds } from "./primitives.js";
+import { drawOrder, style } from "./methods.js";
+import { destroyOthers, FAINT, plot, xyPath } from "./plot.js";
+import * as task from "./task.js";
 
 const DEBOUNCE_MS = 150;
 const MAX_STORED = 40;   // stored trajectories drawn behind (each one request, cached per version)
-const METHOD_LABELS = { model: "global model", lwr: "LWR", gpr: "GPR", nearest: "nearest" };
-// Baselines dashed and drawn first, so the global model stays visible where they agree.
-const METHOD_DASH = { model: undefined, lwr: [7, 3], gpr: [2, 3], nearest: [10, 3, 2, 3] };
-const DRAW_ORDER = ["nearest", "gpr", "lwr", "model"];
 
 let latest = 0;          // sequence number of the newest update; older answers are dropped
 let inFlight = null;     // AbortController of the predictions being fetched
 const storedCache = new Map();  // "skill@version" -> Promise<[{task, trajectory}]>
-let onLengthChange = () => {};
+let onTaskChange = () => {};
+let schedule = () => {};
 
-const range = () => $("#length-range");
-const numberBox = () => $("#length-number");
-const chosenMethods = () => {
+const range = (c) => $(`#${c.key}-range`);
+const numberBox = (c) => $(`#${c.key}-number`);
+const chosenMethods = (state) => {
   const chosen = new Set([...document.querySelectorAll("#methods input[name=method]:checked")].map((i) => i.value));
-  return DRAW_ORDER.filter((m) => chosen.has(m));
+  return drawOrder(state.methods, state.defaultMethod).filter((m) => chosen.has(m));
 };
+// The plots' names: one per dimension and the path of the first two.
+const timePlot = (dim) => `pred-${dim}`;
+const pathPlot = (state) => (state.dims.length > 1 ? `pred-${state.dims[0]}${state.dims[1]}` : null);
 
-export function init(state, onLength) {
-  onLengthChange = onLength;
-  const schedule = debounce(() => update(state), DEBOUNCE_MS);
-  range().addEventListener("input", () => {
-    numberBox().value = range().value;
-    setLength(state, Number(range().value));
-    schedule();
-  });
-  numberBox().addEventListener("change", () => {
-    const value = Number(numberBox().value);
-    const [lo, hi] = state.axis;
-    if (!Number.isFinite(value) || value < lo || value > hi) {
-      numberBox().setCustomValidity(`between ${lo} and ${hi}`);
-      numberBox().reportValidity();
-      return;
-    }
-    numberBox().setCustomValidity("");
-    range().value = String(value);
-    setLength(state, value);
-    schedule();
-  });
-  for (const box of document.querySelectorAll("#methods input, #show-stored")) {
-    box.addEventListener("change", () => update(state));
-  }
+export function init(state, onTask) {
+  onTaskChange = onTask;
+  schedule = debounce(() => update(state), DEBOUNCE_MS);
+  $("#show-stored").addEventListener("change", () => update(state));
 }
 
-function setLength(state, value) {
-  state.length = value;
-  onLengthChange(value);
+// The methods' checkboxes, once: every method of GET /predict, all checked.
+export function methods(state) {
+  $("#methods").replaceChildren(h("legend", {}, "Methods"), ...state.methods.map((m) => h("label", {},
+    h("input", { type: "checkbox", name: "method", value: m, checked: true, onchange: () => update(state) }),
+    ` ${style(m).label}`)));
+}
+
+function setValue(state, c, value) {
+  state.task = task.withValue(state.task, c, value);
+  onTaskChange(state.task);
   rangesNote(state);
 }
 
-export function configure(state) {
-  const [lo, hi] = state.axis;
-  for (const input of [range(), numberBox()]) {
-    input.min = String(lo);
-    input.max = String(hi);
-    input.step = "0.001";
-  }
-  const label = `${state.param.name} (${state.param.unit || "-"})`;
-  $("#length-label").textContent = label;
-  numberBox().setAttribute("aria-label", `${label}, exact value`);
-  if (state.length === undefined || state.length < lo || state.length > hi) {
-    const [nlo, nhi] = state.param.nominal ?? state.axis;
-    state.length = Math.round(((nlo + nhi) / 2) * 1000) / 1000;
-  }
-  range().value = numberBox().value = String(state.length);
+function control(state, c) {
+  const [lo, hi] = state.axes[c.key];
+  const step = String(task.step(state.axes[c.key]));
+  const label = task.withUnit(c);
+  const attrs = { min: String(lo), max: String(hi), step, value: String(task.valueOf(state.task, c)) };
+  const slider = h("input", { type: "range", id: `${c.key}-range`, "aria-labelledby": `${c.key}-label`, ...attrs });
+  const box = h("input", { type: "number", id: `${c.key}-number`, "aria-label": `${label}, exact value`, ...attrs });
+  slider.addEventListener("input", () => {
+    box.value = slider.value;
+    setValue(state, c, Number(slider.value));
+    schedule();
+  });
+  box.addEventListener("change", () => {
+    const value = Number(box.value);
+    if (!Number.isFinite(value) || value < lo || value > hi) {
+      box.setCustomValidity(`between ${lo} and ${hi}`);
+      box.reportValidity();
+      return;
+    }
+    box.setCustomValidity("");
+    slider.value = String(value);
+    setValue(state, c, value);
+    schedule();
+  });
+  return h("div", { class: "task-control", dataset: { component: c.key } },
+    h("label", { for: `${c.key}-range`, id: `${c.key}-label` }, label), slider, box,
+    h("div", { class: "ruler", "aria-hidden": "true" },
+      h("span", { class: "nominal-range" }), h("span", { class: "task-bounds" })));
 }
 
-// Position as a percentage of the slider's axis.
-const pct = (state, x) => (100 * (x - state.axis[0])) / (state.axis[1] - state.axis[0]);
+// A new skill: its inputs and its plots.
+export function configure(state) {
+  $("#task-inputs").replaceChildren(...state.components.map((c) => control(state, c)));
+  const names = [...state.dims.map(timePlot), pathPlot(state)].filter(Boolean);
+  destroyOthers("pred-", names);
+  $("#prediction-plots").replaceChildren(...names.map((name) => h("div", {
+    class: name === pathPlot(state) ? "plot path" : "plot", id: `plot-${name}` })));
+}
 
 function rangesNote(state) {
-  const unit = state.param.unit;
-  const fitted = taskBounds(state.model, state.param);
-  const ruler = $("#ruler");
-  const mark = (node, r) => {
-    node.hidden = !r;
-    if (r) Object.assign(node.style, { left: `${pct(state, r[0])}%`, width: `${pct(state, r[1]) - pct(state, r[0])}%` });
-  };
-  mark(ruler.querySelector(".nominal-range"), state.param.nominal);
-  mark(ruler.querySelector(".task-bounds"), fitted);
-  $("#ranges-note").textContent = (fitted
-    ? `task bounds ${num(fitted[0])}-${num(fitted[1])} ${unit} (v${state.version})` : "no model yet")
-    + (state.param.nominal ? `; nominal range ${num(state.param.nominal[0])}-${num(state.param.nominal[1])} ${unit}` : "");
+  const notes = [];
+  for (const c of state.components) {
+    const axis = state.axes[c.key];
+    const pct = (x) => (100 * (x - axis[0])) / (axis[1] - axis[0]);
+    const fitted = task.bounds(state.model, c);
+    const ruler = document.querySelector(`.task-control[data-component="${c.key}"] .ruler`);
+    const mark = (node, r) => {
+      node.hidden = !r;
+      if (r) Object.assign(node.style, { left: `${pct(r[0])}%`, width: `${pct(r[1]) - pct(r[0])}%` });
+    };
+    mark(ruler.querySelector(".nominal-range"), c.nominal);
+    mark(ruler.querySelector(".task-bounds"), fitted);
+    const name = state.components.length > 1 ? `${c.label}: ` : "";
+    notes.push(name + (fitted ? `task bounds ${num(fitted[0])}-${num(fitted[1])} ${c.unit} (v${state.version})` : "no model yet")
+      + (c.nominal ? `; nominal range ${num(c.nominal[0])}-${num(c.nominal[1])} ${c.unit}` : ""));
+  }
+  $("#ranges-note").textContent = notes.join(" | ");
 }
 
 export function render(state) {
@@ -103,20 +117,21 @@ function storedTrajectories(state) {
   const key = `${state.skill.name}@${state.version}`;
   if (!storedCache.has(key)) {
     const fitted = new Set(state.model?.primitive_ids ?? []);
-    const tasks = [...new Set(state.primitives.filter((p) => fitted.has(p.id))
-      .map((p) => p.task[state.param.name]))].sort((a, b) => a - b);
+    const byKey = new Map(state.primitives.filter((p) => fitted.has(p.id)).map((p) => [JSON.stringify(p.task), p.task]));
+    const first = state.components[0];
+    const tasks = [...byKey.values()].sort((a, b) => task.valueOf(a, first) - task.valueOf(b, first));
     // Evenly thinned to MAX_STORED so a large database does not flood the service.
     const step = Math.max(1, tasks.length / MAX_STORED);
     const picked = [];
     for (let i = 0; i < tasks.length && picked.length < MAX_STORED; i += step) picked.push(tasks[Math.floor(i)]);
     storedCache.set(key, (async () => {
       const out = [];
-      for (const task of picked) {  // one at a time: this is background work
+      for (const t of picked) {  // one at a time: this is background work
         const pred = await api("/predict", { params: {
           skill: state.skill.name, method: "nearest", version: state.version, include: "trajectory",
-          [state.param.name]: task,
+          ...task.query(t),
         } });
-        out.push({ task, trajectory: pred.trajectory });
+        out.push({ task: t, trajectory: pred.trajectory });
       }
       return out;
     })().catch((error) => {
@@ -127,12 +142,11 @@ function storedTrajectories(state) {
   return storedCache.get(key);
 }
 
-async function predictAll(state, methods, length, signal) {
+async function predictAll(state, methods, at, signal) {
   return Promise.all(methods.map(async (method) => {
     try {
       return [method, await api("/predict", { signal, params: {
-        skill: state.skill.name, method, version: state.version, include: "trajectory",
-        [state.param.name]: length,
+        skill: state.skill.name, method, version: state.version, include: "trajectory", ...task.query(at),
       } })];
     } catch (error) {
       if (error.name === "AbortError") throw error;
@@ -149,13 +163,13 @@ export async function update(state) {
     return;
   }
   const controller = (inFlight = new AbortController());
-  const length = state.length;
-  const methods = chosenMethods();
+  const at = state.task;
+  const methods = chosenMethods(state);
   let results;
   let stored = [];
   try {
     [results, stored] = await Promise.all([
-      predictAll(state, methods, length, controller.signal),
+      predictAll(state, methods, at, controller.signal),
       $("#show-stored").checked ? storedTrajectories(state) : [],
     ]);
   } catch (error) {
@@ -174,10 +188,10 @@ function summary(state, results) {
   const answered = results.map(([, r]) => r).find((r) => !r.error);
   flag.hidden = !answered?.extrapolation;
   flag.textContent = answered?.extrapolation
-    ? `${num(state.length)} ${state.param.unit}: extrapolation (outside the task bounds)` : "";
-  const listed = [...results].reverse();  // the global model first
+    ? `${task.text(state, state.task, num)}: extrapolation (outside the task bounds)` : "";
+  const listed = [...results].reverse();  // the default method first
   fill($("#prediction-summary tbody"), listed.map(([method, r]) => h("tr", { dataset: { method } },
-    h("td", {}, h("span", { class: "chip", style: `background:${METHOD_COLORS[method]}` }), METHOD_LABELS[method]),
+    h("td", {}, h("span", { class: "chip", style: `background:${style(method).color}` }), style(method).label),
     ...(r.error ? [h("td", { colspan: 4, class: "error" }, r.error)] : [
       h("td", {}, `v${r.version}`),
       h("td", {}, orders(r.orders)),
@@ -190,23 +204,26 @@ function draw(state, results, stored) {
   const t = results[0]?.[1].trajectory.t ?? stored[0]?.trajectory.t ?? [];
   const behind = stored.filter((s) => s.trajectory.t.length === t.length);
   const key = `${behind.length}|${results.map(([m]) => m).join(",")}`;
-  const faint = (s) => ({ label: `stored ${s.task}`, stroke: FAINT, width: 1, points: { show: false } });
-  const bold = ([method]) => ({
-    label: method, stroke: METHOD_COLORS[method], width: method === "model" ? 2.5 : 1.75,
-    dash: METHOD_DASH[method], points: { show: false },
-  });
-  for (const dim of ["y", "z"]) {
-    plot(`pred-${dim}`, $(`#plot-pred-${dim}`), {
+  const faint = (s) => ({ label: `stored ${task.text(state, s.task, String)}`, stroke: FAINT, width: 1, points: { show: false } });
+  const bold = ([method]) => {
+    const s = style(method);
+    return { label: method, stroke: s.color, width: s.width, dash: s.dash, points: { show: false } };
+  };
+  for (const dim of state.dims) {
+    plot(timePlot(dim), $(`#plot-${timePlot(dim)}`), {
       key, title: `${dim}(t)`, legend: false, height: 230,
       series: [{ label: "t (s)" }, ...behind.map(faint), ...results.map(bold)],
-      axes: [{ label: "t (s)" }, { label: `${dim} (m)`, size: 60 }],
+      axes: [{ label: "t (s)" }, { label: dim, size: 60 }],
     }, [t, ...behind.map((s) => s.trajectory[dim]), ...results.map(([, r]) => r.trajectory[dim])]);
   }
+  const path = pathPlot(state);
+  if (!path) return;
+  const [a, b] = state.dims;
   const facet = (s) => ({ ...s, facets: [{ scale: "x", auto: true }, { scale: "y", auto: true }], paths: xyPath });
-  plot("pred-yz", $("#plot-pred-yz"), {
-    key, mode: 2, title: "y-z path", height: 230,
+  plot(path, $(`#plot-${path}`), {
+    key, mode: 2, title: `${a}-${b} path`, height: 230,
     series: [{}, ...behind.map((s) => facet(faint(s))), ...results.map((r) => facet(bold(r)))],
-    axes: [{ label: "y (m)" }, { label: "z (m)", size: 60 }],
-  }, [null, ...behind.map((s) => [s.trajectory.y, s.trajectory.z]),
-    ...results.map(([, r]) => [r.trajectory.y, r.trajectory.z])]);
+    axes: [{ label: a }, { label: b, size: 60 }],
+  }, [null, ...behind.map((s) => [s.trajectory[a], s.trajectory[b]]),
+    ...results.map(([, r]) => [r.trajectory[a], r.trajectory[b]])]);
 }

@@ -1,27 +1,27 @@
-// Primitives along the task axis: a plot (reward over the task parameter; retracted ones grey)
-// with the model's task bounds and the skill's nominal range shaded, and a table.
+// Primitives along a task axis: a plot (reward over the chosen task component; retracted ones
+// grey) with the model's task bounds and the skill's nominal range shaded, for a task of two or
+// more components the task plane (the primitives as points, the prediction's task marked), and
+// a table with a column per task component.
 import { $, fill, h, num } from "./dom.js";
-import { GREY, METHOD_COLORS, plot, redraw } from "./plot.js";
+import { ACCENT, GREY, plot, redraw, xyPoints } from "./plot.js";
+import * as task from "./task.js";
 
 export const NOMINAL_COLOR = "rgba(35, 145, 58, 0.10)";
 export const BOUNDS_COLOR = "rgba(31, 99, 180, 0.14)";
 const MARKER = "#333";
 
-// The model version's task bounds for the task parameter ([lo, hi]) or null.
-export function taskBounds(modelOut, param) {
-  const bounds = modelOut?.task_bounds?.[param.name];
-  return Array.isArray(bounds) && typeof bounds[0] === "number" ? bounds : null;
-}
+// The component the task-axis plots run along, and the two that span the task plane.
+export const axisComponent = (state) => state.components[state.axis];
+export const planeComponents = (state) => state.plane.map((i) => state.components[i]);
 
-export function taskRanges(state, modelOut = state.model) {
+// Shaded ranges along component `c`: the nominal range and the model version's task bounds.
+export function taskRanges(c, modelOut) {
   const ranges = [];
-  if (state.param.nominal) ranges.push({ from: state.param.nominal[0], to: state.param.nominal[1], color: NOMINAL_COLOR });
-  const fitted = taskBounds(modelOut, state.param);
+  if (c.nominal) ranges.push({ from: c.nominal[0], to: c.nominal[1], color: NOMINAL_COLOR });
+  const fitted = task.bounds(modelOut, c);
   if (fitted) ranges.push({ from: fitted[0], to: fitted[1], color: BOUNDS_COLOR });
   return ranges;
 }
-
-const taskOf = (state, p) => p.task[state.param.name];
 
 function jobCell(p) {
   if (p.job_id === null || p.job_id === undefined) return "-";
@@ -37,38 +37,94 @@ function statusCell(p, fitted, version) {
   return fitted.has(p.id) ? `in v${version}` : "not fitted";
 }
 
+// The axis and plane choosers, for a new skill (shown only for a task of several components).
+export function configure(state, onChange) {
+  const several = state.components.length > 1;
+  $("#axis-controls").hidden = !several;
+  $("#plot-task-plane").hidden = !several;
+  const options = (selected) => state.components.map((c, i) => h("option", { value: i, selected: i === selected }, task.withUnit(c)));
+  $("#task-axis").replaceChildren(...options(state.axis));
+  $("#plane-x").replaceChildren(...options(state.plane[0]));
+  $("#plane-y").replaceChildren(...options(state.plane[1]));
+  $("#task-axis").onchange = () => {
+    state.axis = Number($("#task-axis").value);
+    onChange();
+  };
+  for (const [i, id] of [[0, "#plane-x"], [1, "#plane-y"]]) {
+    $(id).onchange = () => {
+      state.plane[i] = Number($(id).value);
+      onChange();
+    };
+  }
+  $("#primitives thead tr").replaceChildren(h("th", { scope: "col" }, "id"),
+    ...state.components.map((c) => h("th", { scope: "col", class: "param-name" }, task.withUnit(c))),
+    ...["source", "reward", "rollouts", "job", "status"].map((name) => h("th", { scope: "col" }, name)));
+}
+
 export function render(state) {
   const fitted = new Set(state.model?.primitive_ids ?? []);
-  const sorted = [...state.primitives].sort((a, b) => taskOf(state, a) - taskOf(state, b) || a.id - b.id);
+  const along = axisComponent(state);
+  const at = (p, c = along) => task.valueOf(p.task, c);
+  const sorted = [...state.primitives].sort((a, b) => at(a) - at(b) || a.id - b.id);
   $("#task-note").textContent = `${state.primitives.filter((p) => !p.retracted).length} stored, `
     + `${state.primitives.filter((p) => p.retracted).length} retracted; shaded: the skill's nominal `
     + "range (green) and the current model's task bounds (blue); no reward: drawn at 0";
   fill($("#primitives tbody"), sorted.map((p) => h("tr", {
     class: p.retracted ? "retracted" : null, dataset: { id: p.id },
   },
-  h("td", {}, p.id), h("td", {}, num(taskOf(state, p))), h("td", {}, p.source),
+  h("td", {}, p.id), ...state.components.map((c) => h("td", {}, num(at(p, c)))), h("td", {}, p.source),
   h("td", {}, num(p.reward)), h("td", {}, p.rollouts ?? "-"), h("td", {}, jobCell(p)),
   h("td", {}, statusCell(p, fitted, state.version)))));
 
-  const xs = sorted.map((p) => taskOf(state, p));
   const reward = (keep) => sorted.map((p) => (keep(p) ? p.reward ?? 0 : null));
   const points = (color) => ({ show: true, size: 9, fill: color, stroke: color });
+  const label = task.withUnit(along);
   plot("task", $("#plot-task"), {
-    key: "task",
+    key: `task-${along.key}`,
     height: 200,
     legend: false,  // the table below says what each point is
     series: [
-      { label: `${state.param.name} (${state.param.unit})`, value: (u, v) => num(v) },
-      { label: "reward", stroke: METHOD_COLORS.model, paths: () => null, points: points(METHOD_COLORS.model) },
+      { label, value: (u, v) => num(v) },
+      { label: "reward", stroke: ACCENT, paths: () => null, points: points(ACCENT) },
       { label: "retracted", stroke: GREY, paths: () => null, points: points(GREY) },
     ],
-    axes: [{ label: `${state.param.name} (${state.param.unit})` }, { label: "reward" }],
-    scales: { x: { range: state.axis }, y: { range: [0, 1.05] } },
-    ranges: taskRanges(state),
-    markers: state.length === undefined ? [] : [{ x: state.length, color: MARKER }],
-  }, [xs, reward((p) => !p.retracted), reward((p) => p.retracted)]);
+    axes: [{ label }, { label: "reward" }],
+    scales: { x: { range: state.axes[along.key] }, y: { range: [0, 1.05] } },
+    ranges: taskRanges(along, state.model),
+    markers: [{ x: task.valueOf(state.task, along), color: MARKER }],
+  }, [sorted.map((p) => at(p)), reward((p) => !p.retracted), reward((p) => p.retracted)]);
+  renderPlane(state);
 }
 
-export function markLength(length) {
-  redraw("task", { markers: [{ x: length, color: MARKER }] });
+// The task plane: every primitive as a point (retracted ones grey), the prediction's task as a
+// ring.
+function renderPlane(state) {
+  if (state.components.length < 2) return;
+  const [cx, cy] = planeComponents(state);
+  const pairs = (keep) => {
+    const kept = state.primitives.filter(keep);
+    return [kept.map((p) => task.valueOf(p.task, cx)), kept.map((p) => task.valueOf(p.task, cy))];
+  };
+  const facets = [{ scale: "x", auto: false }, { scale: "y", auto: false }];
+  plot("task-plane", $("#plot-task-plane"), {
+    key: `plane-${cx.key}-${cy.key}`,
+    mode: 2,
+    title: `task plane: ${cx.label} x ${cy.label} (ring: the prediction's task)`,
+    height: 240,
+    series: [{},
+      { label: "stored", stroke: ACCENT, fill: ACCENT, facets, paths: xyPoints, points: { size: 9 } },
+      { label: "retracted", stroke: GREY, fill: GREY, facets, paths: xyPoints, points: { size: 7 } },
+      { label: "prediction", stroke: "#333", fill: "rgba(0, 0, 0, 0)", facets, paths: xyPoints, points: { size: 14 } }],
+    axes: [{ label: task.withUnit(cx) }, { label: task.withUnit(cy), size: 60 }],
+    scales: { x: { range: state.axes[cx.key] }, y: { range: state.axes[cy.key] } },
+  }, [null, pairs((p) => !p.retracted), pairs((p) => p.retracted), planeMark(state)]);
+}
+
+const planeMark = (state) => planeComponents(state).map((c) => [task.valueOf(state.task, c)]);
+
+// The prediction's task moved: its marker on the task axis and in the task plane.
+export function markTask(state) {
+  redraw("task", { markers: [{ x: task.valueOf(state.task, axisComponent(state)), color: MARKER }] });
+  if (state.components.length < 2) return;
+  renderPlane(state);
 }

@@ -1,10 +1,12 @@
 // Validity: where a model version, predicting with one method, was tested valid, as bars along
-// the task axis (successes / trials per task; full green = every trial succeeded), like the
-// paper's Figs. 3, 5 and 6. Evaluations come from GET /model/validity (gpdmp-worker validate).
+// the chosen task component (successes / trials per task; full green = every trial succeeded),
+// like the paper's Figs. 3, 5 and 6; for a task of several components also as points in the
+// task plane. Evaluations come from GET /model/validity (gpdmp-worker validate).
 import { api, apiAll } from "./api.js";
 import { $, h, num, when } from "./dom.js";
+import { axisComponent, planeComponents, taskRanges } from "./primitives.js";
 import { bars, plot, xyPoints } from "./plot.js";
-import { taskRanges } from "./primitives.js";
+import * as task from "./task.js";
 
 const VALID = "#23913a";
 const PARTIAL = "#e0a030";
@@ -13,6 +15,10 @@ const models = new Map();  // "skill@version" -> Promise<GET /model>, for the ta
 
 export function init(state) {
   $("#validity-select").addEventListener("change", () => show(state));
+}
+
+export function configure(state) {
+  $("#plot-validity-plane").hidden = state.components.length < 2;
 }
 
 export async function load(state) {
@@ -35,55 +41,81 @@ function modelOf(state, version) {
   return models.get(key);
 }
 
-async function show(state) {
+export async function show(state) {
   const chosen = evaluations.find((e) => String(e.id) === $("#validity-select").value);
+  const along = axisComponent(state);
+  const at = (r) => task.valueOf(r.task, along);
   const note = $("#validity-note");
   if (!chosen) {
     note.textContent = "No validity evaluations yet: `gpdmp-worker validate` measures and posts them.";
   } else {
-    const valid = chosen.results.filter((r) => r.valid).map((r) => num(r.task[state.param.name]));
+    const valid = chosen.results.filter((r) => r.valid).map((r) => task.text(state, r.task, num));
+    const where = state.components.length > 1 ? valid.map((v) => `(${v})`) : valid;
     note.textContent = `model v${chosen.version}, method ${chosen.method}, perturbation stream `
-      + `${chosen.seed}: valid (every trial succeeded) at ${valid.length ? valid.join(", ") : "no task"}`;
+      + `${chosen.seed}: valid (every trial succeeded) at ${where.length ? where.join(", ") : "no task"}`;
   }
-  const results = chosen ? [...chosen.results].sort((a, b) => a.task[state.param.name] - b.task[state.param.name]) : [];
+  const results = chosen ? [...chosen.results].sort((a, b) => at(a) - at(b)) : [];
   const modelOut = chosen ? await modelOf(state, chosen.version) : null;
-  const xs = results.map((r) => r.task[state.param.name]);
   const fraction = (keep) => results.map((r) => (keep(r) ? r.successes / r.trials : null));
+  const label = task.withUnit(along);
   plot("validity", $("#plot-validity"), {
-    key: "validity",
+    key: `validity-${along.key}`,
     height: 200,
-    series: [{ label: `${state.param.name} (${state.param.unit})`, value: (u, v) => num(v) },
+    series: [{ label, value: (u, v) => num(v) },
       { label: "valid", fill: VALID, stroke: VALID, paths: bars(), points: { show: false } },
       { label: "not valid", fill: PARTIAL, stroke: PARTIAL, paths: bars(), points: { show: false } }],
-    axes: [{ label: `${state.param.name} (${state.param.unit})` }, { label: "successes / trials" }],
-    scales: { x: { range: state.axis }, y: { range: [0, 1] } },
-    ranges: modelOut ? taskRanges(state, modelOut) : [],
-  }, [xs, fraction((r) => r.valid), fraction((r) => !r.valid)]);
-  overview(state, chosen?.method ?? "model");
+    axes: [{ label }, { label: "successes / trials" }],
+    scales: { x: { range: state.axes[along.key] }, y: { range: [0, 1] } },
+    ranges: modelOut ? taskRanges(along, modelOut) : [],
+  }, [results.map(at), fraction((r) => r.valid), fraction((r) => !r.valid)]);
+  plane(state, results);
+  overview(state, chosen?.method ?? state.defaultMethod);
+}
+
+// The chosen evaluation in the task plane: a dot per task tried, green where valid.
+function plane(state, results) {
+  if (state.components.length < 2) return;
+  const [cx, cy] = planeComponents(state);
+  const pairs = (keep) => {
+    const kept = results.filter(keep);
+    return [kept.map((r) => task.valueOf(r.task, cx)), kept.map((r) => task.valueOf(r.task, cy))];
+  };
+  const facets = [{ scale: "x", auto: false }, { scale: "y", auto: false }];
+  plot("validity-plane", $("#plot-validity-plane"), {
+    key: `plane-${cx.key}-${cy.key}`,
+    mode: 2,
+    title: `tested in the task plane: green = valid`,
+    height: 240,
+    series: [{}, { label: "valid", stroke: VALID, fill: VALID, facets, paths: xyPoints, points: { size: 11 } },
+      { label: "not valid", stroke: PARTIAL, fill: PARTIAL, facets, paths: xyPoints, points: { size: 11 } }],
+    axes: [{ label: task.withUnit(cx) }, { label: task.withUnit(cy), size: 60 }],
+    scales: { x: { range: state.axes[cx.key] }, y: { range: state.axes[cy.key] } },
+  }, [null, pairs((r) => r.valid), pairs((r) => !r.valid)]);
 }
 
 // Every version's evaluations with the chosen method at once: a dot per (task, version) tried,
 // green where valid, so the validity range's growth over versions is visible.
 function overview(state, method) {
+  const along = axisComponent(state);
   const pairs = { valid: [[], []], tried: [[], []] };
   for (const e of evaluations.filter((x) => x.method === method)) {
     for (const r of e.results) {
       const into = pairs[r.valid ? "valid" : "tried"];
-      into[0].push(r.task[state.param.name]);
+      into[0].push(task.valueOf(r.task, along));
       into[1].push(e.version);
     }
   }
   const versions = evaluations.map((e) => e.version);
   const facets = [{ scale: "x", auto: false }, { scale: "y", auto: false }];
   plot("validity-versions", $("#plot-validity-versions"), {
-    key: "versions",
+    key: `versions-${along.key}`,
     mode: 2,
     title: `where each version was tested (method ${method}): green = valid`,
     height: 200,
     series: [{}, { label: "valid", stroke: VALID, fill: VALID, facets, paths: xyPoints, points: { size: 9 } },
       { label: "not valid", stroke: "#bbb", fill: "#ddd", facets, paths: xyPoints, points: { size: 7 } }],
-    axes: [{ label: `${state.param.name} (${state.param.unit})` },
+    axes: [{ label: task.withUnit(along) },
       { label: "model version", incrs: [1, 2, 5, 10, 20, 50, 100, 200, 500] }],
-    scales: { x: { range: state.axis }, y: { range: [Math.min(0, ...versions) + 0.5, Math.max(1, ...versions) + 0.5] } },
+    scales: { x: { range: state.axes[along.key] }, y: { range: [Math.min(0, ...versions) + 0.5, Math.max(1, ...versions) + 0.5] } },
   }, [null, pairs.valid, pairs.tried]);
 }
