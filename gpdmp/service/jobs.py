@@ -11,8 +11,9 @@ lease queues the job again until it has been claimed ``max_attempts`` times, the
 
 ``TRANSITIONS`` holds every (state, event) pair: allowed with its target (the first whose guard
 holds), answered without a change (a repeat, or news for the caller), or refused with its error
-(gpdmp.service.errors: NotAllowed, LeaseLost). `decide` reads it; the functions below only
-gather the facts (is this the current lease, was the failure retryable) and apply its answer.
+(gpdmp.service.errors: NotAllowed, LeaseLost); a worker's event without the current lease is
+LeaseLost in any state. `decide` reads it; the functions below only gather the facts (is this
+the current lease, was the failure retryable, are attempts left) and apply its answer.
 
 Fencing: the service keeps only the SHA-256 of a lease token. A claim, an expiry and a
 failure replace or clear it, so a worker holding an old lease is refused (LeaseLost) and changes
@@ -88,8 +89,10 @@ EXPIRED_ERROR = "lease expired: the worker stopped heartbeating"
 
 @dataclass(frozen=True)
 class Facts:
-    """What a guard may ask about a move: was the failure retryable, are attempts left."""
+    """What the rules may ask about a move: does the caller hold the job's current lease (the
+    worker's events need it), was the failure retryable, are attempts left."""
 
+    lease_held: bool = True
     retryable: bool = True
     attempts_left: bool = True
 
@@ -182,7 +185,11 @@ TRANSITIONS: dict[tuple[State, Event], Rule] = _rules()
 
 def decide(job_id: int, state: State, ev: Event, facts: Facts = Facts()) -> JobStatus | None:
     """The table's answer for ``ev`` on a job in ``state``: the state to move to, or None to
-    answer without a change; raises the table's refusal (NotAllowed, LeaseLost)."""
+    answer without a change; raises the table's refusal (NotAllowed, LeaseLost). A worker's
+    event (LEASED) without the job's current lease is LeaseLost in every state."""
+    if ev in LEASED and not facts.lease_held:
+        raise LeaseLost(job_id, "not the current lease (stale or wrong lease_token)",
+                        state=state, event=ev)
     rule = TRANSITIONS[state, ev]
     if isinstance(rule, Refuse):
         raise rule.error(job_id, rule.reason, state=state, event=ev)
@@ -331,6 +338,7 @@ def expire(session: Session, now: dt.datetime, job_id: int | None = None) -> int
 
 def _end_attempt(job: Job, ev: Event, error: str, *, retryable: bool,
                  now: dt.datetime) -> None:
+    # The lease, where the event needs it, was checked by the caller's `decide`.
     _step(job, ev, now, Facts(retryable=retryable,
                               attempts_left=job.attempts < job.max_attempts))
     job.error = error
@@ -374,19 +382,18 @@ def _locked(session: Session, job_id: int) -> Job:
     return row_by_id(session, Job, job_id, JobNotFound(job_id), lock=True)
 
 
-def _leased(session: Session, job_id: int, token: str, now: dt.datetime) -> Job:
-    """The job, if ``token`` is its current lease (LeaseLost otherwise, nothing changed). A
-    lease past its expiry is expired here first, so the outcome never depends on the reaper's
-    timing."""
+def _leased(session: Session, job_id: int, token: str, now: dt.datetime) -> tuple[Job, Facts]:
+    """The job, locked, and whether ``token`` is its current lease (for `decide`). A lease past
+    its expiry is expired here first (committed), so the outcome never depends on the reaper's
+    timing: the caller's event is then LeaseLost."""
     job = _locked(session, job_id)
     if expire(session, now, job_id):
         session.commit()
         raise LeaseLost(job_id, "the lease expired; the job was "
                         f"{'queued again' if job.status == QUEUED else job.status}")
-    if job.lease_token_hash is None or not secrets.compare_digest(
-            job.lease_token_hash, token_hash(token)):
-        raise LeaseLost(job_id, "not the current lease (stale or wrong lease_token)")
-    return job
+    held = job.lease_token_hash is not None and secrets.compare_digest(
+        job.lease_token_hash, token_hash(token))
+    return job, Facts(lease_held=held)
 
 
 def _progress(progress: JobProgress | None) -> dict[str, Any] | None:
@@ -397,8 +404,8 @@ def heartbeat(session: Session, job_id: int, body: JobHeartbeat, *, lease_second
               now: dt.datetime) -> HeartbeatAnswer:
     """Extend the lease and record progress; commit. A cancelled job answers ``cancelled``
     (the worker stops)."""
-    job = _leased(session, job_id, body.lease_token, now)
-    if not _step(job, "heartbeat", now):  # cancelled
+    job, facts = _leased(session, job_id, body.lease_token, now)
+    if not _step(job, "heartbeat", now, facts):  # cancelled
         session.rollback()
         return HeartbeatAnswer(cancelled=True, lease_expires_at=None)
     job.lease_expires_at = now + dt.timedelta(seconds=lease_seconds)
@@ -422,8 +429,8 @@ def complete(session: Session, specs: SpecCache, stacks: StackCache, job_id: int
     stores nothing. A cancelled job's late complete is refused and stores nothing.
     """
     started = time.perf_counter()
-    job = _leased(session, job_id, body.lease_token, now)
-    if decide(job.id, job.status, "complete") is None:  # done: a repeat
+    job, facts = _leased(session, job_id, body.lease_token, now)
+    if decide(job.id, job.status, "complete", facts) is None:  # done: a repeat
         answer = _done_answer(session, job)
         session.rollback()
         return answer
@@ -431,7 +438,7 @@ def complete(session: Session, specs: SpecCache, stacks: StackCache, job_id: int
     added = add_primitive(session, stacks, specs.of(skill), skill, job.task, body.weights,
                           source="learned", reward=body.reward,
                           rollouts=body.progress.rollouts, job_id=job.id)
-    _step(job, "complete", now)
+    _step(job, "complete", now, facts)
     job.progress = _progress(body.progress)
     job.primitive_id = added.primitive.id
     job.version = added.version.version
@@ -468,9 +475,9 @@ def fail(session: Session, job_id: int, body: JobFail, *, now: dt.datetime) -> J
     """Record a failure of the current attempt; commit. Retryable: queued again (or dead when
     its attempts are used up); not retryable: failed; ``release``: queued again and the attempt
     not counted. On a cancelled job it changes nothing."""
-    job = _leased(session, job_id, body.lease_token, now)
+    job, facts = _leased(session, job_id, body.lease_token, now)
     ev: Event = "release" if body.release else "fail"
-    if decide(job.id, job.status, ev) is None:  # cancelled
+    if decide(job.id, job.status, ev, facts) is None:  # cancelled
         answer = job_out(job)
         session.rollback()
         return answer

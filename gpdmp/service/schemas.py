@@ -418,7 +418,8 @@ class JobOut(BaseModel):
     error: str | None
     created_at: dt.datetime
     updated_at: dt.datetime
-    finished_at: dt.datetime | None
+    finished_at: dt.datetime | None = Field(description="when the job ended (done, failed, dead "
+                                            "or cancelled: it changes no more); null before")
 
 
 class JobPage(BaseModel):

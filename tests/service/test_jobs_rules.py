@@ -27,7 +27,7 @@ from gpdmp.service.http_errors import status_of
 README = Path(__file__).resolve().parents[2] / "gpdmp" / "service" / "README.md"
 STATES = (None, *JOB_STATUSES)
 FACTS = [jobs.Facts(retryable=r, attempts_left=a)
-         for r, a in itertools.product((True, False), repeat=2)]
+         for r, a in itertools.product((True, False), repeat=2)]  # with the current lease
 Q, R, DONE, FAILED, DEAD, C = JOB_STATUSES
 # What the queue promises, written out independently of the table (None: unchanged).
 EXPECTED_MOVES = {
@@ -62,6 +62,25 @@ def test_each_cell_moves_stays_or_refuses_with_its_error(state, event):
             assert to == (Q if facts.attempts_left else DEAD)
         else:
             assert to == EXPECTED_MOVES[state, event], (state, event)
+
+
+@pytest.mark.parametrize("state", STATES)
+def test_without_the_current_lease_a_workers_event_is_lease_lost_everywhere(state):
+    for event in jobs.EVENTS:
+        facts = jobs.Facts(lease_held=False)
+        if event in jobs.LEASED:
+            with pytest.raises(LeaseLost):
+                jobs.decide(7, state, event, facts)
+        else:  # the user's and the service's events need no lease
+            assert _answer(state, event, facts) == _answer(
+                state, event, jobs.Facts())
+
+
+def _answer(state, event, facts):
+    try:
+        return jobs.decide(7, state, event, facts)
+    except QueueRefusal as exc:
+        return type(exc)
 
 
 def test_nothing_leaves_an_ended_state():

@@ -80,7 +80,7 @@ def test_operation_ids_are_the_checked_in_ones(tmp_path):
 
 def test_every_answer_is_declared_with_its_real_body(tmp_path):
     document = _document(tmp_path)
-    # FastAPI's default 422 body is not what the service sends (errors.validation_details).
+    # FastAPI's default 422 body is not what the service sends (http_errors.validation_details).
     assert "HTTPValidationError" not in document["components"]["schemas"]
     for key, operation in _operations(document).items():
         op_id, responses = operation["operationId"], operation["responses"]

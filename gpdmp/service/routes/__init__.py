@@ -47,7 +47,7 @@ PagedVersions = Annotated[Page, Depends(_version_page)]  # model versions: cheap
 # its body, comes back unparsed (openapi-python-client returns None for it). So every answer an
 # operation can give is declared with the body the service really sends (app.py's handlers).
 
-# Answers whose body is a list of field errors (errors.validation_details, limits._detail, the
+# Answers whose body is a list of field errors (http_errors.validation_details, limits._detail, the
 # 400 handler in app.py); every other error body is {"detail": "<message>"}.
 _FIELD_ERRORS = frozenset({400, 413, 422})
 # What FastAPI takes as ``responses=``: status code -> OpenAPI response object.
@@ -74,7 +74,7 @@ RETRY_AFTER = {"Retry-After": {"description": "seconds to wait before retrying",
                                "schema": {"type": "integer"}}}
 
 # Any operation with a parameter or a body: FastAPI's default 422 (HTTPValidationError) is not the
-# shape the service sends (errors.validation_details: input is echoed only when safe to encode).
+# shape the service sends (http_errors.validation_details: input echoed only when safe to encode).
 INVALID = error(422, "invalid input: the field and the reason")
 # Any operation with a body: also a 400 when the body cannot be decoded (e.g. not UTF-8).
 WITH_BODY: Responses = {**error(400, "unparseable body (e.g. not UTF-8)"), **INVALID}
