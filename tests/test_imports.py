@@ -1,5 +1,6 @@
 """The import graph of gpdmp/, read from the code (AST, nothing imported): no module imports
-itself back through others, and the worker's runtime reaches no plugin and no experiment.
+itself back through others, the worker's runtime reaches no plugin and no experiment, and the
+service's domain layer (below the routes) speaks no HTTP and sees only the caches it uses.
 
 Every import counts: at module level, inside functions (lazy) and under ``TYPE_CHECKING``. An
 import names the most specific module of the tree it reaches (``from gpdmp.worker import plots``
@@ -13,15 +14,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 REPO = Path(__file__).resolve().parents[1]
 PACKAGE = REPO / "gpdmp"
 # The worker's command line: `gpdmp-worker run` (and every other command) starts here.
 RUN_ENTRY_POINT = "gpdmp.worker.cli"
-# Cycles known and owned elsewhere; each must still exist (remove it here once it is gone).
-# The service's cache loop (issue 15, item 5: caches <-> prediction <-> repository, under
-# TYPE_CHECKING) is fixed on the branch that reworks gpdmp/service/.
-KNOWN_CYCLES = {frozenset({"gpdmp.service.caches", "gpdmp.service.prediction",
-                           "gpdmp.service.repository"})}
 
 
 def _modules() -> dict[str, Path]:
@@ -130,10 +128,9 @@ def test_cycles_are_found():
 
 
 def test_no_import_cycles_in_gpdmp():
-    found = {frozenset(c) for c in cycles(import_graph())}
-    assert sorted(map(sorted, found - KNOWN_CYCLES)) == []
-    gone = KNOWN_CYCLES - found
-    assert not gone, f"remove the fixed cycle(s) from KNOWN_CYCLES: {sorted(map(sorted, gone))}"
+    # Imports under ``if TYPE_CHECKING:`` and inside functions count: a cycle hidden there is
+    # still one.
+    assert sorted(map(sorted, cycles(import_graph()))) == []
 
 
 def test_the_worker_and_the_service_import_no_plugin():
@@ -171,3 +168,46 @@ def test_run_loads_the_plugin_but_no_experiment_and_no_matplotlib():
     loaded_modules = set(loaded.split())
     assert "gpdmp.environments.ball_in_cup.plugin" in loaded_modules
     assert sorted(m for m in loaded_modules if "experiments" in m or "matplotlib" in m) == []
+
+
+# ---- the service's layers -----------------------------------------------------------------------
+
+SERVICE = "gpdmp.service"
+# Below the routes: they raise gpdmp.service.errors, never an HTTP exception, and import
+# nothing of the web framework (the app maps their errors: gpdmp.service.http_errors).
+DOMAIN = ("errors", "jobs", "repository", "validity", "prediction", "fitting", "skills", "pages",
+          "schemas", "tables")
+WEB = ("fastapi", "starlette")
+
+
+def test_only_the_app_and_the_routes_see_the_cache_bag():
+    graph = import_graph()
+    users = sorted(m for m, deps in graph.items() if f"{SERVICE}.caches" in deps)
+    assert users and all(m == f"{SERVICE}.app" or m.startswith(f"{SERVICE}.routes")
+                         for m in users), users
+
+
+@pytest.mark.parametrize("name", DOMAIN)
+def test_the_domain_speaks_no_http(name):
+    path = _modules()[f"{SERVICE}.{name}"]
+    tree = ast.parse(path.read_text())
+    imported = {alias.name for node in ast.walk(tree) if isinstance(node, ast.Import)
+                for alias in node.names}
+    imported |= {node.module or "" for node in ast.walk(tree)
+                 if isinstance(node, ast.ImportFrom)}
+    assert not {m for m in imported if m.split(".")[0] in WEB}, name
+    assert f"{SERVICE}.http_errors" not in imported, name
+
+
+def test_no_assertion_can_end_a_request():
+    # An assert (or AssertionError) is a 500 when it fires: the service says what is wrong
+    # with a domain error instead.
+    found = []
+    for name, path in _modules().items():
+        if not name.startswith(SERVICE):
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Assert) or (
+                    isinstance(node, ast.Raise) and "AssertionError" in ast.dump(node)):
+                found.append(f"{name}:{node.lineno}")
+    assert found == []
