@@ -7,7 +7,10 @@ components, every monomial of total degree <= p: J = C(p + P, P)).
 Tasks are mapped affinely to [-1, 1] per coordinate before the polynomial basis is
 built (`Normalizer`): raw powers of l are ill-conditioned (l^4 spans 4 decades over 0.30-0.45 m
 in cm), and an affine change of variable leaves the fitted values and residuals of a polynomial
-model unchanged. V is found by least squares (eq. 13 via QR/lstsq, never an explicit inverse).
+model unchanged. By default the map is fitted to the training tasks' bounds; with a ``domain``
+[P, 2] (per component [lo, hi], e.g. the skill's limits) it is fixed, independent of the data, as
+the additive statistics of `gpdmp.stats` need. V is found by least squares (eq. 13 via
+QR/lstsq, never an explicit inverse).
 """
 
 from __future__ import annotations
@@ -20,8 +23,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["Normalizer", "PolynomialModel", "as_tasks", "as_weights", "design_matrix",
-           "monomial_exponents"]
+__all__ = ["Normalizer", "PolynomialModel", "as_domain", "as_tasks", "as_weights",
+           "design_matrix", "monomial_exponents"]
 
 
 def as_tasks(tasks: ArrayLike) -> NDArray[np.float64]:
@@ -46,6 +49,22 @@ def as_weights(weights: ArrayLike, n_samples: int) -> NDArray[np.float64]:
     if not np.all(np.isfinite(w)):
         raise ValueError("weights must be finite")
     return w
+
+
+def as_domain(domain: ArrayLike, n_params: int | None = None) -> NDArray[np.float64]:
+    """A fixed task domain as a float array [P, 2] of per-component [lo, hi], lo < hi;
+    a plain [lo, hi] is one scalar component. Checked against P when given."""
+    d = np.asarray(domain, dtype=float)
+    if d.shape == (2,):
+        d = d[None, :]
+    if d.ndim != 2 or d.shape[1] != 2 or d.shape[0] == 0:
+        raise ValueError(f"domain must have shape [P, 2] (per component [lo, hi]), "
+                         f"got {list(np.shape(domain))}")
+    if not np.all(np.isfinite(d)) or not np.all(d[:, 1] > d[:, 0]):
+        raise ValueError(f"domain needs finite lo < hi per component, got {d.tolist()}")
+    if n_params is not None and d.shape[0] != n_params:
+        raise ValueError(f"domain has {d.shape[0]} component(s), the tasks {n_params}")
+    return d
 
 
 @lru_cache(maxsize=64)
@@ -88,6 +107,12 @@ class Normalizer:
         # A coordinate with a single value keeps unit scale: any scale would do, 1 is neutral.
         return cls(offset=(hi + lo) / 2.0, scale=np.where(half > 0, half, 1.0))
 
+    @classmethod
+    def from_domain(cls, domain: ArrayLike) -> Normalizer:
+        """The map of a fixed domain [P, 2] (see `as_domain`) onto [-1, 1]^P."""
+        d = as_domain(domain)
+        return cls(offset=(d[:, 1] + d[:, 0]) / 2.0, scale=(d[:, 1] - d[:, 0]) / 2.0)
+
     def __call__(self, tasks: np.ndarray) -> np.ndarray:
         return (tasks - self.offset) / self.scale
 
@@ -105,18 +130,22 @@ class PolynomialModel:
     Parameters
     ----------
     orders : polynomial order p_d for each of the D dimensions (the paper's Y: 2, Z: 0).
+    domain : optional fixed task domain [P, 2] for the normalisation (module docstring); None
+        (default) normalises by the training tasks' bounds. Either way the predictions are the
+        same to rounding.
 
     Fitted attributes
     -----------------
     coef_ : list of D arrays [J_d, N] (V per dimension, in normalised task coordinates).
-    normalizer_ : `Normalizer` of the training tasks.
+    normalizer_ : `Normalizer` of the training tasks (or of the domain).
     n_params_ : P.
     """
 
-    def __init__(self, orders: Sequence[int]) -> None:
+    def __init__(self, orders: Sequence[int], domain: ArrayLike | None = None) -> None:
         self.orders = tuple(int(p) for p in orders)
         if any(p < 0 for p in self.orders):
             raise ValueError(f"orders must be >= 0, got {self.orders}")
+        self.domain = None if domain is None else as_domain(domain)
 
     def fit(self, tasks: ArrayLike, weights: ArrayLike) -> PolynomialModel:
         """Least-squares fit of V per dimension (eq. 13). tasks [K, P], weights [K, D, N]."""
@@ -124,7 +153,8 @@ class PolynomialModel:
         w = as_weights(weights, x.shape[0])
         if w.shape[1] != len(self.orders):
             raise ValueError(f"weights have {w.shape[1]} dims but {len(self.orders)} orders given")
-        self.normalizer_ = Normalizer.fit(x)
+        self.normalizer_ = (Normalizer.fit(x) if self.domain is None
+                            else Normalizer.from_domain(as_domain(self.domain, x.shape[1])))
         self.n_params_ = x.shape[1]
         xn = self.normalizer_(x)
         self.coef_ = []
@@ -150,6 +180,20 @@ class PolynomialModel:
         return {"kind": "polynomial", "orders": list(self.orders),
                 "n_params": self.n_params_, "normalizer": self.normalizer_.to_dict(),
                 "coef": [v.tolist() for v in self.coef_]}
+
+    @classmethod
+    def from_coefficients(cls, orders: Sequence[int], coef: Sequence[ArrayLike],
+                          normalizer: Normalizer) -> PolynomialModel:
+        """A fitted model from V per dimension (each [J_d, N], in `normalizer`'s coordinates),
+        e.g. as `gpdmp.stats` solves it."""
+        model = cls(orders)
+        model.n_params_ = int(np.size(normalizer.offset))
+        model.normalizer_ = normalizer
+        model.coef_ = [np.asarray(v, dtype=float) for v in coef]
+        for p, v in zip(model.orders, model.coef_, strict=True):
+            if v.ndim != 2 or v.shape[0] != len(monomial_exponents(model.n_params_, p)):
+                raise ValueError(f"order {p} needs [J, N] coefficients, got {list(v.shape)}")
+        return model
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> PolynomialModel:

@@ -27,6 +27,10 @@ the lowest wins, ties go to the lower order.
   computed exactly with the hat matrix (e_k / (1 - h_kk) is the residual of the refit without
   sample k for least squares); +inf where some h_kk = 1 (a left-out sample can't be predicted).
 
+The task normalisation (``domain``) changes no residual, so no cost: by default the tasks' own
+bounds, or a fixed domain [P, 2] (the skill's limits) shared with `gpdmp.stats`, whose additive
+sufficient statistics give the same table without the primitives (all criteria but ``loo``).
+
 Admissibility (``admissible``): ``"j_below_k"`` (default) allows orders with J <= K - 1, and
 order 0 alone when K = 1. ``"j_at_most_k"`` allows J <= K (the paper's "K >= J"); with it the
 interpolating model (J = K) has RSS = 0 and wins modified BIC for small K (K log K beats the
@@ -38,17 +42,18 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal, get_args
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from gpdmp.model import Normalizer, PolynomialModel, as_tasks, as_weights, design_matrix
+from gpdmp.model import Normalizer, PolynomialModel, as_domain, as_tasks, as_weights, design_matrix
 
 __all__ = ["CRITERIA", "NOISE_SCALES", "Admissibility", "Criterion", "SelectionResult",
-           "SelectionSettings", "admissible_orders", "fit_global_model", "replicate_noise_scale",
-           "select_orders"]
+           "SelectionSettings", "admissible_orders", "criterion_costs", "fit_global_model",
+           "mle_variance_floor", "noise_scales", "replicate_noise_scale", "select_orders"]
 
 Criterion = Literal["modified_bic", "aic", "bic", "aicc", "loo"]
 Admissibility = Literal["j_below_k", "j_at_most_k"]
@@ -198,8 +203,62 @@ def _fits(xn: np.ndarray, w: np.ndarray, order: int) -> tuple[np.ndarray, np.nda
     return resid.reshape(w.shape), np.sum(q**2, axis=1)
 
 
+def criterion_costs(criteria: list[str] | tuple[str, ...], rss: float, j: int, k: int,
+                    n_kernels: int, scale: float, floor: float) -> dict[str, float]:
+    """Cost of one order of one dimension under each criterion but ``loo`` (module docstring).
+
+    rss : RSS = tr(E^T E) of the order's fit; j : J; k : K; n_kernels : N; scale : s of the
+    modified BIC; floor : the floor of the isotropic MLE variance sigma^2 = RSS / (K N).
+    B_M = RSS / s + J log K; -2 log p = K N log max(sigma^2, floor) + K N; AIC = -2 log p + 2J;
+    BIC = -2 log p + J log K; AICc = AIC + 2J(J + 1) / (K - J - 1) (+inf where K - J - 1 <= 0).
+    """
+    kn = k * n_kernels
+    nll2 = kn * math.log(max(rss / kn, floor)) + kn   # -2 log p, isotropic MLE
+    formulas = {
+        "modified_bic": lambda: rss / scale + j * math.log(k),
+        "aic": lambda: nll2 + 2 * j,
+        "bic": lambda: nll2 + j * math.log(k),
+        "aicc": lambda: nll2 + 2 * j + (2 * j * (j + 1) / (k - j - 1) if k - j - 1 > 0
+                                        else math.inf),
+    }
+    return {c: formulas[c]() for c in criteria}
+
+
+def mle_variance_floor(settings: SelectionSettings, spread: float) -> float:
+    """Floor of sigma^2 for aic/bic/aicc: variance_floor times the spread of W_d about its mean,
+    spread = RSS_0 / (K N) (or times 1 where the spread is 0)."""
+    return settings.variance_floor * (spread if spread > 0 else 1.0)
+
+
+def noise_scales(settings: SelectionSettings, n_dims: int,
+                 linear_eig: Callable[[int], float] | None,
+                 constant_eig: Callable[[int], float]) -> list[float]:
+    """s per dimension for the modified BIC (module docstring).
+
+    linear_eig(d) / constant_eig(d) : largest eigenvalue of E^T E / K of the order-1 / order-0
+    fit of dimension d (linear_eig None when the linear fit interpolates, K <= J_1); called only
+    for noise_scale "linear_mle", constant_eig only where the linear value is not > 0.
+    """
+    if settings.noise_scale == "replicates":
+        assert settings.replicate_scale is not None  # SelectionSettings.__post_init__ checks it
+        if len(settings.replicate_scale) != n_dims:
+            raise ValueError(f"replicate_scale has {len(settings.replicate_scale)} values for "
+                             f"{n_dims} dimensions")
+        return [float(v) for v in settings.replicate_scale]
+    if isinstance(settings.noise_scale, str):
+        scales = []
+        for d in range(n_dims):
+            s = linear_eig(d) if linear_eig is not None else 0.0
+            if not s > 0:
+                s = constant_eig(d)
+            scales.append(s if s > 0 else 1.0)
+        return scales
+    return [float(settings.noise_scale)] * n_dims
+
+
 def select_orders(tasks: ArrayLike, weights: ArrayLike, settings: SelectionSettings | None = None,
-                  criteria: tuple[str, ...] = CRITERIA) -> SelectionResult:
+                  criteria: tuple[str, ...] = CRITERIA, *,
+                  domain: ArrayLike | None = None) -> SelectionResult:
     """Score every admissible order of every dimension with every criterion in `criteria`.
 
     Parameters
@@ -207,6 +266,8 @@ def select_orders(tasks: ArrayLike, weights: ArrayLike, settings: SelectionSetti
     tasks : [K, P] tasks (a 1-D array is K scalar tasks).
     weights : [K, D, N] DMP weights of the K primitives.
     criteria : which criteria to compute (the settings' criterion is always added).
+    domain : fixed task domain [P, 2] for the normalisation (module docstring), or None for the
+        tasks' own bounds.
 
     Returns
     -------
@@ -220,54 +281,40 @@ def select_orders(tasks: ArrayLike, weights: ArrayLike, settings: SelectionSetti
     unknown = set(criteria) - set(CRITERIA)
     if unknown:
         raise ValueError(f"unknown criteria {sorted(unknown)}; choose from {CRITERIA}")
-    xn = Normalizer.fit(x)(x)
+    normalizer = (Normalizer.fit(x) if domain is None
+                  else Normalizer.from_domain(as_domain(domain, x.shape[1])))
+    xn = normalizer(x)
     orders = admissible_orders(k, x.shape[1], settings)
     fits = {p: _fits(xn, w, p) for p in orders}
 
-    # Noise scale s per dimension for the modified BIC.
-    if settings.noise_scale == "replicates":
-        assert settings.replicate_scale is not None  # SelectionSettings.__post_init__ checks it
-        if len(settings.replicate_scale) != n_dims:
-            raise ValueError(f"replicate_scale has {len(settings.replicate_scale)} values for "
-                             f"{n_dims} dimensions")
-        scales = [float(v) for v in settings.replicate_scale]
-    elif isinstance(settings.noise_scale, str):
-        scales = []
-        # The linear fit is needed even when order 1 itself is not admissible or not scored.
-        lin = fits.get(1) or (_fits(xn, w, 1) if n_basis(x.shape[1], 1) < k else None)
-        for d in range(n_dims):
-            s = _largest_mle_eig(lin[0][:, d]) if lin is not None else 0.0
-            if not s > 0:
-                s = _largest_mle_eig(fits[0][0][:, d])
-            scales.append(s if s > 0 else 1.0)
-    else:
-        scales = [float(settings.noise_scale)] * n_dims
+    # Noise scale s per dimension for the modified BIC. The linear fit is needed even when
+    # order 1 itself is not admissible or not scored.
+    lin = None
+    if settings.noise_scale == "linear_mle" and n_basis(x.shape[1], 1) < k:
+        lin = fits.get(1) or _fits(xn, w, 1)
+    scales = noise_scales(
+        settings, n_dims, None if lin is None else lambda d: _largest_mle_eig(lin[0][:, d]),
+        lambda d: _largest_mle_eig(fits[0][0][:, d]))
 
     table: dict[str, list[dict[int, float]]] = {c: [{} for _ in range(n_dims)] for c in criteria}
     kn = k * n_kernels
     for d in range(n_dims):
-        spread = float(np.sum((w[:, d] - w[:, d].mean(axis=0)) ** 2)) / kn
-        floor = settings.variance_floor * (spread if spread > 0 else 1.0)
+        floor = mle_variance_floor(settings, float(np.sum((w[:, d] - w[:, d].mean(axis=0)) ** 2))
+                                   / kn)
         for p in orders:
             resid, hat = fits[p]
             e = resid[:, d]
             rss = float(np.sum(e**2))
             j = n_basis(x.shape[1], p)
-            nll2 = kn * math.log(max(rss / kn, floor)) + kn   # -2 log p, isotropic MLE
+            costs = criterion_costs([c for c in criteria if c != "loo"], rss, j, k, n_kernels,
+                                    scales[d], floor)
             for c in criteria:
-                if c == "modified_bic":
-                    v = rss / scales[d] + j * math.log(k)
-                elif c == "aic":
-                    v = nll2 + 2 * j
-                elif c == "bic":
-                    v = nll2 + j * math.log(k)
-                elif c == "aicc":
-                    v = nll2 + 2 * j + (2 * j * (j + 1) / (k - j - 1) if k - j - 1 > 0
-                                        else math.inf)
-                else:  # loo
+                if c == "loo":
                     lev = 1.0 - hat
                     v = (float(np.mean(np.sum((e / lev[:, None]) ** 2, axis=1)))
                          if np.all(lev > 1e-9) else math.inf)
+                else:
+                    v = costs[c]
                 table[c][d][p] = v
     return SelectionResult(criterion=settings.criterion, orders=_lowest(table[settings.criterion]),
                      table=table,
@@ -276,7 +323,10 @@ def select_orders(tasks: ArrayLike, weights: ArrayLike, settings: SelectionSetti
 
 def fit_global_model(
         tasks: ArrayLike, weights: ArrayLike, settings: SelectionSettings | None = None,
-        criteria: tuple[str, ...] = CRITERIA) -> tuple[PolynomialModel, SelectionResult]:
-    """Select the order per dimension, then fit the global model at those orders."""
-    selection = select_orders(tasks, weights, settings, criteria)
-    return PolynomialModel(selection.orders).fit(tasks, weights), selection
+        criteria: tuple[str, ...] = CRITERIA, *,
+        domain: ArrayLike | None = None) -> tuple[PolynomialModel, SelectionResult]:
+    """Select the order per dimension, then fit the global model at those orders (both with
+    the same normalisation: `domain`, or the tasks' bounds when None)."""
+    selection = select_orders(tasks, weights, settings, criteria, domain=domain)
+    model = PolynomialModel(selection.orders, domain=domain).fit(tasks, weights)
+    return model, selection
