@@ -35,7 +35,10 @@ primitives to float rounding.
 Rank. Orders whose design is rank-deficient (repeated tasks) are handled as `select_orders`
 does: a pivot with |r_jj| <= 1e-10 max(1, max_j ||Phi_j||) marks column j as dependent on the
 earlier ones (its row of R and C is dropped), the same test as the full path's QR diagonal
-(max |R| is the largest column norm, sqrt(K) for tasks inside the domain).
+(max |R| is the largest column norm, sqrt(K) for tasks inside the domain). A fit of rank K
+interpolates: its RSS and E are set to exactly 0 (the full path's are ~1e-30 of the weights'
+scale, the sums' residue ~1e-32 of the largest sums ever held; K = 1 then falls back to s = 1
+as the full path does).
 
 LOO (exact leave-one-out) needs each primitive's residual and leverage, which sums cannot give:
 `select` refuses ``loo`` (ValueError); a caller that wants it takes `select_orders` on the data.
@@ -291,6 +294,39 @@ class SufficientStats:
         full = (s[0] + np.triu(s[0], 1).T, s[1] + np.triu(s[1], 1).T)
         return dw.to_float(dw.sub(full, dw.sum_axis(outer, axis=0)))
 
+    def _rss(self, s: list[dw.DW], factors: dict[int, tuple[dw.DW, dw.DW, np.ndarray]],
+             orders: list[int]) -> dict[int, list[float]]:
+        """RSS_p,d = tr(S_d) - sum_{i < J_p} ||C[i, d]||^2 per order and dimension."""
+        n = self.n_kernels
+        total = dw.sum_axis((np.stack([sd[0].diagonal() for sd in s]),
+                             np.stack([sd[1].diagonal() for sd in s])), axis=1)
+        running: dict[int, list[dw.DW]] = {}   # per factor: sums over its first i rows
+        out = {}
+        for p in orders:
+            c = factors[p][1]
+            if id(c) not in running:
+                sq = dw.mul(c, c)
+                rows = dw.sum_axis((sq[0].reshape(-1, self.n_dims, n),
+                                    sq[1].reshape(-1, self.n_dims, n)), axis=2)
+                acc = [(np.zeros(self.n_dims), np.zeros(self.n_dims))]
+                for i in range(rows[0].shape[0]):
+                    acc.append(dw.add(acc[-1], _dw_index(rows, i)))
+                running[id(c)] = acc
+            jp = n_basis(self.n_params, p)
+            if np.sum(factors[p][2][:jp]) >= self.n_samples:
+                out[p] = [0.0] * self.n_dims   # rank K: interpolates, E = 0 exactly
+                continue
+            out[p] = [float(v) for v in dw.to_float(dw.sub(total, running[id(c)][jp]))]
+        return out
+
+    def rss(self, order: int) -> list[float]:
+        """Residual sum of squares tr(E^T E) per dimension of the order-p least-squares fit."""
+        if not 0 <= order <= self.max_order or self.n_samples == 0:
+            raise ValueError(f"need order in 0..{self.max_order} and primitives, got order "
+                             f"{order} with K = {self.n_samples}")
+        h, b, s = self._blocks()
+        return self._rss(s, self._factors(h, b, [order]), [order])[order]
+
     def select(self, settings: SelectionSettings | None = None,
                criteria: tuple[str, ...] = STATS_CRITERIA) -> SelectionResult:
         """`select_orders`' result on the primitives these statistics hold, to float rounding.
@@ -319,27 +355,13 @@ class SufficientStats:
         h, b, s = self._blocks()
         factors = self._factors(h, b, sorted({*orders, 0, *([1] if linear else [])}))
 
-        # tr(S_d) and, per factor, the running sums over its rows of ||C[i, d]||^2.
-        total = dw.sum_axis((np.stack([sd[0].diagonal() for sd in s]),
-                             np.stack([sd[1].diagonal() for sd in s])), axis=1)
-        running: dict[int, list[dw.DW]] = {}
-        for r_c_i in factors.values():
-            c = r_c_i[1]
-            if id(c) not in running:
-                sq = dw.mul(c, c)
-                rows = dw.sum_axis((sq[0].reshape(-1, self.n_dims, n),
-                                    sq[1].reshape(-1, self.n_dims, n)), axis=2)
-                acc = [(np.zeros(self.n_dims), np.zeros(self.n_dims))]
-                for i in range(rows[0].shape[0]):
-                    acc.append(dw.add(acc[-1], _dw_index(rows, i)))
-                running[id(c)] = acc
-
-        def rss(p: int) -> list[float]:
-            fitted = running[id(factors[p][1])][n_basis(self.n_params, p)]
-            return [float(v) for v in dw.to_float(dw.sub(total, fitted))]
+        rss_by_order = self._rss(s, factors, sorted({*orders, 0}))
 
         def top_eig(p: int, d: int) -> float:
-            gram = self._residual_gram(s[d], factors[p][1], d, n_basis(self.n_params, p))
+            jp = n_basis(self.n_params, p)
+            if np.sum(factors[p][2][:jp]) >= k:
+                return 0.0   # rank K: E = 0 exactly (the residue of the sums is not noise)
+            gram = self._residual_gram(s[d], factors[p][1], d, jp)
             return float(np.linalg.eigvalsh(gram / k)[-1])
 
         scales = noise_scales(settings, self.n_dims,
@@ -347,7 +369,6 @@ class SufficientStats:
                               lambda d: top_eig(0, d))
         table: dict[str, list[dict[int, float]]] = {c: [{} for _ in range(self.n_dims)]
                                                     for c in criteria}
-        rss_by_order = {p: rss(p) for p in sorted({*orders, 0})}
         for d in range(self.n_dims):
             floor = mle_variance_floor(settings, rss_by_order[0][d] / (k * n))
             for p in orders:
@@ -390,7 +411,7 @@ class SufficientStats:
     # -- serialisation ---------------------------------------------------------------------------
 
     def to_bytes(self) -> bytes:
-        """Compact little-endian form: a 20-byte header (magic, format, P, D, N, max_order, K),
+        """Compact little-endian form: a 21-byte header (magic, format, P, D, N, max_order, K),
         the domain [P, 2] as float64, then the sums' hi and lo parts as float64 (16 bytes per
         entry; J(J+1)/2 + J D N + D N(N+1)/2 entries). Lossless."""
         head = _HEADER.pack(_MAGIC, _FORMAT, self.n_params, self.n_dims, self.n_kernels,
