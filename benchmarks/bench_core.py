@@ -1,5 +1,6 @@
-"""Core benchmarks: DMP fit/reproduction vs movement_primitives, batching, selection speed, and
-the model-selection accuracy study. Writes benchmarks/results/core.md and core_*.png."""
+"""Core benchmarks: DMP fit/reproduction vs movement_primitives, batching, selection speed, the
+sufficient statistics' refit and accuracy (benchmarks/bench_stats.py), and the model-selection
+accuracy study. Writes benchmarks/results/core.md and core_*.png."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from benchmarks._env import write_results
+from benchmarks.bench_stats import accuracy_study, bench_refit
 from gpdmp.dmp import (
     DMP,
     _linear_responses,
@@ -446,6 +448,12 @@ def main() -> None:
         parts.append(bench_batching())
     print("selection speed ...", flush=True)
     parts.append(bench_selection_speed())
+    print("insert + refit, full vs sufficient statistics (a few minutes) ...", flush=True)
+    with threadpool_limits(1):
+        parts.append(bench_refit())
+    print("sufficient statistics accuracy (100,000 inserts and retractions: minutes) ...",
+          flush=True)
+    parts.append(accuracy_study())
     print("selection accuracy study (about a minute) ...", flush=True)
     text, study = selection_study()
     parts.append(text)

@@ -96,6 +96,17 @@ class FactorF64:
         self.r: np.ndarray | None = None
         self.breakdowns = 0
 
+    def insert_many(self, tasks: np.ndarray, w: np.ndarray) -> None:
+        """Inserts by Householder QR of [R; rows] (orthogonal like the Givens path, faster)."""
+        phi = design_matrix(self.normalizer(tasks), self.max_order)
+        rows = [np.hstack([phi, w[:, d]]) for d in range(w.shape[1])]
+        if self.r is None:
+            self.r = np.zeros((len(rows), rows[0].shape[1], rows[0].shape[1]))
+        for d, a in enumerate(rows):
+            r = np.linalg.qr(np.vstack([self.r[d], a]), mode="r")
+            self.r[d] = np.zeros_like(self.r[d])
+            self.r[d][:r.shape[0]] = r
+
     def update(self, task: np.ndarray, w: np.ndarray, sign: float) -> None:
         phi = design_matrix(self.normalizer(np.atleast_2d(task)), self.max_order)[0]
         a = np.stack([np.concatenate([phi, wd]) for wd in w])
@@ -174,10 +185,13 @@ def table_error(stats: SufficientStats, tasks: np.ndarray, w: np.ndarray,
 
 def run_case(rng: np.random.Generator, tasks: np.ndarray, w: np.ndarray,
              ops: list[tuple[int, int]], checkpoints: set[int] | None,
-             settings: SelectionSettings, candidates: bool = True) -> list[dict]:
-    """Apply ops (sign, index) one at a time to every candidate; at the first time K is in
-    checkpoints (None: after the last op), compare with the full path on the primitives then
-    held."""
+             settings: SelectionSettings, candidates: bool = True,
+             bulk_factor: bool = False) -> list[dict]:
+    """Apply ops (sign, index) one at a time to every candidate; the first time K is in
+    checkpoints after a retraction or at the end of a run of inserts (None: after the last op),
+    compare with the full path on the primitives then held. bulk_factor: the R factor takes
+    each run of inserts in one Householder QR (orthogonal like Givens, faster; retractions stay
+    one at a time)."""
     n_params = tasks.shape[1]
     domain = DOMAINS[n_params]
     j = n_basis(n_params, 4)
@@ -194,9 +208,18 @@ def run_case(rng: np.random.Generator, tasks: np.ndarray, w: np.ndarray,
             held.remove(i)
         if candidates:
             gram.update(tasks[i], w[i], sign)
-            factor.update(tasks[i], w[i], sign)
+            if sign < 0 or not bulk_factor:
+                factor.update(tasks[i], w[i], sign)
+            elif step + 1 == len(ops) or ops[step + 1][0] < 0:   # the end of a run of inserts
+                start = step
+                while start > 0 and ops[start - 1][0] > 0:
+                    start -= 1
+                run = np.array([j for _, j in ops[start:step + 1]])
+                factor.insert_many(tasks[run], w[run])
         k = len(held)
-        if checkpoints is None and step == len(ops) - 1 or checkpoints and k in checkpoints:
+        last = step + 1 == len(ops)
+        settled = sign < 0 or last or ops[step + 1][0] < 0   # not in the middle of inserts
+        if checkpoints is None and last or checkpoints and k in checkpoints and settled:
             checkpoints = checkpoints and checkpoints - {k}
             sub = np.array(held)
             errs = {"gram": 0.0, "factor": 0.0, "dw": 0.0}
@@ -259,7 +282,7 @@ def accuracy_study(seed: int = 0, big: int = 100_000) -> str:
     # A large K: inserts, then retractions down to a few.
     t, w = realistic(rng, big, 1)
     ops = [(1, i) for i in range(big)] + [(-1, int(i)) for i in rng.permutation(big)[:big - 3]]
-    for row in run_case(rng, t, w, ops, {big, 1000, 100, 10, 3}, default):
+    for row in run_case(rng, t, w, ops, {big, 1000, 100, 10, 3}, default, bulk_factor=True):
         label = "inserts" if row["k"] == big else f"then retractions down to K = {row['k']}"
         cases.append((f"{big:,} {label} (P = 1)", [row]))
 
@@ -278,12 +301,13 @@ def accuracy_study(seed: int = 0, big: int = 100_000) -> str:
              "of |cost - cost_full| / max(|cost_full|, 1). 'Orders' = every criterion's "
              "chosen orders identical. 'breaks down' = error above 1 (the hyperbolic downdate "
              "met c^2 <= 0: below K = J + N every sample has leverage one).", "",
-             "| case | RSS err float64 Gram | RSS err float64 R factor | RSS err double-word "
-             "Gram | cost err (double-word) | orders identical |", "|---|---|---|---|---|---|"]
+             "| case | RSS err float64 Gram | RSS err float64 R factor (downdate breakdowns "
+             "so far) | RSS err double-word Gram | cost err (double-word) | orders identical |",
+             "|---|---|---|---|---|---|"]
     for name, rows in cases:
         for r in rows:
-            lines.append(f"| {name} | {fmt(r['gram'])} | {fmt(r['factor'])} | {fmt(r['dw'])} "
-                         f"| {fmt(r['cost'])} | {'yes' if r['same'] else 'NO'} |")
+            lines.append(f"| {name} | {fmt(r['gram'])} | {fmt(r['factor'])} ({r['breakdowns']}) "
+                         f"| {fmt(r['dw'])} | {fmt(r['cost'])} | {'yes' if r['same'] else 'NO'} |")
     lines.append("")
     return "\n".join(lines)
 
@@ -297,57 +321,62 @@ def _round_robin(fns: dict[str, Callable[[], object]], repeats: int) -> dict[str
             t0 = time.perf_counter()
             fn()
             times[name].append(time.perf_counter() - t0)
-    return {name: float(np.median(v)) for name, v in times.items()}
+    return {name: float(np.min(v)) for name, v in times.items()}
+
+
+def _refit_times(rng: np.random.Generator, k: int, settings: SelectionSettings
+                 ) -> dict[str, float]:
+    """Least seconds (the least disturbed call on a shared machine) at K primitives of: the
+    full refit on K + 1 (4 criteria; with LOO), an add + remove pair, and add + fit + remove
+    (so K stays fixed between calls)."""
+    tasks, w = realistic(rng, k + 1, 1)
+    stats = SufficientStats.from_primitives(DOMAINS[1], tasks[:k], w[:k])
+    new_t, new_w = tasks[k], w[k]
+
+    def full4() -> object:
+        return fit_global_model(tasks, w, settings, STATS_CRITERIA, domain=DOMAINS[1])
+
+    def full_loo() -> object:
+        return fit_global_model(tasks, w, settings, domain=DOMAINS[1])
+
+    def add_remove() -> object:
+        stats.add(new_t, new_w)
+        return stats.remove(new_t, new_w)
+
+    def add_fit_remove() -> object:
+        stats.add(new_t, new_w)
+        out = stats.fit(settings)
+        stats.remove(new_t, new_w)
+        return out
+
+    return _round_robin({"full4": full4, "loo": full_loo, "pair": add_remove,
+                         "inc": add_fit_remove}, 7 if k >= 100_000 else 21)
 
 
 def bench_refit(ks: tuple[int, ...] = (10, 1_000, 10_000, 100_000)) -> str:
     """Per insert: the full refit (select_orders + PolynomialModel.fit over all K, the four
     criteria the statistics give; and with LOO as the service runs it today) against
-    SufficientStats.add + fit (select + model), median of calls in turn."""
+    SufficientStats.add + fit (select + model), best of calls in turn."""
     rng = np.random.default_rng(1)
     settings = SelectionSettings()
     lines = ["## Insert + refit: full refit against the sufficient statistics (P = 1, D = 2, "
              "N = 55, orders 0-4)", "",
              "| K | full refit ms (4 criteria) | full refit ms (with LOO) | statistics: add ms "
-             "| statistics: add + select + model ms | full / statistics |",
+             "| statistics: add + select + model ms | full (4 criteria) / statistics |",
              "|---|---|---|---|---|---|"]
     for k in ks:
-        tasks, w = realistic(rng, k + 1, 1)
-        stats = SufficientStats.from_primitives(DOMAINS[1], tasks[:k], w[:k])
-        new_t, new_w = tasks[k], w[k]
-
-        def full4() -> object:
-            return fit_global_model(tasks, w, settings, STATS_CRITERIA, domain=DOMAINS[1])
-
-        def full_loo() -> object:
-            return fit_global_model(tasks, w, settings, domain=DOMAINS[1])
-
-        def add_only() -> object:
-            stats.add(new_t, new_w)
-            return stats.remove(new_t, new_w)
-
-        def incremental() -> object:
-            stats.add(new_t, new_w)
-            out = stats.fit(settings)
-            stats.remove(new_t, new_w)
-            return out
-
-        repeats = 7 if k >= 100_000 else 21
-        best = _round_robin({"full4": full4, "loo": full_loo, "add": add_only,
-                             "inc": incremental}, repeats)
-        # add_only and incremental each include one retraction (to keep K fixed): halve the
-        # add + remove pair for the add column, subtract it from the refit's.
-        add = best["add"] / 2
-        inc = best["inc"] - add
-        lines.append(f"| {k:,} | {1e3 * best['full4']:.2f} | {1e3 * best['loo']:.2f} | "
-                     f"{1e3 * add:.3f} | {1e3 * inc:.2f} | {best['full4'] / inc:.1f}x |")
+        t = _refit_times(rng, k, settings)
+        add = t["pair"] / 2             # an add costs what a remove does
+        inc = t["inc"] - add            # add + fit, without the remove that restores K
+        lines.append(f"| {k:,} | {1e3 * t['full4']:.2f} | {1e3 * t['loo']:.2f} | "
+                     f"{1e3 * add:.3f} | {1e3 * inc:.2f} | {t['full4'] / inc:.1f}x |")
     size1 = len(SufficientStats(DOMAINS[1], 2, N).to_bytes())
     size2 = len(SufficientStats(DOMAINS[2], 2, N).to_bytes())
-    lines += ["", "Median of calls in turn (7 rounds at K = 100,000, 21 below), one BLAS "
-              "thread. The statistics' columns do not depend on K; the full refit grows "
-              "linearly. Serialised statistics (`to_bytes`, max order 4, N = 55, D = 2): "
-              f"{size1:,} bytes for P = 1, {size2:,} bytes for P = 2 (`to_dict` is base64 of "
-              "the same, 4/3 of it).", ""]
+    lines += ["", "Best of calls in turn (7 rounds at K = 100,000, 21 below), one BLAS "
+              "thread; 'add' is half an add + retraction pair. The statistics' columns do not "
+              "depend on K; the full refit grows linearly. Serialised statistics (`to_bytes`, "
+              f"max order 4, N = 55, D = 2): {size1:,} bytes for P = 1, {size2:,} bytes for "
+              "P = 2 (`to_dict`: base64 of the same, 4/3 of it).", ""]
     return "\n".join(lines)
 
 

@@ -128,6 +128,7 @@ class SufficientStats:
         self._left, self._right = _layout(self.n_basis, self.n_dims, self.n_kernels)
         self.n_samples = 0
         self._sums: dw.DW = (np.zeros(self._left.size), np.zeros(self._left.size))
+        self._cache: dict[Any, Any] = {}   # unpacked sums and factors, until the next change
 
     # -- updates -------------------------------------------------------------------------------
 
@@ -153,6 +154,7 @@ class SufficientStats:
     def _accumulate(self, rows: np.ndarray, sign: float) -> None:
         prod = dw.two_prod(sign * rows[:, self._left], rows[:, self._right])
         self._sums = dw.add(self._sums, dw.sum_axis(prod, axis=0))
+        self._cache = {}
 
     def add(self, task: ArrayLike, weights: ArrayLike) -> SufficientStats:
         """Add one primitive: task [P], weights [D, N]. O(J^2 + J D N + D N^2). Returns self."""
@@ -174,6 +176,7 @@ class SufficientStats:
                   < -1e-24 * np.abs(dw.to_float(_dw_index(before, diag)))):
             self._sums = before
             self.n_samples += 1
+            self._cache = {}
             raise ValueError("this primitive is not in the statistics (a sum of squares would "
                              "become negative); nothing was changed")
         if self.n_samples == 0:
@@ -217,6 +220,11 @@ class SufficientStats:
 
     def _blocks(self) -> tuple[dw.DW, dw.DW, list[dw.DW]]:
         """H [J, J] (symmetric), B [J, D N], and S_d [N, N] (upper triangles) as double words."""
+        if "blocks" not in self._cache:
+            self._cache["blocks"] = self._unpack()
+        return self._cache["blocks"]  # type: ignore[no-any-return]
+
+    def _unpack(self) -> tuple[dw.DW, dw.DW, list[dw.DW]]:
         j, m, n = self.n_basis, self.n_dims * self.n_kernels, self.n_kernels
         nh, nb, ns = j * (j + 1) // 2, j * m, n * (n + 1) // 2
         hi, lo = self._sums
@@ -271,20 +279,25 @@ class SufficientStats:
             bm[0][j + 1:], bm[1][j + 1:] = updb
         return r, c, independent
 
-    def _tolerance(self, h: dw.DW, order: int) -> float:
-        j = n_basis(self.n_params, order)
-        return _RANK_TOL * max(1.0, math.sqrt(float(np.max(h[0].diagonal()[:j]))))
-
     def _factors(self, h: dw.DW, b: dw.DW, orders: list[int]
                  ) -> dict[int, tuple[dw.DW, dw.DW, np.ndarray]]:
         """(R, C, independent) serving each order: one elimination per distinct rank tolerance
-        (one in practice), up to the largest order that shares it."""
-        by_tol: dict[float, int] = {}
+        (one in practice), up to the largest order that shares it; kept until the next change
+        (a factor up to J columns serves every order below)."""
+        norms = np.sqrt(np.maximum.accumulate(np.maximum(h[0].diagonal(), 0.0)))
+        tol = {p: _RANK_TOL * max(1.0, float(norms[n_basis(self.n_params, p) - 1]))
+               for p in orders}
+        out = {}
         for p in orders:
-            t = self._tolerance(h, p)
-            by_tol[t] = max(by_tol.get(t, p), p)
-        done = {t: self._eliminate(h, b, n_basis(self.n_params, p), t) for t, p in by_tol.items()}
-        return {p: done[self._tolerance(h, p)] for p in orders}
+            cols = n_basis(self.n_params, p)
+            have = [key for key in self._cache
+                    if isinstance(key, tuple) and key[0] == tol[p] and key[1] >= cols]
+            if not have:
+                top = max(q for q in orders if tol[q] == tol[p])
+                have = [(tol[p], n_basis(self.n_params, top))]
+                self._cache[have[0]] = self._eliminate(h, b, have[0][1], tol[p])
+            out[p] = self._cache[have[0]]
+        return out
 
     def _residual_gram(self, s: dw.DW, c: dw.DW, d: int, n_cols: int) -> np.ndarray:
         """E^T E [N, N] of the fit on the first n_cols basis functions, dimension d, rounded."""

@@ -82,7 +82,8 @@ def histories(draw):
         second = draw(st.lists(st.sampled_from([0.02, 0.03, 0.045]), min_size=pool,
                                max_size=pool))
         tasks = np.column_stack([tasks, second])
-    ops, held = [], []
+    ops: list[tuple[int, int]] = []
+    held: list[int] = []
     for _ in range(draw(st.integers(1, 60))):
         out = [i for i in range(pool) if i not in held]
         if held and (not out or draw(st.booleans())):
