@@ -103,7 +103,7 @@ class FactorF64:
         if self.r is None:
             self.r = np.zeros((len(rows), rows[0].shape[1], rows[0].shape[1]))
         for d, a in enumerate(rows):
-            r = np.linalg.qr(np.vstack([self.r[d], a]), mode="r")
+            r = np.asarray(np.linalg.qr(np.vstack([self.r[d], a]), mode="r"))
             self.r[d] = np.zeros_like(self.r[d])
             self.r[d][:r.shape[0]] = r
 

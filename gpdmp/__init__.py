@@ -38,12 +38,14 @@ if TYPE_CHECKING:
         fit_global_model,
         select_orders,
     )
+    from gpdmp.stats import SufficientStats
 
 __all__ = [
     "CRITERIA", "DMP", "GPR", "IMITATION_METHODS", "LWR", "METHODS", "BatchTrajectory",
     "CorrelatedNoise", "Estimator",
     "DMPConfig", "NearestNeighbour", "PolynomialModel", "PowerConfig", "PowerResult",
-    "SelectionResult", "SelectionSettings", "Trajectory", "exploration_gamma", "fit_global_model",
+    "SelectionResult", "SelectionSettings", "SufficientStats", "Trajectory", "exploration_gamma",
+    "fit_global_model",
     "WeightsError", "imitate", "make_estimator", "parse_weights", "power", "rollout_batch",
     "select_orders",
 ]
@@ -59,6 +61,7 @@ _HOME = {name: module for module, names in {
                     "power"),
     "gpdmp.selection": ("CRITERIA", "SelectionResult", "SelectionSettings", "fit_global_model",
                         "select_orders"),
+    "gpdmp.stats": ("SufficientStats",),
 }.items() for name in names}
 
 

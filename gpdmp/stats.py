@@ -50,7 +50,6 @@ added cannot be detected in general (only when it leaves a negative sum of squar
 from __future__ import annotations
 
 import base64
-import math
 import struct
 from functools import lru_cache
 from typing import Any
@@ -222,7 +221,7 @@ class SufficientStats:
         """H [J, J] (symmetric), B [J, D N], and S_d [N, N] (upper triangles) as double words."""
         if "blocks" not in self._cache:
             self._cache["blocks"] = self._unpack()
-        return self._cache["blocks"]  # type: ignore[no-any-return]
+        return self._cache["blocks"]
 
     def _unpack(self) -> tuple[dw.DW, dw.DW, list[dw.DW]]:
         j, m, n = self.n_basis, self.n_dims * self.n_kernels, self.n_kernels
