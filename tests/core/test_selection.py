@@ -204,3 +204,17 @@ def test_replicates_option_needs_one_scale_per_dimension():
     settings = SelectionSettings(noise_scale="replicates", replicate_scale=(1.0,))
     with pytest.raises(ValueError, match="dimensions"):
         select_orders(np.linspace(0.3, 0.4, 4), np.zeros((4, 2, 3)), settings)
+
+
+def test_interpolating_linear_fit_never_sets_the_noise_scale():
+    """With j_at_most_k at K = J_1 the linear fit is admissible but interpolates: its residual
+    is rounding noise, so s falls back to the order-0 fit's eigenvalue (module docstring)."""
+    rng = np.random.default_rng(6)
+    for n_params, k in ((1, 2), (2, 3)):
+        x = rng.uniform(0.3, 0.45, (k, n_params))
+        w = rng.normal(size=(k, 2, 55))
+        loose = select_orders(x, w, SelectionSettings(admissible="j_at_most_k"))
+        strict = select_orders(x, w)
+        assert 1 in loose.table["modified_bic"][0] and 1 not in strict.table["modified_bic"][0]
+        assert loose.noise_scale == strict.noise_scale
+        assert min(loose.noise_scale) > 1e-3
