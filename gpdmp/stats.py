@@ -189,7 +189,7 @@ class SufficientStats:
         w = np.asarray(weights, dtype=float)
         if w.ndim != 3:
             raise ValueError(f"weights must be [K, D, N], got {list(w.shape)}")
-        chunk = max(1, 2**21 // self._left.size)   # ~16 MB of products per chunk
+        chunk = max(1, 2**18 // self._left.size)   # ~2 MB per array of products
         for start in range(0, x.shape[0], chunk):
             rows = self._rows(x[start:start + chunk], w[start:start + chunk])
             self._accumulate(rows, 1.0)
