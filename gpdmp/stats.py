@@ -22,15 +22,17 @@ eigenvalue per dimension for "linear_mle", O(J_p^2 D N) for the model: none grow
 Precision. Forming the Schur complement tr(S) - ||C||^2 cancels the ||W||^2 scale down to the
 residual's (weights of 1e3-1e4 with residuals of 1e1: five digits), and the fixed domain's
 monomials are ill-conditioned on clustered tasks (cond(Phi) ~ 3e5 for lengths 0.33-0.37 m in
-limits 0.2-0.6 m). In float64 both losses multiply, and a retraction subtracts what an insert
-added, so the error of every sum ever held stays behind: measured, plain float64 sums lose up to
-4e-4 of RSS after 5,000 inserts and retractions, and an R factor updated by Givens rotations
-(accurate for inserts) breaks down on retractions below K = J + N, where every sample has leverage
-one (benchmarks/results/core.md). So the sums are kept in double-word arithmetic
-(`gpdmp.doubleword`, ~106 bits: products of floats are exact, each addition rounds at ~1e-32
-of its result) and the factor, C, RSS and E^T E are computed in it, then rounded to float64:
-after any sequence of inserts and retractions the result matches the full fit on the remaining
-primitives to float rounding.
+limits 0.2-0.6 m). A retraction subtracts what an insert added, so the rounding of every sum ever
+held stays behind. Measured against the full fit (benchmarks/results/core.md): sums in float64
+lose 1e-10-8e-9 of RSS on inserts alone and 0.12 at K = 10 after 100,000 inserts and
+retractions; the R factor of [Phi, W_d] (Givens rotations in, hyperbolic rotations out) is
+accurate for inserts (<= 2e-13) but its downdate breaks down below K = J + N, where every sample
+has leverage one (1.7e-3 at K = 10, 0.86 at K = 3 after the same 100,000). So the sums are kept in
+double-word arithmetic (`gpdmp.doubleword`, ~106 bits: products of floats are exact, each
+addition rounds at ~1e-32 of its result), and the factor, C, RSS and E^T E are computed in it,
+then rounded to float64: the RSS is within 1.5e-12 of the full fit's and the costs within 4e-13
+in every measured case (the full fit's own rounding), whatever the sequence of inserts and
+retractions.
 
 Rank. Orders whose design is rank-deficient (repeated tasks) are handled as `select_orders`
 does: a pivot with |r_jj| <= 1e-10 max(1, max_j ||Phi_j||) marks column j as dependent on the
