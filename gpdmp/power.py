@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
+from gpdmp import streams
 from gpdmp.constants import MAX_ROLLOUTS
 from gpdmp.dmp import DMPConfig, _linear_responses
 
@@ -177,7 +178,8 @@ def power(evaluate: Callable[[np.ndarray], np.ndarray], theta0: np.ndarray,
     stop : extra stopping test on the updated mean theta (e.g. "the noiseless policy succeeds");
         the caller counts any rollouts it spends there.
 
-    Deterministic for a given seed (and a deterministic `evaluate`).
+    Deterministic for a given seed (and a deterministic `evaluate`). The noise comes from
+    ``gpdmp.streams.power_rng(seed)``, a key of its own, so it never equals a perturbation draw.
     """
     config = config or PowerConfig()
     theta = np.array(theta0, dtype=float)
@@ -185,7 +187,7 @@ def power(evaluate: Callable[[np.ndarray], np.ndarray], theta0: np.ndarray,
         raise ValueError(f"theta0 must be [D, N], got shape {list(theta.shape)}")
     n_dims, n = theta.shape
     gamma = np.broadcast_to(np.asarray(config.gamma, float), (n_dims,))
-    rng = np.random.default_rng(seed)
+    rng = streams.power_rng(seed)
     noise = CorrelatedNoise(n, config.h)
     std_unit = math.sqrt(float(np.max(np.diag(noise.covariance()))))
 

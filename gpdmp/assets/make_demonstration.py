@@ -13,11 +13,14 @@ There is no robot and no person here, so the demonstration is synthetic, made in
    (Gaussian in time, 0.25 s wide, centred on the catch) is added to the cup's y; its
    amplitude is the smallest on a grid for which the 55-kernel DMP imitation of the result
    still brings the ball above the rim but misses the cup (return in [0.25, 0.75], no
-   success, also in 10 perturbed rollouts), as in the paper, where RL was needed.
+   success) and succeeds in at most 2.5 % of 200 perturbed rollouts (level ``LEVEL``, an
+   ad-hoc stream that no learner, calibration or verdict draws from), as in the paper, where
+   the imitation missed and RL was needed (issue 16: with the former check, 0 of 10 perturbed
+   rollouts, the imitation still succeeded in 14 % of held-out draws at 0.37 m).
 3. Recording: physiological tremor (9 Hz, 0.3 mm) and encoder noise (0.05 mm) on both axes,
    sampled at 500 Hz.
 
-Run: ``python assets/make_demonstration.py`` (a few seconds; deterministic: reruns rewrite
+Run: ``python assets/make_demonstration.py`` (about 2 minutes; deterministic: reruns rewrite
 the same files).
 """
 
@@ -29,6 +32,7 @@ from pathlib import Path
 import numpy as np
 from scipy.interpolate import CubicSpline
 
+from gpdmp import streams
 from gpdmp.constants import DEFAULT_SKILL
 from gpdmp.dmp import imitate
 from gpdmp.environments.ball_in_cup.environment import BallInCupEnvironment
@@ -44,6 +48,10 @@ DURATION = 2.4        # s recorded (the person holds the cup still at the end)
 KNOTS = np.arange(0.0, MOVE + 1e-9, 0.4)
 SEED = 7
 MAX_SPEED, MAX_ACC = 2.0, 30.0
+# The cup and perturbations the demonstration is made for: the 9 cm ball-in-a-cup toy.
+LEVEL = "S1"
+CHECK_DRAWS, MAX_CHECK_SUCCESSES = 200, 5
+CHECK_STREAM = streams.stream(streams.Purpose.ADHOC, SEED)
 OUT_CSV = HERE / "demonstration.csv"
 OUT_JSON = HERE / "demonstration.json"
 
@@ -88,7 +96,7 @@ def search_teacher(ev: Evaluator, t: np.ndarray, rng: np.random.Generator) -> np
 def main() -> None:
     rng = np.random.default_rng(SEED)
     t = np.arange(int(round(DURATION / DT)) + 1) * DT
-    env = BallInCupEnvironment()
+    env = BallInCupEnvironment(level=LEVEL)
     ev = env.evaluator
     # Search on the whole rollout (motion, recorded still part, then the hold).
     t_roll = np.arange(int(round((DURATION + env.hold) / DT)) + 1) * DT
@@ -101,19 +109,20 @@ def main() -> None:
     tremor = 3e-4 * np.sin(2 * np.pi * 9.0 * t[:, None] + rng.uniform(0, 2 * np.pi, 2))
     noise = 5e-5 * rng.standard_normal((t.size, 2))
     chosen = None
-    for amplitude in np.arange(0.01, 0.201, 0.005):
+    for amplitude in np.arange(0.01, 0.301, 0.005):
         demo = teacher_pos + tremor + noise
         demo[:, 0] += amplitude * bump
         demo = np.round(demo, 6)  # check exactly what the CSV will hold (1 um resolution)
         dmp = imitate(t, demo, dims=("y", "z"), n_kernels=55, dt=DT)
         nominal = env.evaluate(dmp.config, dmp.weights[None], {"length": LENGTH})
-        perturbed = env.evaluate(dmp.config, np.repeat(dmp.weights[None], 10, 0),
-                                 {"length": LENGTH}, seed=0)
+        perturbed = env.evaluate(dmp.config, np.repeat(dmp.weights[None], CHECK_DRAWS, 0),
+                                 {"length": LENGTH}, seed=CHECK_STREAM)
         r = float(nominal.returns[0])
         print(f"bump {amplitude * 100:.1f} cm: imitation return {r:.3f}, "
               f"success {bool(nominal.successes[0])}, perturbed successes "
-              f"{int(perturbed.successes.sum())}/10", flush=True)
-        if 0.25 <= r <= 0.75 and not nominal.successes[0] and not perturbed.successes.any():
+              f"{int(perturbed.successes.sum())}/{CHECK_DRAWS}", flush=True)
+        if (0.25 <= r <= 0.75 and not nominal.successes[0]
+                and perturbed.successes.sum() <= MAX_CHECK_SUCCESSES):
             chosen = (amplitude, demo, r, perturbed)
             break
     if chosen is None:
@@ -127,6 +136,7 @@ def main() -> None:
         "synthetic": True,
         "how": __doc__[__doc__.index("There is no robot"):].strip(),
         "seed": SEED,
+        "level": LEVEL,
         "sample_rate_hz": 1 / DT,
         "duration_s": DURATION,
         "catch_time_s": round(t_catch, 3),
@@ -134,7 +144,9 @@ def main() -> None:
         "teacher_via_points_m": np.round(teacher, 5).tolist(),
         "imitation": {"n_kernels": 55, "method": "ridge (gpdmp.dmp.imitate default)",
                       "return": round(r, 4), "success": False,
-                      "perturbed_returns": np.round(perturbed.returns, 3).tolist()},
+                      "perturbed_check": {"stream": CHECK_STREAM, "draws": CHECK_DRAWS,
+                                          "successes": int(perturbed.successes.sum()),
+                                          "max_successes": MAX_CHECK_SUCCESSES}},
     }
     OUT_JSON.write_text(json.dumps(meta, indent=2) + "\n")
     print(f"wrote {OUT_CSV} and {OUT_JSON}")

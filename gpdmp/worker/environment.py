@@ -56,11 +56,18 @@ class Streams:
     heldout : callable
         k = 0, 1, ... -> held-out stream k, which no learner draws from (verdicts:
         ``gpdmp-worker validate``, experiments).
+    calibration : callable
+        Optional: k = 0, 1, ... -> calibration stream k (tuning a simulator against
+        reference figures), disjoint from every verdict draw.
+
+    ``gpdmp.streams`` gives each use its own purpose in a fixed-length key, which makes them
+    disjoint whatever the numbers; an environment without perturbations may return any ints.
     """
 
     exploration: Callable[[int], int]
     stop_test: Callable[[int], int]
     heldout: Callable[[int], int]
+    calibration: Callable[[int], int] | None = None
 
 
 class Environment(Protocol):

@@ -8,8 +8,7 @@ import pytest
 from gpdmp.constants import N_VALIDITY
 from gpdmp.environments.ball_in_cup.demonstration import imitate_demonstration, load_demonstration
 from gpdmp.environments.ball_in_cup.environment import (
-    HELDOUT_STREAM_BASE,
-    STOP_STREAM_BASE,
+    STREAMS,
     Validity,
     valid_interval,
 )
@@ -43,8 +42,8 @@ def test_short_learning_run_improves_the_return(env_s1):
 
 
 def test_stop_test_uses_fresh_draws_and_costs_less_than_exploration(env_s1, monkeypatch):
-    """Outside exploration (stream ``seed``) only the stop stream and one final unperturbed
-    rollout are simulated; no stop-test draw is counted twice; ``check_rollouts`` counts
+    """Outside exploration (``STREAMS.exploration(seed)``) only the stop stream and one final
+    unperturbed rollout are simulated; no stop-test draw is counted twice; ``check_rollouts`` counts
     exactly the rollouts a robot would run (a test ends at its first failure); and the
     stopping rule's budget holds: check_rollouts <= exploration + N_VALIDITY + 1."""
     env = env_s1
@@ -54,7 +53,7 @@ def test_stop_test_uses_fresh_draws_and_costs_less_than_exploration(env_s1, monk
     def recording(config, weights, task, *, seed=None, indices=None, **kwargs):
         assert task == L37  # the task dict reaches the environment as given
         res = evaluate(config, weights, task, seed=seed, indices=indices, **kwargs)
-        if seed != 3:
+        if seed != STREAMS.exploration(3):
             idx = np.arange(len(weights)) if indices is None else np.asarray(indices)
             calls.append((seed, idx, res.successes.copy()))
         return res
@@ -62,8 +61,8 @@ def test_stop_test_uses_fresh_draws_and_costs_less_than_exploration(env_s1, monk
     monkeypatch.setattr(env, "evaluate", recording)
     learned = learn(env, imitate_demonstration(), L37, seed=3, max_rollouts=150)
     assert learned.converged and learned.valid
-    stop = [(idx, ok) for seed, idx, ok in calls if seed == STOP_STREAM_BASE + 3]
-    assert {seed for seed, _, _ in calls} == {None, STOP_STREAM_BASE + 3}
+    stop = [(idx, ok) for seed, idx, ok in calls if seed == STREAMS.stop_test(3)]
+    assert {seed for seed, _, _ in calls} == {None, STREAMS.stop_test(3)}
     assert sum(seed is None for seed, _, _ in calls) == 1          # the final unperturbed rollout
     counted = []
     for idx, ok in stop:
@@ -159,12 +158,12 @@ def test_heldout_streams_are_not_the_learners_streams(env):
     dmp = imitate_demonstration()
     w = np.repeat(dmp.weights[None], 10, axis=0)
     runs = [env.evaluate(dmp.config, w, {"length": 0.40}, seed=s).returns
-            for s in (HELDOUT_STREAM_BASE, STOP_STREAM_BASE, 0)]
+            for s in (STREAMS.heldout(0), STREAMS.stop_test(0), STREAMS.exploration(0))]
     assert not np.array_equal(runs[0], runs[1]) and not np.array_equal(runs[0], runs[2])
     ok = env.heldout_successes(dmp.config, dmp.weights, 0.40, 2, 10)
     assert ok.shape == (2, 10) and ok.dtype == bool
     np.testing.assert_array_equal(ok[0], env.evaluate(dmp.config, w, {"length": 0.40},
-                                                       seed=HELDOUT_STREAM_BASE).successes)
+                                                       seed=STREAMS.heldout(0)).successes)
 
 
 def test_valid_interval_extends_over_neighbours():

@@ -6,13 +6,10 @@ import httpx
 import numpy as np
 import pytest
 
+from gpdmp import streams
 from gpdmp.constants import MAX_SEED
 from gpdmp.environments.ball_in_cup.demonstration import imitate_demonstration
-from gpdmp.environments.ball_in_cup.environment import (
-    HELDOUT_STREAM_BASE,
-    STOP_STREAM_BASE,
-    STREAMS,
-)
+from gpdmp.environments.ball_in_cup.environment import STREAMS
 from gpdmp.worker.cli import main
 from gpdmp.worker.client import ServiceClient
 from gpdmp.worker.tasks import parse_values
@@ -25,9 +22,10 @@ def parse_lengths(text: str) -> list[float]:
 
 
 def test_held_out_stream_is_no_learning_stream():
-    assert HELD_OUT_SEED == HELDOUT_STREAM_BASE >= MAX_SEED
-    assert not STOP_STREAM_BASE <= HELD_OUT_SEED < STOP_STREAM_BASE + MAX_SEED
-    assert STREAMS.stop_test(MAX_SEED - 1) < HELD_OUT_SEED  # no stop-test stream reaches it
+    assert streams.split(HELD_OUT_SEED) == (streams.Purpose.HELDOUT, 0)
+    learning = {streams.split(f(s))[0] for f in (STREAMS.exploration, STREAMS.stop_test)
+                for s in (0, 1, MAX_SEED - 1)}
+    assert learning == {streams.Purpose.EXPLORATION, streams.Purpose.STOP_TEST}
 
 
 def test_parse_lengths():

@@ -14,12 +14,13 @@ success is being judged.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
 
-from gpdmp.constants import MAX_SEED, N_VALIDITY
+from gpdmp import streams
+from gpdmp.constants import N_VALIDITY
 from gpdmp.dmp import DMPConfig, rollout_batch
 from gpdmp.environments.ball_in_cup.sim import perturb
 from gpdmp.environments.ball_in_cup.sim.evaluate import Evaluator, Result
@@ -29,18 +30,17 @@ from gpdmp.worker.environment import Streams
 
 HOLD = 0.6            # s the cup is held still after the DMP (the last 10 % lie inside it)
 STOP_TIME = 0.05      # s time constant of the cup's stop at the start of the hold
-# Perturbation streams. Every rollout's draw depends on (stream, index) only, so streams with
-# different numbers never share a draw:
-# - exploration of learning seed s: stream s, s in [0, 2**32);
-# - the stopping test of learning seed s: stream STOP_STREAM_BASE + s, each draw used once
+# Perturbation streams (gpdmp.streams): every draw is keyed by (purpose, number, index) with a
+# fixed-length key, so streams of different purposes never share a draw:
+# - exploration of learning seed s: stream (EXPLORATION, s);
+# - the stopping test of learning seed s: (STOP_TEST, s), each draw used once
 #   (gpdmp.worker.learn), so the learner cannot fit a fixed set;
-# - held-out verdicts (validity ranges, success rates): streams HELDOUT_STREAM_BASE + k, never
-#   seen by any learner;
+# - held-out verdicts (validity ranges, success rates): (HELDOUT, k), never seen by any learner;
+# - calibration of the simulation against the paper's baselines: (CALIBRATION, k), disjoint from
+#   every verdict draw;
 # - VALIDITY_SEED: the fixed legacy validity stream (`validity`), kept for the simulation
 #   benchmark's comparison with the earlier protocol only.
-VALIDITY_SEED = 2**40 + 1000
-STOP_STREAM_BASE = 2**41
-HELDOUT_STREAM_BASE = 2**42
+VALIDITY_SEED = streams.stream(streams.Purpose.ADHOC, 2**39 + 1000)
 DIMS = ("y", "z")
 POSITION_STD = 0.025  # m: largest cup-position std of the exploration at beta = 1 (notes)
 # A swing is 2-3 s; a primitive far longer is a wrong file, and its rollouts (traces held in
@@ -48,11 +48,12 @@ POSITION_STD = 0.025  # m: largest cup-position std of the exploration at beta =
 MAX_DURATION = 10.0   # s
 
 
-# The streams above as the learner and `gpdmp-worker validate` ask for them.
-STREAMS = Streams(exploration=lambda seed: seed,
-                  stop_test=lambda seed: STOP_STREAM_BASE + seed,
-                  heldout=lambda k: HELDOUT_STREAM_BASE + k)
-assert STOP_STREAM_BASE >= MAX_SEED  # no exploration stream is a stop-test stream
+# The streams above as the learner, `gpdmp-worker validate` and the experiments ask for them.
+STREAMS = Streams(
+    exploration=lambda seed: streams.stream(streams.Purpose.EXPLORATION, seed),
+    stop_test=lambda seed: streams.stream(streams.Purpose.STOP_TEST, seed),
+    heldout=lambda k: streams.stream(streams.Purpose.HELDOUT, k),
+    calibration=lambda k: streams.stream(streams.Purpose.CALIBRATION, k))
 
 
 @dataclasses.dataclass
@@ -198,13 +199,16 @@ class BallInCupEnvironment:
         return [self.validity(config, weights, float(length)) for length in lengths]
 
     def heldout_successes(self, config: DMPConfig, weights: np.ndarray, length: float,
-                          streams: int, draws: int) -> np.ndarray:
+                          streams: int, draws: int,
+                          stream_of: Callable[[int], int] | None = None) -> np.ndarray:
         """Successes ``[streams, draws]`` (bool) of ``weights [2, N]`` at ``length`` on the
-        held-out perturbation streams ``HELDOUT_STREAM_BASE + k``, k < ``streams``, draws
-        0..draws-1 of each (one batch per stream)."""
+        held-out perturbation streams ``STREAMS.heldout(k)``, k < ``streams`` (or the streams
+        ``stream_of(k)``, e.g. ``STREAMS.calibration``), draws 0..draws-1 of each (one batch
+        per stream)."""
+        stream_of = STREAMS.heldout if stream_of is None else stream_of
         w = np.repeat(np.asarray(weights, dtype=float)[None], draws, axis=0)
         return np.stack([self.evaluate(config, w, {"length": length},
-                                       seed=HELDOUT_STREAM_BASE + k).successes
+                                       seed=stream_of(k)).successes
                          for k in range(streams)])
 
 

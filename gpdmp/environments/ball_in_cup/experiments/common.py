@@ -15,7 +15,7 @@
 from __future__ import annotations
 
 import statistics
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -34,11 +34,12 @@ def grid(lo: float, hi: float, step: float) -> list[float]:
 
 def sweep(env: BallInCupEnvironment, config, weights: np.ndarray,
           lengths: Sequence[float] | np.ndarray, *,
-          streams: int, draws: int) -> dict:
-    """Held-out success rates of one policy ``weights [2, N]`` at each length (m)."""
+          streams: int, draws: int, stream_of: Callable[[int], int] | None = None) -> dict:
+    """Held-out success rates of one policy ``weights [2, N]`` at each length (m), on
+    ``streams`` held-out streams (or ``stream_of(k)``, e.g. calibration streams) of ``draws``."""
     rates, passes = [], []
     for length in lengths:
-        ok = env.heldout_successes(config, weights, float(length), streams, draws)
+        ok = env.heldout_successes(config, weights, float(length), streams, draws, stream_of)
         rates.append(float(ok.mean()))
         # The paper's test on each stream: its first N_VALIDITY draws all succeed.
         passes.append(int(ok[:, :N_VALIDITY].all(axis=1).sum()))

@@ -11,6 +11,11 @@ depth (``gpdmp.environments.ball_in_cup.sim.scene.CupSpec``, filled into
   (``gpdmp.environments.ball_in_cup.experiments.calibration``; table in
   ``benchmarks/results/paper/``). The cup size, the tracking noise and the string-length jitter
   vary; the ball's initial offset and velocity keep their S1 magnitudes.
+  Superseded (issue 16): at the chosen C17 (a 21 cm cup) the imitated demonstration already
+  succeeded, so learning was barely needed.
+- ``S1``, ``F1`` .. ``F3``: the faithful candidates of the preregistered calibration
+  (``benchmarks/results/paper/protocol.json``): a 9 cm cup (the 4 cm ball's toy), tracking
+  noise 1.0 / 1.5 / 2.0 mm, depth 8 or 10 cm.
 - ``DEFAULT_LEVEL``: the level the calibration chose; the default of ``BallInCupEnvironment()``,
   hence of the worker, the main job and the jobs.
 """
@@ -69,6 +74,12 @@ LEVELS: dict[str, Level] = {lv.name: lv for lv in (
     _level("C17", 0.105, 0.14, tracking_std=0.0030, length_jitter=0.005),
     _level("C18", 0.105, 0.14, tracking_std=0.0040, length_jitter=0.005),
     _level("C19", 0.090, 0.12, tracking_std=0.0030, length_jitter=0.005),
+    # The faithful candidates (issue 16, benchmarks/results/paper/protocol.json): the 9 cm
+    # ball-in-a-cup toy of S1 with the demonstration made for it; only the arm's tracking
+    # noise and the cup's depth vary.
+    _level("F1", 0.045, 0.08, tracking_std=0.0010),
+    _level("F2", 0.045, 0.08, tracking_std=0.0020),
+    _level("F3", 0.045, 0.10),
 )}
 DEFAULT_LEVEL = "C17"
 

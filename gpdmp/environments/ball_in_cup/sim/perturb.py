@@ -6,8 +6,9 @@ PoWER can still make it robust. Without noise (S0) the 0.37 m policy also worked
 0.38 m, and a narrower cup with more noise (S2) made validity a coin flip for every policy.
 Tracking noise is what makes rollouts fail; the other terms make the initial state vary.
 
-Every rollout's draw depends only on ``(seed, index)``, so a batch and the same rollouts run
-one by one see the same perturbations.
+Every rollout's draw depends only on ``(seed, index)`` (``gpdmp.streams.draw_rng``: a
+fixed-length key, so no two (stream, index) pairs share a draw), and a batch and the same
+rollouts run one by one see the same perturbations.
 """
 
 from __future__ import annotations
@@ -16,6 +17,8 @@ import dataclasses
 import functools
 
 import numpy as np
+
+from gpdmp import streams
 
 
 @dataclasses.dataclass(frozen=True)
@@ -129,7 +132,7 @@ def draw(p: Perturbation, seed: int, indices: np.ndarray, n_steps: int, dt: floa
     out = Draw(np.zeros((n, n_steps, 2)), np.zeros((n, n_steps, 2)), np.zeros((n, 2)),
                np.zeros((n, 2)), np.zeros(n))
     for row, index in enumerate(indices):
-        rng = np.random.default_rng([int(seed), int(index)])
+        rng = streams.draw_rng(seed, index)
         weights[row] = p.tracking_std * rng.standard_normal((phi.shape[1], 2))
         out.ball_offset[row, 0] = p.ball_offset_std * rng.standard_normal()
         out.ball_vel[row] = p.ball_velocity_std * rng.standard_normal(2)
