@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from gpdmp import streams
-from gpdmp.environments.ball_in_cup.environment import STREAMS
+from gpdmp.environments.ball_in_cup.environment import STREAMS, calibration_stream
 from gpdmp.environments.ball_in_cup.sim import perturb
 
 P = streams.Purpose
@@ -33,7 +33,7 @@ def test_the_old_seeding_collided_at_these_points():
 def test_former_collision_points_are_distinct(index):
     for s in (0, 5, 7, 2**31):
         a = first_numbers(STREAMS.exploration(s), index)
-        for other in (STREAMS.stop_test(s), STREAMS.heldout(s), STREAMS.calibration(s),
+        for other in (STREAMS.stop_test(s), STREAMS.heldout(s), calibration_stream(s),
                       STREAMS.exploration(s + 1)):
             for j in (0, 1, index % 2**32, index // 2**32):
                 assert not np.array_equal(a, first_numbers(other, j))

@@ -5,6 +5,8 @@ import json
 
 import pytest
 
+from gpdmp.environments.ball_in_cup.experiments import protocol
+from gpdmp.environments.ball_in_cup.experiments.cli import _seed_list
 from gpdmp.environments.ball_in_cup.experiments.common import (
     VALID_RATE,
     grid,
@@ -32,9 +34,29 @@ def test_bad_arguments_exit_2_before_simulating(tmp_path, capsys):
     assert main(["experiment", "paper", "--out", str(tmp_path), "--level", "nope"]) == 2
     assert main(["experiment", "paper", "--out", str(tmp_path), "--seeds", "1"]) == 2
     assert "error" in capsys.readouterr().err
+    for bad in ("8-3", "a", "-1", "0-5000", "1,,2"):
+        assert main(["experiment", "paper", "--out", str(tmp_path), "--seeds", bad]) == 2
+        assert "seeds must be a list of seeds or ranges" in capsys.readouterr().err
     assert main(["experiment", "paper", "--outt", str(tmp_path)]) == 2  # argparse's own
     assert main(["experiment", "nope"]) == 2
     assert "no experiment 'nope' is installed" in capsys.readouterr().err
+
+
+def test_seed_lists_and_ranges():
+    assert _seed_list("8-11") == (8, 9, 10, 11)
+    assert _seed_list("3,0-1, 7") == (0, 1, 3, 7)
+
+
+def test_a_missing_extra_is_named_in_one_line(monkeypatch, tmp_path, capsys):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "uvicorn" else real(name, *a))
+    assert main(["experiment", "paper", "--quick", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert "uvicorn is not installed" in err and "gpdmp[experiments]" in err
 
 
 @pytest.fixture(scope="module")
@@ -52,9 +74,25 @@ def test_quick_run_writes_report_and_pngs(quick):
     assert rep["settings"]["quick"] and rep["settings"]["level"]["name"]
     assert {"mujoco", "numpy"} <= set(rep["versions"]) and rep["total_wall_s"] > 0
     assert [s["seed"] for s in rep["seeds"]] == [0, 1]
+    assert [s["seed"] for s in rep["headline_seeds"]] == [2]  # headline-only seeds
     assert (out / "results.md").read_text().count("| IV-") >= 10
-    for row in rep["summary"]["rows"]:
-        assert row["verdict"] in ("reproduced", "partly", "not") and row["paper"]
+    # Every registered claim has one row, judged by its rule in the protocol's words.
+    rows = {row["id"]: row for row in rep["summary"]["rows"]}
+    assert set(rows) == {c["id"] for c in protocol.load()["claims"]}
+    for row in rows.values():
+        assert row["paper"] and row["why"]
+        rule = protocol.claim(row["id"])["rule"]
+        allowed = {"premise": {"met", "not met"}, "not_testable": {"not testable here"}}.get(
+            rule, {"reproduced", "partly", "not reproduced"})
+        assert row["verdict"] in allowed, (row["id"], row["verdict"])
+    head = rows["IV-C.040"]
+    assert head["n"] == 3 and head["ci95"][0] <= head["ratio"] <= head["ci95"][1]
+    assert head["wins"] + head["losses"] + head["ties"] == 3
+    # The protocol is recorded: path, sha256 of the file as it is, the commit that added it.
+    rec = rep["protocol"]
+    assert rec["path"].endswith("protocol.json") and rec["name"] == protocol.load()["name"]
+    import hashlib
+    assert rec["sha256"] == hashlib.sha256(protocol.PATH.read_bytes()).hexdigest()
 
 
 def test_quick_run_is_sane(quick):

@@ -1,5 +1,7 @@
 """Calibration levels: named, frozen, the default is the chosen one, today's S1 kept."""
 
+from pathlib import Path
+
 import pytest
 
 from gpdmp.environments.ball_in_cup.environment import BallInCupEnvironment
@@ -17,7 +19,7 @@ def test_default_task_uses_the_default_level():
     env = BallInCupEnvironment(nthread=1)
     try:
         lv = get_level(DEFAULT_LEVEL)
-        assert env.level == lv and DEFAULT_LEVEL != "S1"
+        assert env.level == lv
         assert env.evaluator.spec.half_width == lv.half_width
         assert env.evaluator.spec.depth == lv.depth
         assert env.evaluator.perturbation == lv.perturbation
@@ -32,6 +34,20 @@ def test_explicit_spec_and_perturbation_override_the_level():
         assert env.evaluator.spec.half_width == LEVELS["C1"].half_width
     finally:
         env.close()
+
+
+def test_default_is_the_calibrations_choice_among_the_protocols_levels():
+    import json
+
+    from gpdmp.environments.ball_in_cup.experiments import protocol
+
+    cal = json.loads((Path(__file__).parents[2] / "benchmarks/results/paper/calibration.json")
+                     .read_text())
+    assert DEFAULT_LEVEL in protocol.load()["calibration"]["levels"]
+    assert cal["chosen"] == DEFAULT_LEVEL and cal["premise_met"]
+    assert cal["protocol"]["sha256"] == protocol.record()["sha256"]
+    # A faithful ball-in-a-cup toy: inner width <= 10 cm for the 4 cm ball.
+    assert 2 * get_level(DEFAULT_LEVEL).half_width <= 0.10
 
 
 def test_unknown_level_is_refused():

@@ -48,12 +48,17 @@ POSITION_STD = 0.025  # m: largest cup-position std of the exploration at beta =
 MAX_DURATION = 10.0   # s
 
 
+def calibration_stream(k: int) -> int:
+    """Calibration stream k (``gpdmp.environments.ball_in_cup.experiments.calibration``)."""
+    return streams.stream(streams.Purpose.CALIBRATION, k)
+
+
 # The streams above as the learner, `gpdmp-worker validate` and the experiments ask for them.
 STREAMS = Streams(
     exploration=lambda seed: streams.stream(streams.Purpose.EXPLORATION, seed),
     stop_test=lambda seed: streams.stream(streams.Purpose.STOP_TEST, seed),
     heldout=lambda k: streams.stream(streams.Purpose.HELDOUT, k),
-    calibration=lambda k: streams.stream(streams.Purpose.CALIBRATION, k))
+    calibration=calibration_stream)
 
 
 @dataclasses.dataclass

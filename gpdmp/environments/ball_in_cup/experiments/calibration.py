@@ -13,7 +13,7 @@ and for each calibration seed:
 2. the held-out validity range of that policy on calibration draws (paper: 35-38 cm);
 3. learn 0.40 m starting from that 0.37 m policy (paper: 97 rollouts, 11 initial included).
 
-Every draw is a calibration draw (``STREAMS.calibration(k)``) or a learning draw of a
+Every draw is a calibration draw (``calibration_stream(k)``) or a learning draw of a
 calibration seed (100..107), disjoint from every verdict draw of the experiments. The choice
 rule is the protocol's ``choice_rule``, implemented by :func:`choose`.
 
@@ -54,14 +54,17 @@ PREMISE = SPEC["premise"]
 def imitation(level: str) -> dict:
     """The premise's first half: the imitated demonstration at 0.37 m on calibration stream 0."""
     from gpdmp.environments.ball_in_cup.demonstration import imitate_demonstration
-    from gpdmp.environments.ball_in_cup.environment import STREAMS, BallInCupEnvironment
+    from gpdmp.environments.ball_in_cup.environment import (
+        BallInCupEnvironment,
+        calibration_stream,
+    )
 
     env = BallInCupEnvironment(level=level, nthread=1)
     try:
         dmp = imitate_demonstration()
         n = SPEC["imitation_draws"]
         res = env.evaluate(dmp.config, np.repeat(dmp.weights[None], n, axis=0),
-                           {"length": 0.37}, seed=STREAMS.calibration(0))
+                           {"length": 0.37}, seed=calibration_stream(0))
         nominal = env.evaluate(dmp.config, dmp.weights[None], {"length": 0.37})
         return {"level": level, "successes": int(res.successes.sum()), "draws": n,
                 "rate": float(res.successes.mean()), "mean_return": float(res.returns.mean()),
@@ -75,7 +78,10 @@ def one_run(level: str, seed: int) -> dict:
     """Steps 1-3 for one level and one calibration seed."""
     from gpdmp.dmp import DMP
     from gpdmp.environments.ball_in_cup.demonstration import imitate_demonstration
-    from gpdmp.environments.ball_in_cup.environment import STREAMS, BallInCupEnvironment
+    from gpdmp.environments.ball_in_cup.environment import (
+        BallInCupEnvironment,
+        calibration_stream,
+    )
     from gpdmp.worker.learn import learn
 
     env = BallInCupEnvironment(level=level, nthread=1)
@@ -85,7 +91,7 @@ def one_run(level: str, seed: int) -> dict:
                      max_rollouts=CAP)
         # Calibration streams 1..sweep_streams (stream 0 is the imitation check's).
         sw = sweep(env, base.config, base.weights, LENGTHS, streams=SPEC["sweep_streams"],
-                   draws=SPEC["sweep_draws"], stream_of=lambda k: STREAMS.calibration(k + 1))
+                   draws=SPEC["sweep_draws"], stream_of=lambda k: calibration_stream(k + 1))
         restart = learn(env, DMP(base.config, base.weights), {"length": 0.40}, seed=seed,
                         max_rollouts=CAP)
         return {"level": level, "seed": seed, "learn_037": learned_summary(base),

@@ -1,4 +1,5 @@
-"""``gpdmp-worker experiment paper --out DIR [--quick] [--seeds N] [--level NAME]``.
+"""``gpdmp-worker experiment paper --out DIR [--quick] [--seeds 0-7] [--headline-seeds 0-23]
+[--level NAME]``.
 
 Writes ``DIR/report.json`` (every number: settings, level, seeds, versions, wall time, the raw
 per-seed results and the claims with verdicts), ``DIR/results.md`` (the tables) and the PNG
@@ -25,9 +26,14 @@ def _parser() -> argparse.ArgumentParser:
                     "temporary SQLite database; write report, tables and figures.")
     parser.add_argument("--out", required=True, type=Path, help="output directory")
     parser.add_argument("--quick", action="store_true",
-                        help="2 seeds, 3 cm grid, 2 targets, cap 150 (a smoke run, ~1 min)")
-    parser.add_argument("--seeds", type=int, default=None,
-                        help="number of seeds (0..N-1; default 8, --quick 2)")
+                        help="2 seeds (+1 headline-only), 3 cm grid, 20 draws per length, "
+                             "target 0.40 only, cap 150 (a smoke run, ~2 min)")
+    parser.add_argument("--seeds", type=_seed_list, default=None,
+                        help="seeds that run every experiment: a list or ranges, e.g. 0-7 or "
+                             "8-15,20 (default: the protocol's 0-7; --quick 0-1)")
+    parser.add_argument("--headline-seeds", type=_seed_list, default=None,
+                        help="more seeds for the headline comparison at 0.40 m (default: the "
+                             "protocol's 0-23; --quick 0-2)")
     parser.add_argument("--level", default=None,
                         help="calibration level (gpdmp.environments.ball_in_cup.sim.levels; "
                              "default the chosen one)")
@@ -38,6 +44,34 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _seed_list(text: str) -> tuple[int, ...]:
+    """``0-7``, ``8-15,20``, ``3`` -> sorted distinct seeds in [0, 2**32)."""
+    seeds: set[int] = set()
+    try:
+        for part in text.split(","):
+            lo, _, hi = part.strip().partition("-")
+            a, b = int(lo), int(hi) if hi else int(lo)
+            if not 0 <= a <= b < 2**32 or b - a >= 1024:
+                raise ValueError
+            seeds.update(range(a, b + 1))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"seeds must be a list of seeds or ranges in [0, 2**32), e.g. 0-7 or 8-15,20 "
+            f"(at most 1024 per range), got {text!r}") from None
+    return tuple(sorted(seeds))
+
+
+def _missing_extra() -> str | None:
+    """The one-line message when the extra this command needs is not installed."""
+    import importlib.util
+
+    for module in ("mujoco", "matplotlib", "uvicorn", "fastapi", "sqlalchemy", "httpx"):
+        if importlib.util.find_spec(module) is None:
+            return (f"`experiment paper` runs the simulator and a local service, and "
+                    f"{module} is not installed: pip install 'gpdmp[experiments]'")
+    return None
+
+
 def main(argv: list[str]) -> int:
     """``gpdmp-worker experiment paper ARGS`` (the entry point ``paper`` of the group
     ``gpdmp.experiments``); returns the exit code (2: bad arguments)."""
@@ -45,6 +79,10 @@ def main(argv: list[str]) -> int:
         args = _parser().parse_args(argv)
     except SystemExit as exc:  # argparse's own error (usage on stderr) or --help
         return int(exc.code or 0)
+    missing = _missing_extra()
+    if missing is not None:
+        print(f"gpdmp-worker: error: {missing}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     return run(args)
 
 
@@ -56,8 +94,11 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         get_level(args.level)
-        if args.seeds is not None and not 2 <= args.seeds <= 64:
-            raise ValueError(f"--seeds must be in [2, 64], got {args.seeds}")
+        if args.seeds is not None and not 2 <= len(args.seeds) <= 64:
+            raise ValueError(f"--seeds must name 2 to 64 seeds, got {len(args.seeds)}")
+        if args.headline_seeds is not None and len(args.headline_seeds) > 256:
+            raise ValueError(f"--headline-seeds must name at most 256 seeds, "
+                             f"got {len(args.headline_seeds)}")
         if not 1 <= args.workers <= 16:
             raise ValueError(f"--workers must be in [1, 16], got {args.workers}")
         calibration = (json.loads(args.calibration.read_text())
@@ -67,9 +108,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"gpdmp-worker: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     t0 = time.perf_counter()
-    settings = Settings.make(quick=args.quick, seeds=args.seeds, level=args.level,
+    settings = Settings.make(quick=args.quick, seeds=args.seeds,
+                             headline_seeds=args.headline_seeds, level=args.level,
                              workers=args.workers)
     raw = paper(settings)
+    # The raw results first: a report bug must not cost the hours of simulation behind them.
+    (args.out / "raw.json").write_text(json.dumps(raw) + "\n")
     summary = report.summarize(raw)
     paths = figures.write_all(raw, args.out)
     doc = {"summary": summary, "calibration": calibration, **raw,
@@ -80,7 +124,8 @@ def run(args: argparse.Namespace) -> int:
     if calibration is not None:
         md = report.calibration_markdown(calibration) + "\n\n" + md
     (args.out / "results.md").write_text(md + f"\n\nWall time: {doc['total_wall_s']:.0f} s "
-                                         f"({len(settings.seeds)} seeds, level "
+                                         f"({len(settings.seeds)} seeds, "
+                                         f"{len(settings.headline_seeds)} for the headline, level "
                                          f"{raw['settings']['level']['name']}).\n")
     print(md)
     print(f"\nwrote {args.out}/report.json, results.md and {len(paths)} figures in "

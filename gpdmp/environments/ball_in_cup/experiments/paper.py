@@ -27,14 +27,14 @@ import hashlib
 import json
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from gpdmp import assets
-from gpdmp.constants import DEFAULT_SKILL, MAX_ROLLOUTS
+from gpdmp.constants import DEFAULT_SKILL
 from gpdmp.dmp import parse_weights
 from gpdmp.environments.ball_in_cup.experiments.common import (
     grid,
@@ -57,31 +57,53 @@ SPEED_LIMIT = 2.0    # m/s
 ACCEL_LIMIT = 30.0   # m/s^2
 
 
+def _spec() -> dict:
+    from gpdmp.environments.ball_in_cup.experiments import protocol
+
+    return protocol.load()["experiment"]
+
+
 @dataclasses.dataclass(frozen=True)
 class Settings:
-    """One run of ``gpdmp-worker experiment paper``."""
+    """One run of ``gpdmp-worker experiment paper``; the full run's values are the
+    preregistered protocol's (``protocol.json``, section ``experiment``).
 
-    seeds: tuple[int, ...] = tuple(range(8))
+    ``seeds`` run every experiment; ``headline_seeds`` beyond them run only the headline's
+    learning (0.37, 0.34, 0.33, then 0.40 m from the model and from the nearest primitive).
+    """
+
+    seeds: tuple[int, ...]
+    headline_seeds: tuple[int, ...]
+    lengths: tuple[float, ...]
+    streams: int
+    draws: int
+    targets: tuple[float, ...]
+    cap: int
     level: str | None = None
-    lengths: tuple[float, ...] = tuple(grid(0.30, 0.45, 0.01))
-    streams: int = 3
-    draws: int = 10
-    targets: tuple[float, ...] = (0.38, 0.39, 0.40, 0.41, 0.42, 0.30, 0.31, 0.32)
-    cap: int = MAX_ROLLOUTS
     workers: int = 2
     quick: bool = False
 
     @classmethod
-    def make(cls, *, quick: bool = False, seeds: int | None = None,
-             level: str | None = None, workers: int = 2) -> Settings:
+    def make(cls, *, quick: bool = False, seeds: Sequence[int] | None = None,
+             headline_seeds: Sequence[int] | None = None, level: str | None = None,
+             workers: int = 2) -> Settings:
+        spec = _spec()
         if quick:
-            base = cls(seeds=(0, 1), lengths=tuple(grid(0.31, 0.43, 0.03)), streams=2,
-                       targets=(0.40, 0.31), cap=150, quick=True)
+            base = cls(seeds=(0, 1), headline_seeds=(0, 1, 2),
+                       lengths=tuple(grid(0.31, 0.43, 0.03)), streams=2, draws=10,
+                       targets=(0.40,), cap=150, quick=True)
         else:
-            base = cls()
+            base = cls(seeds=tuple(spec["seeds"]), headline_seeds=tuple(spec["headline_seeds"]),
+                       lengths=tuple(grid(*spec["lengths"])), streams=spec["streams"],
+                       draws=spec["draws"], targets=tuple(spec["targets"]), cap=spec["cap"])
         if seeds is not None:
-            base = dataclasses.replace(base, seeds=tuple(range(seeds)))
-        return dataclasses.replace(base, level=level, workers=workers)
+            base = dataclasses.replace(base, seeds=tuple(seeds))
+        if headline_seeds is not None:
+            base = dataclasses.replace(base, headline_seeds=tuple(headline_seeds))
+        # The headline is judged on every seed that ran it: the full seeds and the extra ones.
+        extra = tuple(s for s in base.headline_seeds if s not in base.seeds)
+        return dataclasses.replace(base, headline_seeds=base.seeds + extra, level=level,
+                                   workers=workers)
 
 
 # ---- phase A: the 0.37 m primitive of every seed (also the replicates) ----------------------
@@ -323,6 +345,36 @@ def speedup(run: _Run) -> dict:
     return res
 
 
+def headline_seed(seed: int, settings: Settings, base: dict) -> dict:
+    """A headline-only seed: 0.37 m (phase A), 0.34 and 0.33 m each from the model's
+    prediction, then 0.40 m from the model's prediction and from the nearest primitive."""
+    from gpdmp.environments.ball_in_cup.environment import BallInCupEnvironment
+    from gpdmp.worker.client import ServiceClient
+    from gpdmp.worker.local import local_service
+
+    t0 = time.perf_counter()
+    env = BallInCupEnvironment(level=settings.level, nthread=1)
+    try:
+        with tempfile.TemporaryDirectory(prefix="gpdmp-paper-") as tmp, \
+                local_service(Path(tmp)) as url, ServiceClient(url) as client:
+            run = _Run(seed, settings, env, client, [])
+            learning = {"0.37": base["run"]}
+            run.store(SKILL, BASE, np.asarray(base["weights"]), base["run"]["nominal_return"],
+                      base["run"]["total_rollouts"])
+            for length in SEQUENCE:
+                out, learning[f"{length:.2f}"] = run.learn(run.start(SKILL, length), length)
+                if out.converged:
+                    run.store_learned(SKILL, out)
+            row = {}
+            for method in ("model", "nearest"):
+                _, row[method] = run.learn(run.start(SKILL, ADDED, method), ADDED)
+            print(f"seed {seed}: headline done at {time.perf_counter() - t0:.0f} s", flush=True)
+            return {"seed": seed, "learning": learning, "headline": row,
+                    "wall_s": round(time.perf_counter() - t0, 1)}
+    finally:
+        env.close()
+
+
 def selection(run: _Run, out: dict) -> dict:
     """IV-D / Figs. 5-6: after adding 0.40, the incremental and the non-incremental database."""
     res: dict[str, Any] = {}
@@ -415,28 +467,62 @@ def _commit() -> str | None:
         return None
 
 
+def imitation_check(settings: Settings) -> dict:
+    """The premise's first half on verdict data: the imitated demonstration at 0.37 m on draws
+    0..N-1 of held-out stream ``premise.imitation_stream`` (no sweep uses it)."""
+    from gpdmp.environments.ball_in_cup.demonstration import imitate_demonstration
+    from gpdmp.environments.ball_in_cup.environment import STREAMS, BallInCupEnvironment
+
+    spec = _spec()["premise"]
+    env = BallInCupEnvironment(level=settings.level, nthread=1)
+    try:
+        dmp = imitate_demonstration()
+        n = spec["imitation_draws"]
+        res = env.evaluate(dmp.config, np.repeat(dmp.weights[None], n, axis=0),
+                           {"length": BASE}, seed=STREAMS.heldout(spec["imitation_stream"]))
+        return {"successes": int(res.successes.sum()), "draws": n,
+                "stream": spec["imitation_stream"], "mean_return": float(res.returns.mean())}
+    finally:
+        env.close()
+
+
 def paper(settings: Settings) -> dict:
     """Run every experiment for every seed; the raw per-seed results and the run's metadata."""
     from concurrent.futures import ProcessPoolExecutor
     from multiprocessing import get_context
 
+    from gpdmp.environments.ball_in_cup.experiments import protocol
     from gpdmp.environments.ball_in_cup.sim.levels import get_level
     from gpdmp.selection import replicate_noise_scale
 
     if len(settings.seeds) < 2:
         raise ValueError("the experiments need at least 2 seeds (medians, replicate s)")
     t0 = time.perf_counter()
-    n = len(settings.seeds)
+    all_seeds = settings.headline_seeds
+    extra = [s for s in all_seeds if s not in settings.seeds]
+    n = len(all_seeds)
     with ProcessPoolExecutor(settings.workers, mp_context=get_context("spawn")) as pool:
+        premise = pool.submit(imitation_check, settings)
         print(f"phase A: 0.37 m from the demonstration, {n} seeds", flush=True)
-        bases = list(pool.map(learn_base, settings.seeds, [settings] * n))
-        # s for the replicate arm, fixed before any selection: the seeds' 0.37 m primitives.
-        scale = list(replicate_noise_scale(np.array([b["weights"] for b in bases])))
-        print(f"phase B: experiments per seed (replicate s = {scale})", flush=True)
-        seeds = list(pool.map(run_seed, settings.seeds, [settings] * n, bases, [scale] * n))
-    return {"settings": {**dataclasses.asdict(settings),
+        bases = dict(zip(all_seeds, pool.map(learn_base, all_seeds, [settings] * n),
+                         strict=True))
+        # s for the replicate arm, fixed before any selection: the full seeds' 0.37 m
+        # primitives.
+        scale = list(replicate_noise_scale(np.array([bases[s]["weights"]
+                                                     for s in settings.seeds])))
+        print(f"phase B: experiments per seed (replicate s = {scale}), then the headline on "
+              f"{len(extra)} more seeds", flush=True)
+        full = pool.map(run_seed, settings.seeds, [settings] * len(settings.seeds),
+                        [bases[s] for s in settings.seeds], [scale] * len(settings.seeds))
+        more = pool.map(headline_seed, extra, [settings] * len(extra),
+                        [bases[s] for s in extra])
+        seeds, headline = list(full), list(more)
+        imitation = premise.result()
+    return {"protocol": protocol.record(),
+            "settings": {**dataclasses.asdict(settings),
                          "level": get_level(settings.level).to_dict()},
             "replicate_noise_scale": {"value": scale, "from": f"{BASE} m primitives of seeds "
                                       f"{list(settings.seeds)} (phase A)"},
-            "seeds": seeds, "versions": _versions(), "commit": _commit(),
-            "wall_s": round(time.perf_counter() - t0, 1)}
+            "imitation_037": imitation,
+            "seeds": seeds, "headline_seeds": headline, "versions": _versions(),
+            "commit": _commit(), "wall_s": round(time.perf_counter() - t0, 1)}

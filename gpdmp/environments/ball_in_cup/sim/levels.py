@@ -81,7 +81,7 @@ LEVELS: dict[str, Level] = {lv.name: lv for lv in (
     _level("F2", 0.045, 0.08, tracking_std=0.0020),
     _level("F3", 0.045, 0.10),
 )}
-DEFAULT_LEVEL = "C17"
+DEFAULT_LEVEL = "F2"
 
 
 def get_level(name: str | None = None) -> Level:
