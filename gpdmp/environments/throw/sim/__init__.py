@@ -1,0 +1,2 @@
+"""Throw-into-a-basket simulation in MuJoCo: scene, reward and success, perturbations,
+evaluator."""
