@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 N = 8  # kernels: small synthetic skills
-THROW = {
-    "name": "throw", "description": "a ball into a basket at (distance, height)",
+TOSS = {
+    "name": "toss", "description": "a ball into a basket at (distance, height), synthetic",
     "parameters": [
         {"name": "distance", "unit": "m", "nominal": [1.2, 1.8], "limits": [1.0, 2.0]},
         {"name": "height", "unit": "m", "nominal": [0.1, 0.4], "limits": [0.0, 0.5]}],
@@ -42,16 +42,17 @@ def _weights(dims: list[str], *task: float) -> dict[str, list[float]]:
 
 @pytest.fixture(scope="module")
 def skills(serve, tmp_path_factory):
-    """A server holding THROW (9 primitives on a grid, one retracted; a validity evaluation)
-    and REACH3 (4 primitives) -> (URL, THROW's stored primitives)."""
+    """A server holding TOSS (synthetic, shaped like the built-in throw: 9 primitives on a
+    grid, one retracted; a validity evaluation) and REACH3 (4 primitives) -> (URL, TOSS's
+    stored primitives)."""
     path = tmp_path_factory.mktemp("skills") / "gpdmp.sqlite3"
     with serve(f"sqlite:///{path}") as url, httpx.Client(base_url=url, timeout=30) as http:
-        for definition in (THROW, REACH3):
+        for definition in (TOSS, REACH3):
             assert http.post("/skills", json=definition).status_code == 201
         for distance in DISTANCES:
             for height in HEIGHTS:
                 answer = http.post("/primitives", json={
-                    "skill": "throw", "task": {"distance": distance, "height": height},
+                    "skill": "toss", "task": {"distance": distance, "height": height},
                     "weights": _weights(["y", "z"], distance, height), "source": "learned",
                     "reward": 0.9})
                 assert answer.status_code == 201, answer.text
@@ -63,13 +64,13 @@ def skills(serve, tmp_path_factory):
                 "skill": "reach3", "task": {"spread": spread},
                 "weights": _weights(["x", "y", "z"], spread)})
             assert answer.status_code == 201, answer.text
-        version = http.get("/model", params={"skill": "throw"}).json()["version"]
+        version = http.get("/model", params={"skill": "toss"}).json()["version"]
         answer = http.post("/model/validity", json={
-            "skill": "throw", "version": version, "method": "model", "seed": 2**40,
+            "skill": "toss", "version": version, "method": "model", "seed": 2**40,
             "results": [{"task": {"distance": 1.3, "height": 0.2}, "trials": 5, "successes": 5},
                         {"task": {"distance": 1.7, "height": 0.3}, "trials": 5, "successes": 2}]})
         assert answer.status_code == 201, answer.text
-        stored = http.get("/primitives", params={"skill": "throw", "include_retracted": True,
+        stored = http.get("/primitives", params={"skill": "toss", "include_retracted": True,
                                                  "limit": 500}).json()["items"]
         yield url, stored
 
@@ -106,7 +107,7 @@ def _predicted(url: str, skill: str, **task) -> dict:
 def test_a_two_parameter_task_has_an_input_per_parameter_and_a_task_plane(skills, open_page,
                                                                           screenshots):
     url, stored = skills
-    page, console = _open(open_page, url, "throw")
+    page, console = _open(open_page, url, "toss")
     # One slider and one number box per task parameter, bounded by its limits.
     for name, (lo, hi) in (("distance", (1.0, 2.0)), ("height", (0.0, 0.5))):
         for kind in ("range", "number"):
@@ -120,7 +121,7 @@ def test_a_two_parameter_task_has_an_input_per_parameter_and_a_task_plane(skills
     page.on("request", lambda r: requests.append(r.url) if "/predict" in r.url else None)
     page.fill("#height-number", "0.4")
     page.press("#height-number", "Enter")
-    expected = _predicted(url, "throw", distance=distance, height=0.4)["trajectory"]
+    expected = _predicted(url, "toss", distance=distance, height=0.4)["trajectory"]
     wait_plotted(page, "pred-y", "model", expected["y"])
     assert series(page, "pred-yz", "model") == [expected["y"], expected["z"]]
     assert any("distance=1.5" in u and "height=0.4" in u for u in requests), requests
@@ -158,7 +159,7 @@ def test_a_two_parameter_task_has_an_input_per_parameter_and_a_task_plane(skills
     page.wait_for_selector("#job-form-status:has-text('queued job')")
     job_id = int(page.inner_text("#job-form-status").split()[-1])
     job = httpx.get(f"{url}/jobs/{job_id}").json()
-    assert job["skill"] == "throw" and job["task"] == {"distance": 1.25, "height": 0.35}
+    assert job["skill"] == "toss" and job["task"] == {"distance": 1.25, "height": 0.35}
     page.wait_for_selector(f"#jobs tr[data-job-id='{job_id}'] button.cancel")
     httpx.post(f"{url}/jobs/{job_id}/cancel")
     # Ended (the service set finished_at): no cancel button any more.
@@ -197,7 +198,7 @@ def test_three_axes_get_a_plot_each_and_the_path_of_the_first_two(skills, open_p
 
 def test_methods_and_job_options_come_from_the_openapi_document(skills, open_page):
     url, _ = skills
-    page, console = _open(open_page, url, "throw")
+    page, console = _open(open_page, url, "toss")
     document = httpx.get(f"{url}/openapi.json").json()
     method = next(p for p in document["paths"]["/predict"]["get"]["parameters"]
                   if p["name"] == "method")

@@ -119,4 +119,4 @@ def test_concurrent_creations_of_one_skill_make_one(database_url, start_server):
         http.post(f"{servers[index % 2].url}/skills", json=skill)])
     assert sorted(status for status, _ in results) == [201] + [409] * 5, results
     with httpx.Client(base_url=servers[0].url, timeout=60) as http:
-        assert [s["name"] for s in http.get("/skills").json()] == ["ball-in-cup", "reach"]
+        assert [s["name"] for s in http.get("/skills").json()] == ["ball-in-cup", "reach", "throw"]

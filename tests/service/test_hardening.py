@@ -18,6 +18,7 @@ from gpdmp.service.config import Settings
 from gpdmp.service.fitting import StackCache
 from gpdmp.service.prediction import PredictorCache, approx_nbytes
 from gpdmp.service.schemas import DEFAULT_MAX_ABS_WEIGHT
+from gpdmp.service.skills import bundled_definitions
 
 BIG = 2**63  # beyond every database integer
 SKILL = {
@@ -48,6 +49,10 @@ def _skill(**changes) -> dict:
             target = target[int(key) if key.isdigit() else key]
         target[last] = value
     return body
+
+
+# The skills the service creates from assets/skills/ (ball-in-cup and throw), in name order.
+BUILT_IN = sorted(body.name for body in bundled_definitions())
 
 
 def _skill_names(client) -> list[str]:
@@ -102,7 +107,7 @@ def test_a_lone_surrogate_in_dims_is_422_and_skills_stay_readable(client):
     assert "\\ud800" in text
     detail = _refused(_post_json(client, "/skills", text), 422, ["body", "dmp", "dims", 0])
     assert all("\ud800" not in json.dumps(d, ensure_ascii=False) for d in detail)
-    assert _skill_names(client) == ["ball-in-cup"]
+    assert _skill_names(client) == BUILT_IN
 
 
 @pytest.mark.parametrize("field, loc", [
@@ -150,7 +155,7 @@ def test_nul_in_a_retraction_reason_is_422(client, primitive_body):
 def test_nul_in_skill_text_is_422(client, where):
     _refused(client.post("/skills", json=_skill(**{where: "a\x00b"})), 422,
              ["body", *[int(k) if k.isdigit() else k for k in where.split("__")]])
-    assert _skill_names(client) == ["ball-in-cup"]
+    assert _skill_names(client) == BUILT_IN
 
 
 # ---- skill definitions: limits and selection options ------------------------------------------
@@ -185,7 +190,7 @@ def test_skill_limits_are_422_and_nothing_stored(client, changes, loc):
     if "selection" in changes:
         body["selection"] = changes["selection"]
     _refused(client.post("/skills", json=body), 422, loc)
-    assert _skill_names(client) == ["ball-in-cup"]
+    assert _skill_names(client) == BUILT_IN
 
 
 def test_a_skill_with_replicate_noise_scales_fits(client, primitive_body):
@@ -272,7 +277,8 @@ def test_a_skill_without_primitives_can_be_deleted_and_recreated(client, primiti
     pid = answer.json()["primitive"]["id"]
     assert client.delete(f"/primitives/{pid}").status_code == 200
     assert client.delete("/skills/reach").status_code == 409  # retracted ones are kept
-    assert client.delete("/skills/ball-in-cup").status_code == 204  # it held none either
+    for name in BUILT_IN:  # they held none either
+        assert client.delete(f"/skills/{name}").status_code == 204
     assert _skill_names(client) == ["reach"]
 
 
@@ -369,4 +375,4 @@ def test_a_skill_stored_with_a_lone_surrogate_before_the_fix_can_be_listed_and_d
     assert response.status_code == 200
     assert [s["dmp"]["dims"] for s in response.json() if s["name"] == "legacy"] == [["\\ud800"]]
     assert client.delete("/skills/legacy").status_code == 204
-    assert _skill_names(client) == ["ball-in-cup"]
+    assert _skill_names(client) == BUILT_IN

@@ -53,14 +53,14 @@ def test_migrate_command_from_any_cwd_creates_default_skill(tmp_path):
         result = subprocess.run([sys.executable, "-m", "gpdmp.service", "migrate"], cwd=tmp_path,
                                 env=env, capture_output=True, text=True, timeout=120)
         assert result.returncode == 0, result.stderr
-    assert "created skills ['ball-in-cup']" not in result.stdout
+    assert "created skills" not in result.stdout  # the second run created none
     engine = make_engine(f"sqlite:///{data / 'gpdmp.sqlite3'}")
     try:
         with engine.connect() as connection:
             names = connection.execute(sa.text("SELECT name FROM skills")).scalars().all()
             journal = connection.execute(sa.text("PRAGMA journal_mode")).scalar()
             foreign_keys = connection.execute(sa.text("PRAGMA foreign_keys")).scalar()
-        assert names == ["ball-in-cup"]
+        assert sorted(names) == ["ball-in-cup", "throw"]
         assert journal == "wal" and foreign_keys == 1
     finally:
         engine.dispose()

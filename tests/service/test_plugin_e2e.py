@@ -73,7 +73,7 @@ def test_the_plugin_is_found_through_its_entry_point_only(venv, tmp_path):
     assert done.returncode == 0, done.stderr
     where, skills = done.stdout.splitlines()
     assert Path(where).is_relative_to(venv)  # the installed copy, not the tree's
-    assert skills == str(["ball-in-cup", SKILL])
+    assert skills == str(["ball-in-cup", SKILL, "throw"])
     # This test environment has no such plugin: the venv's install did not leak.
     from gpdmp.worker.environment import available
 

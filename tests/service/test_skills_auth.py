@@ -25,7 +25,7 @@ PLANAR = {
 
 def test_default_skill_from_assets(client):
     skills = client.get("/skills").json()
-    assert [s["name"] for s in skills] == ["ball-in-cup"]
+    assert [s["name"] for s in skills] == ["ball-in-cup", "throw"]
     skill = client.get("/skills/ball-in-cup").json()
     (length,) = skill["parameters"]
     assert length["name"] == "length" and length["unit"] == "m"
@@ -77,7 +77,7 @@ def test_bad_skill_definitions_are_422(client, change, loc):
     response = client.post("/skills", json=body)
     assert response.status_code == 422, response.text
     assert response.json()["detail"][0]["loc"][:len(loc)] == loc
-    assert [s["name"] for s in client.get("/skills").json()] == ["ball-in-cup"]
+    assert [s["name"] for s in client.get("/skills").json()] == ["ball-in-cup", "throw"]
 
 
 def test_bearer_token_everywhere_but_health(make_client, primitive_body, stored_state):
