@@ -203,3 +203,14 @@ def test_learning_from_the_demonstration_converges(env):
     out = learn(env, dmp, {"distance": 1.2, "height": 0.15}, seed=0, max_rollouts=300)
     assert out.converged and out.success
     assert out.rollouts > 11  # the demonstration misses: it had to learn
+
+
+def test_the_experiments_verdict_rule():
+    from gpdmp.environments.throw.verdict import verdict
+
+    assert verdict([0.9, 0.8], [0.7, 0.7]) == "better"
+    assert verdict([0.9, 0.75], [0.7, 0.7]) == "no clear difference"  # 0.05 on seed 1
+    assert verdict([0.5], [0.6]) == "worse"
+    assert verdict([0.5, 0.9], [0.7, 0.7]) == "no clear difference"
+    with pytest.raises(ValueError):
+        verdict([0.5], [0.5, 0.6])
