@@ -4,13 +4,19 @@ LWR and nearest over the throw's task plane.
 Per seed (PoWER seed = exploration stream; stop test ``STOP_STREAM_BASE + seed``), a local
 service on a temporary SQLite file holds the built-in ``throw`` skill, and five tasks are learned
 in turn, the incremental database of the paper in two task parameters: the basket at
-(1.2, 0.15) m from the demonstration (which falls 12 cm short there), then the four corners of
-the nominal task plane, (1.0, 0.0), (1.4, 0.0), (1.0, 0.3), (1.4, 0.3), each from the model's
-prediction (an unconverged run is not stored). Then every method predicts a primitive at each
-cell of a 5 x 4 grid (distance 1.0-1.4 m, height 0.0-0.3 m, 0.1 m steps) from the same five
-primitives, through ``GET /predict``, and each prediction's success rate is measured on held-out
-perturbation streams no learner drew from (3 streams x 10 draws per cell). The verdict is
-``gpdmp.environments.throw.verdict``'s rule, fixed before the first run.
+(1.2, 0.15) m from the demonstration (which falls 12 cm short there), then a coarse 2 x 2 grid
+inside the nominal task plane, (1.1, 0.05), (1.3, 0.25), (1.3, 0.05), (1.1, 0.25), each from
+the model's prediction (an unconverged run is not stored). Then every method predicts a
+primitive at each cell of a 5 x 4 grid spanning the nominal plane (distance 1.0-1.4 m, height
+0.0-0.3 m, 0.1 m steps: no cell is a learned task; the outer ring lies beyond the learned ones)
+from the same primitives, through ``GET /predict``, and each prediction's success rate is
+measured on held-out perturbation streams no learner drew from (3 streams x 10 draws per cell).
+The verdict is ``gpdmp.environments.throw.verdict``'s rule, fixed before the first run.
+
+The learned tasks were the plane's corners, (1.0, 0.0) ... (1.4, 0.3), until a smoke run
+(``--quick``: 1 seed, cap 200) found the model's first predictions there (the mean of the
+stored primitives while K < 4, with ``j_below_k``) 0.3 m off on the diagonal and 3 of the 4
+corners unconverged; so they moved inward, before the first full run.
 
 Writes ``DIR/report.json`` (every number), ``DIR/results.md`` (the tables) and heat maps of the
 success rates (``DIR/heatmap.png``: mean over seeds; ``DIR/heatmap_seed<k>.png``).
@@ -31,7 +37,7 @@ import numpy as np
 
 SKILL = "throw"
 FIRST = (1.2, 0.15)
-CORNERS = ((1.0, 0.0), (1.4, 0.0), (1.0, 0.3), (1.4, 0.3))
+CORNERS = ((1.1, 0.05), (1.3, 0.25), (1.3, 0.05), (1.1, 0.25))
 DISTANCES = (1.0, 1.1, 1.2, 1.3, 1.4)
 HEIGHTS = (0.0, 0.1, 0.2, 0.3)
 METHODS = ("model", "lwr", "nearest")
@@ -139,10 +145,11 @@ def markdown(raw: dict, summary: dict) -> str:
         f"{s['draws']} draws = {s['streams'] * s['draws']} rollouts per cell and method",
         f"- wall time {raw['wall_s']:.0f} s on 1 process (plus the local service's)",
         "",
-        "Learned from the demonstration at (1.2, 0.15) m, then at the corners (1.0, 0.0), "
-        "(1.4, 0.0), (1.0, 0.3), (1.4, 0.3) m from the model's prediction. A method's score is "
-        "its held-out success rate averaged over the grid's cells; a cell is valid at a rate "
-        f">= {summary['valid_rate']}.",
+        "Learned from the demonstration at (1.2, 0.15) m, then at (1.1, 0.05), (1.3, 0.25), "
+        "(1.3, 0.05), (1.1, 0.25) m, each from the model's prediction; no grid cell is a "
+        "learned task, and the grid's outer ring lies beyond them (extrapolation). A method's "
+        "score is its held-out success rate averaged over the grid's cells; a cell is valid at "
+        f"a rate >= {summary['valid_rate']}.",
         "",
         "## Score per seed (mean held-out success rate over the grid; valid cells of "
         f"{n} in brackets)",

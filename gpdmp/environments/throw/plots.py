@@ -77,10 +77,11 @@ def heat_maps(distances: Sequence[float], heights: Sequence[float],
     """One panel per method: held-out success rate ``rates[method] [H, D]`` on the grid
     (heights x distances, m), cells at or above ``valid_rate`` outlined, learned tasks marked."""
     names = list(rates)
-    fig, axes = plt.subplots(1, len(names), figsize=(4.2 * len(names), 3.8), sharey=True,
-                             squeeze=False)
+    # The colour bar gets its own narrow column: save()'s tight_layout keeps it off the panels.
+    fig, axes = plt.subplots(1, len(names) + 1, figsize=(4.2 * len(names) + 0.8, 3.8),
+                             gridspec_kw={"width_ratios": [1] * len(names) + [0.06]})
     image = None
-    for ax, name in zip(axes[0], names, strict=True):
+    for ax, name in zip(axes[:-1], names, strict=True):
         r = np.asarray(rates[name])
         image = ax.imshow(r, origin="lower", cmap="RdYlGn", vmin=0, vmax=1, aspect="auto",
                           extent=(-0.5, len(distances) - 0.5, -0.5, len(heights) - 0.5))
@@ -96,8 +97,8 @@ def heat_maps(distances: Sequence[float], heights: Sequence[float],
         ax.set_xlabel("distance (m)")
         ax.set_title(f"{name}: mean {r.mean():.2f}, valid {int((r >= valid_rate).sum())}"
                      f"/{r.size}", fontsize=10)
-    axes[0][0].set_ylabel("height (m)")
+    axes[0].set_ylabel("height (m)")
     fig.suptitle(title + " (x: learned tasks; bold: valid)", fontsize=10)
     if image is not None:
-        fig.colorbar(image, ax=axes[0].tolist(), shrink=0.85, label="held-out success rate")
+        fig.colorbar(image, cax=axes[-1], label="held-out success rate")
     return save(fig, path)
