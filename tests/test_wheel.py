@@ -76,6 +76,8 @@ def test_the_wheel_holds_every_module_and_data_file(wheel):
         expected |= {f"{base}/{p.name}" for p in folder.glob("*.py")}
     for data in ["gpdmp/py.typed", "gpdmp/assets/ball_in_cup.xml",
                  "gpdmp/assets/demonstration.csv", "gpdmp/assets/skills/ball-in-cup.json",
+                 "gpdmp/assets/throw.xml", "gpdmp/assets/throw_demonstration.csv",
+                 "gpdmp/assets/skills/throw.json",
                  "gpdmp/migrations/script.py.mako", "gpdmp/service/static/index.html"]:
         expected.add(data)
     for version in (REPO / "gpdmp" / "migrations" / "versions").glob("0*.py"):
