@@ -148,6 +148,12 @@ def test_a_two_parameter_task_has_an_input_per_parameter_and_a_task_plane(skills
     page.wait_for_function("gpdmp.plotData('validity-plane')?.data[1][0].length === 1")
     validity = page.evaluate("gpdmp.plotData('validity-plane')")
     assert validity["data"][1:] == [[[1.3], [0.2]], [[1.7], [0.3]]]
+    # The heat map under the dots: a cell per task, its value successes / trials, as wide as the
+    # grid's spacing (0.4 m and 0.1 m here).
+    assert [(c["x"], c["y"], c["value"]) for c in validity["cells"]] == [(1.3, 0.2, 1.0),
+                                                                         (1.7, 0.3, 0.4)]
+    assert validity["cells"][0]["w"] == pytest.approx(0.4)
+    assert validity["cells"][0]["h"] == pytest.approx(0.1)
     assert "valid (every trial succeeded) at (1.300, 0.200)" in page.inner_text(
         "#validity-note")
 

@@ -9,11 +9,43 @@ export const GREY = "#9a9a9a";
 
 const plots = {};
 
-// What the plot shows, for tests and the console: series labels and the data arrays.
+// What the plot shows, for tests and the console: series labels, the data arrays and the
+// heat map's cells.
 export function plotData(name) {
   const p = plots[name];
   if (!p) return null;
-  return { labels: p.u.series.map((s) => s.label ?? null), data: p.u.data };
+  return { labels: p.u.series.map((s) => s.label ?? null), data: p.u.data, cells: p.cells };
+}
+
+// A colour for a value in [0, 1] on a red-yellow-green scale (a heat map's), translucent.
+export function heat(value) {
+  const stops = [[0, [192, 57, 43]], [0.5, [241, 196, 15]], [1, [35, 145, 58]]];
+  const v = Math.min(1, Math.max(0, value));
+  const i = v <= 0.5 ? 0 : 1;
+  const [a, ca] = stops[i];
+  const [b, cb] = stops[i + 1];
+  const f = (v - a) / (b - a);
+  const [r, g, bl] = ca.map((c, k) => Math.round(c + f * (cb[k] - c)));
+  return `rgba(${r}, ${g}, ${bl}, 0.55)`;
+}
+
+// Heat-map cells (mode 2 plots): rectangles {x, y, w, h, value} in data units, centred on
+// (x, y), filled with heat(value) under the series.
+function drawCells(u, p) {
+  const { ctx, bbox } = u;
+  ctx.save();
+  ctx.beginPath();
+  ctx.rect(bbox.left, bbox.top, bbox.width, bbox.height);
+  ctx.clip();
+  for (const { x, y, w, h, value } of p.cells) {
+    const x0 = u.valToPos(x - w / 2, "x", true);
+    const x1 = u.valToPos(x + w / 2, "x", true);
+    const y0 = u.valToPos(y + h / 2, "y", true);
+    const y1 = u.valToPos(y - h / 2, "y", true);
+    ctx.fillStyle = heat(value);
+    ctx.fillRect(x0, y0, x1 - x0, y1 - y0);
+  }
+  ctx.restore();
 }
 
 function drawRanges(u, p) {
@@ -82,14 +114,16 @@ export function plot(name, el, spec, data) {
   let p = plots[name];
   const ranges = spec.ranges ?? [];
   const markers = spec.markers ?? [];
+  const cells = spec.cells ?? [];
   if (p && p.key === spec.key && p.el === el) {
     p.ranges = ranges;
     p.markers = markers;
+    p.cells = cells;
     p.u.setData(data);
     return p;
   }
   if (p) destroy(name);
-  p = { key: spec.key, el, ranges, markers };
+  p = { key: spec.key, el, ranges, markers, cells };
   const mode2 = spec.mode === 2;
   const opts = {
     title: spec.title,
@@ -101,7 +135,7 @@ export function plot(name, el, spec, data) {
     scales: { x: { time: false, ...(spec.scales?.x ?? {}) }, ...(spec.scales ?? {}) },
     legend: { show: spec.legend ?? !mode2 },
     cursor: mode2 ? { show: false } : { drag: { x: false, y: false } },
-    hooks: { drawClear: [(u) => drawRanges(u, p)], draw: [(u) => drawMarkers(u, p)] },
+    hooks: { drawClear: [(u) => drawRanges(u, p), (u) => drawCells(u, p)], draw: [(u) => drawMarkers(u, p)] },
   };
   opts.scales.x.time = false;
   p.u = new uPlot(opts, data, el);

@@ -72,7 +72,16 @@ export async function show(state) {
   overview(state, chosen?.method ?? state.defaultMethod);
 }
 
-// The chosen evaluation in the task plane: a dot per task tried, green where valid.
+// The spacing of a grid's values along one axis: the smallest gap between distinct values, or
+// a twentieth of the axis for a single value.
+function spacing(values, [lo, hi]) {
+  const sorted = [...new Set(values)].sort((a, b) => a - b);
+  const gaps = sorted.slice(1).map((v, i) => v - sorted[i]);
+  return gaps.length ? Math.min(...gaps) : (hi - lo) / 20;
+}
+
+// The chosen evaluation in the task plane as a heat map: a cell per task tried, coloured by its
+// successes / trials (red 0, yellow 0.5, green 1), and a dot on it, green where valid.
 function plane(state, results) {
   if (state.components.length < 2) return;
   const [cx, cy] = planeComponents(state);
@@ -80,12 +89,18 @@ function plane(state, results) {
     const kept = results.filter(keep);
     return [kept.map((r) => task.valueOf(r.task, cx)), kept.map((r) => task.valueOf(r.task, cy))];
   };
+  const xs = results.map((r) => task.valueOf(r.task, cx));
+  const ys = results.map((r) => task.valueOf(r.task, cy));
+  const w = spacing(xs, state.axes[cx.key]);
+  const height = spacing(ys, state.axes[cy.key]);
+  const cells = results.map((r, i) => ({ x: xs[i], y: ys[i], w, h: height, value: r.successes / r.trials }));
   const facets = [{ scale: "x", auto: false }, { scale: "y", auto: false }];
   plot("validity-plane", $("#plot-validity-plane"), {
     key: `plane-${cx.key}-${cy.key}`,
     mode: 2,
-    title: `tested in the task plane: green = valid`,
+    title: `tested in the task plane: cell colour = successes / trials (red 0, green 1); green dot = valid`,
     height: 240,
+    cells,
     series: [{}, { label: "valid", stroke: VALID, fill: VALID, facets, paths: xyPoints, points: { size: 11 } },
       { label: "not valid", stroke: PARTIAL, fill: PARTIAL, facets, paths: xyPoints, points: { size: 11 } }],
     axes: [{ label: task.withUnit(cx) }, { label: task.withUnit(cy), size: 60 }],
