@@ -77,6 +77,15 @@ def test_throw_jobs_learn_and_the_model_predicts_over_distance_and_height(databa
     assert "event=worker_start" in log and "throw" in log.split("event=worker_start")[1]
     assert "event=job_done job=2 " in log
 
+    # Validity over a grid of the task plane (what the dashboard's heat map shows): the
+    # learned tasks, where the primitives passed their stopping tests, and two between them.
+    validated = gpdmp_worker("validate", "--skill", "throw", "--grid", "distance=1.2,1.3",
+                             "--grid", "height=0.15,0.25", "--trials", "5", "--quiet", url=url)
+    assert validated.returncode == 0, validated.stderr[-2000:]
+    rows = [line for line in validated.stdout.splitlines() if line.startswith("distance = ")]
+    assert len(rows) == 4 and all("/5" in row for row in rows), validated.stdout
+    assert "stored validity evaluation 1 of model v2" in validated.stdout
+
 
 def _wait(http: httpx.Client, job_id: int, timeout: float = 60.0) -> dict:
     deadline = time.monotonic() + timeout

@@ -27,7 +27,8 @@ def _query(name: str, description: str, schema: dict) -> dict:
 # through FastAPI's machinery cost a measurable share of the request.
 _PARAMETERS = [
     _query("length", "task parameter of the skill, here ball-in-cup's string length (m); "
-           "other skills: their own names, vectors comma-separated",
+           "other skills: their own names (throw: distance and height), vectors "
+           "comma-separated",
            {"type": "number", "minimum": -TASK_ABS_MAX, "maximum": TASK_ABS_MAX}),
     _query("skill", "default: ball-in-cup", TypeAdapter(SkillName).json_schema()),
     # The dashboard reads the methods from this enum (gpdmp.constants.METHODS).
