@@ -7,8 +7,9 @@ numerical core).
 
 from typing import Literal, get_args
 
-# The skill bundled in assets/skills/: what the service creates on migration and answers for
-# requests that name no skill; what the worker's learning, main job and experiments use.
+# The default skill, one of those bundled in assets/skills/ (which the service creates at
+# start-up): what the service answers for requests that name no skill; what the worker's
+# learning, main job and the paper's experiments use.
 DEFAULT_SKILL = "ball-in-cup"
 
 # Default cap on PoWER's exploration rollouts of one learning run (a job, `gpdmp-worker learn`,

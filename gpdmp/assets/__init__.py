@@ -1,6 +1,7 @@
-"""Data files shipped inside the package: the MJCF scene template (``ball_in_cup.xml``), the
-synthetic demonstration (``demonstration.csv``, ``.json``) and its generator, and the skill
-definitions (``skills/*.json``).
+"""Data files shipped inside the package: the MJCF scene templates (``ball_in_cup.xml``,
+``throw.xml``), the synthetic demonstrations (``demonstration.csv``, ``.json``;
+``throw_demonstration.csv``, ``.json``) and their generators, and the skill definitions
+(``skills/*.json``: ball-in-cup and throw).
 
 Found with ``importlib.resources``, so a wheel installed anywhere reads the same files as the
 editable install of the repository.

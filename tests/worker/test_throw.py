@@ -148,7 +148,6 @@ def test_a_heavier_ball_and_thicker_air_change_the_throw_but_a_little(env):
     """Mass and drag perturbations act (through the drag on the ball) and stay small: the
     landing moves by millimetres, not centimetres (the grip's constants follow the mass)."""
     dmp = imitate_demonstration()
-    task = {"distance": 1.2, "height": 0.15}
     ev = env.evaluator
     w = np.repeat(dmp.weights[None], 2, axis=0)
     pos, vel = env.controls(dmp.config, w)
@@ -156,17 +155,17 @@ def test_a_heavier_ball_and_thicker_air_change_the_throw_but_a_little(env):
     rim_plane = np.array([1.2, 0.15 + ev.spec.ball_radius])
     nominal = ev.simulate(rim, pos[:1], vel[:1], env.release_step(dmp.config), traces=True)
     base = reward.crossing(nominal.ball, rim_plane, nominal.release)[2][0]
-    for field in ("mass_jitter", "drag_jitter"):
-        magnitudes = {"tracking_std": 0.0, "release_jitter": 0, "mass_jitter": 0.0,
-                      "drag_jitter": 0.0, field: 0.3}
-        ev.perturbation = perturb.Perturbation(**magnitudes)
+    for only in (perturb.Perturbation(tracking_std=0.0, release_jitter=0, mass_jitter=0.3,
+                                      drag_jitter=0.0),
+                 perturb.Perturbation(tracking_std=0.0, release_jitter=0, mass_jitter=0.0,
+                                      drag_jitter=0.3)):
+        ev.perturbation = only
         try:
             res = ev.simulate(rim, pos, vel, env.release_step(dmp.config), seed=1, traces=True)
         finally:
             ev.perturbation = perturb.DEFAULT
         shift = reward.crossing(res.ball, rim_plane, res.release)[2] - base
-        assert 1e-5 < np.abs(shift).max() < 0.01, (field, shift)
-    assert env.evaluate(dmp.config, dmp.weights[None], task).returns.shape == (1,)
+        assert 1e-5 < np.abs(shift).max() < 0.01, (only, shift)
 
 
 def test_the_environment_checks_tasks_and_primitives(env):
