@@ -5,9 +5,9 @@ The job loop (``gpdmp.worker.run``), the learner (``gpdmp.worker.learn.learn``) 
 never touch a simulator directly: they see an :class:`Environment` that rolls out P weight sets
 at a task (the skill's task dict, e.g. ``{"length": 0.37}`` or ``{"x": 0.4, "y": 0.1}``) and
 reports returns and successes. This module imports no implementation. Every environment, the
-built-in MuJoCo ball-in-a-cup included (``gpdmp.environments.ball_in_cup``), is a plugin: an
-entry point in the group ``gpdmp.environments``, named after its skill, whose object is an
-:class:`EnvironmentPlugin` (or a callable returning one)::
+built-in MuJoCo ones included (``gpdmp.environments.ball_in_cup``, ``gpdmp.environments.throw``),
+is a plugin: an entry point in the group ``gpdmp.environments``, named after its skill, whose
+object is an :class:`EnvironmentPlugin` (or a callable returning one)::
 
     [project.entry-points."gpdmp.environments"]
     pouring = "mylab.pouring:plugin"
