@@ -27,6 +27,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from gpdmp import streams
 from gpdmp.dmp import DMP, DMPConfig
 
 ENTRY_POINT_GROUP = "gpdmp.environments"
@@ -68,6 +69,18 @@ class Streams:
     stop_test: Callable[[int], int]
     heldout: Callable[[int], int]
     calibration: Callable[[int], int] | None = None
+
+
+def _keyed(purpose: streams.Purpose) -> Callable[[int], int]:
+    return lambda number: streams.stream(purpose, number)
+
+
+# The streams of an environment that draws with ``gpdmp.streams.draw_rng`` (both built-in
+# plugins): each use is its own purpose, so no two uses share a draw whatever the numbers.
+KEYED_STREAMS = Streams(exploration=_keyed(streams.Purpose.EXPLORATION),
+                        stop_test=_keyed(streams.Purpose.STOP_TEST),
+                        heldout=_keyed(streams.Purpose.HELDOUT),
+                        calibration=_keyed(streams.Purpose.CALIBRATION))
 
 
 class Environment(Protocol):

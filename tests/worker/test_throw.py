@@ -9,17 +9,12 @@ import json
 import numpy as np
 import pytest
 
-from gpdmp import assets
+from gpdmp import assets, streams
 from gpdmp.assets import make_throw_demonstration as demo_maker
 from gpdmp.constants import MAX_SEED
 from gpdmp.dmp import DMPConfig
 from gpdmp.environments.throw.demonstration import imitate_demonstration
-from gpdmp.environments.throw.environment import (
-    HELDOUT_STREAM_BASE,
-    STOP_STREAM_BASE,
-    STREAMS,
-    ThrowEnvironment,
-)
+from gpdmp.environments.throw.environment import STREAMS, ThrowEnvironment
 from gpdmp.environments.throw.sim import perturb, reward
 from gpdmp.environments.throw.sim.evaluate import Evaluator
 from gpdmp.environments.throw.sim.scene import ThrowSpec
@@ -140,8 +135,13 @@ def test_the_streams_never_share_a_draw():
     explore = {STREAMS.exploration(s) for s in seeds}
     stop = {STREAMS.stop_test(s) for s in seeds}
     heldout = {STREAMS.heldout(k) for k in (0, 10**6)}
-    assert max(explore) < min(stop) and max(stop) < min(heldout)
-    assert min(stop) == STOP_STREAM_BASE and min(heldout) == HELDOUT_STREAM_BASE
+    purposes = [{streams.split(x)[0] for x in ids} for ids in (explore, stop, heldout)]
+    assert purposes == [{streams.Purpose.EXPLORATION}, {streams.Purpose.STOP_TEST},
+                        {streams.Purpose.HELDOUT}]
+    # A draw is keyed by (purpose, number, index): the former collision point differs.
+    a = perturb.draw(perturb.DEFAULT, STREAMS.exploration(3), np.array([512]), 400, DT)
+    b = perturb.draw(perturb.DEFAULT, STREAMS.stop_test(3), np.array([0]), 400, DT)
+    assert not np.array_equal(a.pos, b.pos)
 
 
 def test_a_heavier_ball_and_thicker_air_change_the_throw_but_a_little(env):

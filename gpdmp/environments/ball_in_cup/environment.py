@@ -26,7 +26,7 @@ from gpdmp.environments.ball_in_cup.sim import perturb
 from gpdmp.environments.ball_in_cup.sim.evaluate import Evaluator, Result
 from gpdmp.environments.ball_in_cup.sim.levels import Level, get_level
 from gpdmp.environments.ball_in_cup.sim.scene import CupSpec, check_length
-from gpdmp.worker.environment import Streams
+from gpdmp.worker.environment import KEYED_STREAMS
 
 HOLD = 0.6            # s the cup is held still after the DMP (the last 10 % lie inside it)
 STOP_TIME = 0.05      # s time constant of the cup's stop at the start of the hold
@@ -48,17 +48,13 @@ POSITION_STD = 0.025  # m: largest cup-position std of the exploration at beta =
 MAX_DURATION = 10.0   # s
 
 
+# The streams above as the learner, `gpdmp-worker validate` and the experiments ask for them.
+STREAMS = KEYED_STREAMS
+
+
 def calibration_stream(k: int) -> int:
     """Calibration stream k (``gpdmp.environments.ball_in_cup.experiments.calibration``)."""
     return streams.stream(streams.Purpose.CALIBRATION, k)
-
-
-# The streams above as the learner, `gpdmp-worker validate` and the experiments ask for them.
-STREAMS = Streams(
-    exploration=lambda seed: streams.stream(streams.Purpose.EXPLORATION, seed),
-    stop_test=lambda seed: streams.stream(streams.Purpose.STOP_TEST, seed),
-    heldout=lambda k: streams.stream(streams.Purpose.HELDOUT, k),
-    calibration=calibration_stream)
 
 
 @dataclasses.dataclass

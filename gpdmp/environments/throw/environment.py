@@ -20,12 +20,11 @@ from typing import Any
 
 import numpy as np
 
-from gpdmp.constants import MAX_SEED
 from gpdmp.dmp import DMPConfig, rollout_batch
 from gpdmp.environments.throw.sim import perturb
 from gpdmp.environments.throw.sim.evaluate import Evaluator, Result
 from gpdmp.environments.throw.sim.scene import ThrowSpec, check_basket
-from gpdmp.worker.environment import Streams
+from gpdmp.worker.environment import KEYED_STREAMS
 
 DIMS = ("x", "z")
 RELEASE_TIME = 0.5    # s after the start: the grip opens
@@ -38,14 +37,9 @@ STOP_TIME = 0.05      # s time constant of the hand's stop after the DMP
 POSITION_STD = 0.02
 MAX_DURATION = 3.0    # s: a throw is under a second; a longer primitive is a wrong file
 TASK = ("distance", "height")
-# Perturbation streams, as ball-in-cup's: exploration of seed s is stream s, its stopping test
-# STOP_STREAM_BASE + s, held-out verdicts HELDOUT_STREAM_BASE + k; never a shared draw.
-STOP_STREAM_BASE = 2**41
-HELDOUT_STREAM_BASE = 2**42
-STREAMS = Streams(exploration=lambda seed: seed,
-                  stop_test=lambda seed: STOP_STREAM_BASE + seed,
-                  heldout=lambda k: HELDOUT_STREAM_BASE + k)
-assert STOP_STREAM_BASE >= MAX_SEED
+# Perturbation streams, as ball-in-cup's (gpdmp.streams): exploration, stopping test and
+# held-out verdicts each their own purpose in a fixed-length key; never a shared draw.
+STREAMS = KEYED_STREAMS
 
 
 class ThrowEnvironment:
@@ -128,7 +122,7 @@ class ThrowEnvironment:
     def heldout_successes(self, config: DMPConfig, weights: np.ndarray,
                           task: Mapping[str, Any], streams: int, draws: int) -> np.ndarray:
         """Successes ``[streams, draws]`` of ``weights [2, N]`` at ``task`` on the held-out
-        streams ``HELDOUT_STREAM_BASE + k``, k < ``streams``, draws 0..draws-1 of each."""
+        streams ``STREAMS.heldout(k)``, k < ``streams``, draws 0..draws-1 of each."""
         w = np.repeat(np.asarray(weights, dtype=float)[None], draws, axis=0)
         return np.stack([self.evaluate(config, w, task, seed=STREAMS.heldout(k)).successes
                          for k in range(streams)])

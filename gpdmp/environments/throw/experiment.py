@@ -1,7 +1,7 @@
 """``gpdmp-worker experiment throw --out DIR [--seeds N] [--quick]``: the global model against
 LWR and nearest over the throw's task plane.
 
-Per seed (PoWER seed = exploration stream; stop test ``STOP_STREAM_BASE + seed``), a local
+Per seed (PoWER seed = exploration stream; stop test ``STREAMS.stop_test(seed)``), a local
 service on a temporary SQLite file holds the built-in ``throw`` skill, and five tasks are learned
 in turn, the incremental database of the paper in two task parameters: the basket at
 (1.2, 0.15) m from the demonstration (which falls 12 cm short there), then a coarse 2 x 2 grid

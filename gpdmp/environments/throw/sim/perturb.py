@@ -8,7 +8,8 @@
 - Ball mass and drag: the ball's mass times a factor uniform in ``1 +- mass_jitter``, the air
   density (MuJoCo's drag) times a factor uniform in ``1 +- drag_jitter``.
 
-Every draw depends on (stream, rollout index) only: ``numpy.random.default_rng([seed, index])``.
+Every draw depends on (stream, rollout index) only: ``gpdmp.streams.draw_rng(seed, index)``, a
+fixed-length key, so no two (stream, index) pairs share a draw.
 """
 
 from __future__ import annotations
@@ -17,6 +18,8 @@ import dataclasses
 import functools
 
 import numpy as np
+
+from gpdmp import streams
 
 
 @dataclasses.dataclass(frozen=True)
@@ -92,7 +95,7 @@ def draw(p: Perturbation, seed: int, indices: np.ndarray, n_steps: int, dt: floa
     out = Draw(np.zeros((n, n_steps, 2)), np.zeros((n, n_steps, 2)), np.zeros(n, dtype=int),
                np.ones(n), np.ones(n))
     for row, index in enumerate(indices):
-        rng = np.random.default_rng([int(seed), int(index)])
+        rng = streams.draw_rng(seed, index)
         coef[row] = p.tracking_std * rng.standard_normal((phi.shape[1], 2))
         out.release_shift[row] = rng.integers(-p.release_jitter, p.release_jitter + 1)
         out.mass_factor[row] = 1 + rng.uniform(-p.mass_jitter, p.mass_jitter)
