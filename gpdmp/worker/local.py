@@ -28,6 +28,24 @@ NOT_INHERITED = ("GPDMP_DATABASE_URL", "GPDMP_API_TOKEN")
 OUTPUT_TAIL = 3000  # characters of the server's output quoted in an error
 
 
+# What a local service and a simulated experiment import; the extra that installs them.
+EXPERIMENT_MODULES = ("mujoco", "matplotlib", "uvicorn", "fastapi", "sqlalchemy", "httpx")
+EXPERIMENT_EXTRA = "gpdmp[experiments]"
+
+
+def missing_extra(command: str, modules: Sequence[str] = EXPERIMENT_MODULES) -> str | None:
+    """One line naming the extra to install when a module ``command`` needs is missing (the
+    deployable worker image has no web framework, so an experiment would fail minutes in,
+    inside a child process); None when all are there."""
+    import importlib.util
+
+    for module in modules:
+        if importlib.util.find_spec(module) is None:
+            return (f"`{command}` runs the simulator and a local service, and {module} is not "
+                    f"installed: pip install '{EXPERIMENT_EXTRA}'")
+    return None
+
+
 def _child_env(extra: Mapping[str, str] | None) -> dict[str, str]:
     """This process's environment less ``NOT_INHERITED``, plus ``extra``."""
     return {**{k: v for k, v in os.environ.items() if k not in NOT_INHERITED}, **(extra or {})}

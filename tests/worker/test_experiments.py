@@ -57,6 +57,8 @@ def test_a_missing_extra_is_named_in_one_line(monkeypatch, tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1
     assert "uvicorn is not installed" in err and "gpdmp[experiments]" in err
+    assert main(["experiment", "throw", "--quick", "--out", str(tmp_path)]) == 2
+    assert "experiment throw" in capsys.readouterr().err
 
 
 @pytest.fixture(scope="module")

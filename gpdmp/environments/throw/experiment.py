@@ -246,6 +246,12 @@ def main(argv: list[str]) -> int:
         args = _parser().parse_args(argv)
     except SystemExit as exc:  # argparse's own error (usage on stderr) or --help
         return int(exc.code or 0)
+    from gpdmp.worker.local import missing_extra
+
+    missing = missing_extra("experiment throw")
+    if missing is not None:
+        print(f"gpdmp-worker: error: {missing}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     try:
         if args.seeds is not None and not 1 <= args.seeds <= 32:
             raise ValueError(f"--seeds must be in [1, 32], got {args.seeds}")

@@ -61,17 +61,6 @@ def _seed_list(text: str) -> tuple[int, ...]:
     return tuple(sorted(seeds))
 
 
-def _missing_extra() -> str | None:
-    """The one-line message when the extra this command needs is not installed."""
-    import importlib.util
-
-    for module in ("mujoco", "matplotlib", "uvicorn", "fastapi", "sqlalchemy", "httpx"):
-        if importlib.util.find_spec(module) is None:
-            return (f"`experiment paper` runs the simulator and a local service, and "
-                    f"{module} is not installed: pip install 'gpdmp[experiments]'")
-    return None
-
-
 def main(argv: list[str]) -> int:
     """``gpdmp-worker experiment paper ARGS`` (the entry point ``paper`` of the group
     ``gpdmp.experiments``); returns the exit code (2: bad arguments)."""
@@ -79,7 +68,9 @@ def main(argv: list[str]) -> int:
         args = _parser().parse_args(argv)
     except SystemExit as exc:  # argparse's own error (usage on stderr) or --help
         return int(exc.code or 0)
-    missing = _missing_extra()
+    from gpdmp.worker.local import missing_extra
+
+    missing = missing_extra("experiment paper")
     if missing is not None:
         print(f"gpdmp-worker: error: {missing}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -116,6 +107,9 @@ def run(args: argparse.Namespace) -> int:
     (args.out / "raw.json").write_text(json.dumps(raw) + "\n")
     summary = report.summarize(raw)
     paths = figures.write_all(raw, args.out)
+    if calibration is not None:
+        figures.calibration(calibration, args.out / figures.CALIBRATION_FIGURE)
+        paths.append(args.out / figures.CALIBRATION_FIGURE)
     doc = {"summary": summary, "calibration": calibration, **raw,
            "figures": [p.name for p in paths],
            "total_wall_s": round(time.perf_counter() - t0, 1)}

@@ -153,3 +153,36 @@ def write_all(raw: dict, out: Path) -> list[Path]:
         fn(raw, path)
         paths.append(path)
     return paths
+
+
+CALIBRATION_FIGURE = "calibration_validity.png"
+
+
+def calibration(cal: dict, path: Path) -> None:
+    """Success rate against string length of the learned 0.37 m policy per level (median and
+    range over the calibration seeds, calibration draws): what sets the width of the valid
+    range, beside the paper's 35-38 cm."""
+    fig, ax = plt.subplots(figsize=(8, 4))
+    lengths = np.array(cal["lengths"]) * 100
+    for row in cal["rows"]:
+        rates = np.array([r["sweep_037"]["rates"] for r in row["runs"]])
+        name = row["level"]["name"]
+        label = (f"{name} ({row['level']['perturbation']['tracking_std'] * 1e3:.1f} mm noise, "
+                 f"depth {row['level']['depth'] * 100:.0f} cm)"
+                 + (", chosen" if name == cal["chosen"] else ""))
+        line, = ax.plot(lengths, np.median(rates, axis=0), marker="o", label=label,
+                        lw=2.5 if name == cal["chosen"] else 1.2)
+        ax.fill_between(lengths, rates.min(axis=0), rates.max(axis=0), alpha=0.12,
+                        color=line.get_color())
+    lo, hi = (x * 100 for x in cal["paper"]["range_037"])
+    ax.axvspan(lo - 0.5, hi + 0.5, color="grey", alpha=0.15, label="paper: valid 35-38 cm")
+    ax.axhline(0.9, color="k", ls=":", lw=1, label="valid = 90 % success")
+    ax.set_xlabel("string length (cm)")
+    ax.set_ylabel("success rate of the 0.37 m policy")
+    ax.set_ylim(-0.02, 1.02)
+    ax.legend(fontsize=7, loc="upper left")
+    ax.set_title(f"Calibration: the learned 0.37 m policy per level "
+                 f"({len(cal['seeds'])} seeds, {cal['streams']} x {cal['draws']} draws/length)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
