@@ -97,15 +97,28 @@ def test_quick_run_writes_report_and_pngs(quick):
     assert rec["sha256"] == hashlib.sha256(protocol.PATH.read_bytes()).hexdigest()
 
 
+def test_premise_at_the_default_level(quick):
+    """The paper's premise on held-out draws at the default level: the imitated demonstration
+    misses at 0.37 m (<= 10 % of 200 draws) and learning it takes more than PoWER's 11-rollout
+    floor (median over the run's seeds)."""
+    _, rep = quick
+    im = rep["imitation_037"]
+    assert im["draws"] == 200 and im["successes"] <= 20
+    x037 = [s["learning"]["0.37"]["exploration_rollouts"]
+            for s in rep["seeds"] + rep["headline_seeds"]]
+    assert sorted(x037)[len(x037) // 2] > 11
+    assert rep["summary"]["rows"][0]["id"] == "premise"
+
+
 def test_quick_run_is_sane(quick):
     _, rep = quick
     for seed in rep["seeds"]:
-        # The 0.37 m policy (the K = 1 model) is valid at 0.37 m on the held-out streams.
+        # RL did the work at 0.37 m: the learned policy (the K = 1 model) succeeds on most
+        # held-out draws there, where the imitation succeeds on at most 10 % (the premise).
         k1 = seed["incremental"]["stages"][0]["state"]
         assert k1["K"] == 1 and k1["orders"] == [0, 0]
         sel = k1["models"]["selected"]
-        at = sel["lengths"].index(0.37)
-        assert sel["valid"][at] and sel["rates"][at] >= VALID_RATE
+        assert sel["rates"][sel["lengths"].index(0.37)] >= 0.5
         # Every learning run counts exploration and stop-test rollouts, and their sum.
         runs = list(seed["learning"].values()) + [
             r for t in seed["speedup"]["targets"].values() for r in t.values()]
@@ -122,5 +135,6 @@ def test_quick_run_is_sane(quick):
         assert {"order_4", "selected", "lwr"} <= set(ext)
         assert all(len(m["peak_acceleration"]) == 2 for m in ext.values())
     k3 = rep["summary"]["k3_linear_cost"]
+    assert VALID_RATE == protocol.load()["experiment"]["valid_rate"]
     for measured in k3["measured"]:
         assert measured == pytest.approx(k3["expected"])

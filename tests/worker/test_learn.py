@@ -144,12 +144,17 @@ def test_cup_is_brought_to_rest_for_the_success_window(env):
 
 def test_learned_policy_is_valid_only_near_its_length(env):
     """Generalization matters at the default (calibrated) level, judged on held-out streams:
-    the 0.37 m policy succeeds at 0.37 m and mostly fails 4 cm away on either side."""
+    the 0.37 m policy succeeds at 0.37 m and mostly fails 4 cm away on either side.
+
+    At the faithful level F2 (a 9 cm cup) the learned policy succeeds on about 80-85 % of
+    held-out draws at its own length (measured: 85 % of 20 for seed 4; 20 % at 0.33 m, 0 %
+    at 0.41 m): the stopping rule's 10 consecutive successes admit such a policy with
+    probability 0.85^10 = 0.2 per test, so it is not the 90 % the 21 cm cup gave."""
     learned = learn(env, imitate_demonstration(), L37, seed=4)
     assert learned.converged and learned.valid
     rates = {x: env.heldout_successes(learned.config, learned.weights, x, 2, 10).mean()
              for x in (0.33, 0.37, 0.41)}
-    assert rates[0.37] >= 0.9
+    assert rates[0.37] >= 0.75
     assert rates[0.33] <= 0.3 and rates[0.41] <= 0.3
 
 
