@@ -1,7 +1,7 @@
 """ORM tables: skills, primitives (immutable; retracted, never deleted), model versions, keys,
 learning jobs, validity evaluations.
 
-Named tables, not models: "model" in this project means the global model only (README, Glossary).
+Named tables, not models: "model" in this project means the global model only (docs/glossary.md).
 
 Rows name their skill as the API does: ``skill`` is the skill's name (read-only, loaded with the
 row by a subquery on the skill's primary key, correlated only to the row's own table: a query

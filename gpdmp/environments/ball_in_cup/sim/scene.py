@@ -1,7 +1,7 @@
 """MJCF generation for the ball-in-a-cup simulation: one MuJoCo scene per string length.
 
 A *scene* is the compiled MuJoCo model (``mujoco.MjModel``, here ``mj_model``) of one cup and
-string; "model" alone means the global model of the service (README, Glossary).
+string; "model" alone means the global model of the service (docs/glossary.md).
 
 The template is ``assets/ball_in_cup.xml``; :class:`CupSpec` holds every number that goes into
 it. Geometry and gains follow ``shared/notes/simulation.md`` (measured on a prototype) and were
