@@ -5,7 +5,7 @@ VENV   ?= .venv
 BIN     = $(VENV)/bin
 STAMP   = $(VENV)/.installed
 
-.PHONY: main-job test lint bench clean
+.PHONY: main-job test test-fast lint bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -22,6 +22,10 @@ lint: $(STAMP)
 
 test: lint
 	$(BIN)/pytest
+
+# The inner loop: the in-process tests (`-m "not slow"`, markers in tests/conftest.py), no lint.
+test-fast: $(STAMP)
+	$(BIN)/pytest -m "not slow" -q
 
 # The service benchmark also measures PostgreSQL when this server answers (as on this machine kind).
 BENCH_POSTGRES ?= postgresql+psycopg://postgres@127.0.0.1:5432/test

@@ -1,14 +1,66 @@
-"""Fixtures shared by every test directory: a real uvicorn serving the service in this process."""
+"""Fixtures shared by every test directory (a real uvicorn serving the service in this process)
+and the rules that mark the slow tests.
+
+``make test-fast`` runs ``pytest -m "not slow"``: the tests that run in this process. A test is
+``slow`` when it starts a process or a real server (a Python interpreter, uvicorn, a worker, pip,
+pyright, Chromium), needs PostgreSQL, or runs a long simulation; ``make test`` and CI run all.
+Most slow tests are marked here from where they live and the fixtures they use, so a new test in
+those places needs no decorator; a test that starts a process itself carries
+``@pytest.mark.slow``, which ``tests/test_markers.py`` checks.
+"""
 
 from __future__ import annotations
 
 import threading
 from collections.abc import Callable, Iterator
 from contextlib import AbstractContextManager, contextmanager
+from pathlib import Path
 
 import pytest
 
 from gpdmp.worker.local import LOOPBACK, free_port, wait_healthy
+
+TESTS = Path(__file__).resolve().parent
+# Fixtures that start a real server (here or in a subprocess): their tests are `e2e`.
+E2E_FIXTURES = frozenset({"live_server", "serve", "start_server"})
+# Whole modules that are slow, path under tests/ -> markers beside `slow` (tests/browser/ is
+# `browser` by its directory).
+SLOW_MODULES: dict[str, tuple[str, ...]] = {
+    "service/test_e2e.py": ("e2e",),            # the service and a worker as processes
+    "service/test_jobs_e2e.py": ("e2e",),
+    "service/test_plugin_e2e.py": ("e2e",),     # pip installs a plugin into a fresh venv
+    "service/test_fuzz.py": ("e2e",),           # schemathesis against a real uvicorn
+    "service/test_generated_client.py": ("e2e",),  # openapi-python-client, then the client
+    "service/test_load.py": ("e2e",),
+    "worker/test_main_job.py": ("e2e",),
+    "test_layout.py": (),                       # basedpyright, an editable install
+    "test_wheel.py": (),                        # builds the wheel, installs it in a fresh venv
+}
+
+
+@pytest.hookimpl(tryfirst=True)  # before `-m` deselects by marker
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        path = item.path.resolve()
+        module = path.relative_to(TESTS).as_posix() if path.is_relative_to(TESTS) else ""
+        for name in SLOW_MODULES.get(module, ()):
+            item.add_marker(name)
+        if module.startswith("browser/"):
+            item.add_marker("browser")
+        fixtures = set(getattr(item, "fixturenames", ()))
+        if fixtures & E2E_FIXTURES:
+            item.add_marker("e2e")
+        if "postgres_server" in fixtures:
+            item.add_marker("postgres")
+        if module in SLOW_MODULES or any(item.get_closest_marker(name)
+                                         for name in ("e2e", "browser", "postgres")):
+            item.add_marker("slow")
+
+
+@pytest.fixture(scope="session")
+def slow_modules() -> dict[str, tuple[str, ...]]:
+    """The table above, for tests/test_markers.py."""
+    return SLOW_MODULES
 
 
 @contextmanager

@@ -153,6 +153,7 @@ def test_the_run_entry_point_reaches_no_plugin_and_no_experiment():
                   or "experiments" in m) == []
 
 
+@pytest.mark.slow  # a fresh interpreter
 def test_run_loads_the_plugin_but_no_experiment_and_no_matplotlib():
     """At run time: `gpdmp-worker run` (here against a service that is not there) loads the
     ball-in-cup plugin through its entry point, and neither the experiments nor matplotlib."""

@@ -192,6 +192,7 @@ def test_linear_map_rollout_equals_step_by_step_integration():
     np.testing.assert_allclose(fast.acc, ref.acc, rtol=0, atol=1e-6)
 
 
+@pytest.mark.slow  # a fresh interpreter
 def test_the_package_exports_lazily_what_it_lists():
     """``import gpdmp`` loads no numerical module (so the service's and the worker's command lines
     set thread limits before numpy loads); each listed name loads its own on first use."""
@@ -207,6 +208,7 @@ def test_the_package_exports_lazily_what_it_lists():
     assert result.returncode == 0, result.stderr
 
 
+@pytest.mark.slow  # a fresh interpreter
 def test_power_stays_the_function_after_its_module_is_imported():
     import subprocess
     import sys

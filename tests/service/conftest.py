@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import os
+import sqlite3
 import uuid
 import warnings
 from collections.abc import Iterator
+from contextlib import closing
 from pathlib import Path
 
 import numpy as np
@@ -75,8 +77,31 @@ def database_url(request, tmp_path) -> Iterator[str]:
         admin.dispose()
 
 
+@pytest.fixture(scope="session")
+def migrated_sqlite(tmp_path_factory) -> Path:
+    """One SQLite file migrated to head by Alembic, copied for each test that wants a migrated
+    database: migrating afresh cost 0.2-0.6 s per test on this machine, most of a service test's
+    time. The migrations themselves run from an empty database in test_migrations.py."""
+    from gpdmp.service.migrate import upgrade
+
+    path = tmp_path_factory.mktemp("migrated") / "head.sqlite3"
+    upgrade(f"sqlite:///{path}")
+    return path
+
+
+def copy_sqlite(source: Path, target: Path) -> None:
+    """A consistent copy through SQLite's backup API (WAL content included), not a file copy."""
+    with closing(sqlite3.connect(source)) as src, closing(sqlite3.connect(target)) as dst:
+        src.backup(dst)
+
+
 @pytest.fixture
-def migrated_url(database_url) -> str:
+def migrated_url(request, database_url) -> str:
+    """``database_url`` migrated to head (SQLite: a copy of ``migrated_sqlite``)."""
+    if database_url.startswith("sqlite:///"):
+        copy_sqlite(request.getfixturevalue("migrated_sqlite"),
+                    Path(database_url.removeprefix("sqlite:///")))
+        return database_url
     from gpdmp.service.migrate import upgrade
 
     upgrade(database_url)

@@ -192,6 +192,7 @@ def queue_machine(engine, weights: dict[str, list[float]]):
     return Queue
 
 
+@pytest.mark.slow  # hypothesis: 40 random interleavings of the queue (8-18 s here)
 @pytest.mark.parametrize("examples", [40])
 def test_queue_state_machine(migrated_url, weights_for, examples):
     engine = make_engine(migrated_url)

@@ -45,6 +45,7 @@ def test_upgrade_downgrade_and_models_agree(database_url):
         engine.dispose()
 
 
+@pytest.mark.slow  # two service processes
 def test_migrate_command_from_any_cwd_creates_default_skill(tmp_path):
     data = tmp_path / "data"
     env = {**os.environ, "GPDMP_DATA_DIR": str(data)}

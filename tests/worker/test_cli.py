@@ -111,6 +111,7 @@ def test_bad_input_is_rejected_before_any_simulation(case, message, tmp_path, mo
     assert "error" in err and message in err
 
 
+@pytest.mark.slow  # a worker process that learns
 def test_python_m_worker_learns_and_writes_the_primitive(tmp_path):
     out = tmp_path / "p.json"
     proc = subprocess.run(
@@ -144,6 +145,7 @@ def test_rollout_cap_exits_3_and_still_writes_the_primitive(tmp_path, capsys):
     assert "NOT converged" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # a worker process
 def test_bad_input_in_a_subprocess_has_no_traceback():
     proc = subprocess.run([sys.executable, "-m", "gpdmp.worker", "learn", "--length", "-1",
                            "--init", "demonstration"], capture_output=True, text=True, timeout=60)

@@ -44,6 +44,7 @@ def quick(tmp_path_factory):
     return out, json.loads((out / "report.json").read_text())
 
 
+@pytest.mark.slow  # the paper's experiments, --quick (~2 min)
 def test_quick_run_writes_report_and_pngs(quick):
     out, rep = quick
     for name in PAPER_FIGURES.values():
@@ -57,6 +58,7 @@ def test_quick_run_writes_report_and_pngs(quick):
         assert row["verdict"] in ("reproduced", "partly", "not") and row["paper"]
 
 
+@pytest.mark.slow  # the paper's experiments, --quick (~2 min)
 def test_quick_run_is_sane(quick):
     _, rep = quick
     for seed in rep["seeds"]:

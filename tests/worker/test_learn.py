@@ -31,6 +31,7 @@ def test_demonstration_is_500_hz_and_its_imitation_needs_rl(env_s1):
     assert not res.successes[0]      # ... but does not land: RL is needed
 
 
+@pytest.mark.slow  # PoWER learns in MuJoCo
 def test_short_learning_run_improves_the_return(env_s1):
     env = env_s1
     dmp = imitate_demonstration()
@@ -42,6 +43,7 @@ def test_short_learning_run_improves_the_return(env_s1):
     assert learned.success or not learned.converged  # converged implies an unperturbed success
 
 
+@pytest.mark.slow  # PoWER learns in MuJoCo
 def test_stop_test_uses_fresh_draws_and_costs_less_than_exploration(env_s1, monkeypatch):
     """Outside exploration (stream ``seed``) only the stop stream and one final unperturbed
     rollout are simulated; no stop-test draw is counted twice; ``check_rollouts`` counts
@@ -77,6 +79,7 @@ def test_stop_test_uses_fresh_draws_and_costs_less_than_exploration(env_s1, monk
     assert learned.total_rollouts == learned.rollouts + learned.check_rollouts
 
 
+@pytest.mark.slow  # PoWER learns in MuJoCo
 def test_progress_reports_stop_test_rollouts_and_can_abort(env_s1):
     """The worker loop aborts learning by raising from the progress callback."""
     seen = []
@@ -143,6 +146,7 @@ def test_cup_is_brought_to_rest_for_the_success_window(env):
     assert np.abs(np.diff(pos[0, -n_end:], axis=0)).max() < 1e-5
 
 
+@pytest.mark.slow  # PoWER learns in MuJoCo
 def test_learned_policy_is_valid_only_near_its_length(env):
     """Generalization matters at the default (calibrated) level, judged on held-out streams:
     the 0.37 m policy succeeds at 0.37 m and mostly fails 4 cm away on either side."""
