@@ -3,10 +3,11 @@ and the rules that mark the slow tests.
 
 ``make test-fast`` runs ``pytest -m "not slow"``: the tests that run in this process. A test is
 ``slow`` when it starts a process or a real server (a Python interpreter, uvicorn, a worker, pip,
-pyright, Chromium), needs PostgreSQL, or runs a long simulation; ``make test`` and CI run all.
-Most slow tests are marked here from where they live and the fixtures they use, so a new test in
-those places needs no decorator; a test that starts a process itself carries
-``@pytest.mark.slow``, which ``tests/test_markers.py`` checks.
+pyright, Chromium), needs PostgreSQL, or learns long in MuJoCo (PoWER runs of 40 rollouts or
+more); ``make test`` and CI run all. Most slow tests are marked here from where they live and the
+fixtures they use, so a new test in those places needs no decorator; a test that starts a process
+itself, or learns long, carries ``@pytest.mark.slow`` (``tests/test_markers.py`` checks the
+first).
 """
 
 from __future__ import annotations
