@@ -23,9 +23,10 @@ lint: $(STAMP)
 test: lint
 	$(BIN)/pytest
 
-# The inner loop: the in-process tests (`-m "not slow"`, markers in tests/conftest.py), no lint.
+# The inner loop: the unit tests (no process, server, database or long learning; markers in
+# tests/conftest.py), no lint. `pytest -m "not slow"` adds the service's API tests on SQLite.
 test-fast: $(STAMP)
-	$(BIN)/pytest -m "not slow" -q
+	$(BIN)/pytest -m "not slow and not db" -q
 
 # The service benchmark also measures PostgreSQL when this server answers (as on this machine kind).
 BENCH_POSTGRES ?= postgresql+psycopg://postgres@127.0.0.1:5432/test

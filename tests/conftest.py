@@ -1,13 +1,14 @@
 """Fixtures shared by every test directory (a real uvicorn serving the service in this process)
 and the rules that mark the slow tests.
 
-``make test-fast`` runs ``pytest -m "not slow"``: the tests that run in this process. A test is
+``make test-fast`` runs ``pytest -m "not slow and not db"``: the unit tests. A test is
 ``slow`` when it starts a process or a real server (a Python interpreter, uvicorn, a worker, pip,
 pyright, Chromium), needs PostgreSQL, or learns long in MuJoCo (PoWER runs of 40 rollouts or
 more); ``make test`` and CI run all. Most slow tests are marked here from where they live and the
 fixtures they use, so a new test in those places needs no decorator; a test that starts a process
 itself, or learns long, carries ``@pytest.mark.slow`` (``tests/test_markers.py`` checks the
-first).
+first). A test is ``db`` when it is given a database (``database_url``, a real SQLite file or
+PostgreSQL): in-process, but not a unit test; ``pytest -m "not slow"`` runs those too.
 """
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ from gpdmp.worker.local import LOOPBACK, free_port, wait_healthy
 TESTS = Path(__file__).resolve().parent
 # Fixtures that start a real server (here or in a subprocess): their tests are `e2e`.
 E2E_FIXTURES = frozenset({"live_server", "serve", "start_server"})
+# Fixtures that give a test a database (a real SQLite file, or PostgreSQL): their tests are `db`.
+DB_FIXTURES = frozenset({"database_url", "postgres_server"})
 # Whole modules that are slow, path under tests/ -> markers beside `slow` (tests/browser/ is
 # `browser` by its directory).
 SLOW_MODULES: dict[str, tuple[str, ...]] = {
@@ -53,6 +56,8 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
             item.add_marker("e2e")
         if "postgres_server" in fixtures:
             item.add_marker("postgres")
+        if fixtures & DB_FIXTURES:
+            item.add_marker("db")
         if module in SLOW_MODULES or any(item.get_closest_marker(name)
                                          for name in ("e2e", "browser", "postgres")):
             item.add_marker("slow")

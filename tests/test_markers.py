@@ -1,5 +1,6 @@
 """The fast loop stays in-process: every test that starts a process itself is marked ``slow``
-(``make test-fast`` runs ``pytest -m "not slow"``), and ``make test`` still runs everything.
+(``make test-fast`` runs ``pytest -m "not slow and not db"``), and ``make test`` still runs
+everything.
 
 Static: reads the test modules and the Makefile, runs none of them. What tests/conftest.py marks
 from a directory, a module table or a fixture needs no decorator; this checks the rest.
@@ -112,7 +113,7 @@ def test_every_slow_module_listed_exists(slow_modules):
     assert sorted(m for m in slow_modules if not (TESTS / m).is_file()) == []
 
 
-def test_make_test_runs_everything_and_test_fast_leaves_out_slow():
+def test_make_test_runs_everything_and_test_fast_leaves_out_slow_and_db():
     """CI (.ci/run) calls `make test`: its pytest line selects nothing away."""
     recipes: dict[str, list[str]] = {}
     target = None
@@ -124,5 +125,5 @@ def test_make_test_runs_everything_and_test_fast_leaves_out_slow():
             recipes[target].append(line.strip())
     pytest_lines = {t: [c for c in cmds if "pytest" in c] for t, cmds in recipes.items()}
     assert pytest_lines["test"] == ["$(BIN)/pytest"]
-    assert pytest_lines["test-fast"] == ['$(BIN)/pytest -m "not slow" -q']
+    assert pytest_lines["test-fast"] == ['$(BIN)/pytest -m "not slow and not db" -q']
     assert "make test\n" in (REPO / ".ci" / "run").read_text()
