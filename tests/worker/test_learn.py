@@ -30,6 +30,7 @@ def test_demonstration_is_500_hz_and_its_imitation_needs_rl(env_s1):
     assert not res.successes[0]      # ... but does not land: RL is needed
 
 
+@pytest.mark.slow  # PoWER learns in MuJoCo
 def test_short_learning_run_improves_the_return(env_s1):
     env = env_s1
     dmp = imitate_demonstration()
@@ -41,6 +42,7 @@ def test_short_learning_run_improves_the_return(env_s1):
     assert learned.success or not learned.converged  # converged implies an unperturbed success
 
 
+@pytest.mark.slow  # PoWER learns in MuJoCo
 def test_stop_test_uses_fresh_draws_and_costs_less_than_exploration(env_s1, monkeypatch):
     """Outside exploration (``STREAMS.exploration(seed)``) only the stop stream and one final
     unperturbed rollout are simulated; no stop-test draw is counted twice; ``check_rollouts`` counts
@@ -76,6 +78,7 @@ def test_stop_test_uses_fresh_draws_and_costs_less_than_exploration(env_s1, monk
     assert learned.total_rollouts == learned.rollouts + learned.check_rollouts
 
 
+@pytest.mark.slow  # PoWER learns in MuJoCo
 def test_progress_reports_stop_test_rollouts_and_can_abort(env_s1):
     """The worker loop aborts learning by raising from the progress callback."""
     seen = []
@@ -142,6 +145,7 @@ def test_cup_is_brought_to_rest_for_the_success_window(env):
     assert np.abs(np.diff(pos[0, -n_end:], axis=0)).max() < 1e-5
 
 
+@pytest.mark.slow  # PoWER learns in MuJoCo
 def test_learned_policy_is_valid_only_near_its_length(env):
     """Generalization matters at the default (calibrated) level, judged on held-out streams:
     the 0.37 m policy succeeds at 0.37 m and mostly fails 4 cm away on either side.
