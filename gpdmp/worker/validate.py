@@ -11,8 +11,8 @@ over its nominal range (ball-in-cup: 0.30 to 0.45 m in 1 cm steps). ``--lengths 
 ball-in-cup's shorthand for ``--grid length=SPEC``. Tasks are checked against the skill's
 limits before anything runs.
 
-Held-out perturbations: the environment's held-out stream 0 (``streams.heldout(0)``; for
-ball-in-cup 2**42, the first of the held-out verdict streams). Learning never draws from it.
+Held-out perturbations: the environment's held-out stream 0 (``streams.heldout(0)``;
+for ball-in-cup the first held-out stream of ``gpdmp.streams``). Learning never draws from it.
 Trials are perturbations 0..trials-1 of that stream, so every version and method is tested on
 the same perturbations.
 
@@ -60,7 +60,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         help="perturbed rollouts per task (default %(default)s)")
     parser.add_argument("--seed", type=int, default=None,
                         help="perturbation stream (default: the environment's first held-out "
-                             "stream; ball-in-cup 2**42)")
+                             "stream, gpdmp.streams.stream(HELDOUT, 0))")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     environment_option(parser)
     return parser

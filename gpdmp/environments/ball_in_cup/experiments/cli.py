@@ -114,6 +114,7 @@ def run(args: argparse.Namespace) -> int:
            "figures": [p.name for p in paths],
            "total_wall_s": round(time.perf_counter() - t0, 1)}
     (args.out / "report.json").write_text(json.dumps(doc, indent=1) + "\n")
+    (args.out / "raw.json").unlink()  # report.json holds all of it
     md = report.markdown(summary, figures=".")
     if calibration is not None:
         md = report.calibration_markdown(calibration) + "\n\n" + md

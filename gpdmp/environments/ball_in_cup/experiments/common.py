@@ -1,7 +1,7 @@
 """Shared measurement protocol of the experiments: held-out verdicts, rollout accounting, stats.
 
 - Held-out validity: a policy's success rate at a length is measured on ``streams`` held-out
-  perturbation streams (``gpdmp.environments.ball_in_cup.environment.HELDOUT_STREAM_BASE + k``)
+  perturbation streams (``gpdmp.environments.ball_in_cup.environment.STREAMS.heldout(k)``)
   of ``draws`` rollouts each, never seen by any learner; it is *valid* there when the success
   rate is at least ``VALID_RATE``. The paper's test (10 consecutive successes) passes a policy of
   true rate p with probability p^10 (0.35 at p = 0.9); a rate over several streams is the steadier

@@ -1,6 +1,6 @@
 """The paper's Section IV through the real system (issue 9, part 2): one function per claim.
 
-Per seed (PoWER seed = exploration stream; stop-test stream ``STOP_STREAM_BASE + seed``;
+Per seed (PoWER seed = exploration stream; stop-test stream ``STREAMS.stop_test(seed)``;
 verdicts on held-out streams only, ``gpdmp.environments.ball_in_cup.experiments.common``), a local
 service on a temporary SQLite file stores the primitives, refits and serves the predictions, as
 the main job does; the learner runs in-process. Three skills share the bundled ball-in-cup
