@@ -1,7 +1,7 @@
 """``gpdmp-worker experiment throw --out DIR [--seeds N] [--quick]``: the global model against
 LWR and nearest over the throw's task plane.
 
-Per seed (PoWER seed = exploration stream; stop test ``STOP_STREAM_BASE + seed``), a local
+Per seed (PoWER seed = exploration stream; stop test ``STREAMS.stop_test(seed)``), a local
 service on a temporary SQLite file holds the built-in ``throw`` skill, and five tasks are learned
 in turn, the incremental database of the paper in two task parameters: the basket at
 (1.2, 0.15) m from the demonstration (which falls 12 cm short there), then a coarse 2 x 2 grid
@@ -246,6 +246,12 @@ def main(argv: list[str]) -> int:
         args = _parser().parse_args(argv)
     except SystemExit as exc:  # argparse's own error (usage on stderr) or --help
         return int(exc.code or 0)
+    from gpdmp.worker.local import missing_extra
+
+    missing = missing_extra("experiment throw")
+    if missing is not None:
+        print(f"gpdmp-worker: error: {missing}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     try:
         if args.seeds is not None and not 1 <= args.seeds <= 32:
             raise ValueError(f"--seeds must be in [1, 32], got {args.seeds}")

@@ -1,7 +1,7 @@
 """Shared measurement protocol of the experiments: held-out verdicts, rollout accounting, stats.
 
 - Held-out validity: a policy's success rate at a length is measured on ``streams`` held-out
-  perturbation streams (``gpdmp.environments.ball_in_cup.environment.HELDOUT_STREAM_BASE + k``)
+  perturbation streams (``gpdmp.environments.ball_in_cup.environment.STREAMS.heldout(k)``)
   of ``draws`` rollouts each, never seen by any learner; it is *valid* there when the success
   rate is at least ``VALID_RATE``. The paper's test (10 consecutive successes) passes a policy of
   true rate p with probability p^10 (0.35 at p = 0.9); a rate over several streams is the steadier
@@ -15,7 +15,7 @@
 from __future__ import annotations
 
 import statistics
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -34,11 +34,12 @@ def grid(lo: float, hi: float, step: float) -> list[float]:
 
 def sweep(env: BallInCupEnvironment, config, weights: np.ndarray,
           lengths: Sequence[float] | np.ndarray, *,
-          streams: int, draws: int) -> dict:
-    """Held-out success rates of one policy ``weights [2, N]`` at each length (m)."""
+          streams: int, draws: int, stream_of: Callable[[int], int] | None = None) -> dict:
+    """Held-out success rates of one policy ``weights [2, N]`` at each length (m), on
+    ``streams`` held-out streams (or ``stream_of(k)``, e.g. calibration streams) of ``draws``."""
     rates, passes = [], []
     for length in lengths:
-        ok = env.heldout_successes(config, weights, float(length), streams, draws)
+        ok = env.heldout_successes(config, weights, float(length), streams, draws, stream_of)
         rates.append(float(ok.mean()))
         # The paper's test on each stream: its first N_VALIDITY draws all succeed.
         passes.append(int(ok[:, :N_VALIDITY].all(axis=1).sum()))
