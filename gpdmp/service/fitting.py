@@ -1,19 +1,27 @@
-"""Refitting a skill's global model with the numerical core, with a cache of primitive weights."""
+"""Refitting a skill's global model with the numerical core: from the skill's stored sufficient
+statistics (an update independent of K), or on the stacked primitives (LOO, or a skill without
+a fixed task domain), with a cache of primitive weights; a version's membership."""
 
 from __future__ import annotations
 
+import logging
 import threading
+import time
 from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from sqlalchemy import select
+from sqlalchemy import case, func, select
 from sqlalchemy.orm import Session
 
+from gpdmp.logfmt import event
 from gpdmp.selection import fit_global_model
 from gpdmp.service.skills import SkillSpec
-from gpdmp.service.tables import Primitive
+from gpdmp.service.tables import ModelVersion, Primitive, SufficientStatsRow, utcnow
+from gpdmp.stats import SufficientStats
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -104,6 +112,10 @@ class StackCache:
             _, stack = self._last.popitem(last=False)
             self._bytes -= stack.tasks.nbytes + stack.weights.nbytes
 
+    def add_rows(self, rows: dict[int, tuple[np.ndarray, np.ndarray]]) -> None:
+        """Cache primitives' (task [P], weights [D, N]) by id; after their commit."""
+        self._add_rows(rows)
+
     def remember(self, spec: SkillSpec, stack: Stack, new_rows: dict | None = None) -> None:
         """Call after the transaction that produced ``stack`` has committed."""
         if new_rows:
@@ -131,3 +143,81 @@ def refit(spec: SkillSpec, stack: Stack) -> Fit:
         task_bounds=[[float(lo), float(hi)] for lo, hi in
                      zip(stack.tasks.min(axis=0), stack.tasks.max(axis=0), strict=True)],
     )
+
+
+def members(session: Session, skill_id: int, version: int) -> list[int]:
+    """The ids of the primitives model version ``version`` of the skill was fitted on,
+    ascending: those its versions 1..version inserted, less those they retracted (a primitive
+    is inserted once and retracted at most once). Versions store only their change (migration
+    0007); this is one indexed scan of the skill's versions up to ``version``."""
+    if version == 0:
+        return []
+    change = case((ModelVersion.cause == "insert", 1), else_=-1)
+    return list(session.scalars(
+        select(ModelVersion.primitive_id)
+        .where(ModelVersion.skill_id == skill_id, ModelVersion.version <= version)
+        .group_by(ModelVersion.primitive_id).having(func.sum(change) > 0)
+        .order_by(ModelVersion.primitive_id)))
+
+
+def uses_stats(spec: SkillSpec) -> bool:
+    """Whether the skill's refits update its sufficient statistics (independent of K) instead of
+    refitting on the primitives: every criterion but LOO, which needs each primitive's residual
+    and leverage (gpdmp.stats), given a fixed task domain (SkillSpec.domain)."""
+    return spec.domain is not None and spec.selection.criterion != "loo"
+
+
+def _fits_spec(stats: SufficientStats, spec: SkillSpec) -> bool:
+    assert spec.domain is not None
+    return (stats.n_dims == len(spec.dims) and stats.n_kernels == spec.n_kernels
+            and stats.max_order == spec.selection.max_order
+            and stats.domain.shape == spec.domain.shape
+            and bool(np.all(stats.domain == spec.domain)))
+
+
+def load_stats(session: Session, stacks: StackCache, spec: SkillSpec, version: int,
+               n_primitives: int) -> SufficientStats:
+    """The skill's statistics as of its model version ``version`` (``n_primitives`` = K), in the
+    caller's write transaction (the skill locked, so no other writer changes them before the
+    caller's commit). The stored row if it describes that version, else rebuilt from the
+    version's primitives: O(K) once, e.g. after migration 0007 or for a skill whose versions
+    were made before its statistics were kept."""
+    assert spec.domain is not None
+    row = session.get(SufficientStatsRow, spec.id)
+    if row is not None and row.version == version:
+        stats = SufficientStats.from_bytes(row.data)
+        if stats.n_samples == n_primitives and _fits_spec(stats, spec):
+            return stats
+    started = time.perf_counter()
+    stack = stacks.stack(session, spec, members(session, spec.id, version))
+    stats = SufficientStats(spec.domain, len(spec.dims), spec.n_kernels,
+                            spec.selection.max_order)
+    if stack.ids:
+        stats.extend(stack.tasks, stack.weights)
+    event(log, "stats_rebuilt", skill=spec.name, version=version, K=len(stack.ids),
+          stored=None if row is None else row.version,
+          ms=round((time.perf_counter() - started) * 1000, 1))
+    return stats
+
+
+def save_stats(session: Session, spec: SkillSpec, version: int, stats: SufficientStats) -> None:
+    """Store the statistics as those of model version ``version`` (one row per skill)."""
+    row = session.get(SufficientStatsRow, spec.id)
+    if row is None:
+        session.add(SufficientStatsRow(skill_id=spec.id, version=version,
+                                       data=stats.to_bytes()))
+    else:
+        row.version, row.data, row.updated_at = version, stats.to_bytes(), utcnow()
+
+
+def refit_stats(spec: SkillSpec, stats: SufficientStats,
+                task_bounds: list[list[float]] | None) -> Fit:
+    """`refit` from the statistics: the same orders and model to float rounding (the model in
+    the skill's fixed domain), the table without LOO; ``task_bounds`` [P][lo, hi] of the
+    primitives the statistics hold."""
+    if stats.n_samples == 0:
+        return Fit(orders=None, model=None, selection_result=None, task_bounds=None)
+    model, result = stats.fit(spec.selection)
+    selection_result = result.to_dict(spec.dims)
+    return Fit(orders=selection_result["orders"], model=model.to_dict(),
+               selection_result=selection_result, task_bounds=task_bounds)

@@ -15,7 +15,7 @@ from gpdmp.baselines import Estimator, make_estimator
 from gpdmp.dmp import DMP
 from gpdmp.model import PolynomialModel
 from gpdmp.service.errors import Conflict, Invalid
-from gpdmp.service.fitting import StackCache
+from gpdmp.service.fitting import StackCache, members
 from gpdmp.service.repository import get_version
 from gpdmp.service.schemas import Method, Prediction
 from gpdmp.service.skills import SkillSpec
@@ -131,7 +131,7 @@ class PredictorCache:
         if method == "model":
             estimator = PolynomialModel.from_dict(row.model)
         else:
-            stack = self.stacks.stack(session, skill, list(row.primitive_ids))
+            stack = self.stacks.stack(session, skill, members(session, skill.id, version))
             estimator = make_estimator(method).fit(stack.tasks, stack.weights)
         return Predictor(estimator=estimator, orders=row.orders if method == "model" else None,
                          bounds=np.asarray(row.task_bounds, float))

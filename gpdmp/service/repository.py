@@ -16,7 +16,16 @@ from sqlalchemy.orm import Session
 from gpdmp.constants import DEFAULT_SKILL
 from gpdmp.logfmt import event
 from gpdmp.service.errors import Invalid, NotFound
-from gpdmp.service.fitting import Stack, StackCache, refit
+from gpdmp.service.fitting import (
+    Stack,
+    StackCache,
+    load_stats,
+    members,
+    refit,
+    refit_stats,
+    save_stats,
+    uses_stats,
+)
 from gpdmp.service.schemas import ModelVersionSummary, PrimitiveCreate, PrimitiveOut, PrimitiveWrite
 from gpdmp.service.skills import SkillSpec, SpecCache
 from gpdmp.service.tables import Base, IdempotencyKey, ModelVersion, Primitive, Skill, utcnow
@@ -106,30 +115,78 @@ def _answer(primitive: Primitive, version: ModelVersion | None) -> PrimitiveWrit
                        else ModelVersionSummary.model_validate(version, from_attributes=True)))
 
 
-def _current_ids(session: Session, skill: Skill) -> list[int]:
-    if skill.current_version == 0:
-        return []
-    return list(session.execute(
-        select(ModelVersion.primitive_ids).where(ModelVersion.skill_id == skill.id,
-                                                 ModelVersion.version == skill.current_version)
-    ).scalar_one())
+def _change(session: Session, stacks: StackCache, spec: SkillSpec, skill: Skill, cause: str,
+            primitive_id: int, task: np.ndarray, weights: np.ndarray
+            ) -> tuple[ModelVersion, float, Stack | None]:
+    """The new model version (added, not flushed) for inserting or retracting one primitive
+    (its task [P] and weights [D, N]) of ``skill`` (locked by the caller), how long its refit
+    took (ms), and the stack it was fitted on (None when fitted from the statistics).
 
-
-def _new_version(session: Session, spec: SkillSpec, skill: Skill, stack: Stack, cause: str,
-                 primitive_id: int) -> tuple[ModelVersion, float]:
-    """The new model version (added, not flushed) and how long its refit took (ms)."""
+    With statistics (gpdmp.service.fitting.uses_stats) the refit costs O(J^2 D N + D N^2),
+    whatever K is: the statistics of the current version are updated by this primitive and
+    stored as the new version's, in this transaction. Otherwise the version is refitted on its
+    stacked primitives."""
     started = time.perf_counter()
-    fit = refit(spec, stack)
+    insert = cause == "insert"
+    before = None if skill.current_version == 0 else session.execute(
+        select(ModelVersion.n_primitives, ModelVersion.task_bounds)
+        .where(ModelVersion.skill_id == skill.id,
+               ModelVersion.version == skill.current_version)).one()
+    stack: Stack | None = None
+    if uses_stats(spec):
+        stats = load_stats(session, stacks, spec, skill.current_version,
+                           0 if before is None else before.n_primitives)
+        (stats.add if insert else stats.remove)(task, weights)
+        bounds = _bounds_after(session, stacks, spec, skill, before, insert, primitive_id, task)
+        fit = refit_stats(spec, stats, bounds)
+        n_primitives = stats.n_samples
+    else:
+        ids = members(session, skill.id, skill.current_version)
+        if insert:
+            old = stacks.stack(session, spec, ids)  # [K, P], [K, D, N]
+            stack = Stack(ids=(*old.ids, primitive_id),
+                          tasks=np.concatenate([old.tasks, task[None]]),
+                          weights=np.concatenate([old.weights, weights[None]]))
+        else:
+            stack = stacks.stack(session, spec, [i for i in ids if i != primitive_id])
+        fit = refit(spec, stack)
+        n_primitives = len(stack.ids)
     fit_ms = (time.perf_counter() - started) * 1000
     skill.current_version += 1
     row = ModelVersion(
         skill_id=skill.id, version=skill.current_version, cause=cause,
-        primitive_id=primitive_id, primitive_ids=list(stack.ids), n_primitives=len(stack.ids),
+        primitive_id=primitive_id, n_primitives=n_primitives,
         orders=fit.orders, model=fit.model, selection_result=fit.selection_result,
         selection=spec.selection.to_dict(), task_bounds=fit.task_bounds,
     )
     session.add(row)
-    return row, fit_ms
+    if stack is None:
+        save_stats(session, spec, skill.current_version, stats)
+    return row, fit_ms, stack
+
+
+def _bounds_after(session: Session, stacks: StackCache, spec: SkillSpec, skill: Skill,
+                  before: Any, insert: bool, primitive_id: int, task: np.ndarray
+                  ) -> list[list[float]] | None:
+    """Per task component [lo, hi] of the primitives after the change: widened by an insert;
+    after a retraction the same unless the retracted task lay on a bound, when they are read
+    again from the remaining primitives (O(K) task rows: the one part of a retraction that
+    depends on K, and only for a primitive on the edge)."""
+    old = None if before is None or before.task_bounds is None else np.asarray(
+        before.task_bounds, float)
+    if insert:
+        if old is None:
+            return [[float(x), float(x)] for x in task]
+        return [[float(lo), float(hi)] for lo, hi in
+                zip(np.minimum(old[:, 0], task), np.maximum(old[:, 1], task), strict=True)]
+    if old is not None and np.all((old[:, 0] < task) & (task < old[:, 1])):
+        return old.tolist()
+    rest = [i for i in members(session, skill.id, skill.current_version) if i != primitive_id]
+    if not rest:
+        return None
+    tasks = stacks.stack(session, spec, rest).tasks
+    return [[float(lo), float(hi)] for lo, hi in
+            zip(tasks.min(axis=0), tasks.max(axis=0), strict=True)]
 
 
 def log_version(name: str, skill_name: str, version: ModelVersion, *, started: float,
@@ -163,7 +220,7 @@ class Added:
     primitive: Primitive
     version: ModelVersion
     spec: SkillSpec
-    stack: Stack
+    stack: Stack | None  # fitted on (None: from the statistics)
     row: tuple[np.ndarray, np.ndarray]  # its task [P] and weights [D, N]
     fit_ms: float  # the refit's time
 
@@ -171,8 +228,11 @@ class Added:
         return _answer(self.primitive, self.version)
 
     def committed(self, stacks: StackCache, started: float, **extra: Any) -> None:
-        """After the commit (both insert paths): cache the new stack, log the insert line."""
-        stacks.remember(self.spec, self.stack, {self.primitive.id: self.row})
+        """After the commit (both insert paths): cache the new row (and stack), log the line."""
+        if self.stack is None:
+            stacks.add_rows({self.primitive.id: self.row})
+        else:
+            stacks.remember(self.spec, self.stack, {self.primitive.id: self.row})
         log_version("insert", self.spec.name, self.version, started=started,
                     fit_ms=self.fit_ms, **extra)
 
@@ -193,11 +253,8 @@ def add_primitive(session: Session, stacks: StackCache, spec: SkillSpec, skill: 
     )
     session.add(primitive)
     session.flush()
-    before = stacks.stack(session, spec, _current_ids(session, skill))  # [K, P], [K, D, N]
-    stack = Stack(ids=(*before.ids, primitive.id),
-                  tasks=np.concatenate([before.tasks, vector[None]]),
-                  weights=np.concatenate([before.weights, matrix[None]]))
-    version, fit_ms = _new_version(session, spec, skill, stack, "insert", primitive.id)
+    version, fit_ms, stack = _change(session, stacks, spec, skill, "insert", primitive.id,
+                                     vector, matrix)
     session.flush()
     return Added(primitive, version, spec, stack, (vector, matrix), fit_ms)
 
@@ -261,12 +318,14 @@ def retract_primitive(session: Session, specs: SpecCache, stacks: StackCache,
     spec = specs.of(skill)
     primitive.retracted_at = utcnow()
     primitive.retracted_reason = reason
-    ids = [i for i in _current_ids(session, skill) if i != primitive_id]
-    stack = stacks.stack(session, spec, ids)
-    version, fit_ms = _new_version(session, spec, skill, stack, "retract", primitive_id)
+    version, fit_ms, stack = _change(
+        session, stacks, spec, skill, "retract", primitive_id,
+        np.asarray(spec.flatten(primitive.task), float),
+        np.asarray([primitive.weights[d] for d in spec.dims], float))
     session.flush()
     answer = _answer(primitive, version)
     session.commit()
-    stacks.remember(spec, stack)
+    if stack is not None:
+        stacks.remember(spec, stack)
     log_version("retract", skill.name, version, started=started, fit_ms=fit_ms)
     return answer

@@ -74,6 +74,22 @@ class SkillSpec:
             hi += [high] * p.size
         return np.asarray(lo, float), np.asarray(hi, float)
 
+    @cached_property
+    def domain(self) -> np.ndarray | None:
+        """The skill's fixed task domain [P, 2] (gpdmp.stats): per component its parameter's
+        limits, else its nominal range; None if a parameter declares neither (its refits then
+        take the full path on the primitives, gpdmp.service.fitting.uses_stats). Any fixed
+        affine map will do: a task outside the domain is normalised beyond [-1, 1]."""
+        rows = []
+        for p in self.params:
+            bounds = p.limits or p.nominal
+            if bounds is None:
+                return None
+            rows += [list(bounds)] * p.size
+        out = np.asarray(rows, float)
+        out.setflags(write=False)
+        return out
+
     def flatten(self, task: dict[str, Any]) -> list[float]:
         """Task dict (already checked) -> the task vector [P] in parameter order."""
         vector: list[float] = []

@@ -23,6 +23,7 @@ from sqlalchemy import (
     ForeignKey,
     Index,
     Integer,
+    LargeBinary,
     MetaData,
     String,
     Text,
@@ -126,7 +127,12 @@ class Primitive(Base):
 
 
 class ModelVersion(Base):
-    """One fitted global model of a skill; a new one on every insert or retraction."""
+    """One fitted global model of a skill; a new one on every insert or retraction.
+
+    A version stores its change only (``cause`` and ``primitive_id``: the primitive inserted or
+    retracted), not the primitives it was fitted on: those are the primitives inserted by
+    versions 1..v minus those retracted by them (gpdmp.service.repository.members). Storing
+    every id made the table grow as K^2 (migration 0007)."""
 
     __tablename__ = "model_versions"
     __table_args__ = (
@@ -138,7 +144,6 @@ class ModelVersion(Base):
     version: Mapped[int] = mapped_column(Integer)
     cause: Mapped[str] = mapped_column(String(16))  # insert | retract
     primitive_id: Mapped[int] = mapped_column(ForeignKey("primitives.id", ondelete="RESTRICT"))
-    primitive_ids: Mapped[list[int]] = mapped_column(JSONType)  # fitted on, ascending
     n_primitives: Mapped[int] = mapped_column(Integer)
     orders: Mapped[dict[str, int] | None] = mapped_column(JSONType, nullable=True)
     model: Mapped[dict[str, Any] | None] = mapped_column(JSONType, nullable=True)
@@ -151,6 +156,25 @@ class ModelVersion(Base):
     skill: Mapped[str] = column_property(
         select(Skill.name).where(Skill.id == skill_id).correlate_except(Skill)
         .scalar_subquery())
+
+
+class SufficientStatsRow(Base):
+    """A skill's sufficient statistics (gpdmp.stats.SufficientStats.to_bytes) as of model version
+    ``version``: one row per skill, rewritten by every insert or retraction in the transaction
+    that makes the version, under the skill's write lock (migration 0007).
+
+    One row per skill rather than one per version: 58 KB (P = 1, N = 55, D = 2) per version
+    would bring back the growth that storing only each version's change removes, and only the
+    latest statistics are ever updated. Derived data: a row whose ``version`` is not the
+    skill's current one (or no row) is rebuilt from the primitives at the next write."""
+
+    __tablename__ = "sufficient_stats"
+
+    skill_id: Mapped[int] = mapped_column(
+        ForeignKey("skills.id", ondelete="CASCADE"), primary_key=True)
+    version: Mapped[int] = mapped_column(Integer)
+    data: Mapped[bytes] = mapped_column(LargeBinary)
+    updated_at: Mapped[dt.datetime] = mapped_column(UTCDateTime(), default=utcnow)
 
 
 class IdempotencyKey(Base):

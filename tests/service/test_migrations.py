@@ -211,7 +211,7 @@ def test_job_status_check_keeps_the_data_and_refuses_a_bad_status(database_url,
                 selection={"criterion": "modified_bic"}, task_bounds=[[0.4, 0.4]],
                 created_at=now))
         upgrade(database_url)
-        assert current_revision(engine) == head_revision() == "0006"
+        assert current_revision(engine) == head_revision()
         new = sa.MetaData()
         new.reflect(engine)
         with engine.connect() as connection:

@@ -110,7 +110,9 @@ def test_model_reports_every_criterion_and_history(client, primitive_body):
     model = client.get("/model").json()
     assert model["version"] == 5 and model["n_primitives"] == 5
     assert model["criterion"] == "modified_bic"
-    assert set(model["table"]) >= {"modified_bic", "aic", "bic", "loo"}
+    # Refitted from the sufficient statistics: every criterion but LOO, which needs the
+    # primitives (a skill selecting by LOO keeps the full path: test_skills_auth).
+    assert set(model["table"]) == {"modified_bic", "aic", "bic", "aicc"}
     # K = 5: admissible orders have J <= K - 1, i.e. orders 0..3, for every dimension.
     assert set(model["table"]["modified_bic"]["y"]) == {"0", "1", "2", "3"}
     chosen = model["orders"]["y"]

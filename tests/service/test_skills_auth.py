@@ -53,6 +53,7 @@ def test_new_skill_with_vector_task_parameter(client):
     assert set(answer["weights"]) == {"x", "y", "z"} and len(answer["weights"]["x"]) == 10
     model = client.get("/model", params={"skill": "planar-reach"}).json()
     assert model["criterion"] == "loo" and len(model["task_bounds"]["target"]) == 2
+    assert "loo" in model["table"]  # LOO keeps the full path on the primitives
     wrong = client.get("/predict", params={"skill": "planar-reach", "target": 0.1, "speed": 0.5})
     assert wrong.status_code == 422 and wrong.json()["detail"][0]["loc"] == ["query", "target"]
     # The default skill's model is untouched by another skill's primitives.

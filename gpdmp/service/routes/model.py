@@ -12,6 +12,7 @@ from gpdmp.selection import SelectionResult
 from gpdmp.service.caches import AppCaches
 from gpdmp.service.db import ReadSession
 from gpdmp.service.errors import Conflict
+from gpdmp.service.fitting import members
 from gpdmp.service.pages import keyset
 from gpdmp.service.repository import get_skill, get_version
 from gpdmp.service.routes import INVALID, PagedVersions, error
@@ -54,7 +55,7 @@ def read_model(
     return ModelOut.model_validate({
         **ModelVersionSummary.model_validate(row, from_attributes=True).model_dump(),
         **{name: None for name in SelectionResultOut.model_fields}, **result,
-        "primitive_ids": row.primitive_ids,
+        "primitive_ids": members(session, row_skill.id, row.version),
         # Per task parameter [lo, hi]; a vector parameter gets one [lo, hi] per component.
         "task_bounds": spec.unflatten(row.task_bounds) if row.task_bounds else None,
         "selection": row.selection,
@@ -67,8 +68,9 @@ def read_model(
 def model_history(session: ReadSession, page: PagedVersions,
                   skill: SkillName | None = None) -> ModelHistory:
     row_skill = get_skill(session, skill)
-    # Only the summary's columns: a full row holds the fitted model, the criterion table and K
-    # primitive ids: loading 1000 of them took 544 ms, their summary columns 30 ms (measured).
+    # Only the summary's columns: a full row holds the fitted model and the criterion table
+    # (before migration 0007 also K primitive ids: loading 1000 rows took 544 ms, their summary
+    # columns 30 ms, measured).
     query = (select(ModelVersion).where(ModelVersion.skill_id == row_skill.id)
              .options(load_only(*(getattr(ModelVersion, c) for c in SUMMARY_COLUMNS))))
     rows, next_after = keyset(session, query, ModelVersion.version, page)
