@@ -172,3 +172,91 @@ def _primitive_body_fixture():
 @pytest.fixture(name="stored_state")
 def _stored_state_fixture():
     return stored_state
+
+
+def _rss(x: np.ndarray, w: np.ndarray, order: int) -> float:
+    """RSS of the least-squares polynomial fit of w [K, N] on normalised tasks x [K, P]."""
+    from gpdmp.model import design_matrix
+
+    phi = design_matrix(x, order)
+    return float(np.sum((w - phi @ np.linalg.lstsq(phi, w, rcond=None)[0]) ** 2))
+
+
+def check_refits(database_url: str, skill: str = "ball-in-cup") -> dict[str, float]:
+    """Every model version of ``skill`` against the full refit on the primitives it was fitted on
+    (read straight from the database): the same members count, task bounds exactly, the same
+    chosen orders, and the criterion table and coefficients to float rounding; the stored
+    statistics describe the current version. Returns the largest relative differences seen."""
+    from sqlalchemy import select
+    from sqlalchemy.orm import Session
+
+    from gpdmp.model import Normalizer, PolynomialModel
+    from gpdmp.selection import SelectionSettings, fit_global_model
+    from gpdmp.service.db import make_engine
+    from gpdmp.service.fitting import members
+    from gpdmp.service.skills import SkillSpec
+    from gpdmp.service.tables import ModelVersion, Primitive, Skill, SufficientStatsRow
+    from gpdmp.stats import STATS_CRITERIA, SufficientStats
+
+    engine = make_engine(database_url)
+    worst = {"table": 0.0, "coef": 0.0}
+    try:
+        with Session(engine) as session:
+            spec = SkillSpec.of(session.scalars(select(Skill).where(Skill.name == skill)).one())
+            domain = spec.domain
+            assert domain is not None
+            rows = {p.id: p for p in session.scalars(
+                select(Primitive).where(Primitive.skill_id == spec.id))}
+            versions = session.scalars(select(ModelVersion).where(
+                ModelVersion.skill_id == spec.id).order_by(ModelVersion.version)).all()
+            for version in versions:
+                ids = members(session, spec.id, version.version)
+                assert version.n_primitives == len(ids), version.version
+                if not ids:
+                    assert version.model is None
+                    continue
+                tasks = np.array([spec.flatten(rows[i].task) for i in ids])
+                weights = np.array([[rows[i].weights[d] for d in spec.dims] for i in ids])
+                full_model, full = fit_global_model(
+                    tasks, weights, SelectionSettings.from_dict(version.selection),
+                    STATS_CRITERIA, domain=domain)
+                assert version.orders == dict(zip(spec.dims, full.orders, strict=True))
+                assert version.task_bounds == [[float(lo), float(hi)] for lo, hi in zip(
+                    tasks.min(axis=0), tasks.max(axis=0), strict=True)]
+                assert version.selection_result is not None and version.model is not None
+                stored = version.selection_result["table"]
+                expected = full.to_dict(spec.dims)["table"]
+                assert set(stored) == set(expected) == set(STATS_CRITERIA)
+                x = Normalizer.from_domain(domain)(tasks)
+                for criterion, by_dim in expected.items():
+                    for d, (dim, costs) in enumerate(by_dim.items()):
+                        assert set(stored[criterion][dim]) == set(costs)
+                        for order, cost in costs.items():
+                            got = stored[criterion][dim][order]
+                            assert (got is None) == (cost is None)
+                            # A fit whose residual is rounding (it interpolates, or the weights
+                            # are exactly polynomial) has a cost of rounding: not compared.
+                            w = weights[:, d]
+                            if cost is not None and _rss(x, w, int(order)) > 1e-12 * np.sum(w**2):
+                                worst["table"] = max(worst["table"],
+                                                     abs(got - cost) / max(abs(cost), 1.0))
+                model = PolynomialModel.from_dict(version.model)
+                for got, want in zip(model.coef_, full_model.coef_, strict=True):
+                    worst["coef"] = max(worst["coef"],
+                                        float(np.max(np.abs(got - want)) / np.max(np.abs(want))))
+            current = versions[-1]
+            row = session.get(SufficientStatsRow, spec.id)
+            assert row is not None and row.version == current.version
+            stats = SufficientStats.from_bytes(row.data)
+            assert stats.n_samples == current.n_primitives
+    finally:
+        engine.dispose()
+    # Float rounding: the statistics' costs within ~1e-12 of the full fit's (gpdmp.stats); the
+    # coefficients carry the condition number of the design on top (measured: 4e-14, 3e-13).
+    assert worst["table"] < 1e-12 and worst["coef"] < 1e-10, worst
+    return worst
+
+
+@pytest.fixture(name="check_refits")
+def _check_refits_fixture():
+    return check_refits

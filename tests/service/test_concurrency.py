@@ -43,7 +43,8 @@ def _at_once(n_clients: int, requests: Callable[[httpx.Client, int], list[httpx.
     return results
 
 
-def test_concurrent_inserts_from_several_processes(database_url, start_server, primitive_body):
+def test_concurrent_inserts_from_several_processes(database_url, start_server, primitive_body,
+                                                  check_refits):
     servers = _servers(database_url, start_server, N_SERVERS)
 
     def inserts(http: httpx.Client, index: int):
@@ -77,10 +78,13 @@ def test_concurrent_inserts_from_several_processes(database_url, start_server, p
         for server in servers:
             answer = http.get(server.url + "/predict", params={"length": 0.4}).json()
             assert answer["version"] == total
+    # No lost update of the statistics: each version refitted from them is the full refit on
+    # exactly its primitives, and the stored statistics hold all of them.
+    check_refits(database_url)
 
 
 def test_concurrent_retractions_of_one_primitive_make_one_version(database_url, start_server,
-                                                                 primitive_body):
+                                                                 primitive_body, check_refits):
     servers = _servers(database_url, start_server, 2)
     with httpx.Client(timeout=60) as http:
         ids = [http.post(servers[0].url + "/primitives", json=primitive_body(x)).json()
@@ -94,6 +98,7 @@ def test_concurrent_retractions_of_one_primitive_make_one_version(database_url, 
         assert [(v["version"], v["cause"]) for v in history] == [
             (1, "insert"), (2, "insert"), (3, "insert"), (4, "retract")]
         assert http.get("/model").json()["primitive_ids"] == [ids[0], ids[2]]
+    check_refits(database_url)  # retracted from the statistics once
 
 
 def test_concurrent_repeats_of_one_idempotency_key_store_one_primitive(database_url, start_server,

@@ -8,6 +8,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 import sqlalchemy as sa
 from alembic.autogenerate import compare_metadata
@@ -237,5 +238,131 @@ def test_job_status_check_keeps_the_data_and_refuses_a_bad_status(database_url,
         with pytest.raises(RuntimeError, match=r"99 \('lost'\)"):
             upgrade(database_url)
         assert current_revision(engine) == "0005"
+    finally:
+        engine.dispose()
+
+
+def _lists(engine) -> dict[tuple[int, int], list[int]]:
+    """Per (skill, version) its stored primitive_ids (a schema at 0006 or before)."""
+    with engine.connect() as connection:
+        rows = connection.execute(sa.text(
+            "SELECT skill_id, version, primitive_ids FROM model_versions")).all()
+    return {(s, v): json.loads(ids) if isinstance(ids, str) else ids for s, v, ids in rows}
+
+
+def _served(client, skill: str) -> tuple[list, dict[int, list[int]]]:
+    """The skill's history (every summary) and per version the primitives it was fitted on."""
+    history = client.get("/model/history", params={"skill": skill, "limit": 1000}).json()
+    members = {v["version"]: client.get("/model", params={"skill": skill, "version": v["version"]}
+                                        ).json()["primitive_ids"] for v in history["items"]}
+    return history["items"], members
+
+
+def test_version_changes_migration_keeps_memberships_history_and_replays(
+        database_url, test_client_class, primitive_body):
+    """0007 on a database filled through the API (inserts under an Idempotency-Key,
+    retractions, two skills interleaved): downgraded to 0006 every version holds exactly the
+    primitive ids it was fitted on; upgraded again, memberships, history and the stored replay
+    are what they were, and the next insert refits on the right primitives."""
+    upgrade(database_url)
+    rng = np.random.default_rng(7)
+    app = create_app(Settings(database_url=database_url))
+    with test_client_class(app) as client:
+        assert client.post("/skills", json=_SECOND_SKILL).status_code == 201
+        keyed: tuple | None = None
+        ids: list[int] = []
+        for i, length in enumerate((0.31, 0.35, 0.39, 0.43, 0.47, 0.33)):
+            headers = {"Idempotency-Key": f"key-{i}"}
+            body = primitive_body(length, rng)
+            answer = client.post("/primitives", json=body, headers=headers)
+            assert answer.status_code == 201
+            ids.append(answer.json()["primitive"]["id"])
+            keyed = keyed or (body, headers, answer.json())
+            second = {**primitive_body(length, rng), "skill": "second",
+                      "task": {"width": length / 10}}
+            assert client.post("/primitives", json=second).status_code == 201
+            if i in (2, 4):  # retract the skill's second-newest primitive: a gap in the ids
+                assert client.delete(f"/primitives/{ids[-2]}").status_code == 200
+        before = {name: _served(client, name) for name in ("ball-in-cup", "second")}
+    engine = make_engine(database_url)
+    try:
+        downgrade(database_url, "0006")
+        assert current_revision(engine) == "0006"
+        lists = _lists(engine)
+        with engine.connect() as connection:
+            skill_ids: dict[str, int] = dict(
+                connection.execute(sa.text("SELECT name, id FROM skills")).all())
+        assert lists == {(skill_ids[name], v): ids for name, (_, members) in before.items()
+                         for v, ids in members.items()}
+        assert sum(len(b) < v for (_, v), b in lists.items()) >= 4  # after the retractions
+        upgrade(database_url)
+        assert current_revision(engine) == head_revision()
+        with test_client_class(create_app(Settings(database_url=database_url))) as client:
+            assert {name: _served(client, name) for name in before} == before
+            assert keyed is not None
+            body, headers, answer = keyed
+            replay = client.post("/primitives", json=body, headers=headers)
+            assert replay.headers.get("idempotent-replayed") == "true"
+            assert replay.json() == answer
+            new = client.post("/primitives", json=primitive_body(0.45, rng)).json()
+            fitted = client.get("/model").json()
+        last = before["ball-in-cup"][1]
+        assert fitted["primitive_ids"] == [*last[max(last)], new["primitive"]["id"]]
+        assert fitted["primitive_ids"] == sorted(set(ids) - {ids[1], ids[3]}) + [
+            new["primitive"]["id"]]
+    finally:
+        engine.dispose()
+
+
+_SECOND_SKILL = {
+    "name": "second",
+    "parameters": [{"name": "width", "unit": "m", "limits": [0.0, 0.1]}],
+    "dmp": {"dims": ["y", "z"], "duration": 2.4, "start": [0.0, 0.0], "goal": [0.09, 0.01],
+            "n_kernels": 55},
+}
+
+
+def test_version_changes_migration_refuses_lists_the_changes_do_not_give(database_url):
+    """0007 on versions written at 0006 by hand: upgraded and downgraded exactly; a version
+    whose list is not what the changes before it give stops the upgrade, which names it and
+    changes nothing."""
+    engine = make_engine(database_url)
+    now = dt.datetime(2026, 12, 17, tzinfo=dt.UTC)
+    changes = [("insert", 1), ("insert", 2), ("insert", 3), ("retract", 2), ("insert", 4)]
+    lists = [[1], [1, 2], [1, 2, 3], [1, 3], [1, 3, 4]]
+    try:
+        upgrade(database_url, "0006")
+        old = sa.MetaData()
+        old.reflect(engine)
+        with engine.begin() as connection:
+            connection.execute(old.tables["skills"].insert().values(
+                id=1, name="s", description="", dmp={
+                    "dims": ["y"], "duration": 1.0, "start": [0.0], "goal": [1.0],
+                    "n_kernels": 2}, parameters=[{"name": "length", "limits": [0.2, 0.6]}],
+                selection={"criterion": "modified_bic"}, max_abs_weight=1e6,
+                current_version=len(changes), created_at=now))
+            for i in range(1, 5):
+                connection.execute(old.tables["primitives"].insert().values(
+                    id=i, skill_id=1, task={"length": 0.3 + i / 100},
+                    weights={"y": [float(i), 1.0]}, source="manual", created_at=now))
+            for v, ((cause, pid), ids) in enumerate(zip(changes, lists, strict=True), 1):
+                connection.execute(old.tables["model_versions"].insert().values(
+                    id=v, skill_id=1, version=v, cause=cause, primitive_id=pid,
+                    primitive_ids=ids, n_primitives=len(ids), selection={}, created_at=now))
+        upgrade(database_url)
+        with engine.connect() as connection:
+            columns = {c["name"] for c in sa.inspect(connection).get_columns("model_versions")}
+        assert "primitive_ids" not in columns
+        downgrade(database_url, "0006")
+        assert _lists(engine) == {(1, v): ids for v, ids in enumerate(lists, 1)}
+
+        with engine.begin() as connection:  # version 4 as if the retraction had not happened
+            connection.execute(old.tables["model_versions"].update()
+                               .where(old.tables["model_versions"].c.version == 4)
+                               .values(primitive_ids=[1, 2, 3]))
+        with pytest.raises(RuntimeError, match="skill 1 version 4; nothing was changed"):
+            upgrade(database_url)
+        assert current_revision(engine) == "0006"
+        assert _lists(engine)[(1, 4)] == [1, 2, 3]
     finally:
         engine.dispose()
