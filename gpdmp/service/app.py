@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import sqlite3
 from contextlib import asynccontextmanager
 
 import anyio
@@ -19,7 +20,14 @@ from gpdmp.service import http_errors, jobs
 from gpdmp.service.auth import BearerToken
 from gpdmp.service.caches import Caches
 from gpdmp.service.config import Settings, is_loopback
-from gpdmp.service.db import make_engine, read_session, write_session
+from gpdmp.service.db import (
+    checkpoint_wal,
+    make_engine,
+    read_session,
+    wal_bytes,
+    wal_path,
+    write_session,
+)
 from gpdmp.service.limits import BodySizeLimit
 from gpdmp.service.migrate import check_schema
 from gpdmp.service.request_id import RequestId
@@ -89,6 +97,22 @@ async def _reaper(engine: Engine, interval: float) -> None:
             event(log, "reap_failed", logging.WARNING, error=str(exc))
 
 
+async def _wal_keeper(engine: Engine, limit_bytes: int, interval: float) -> None:
+    """SQLite: checkpoint the write-ahead log (TRUNCATE) whenever it holds a quarter of its
+    limit, so that it stays below the limit under any load (gpdmp.service.db.checkpoint_wal)."""
+    while True:
+        await asyncio.sleep(interval)
+        size = wal_bytes(engine)
+        if size < limit_bytes // 4:
+            continue
+        try:
+            busy, frames, done = await run_in_threadpool(checkpoint_wal, engine)
+            event(log, "wal_checkpoint", logging.WARNING if busy else logging.INFO,
+                  bytes=size, busy=busy, frames=frames, checkpointed=done)
+        except sqlite3.Error as exc:  # e.g. the file went away: try again later
+            event(log, "wal_checkpoint_failed", logging.WARNING, error=str(exc))
+
+
 def create_app(settings: Settings | None = None, engine: Engine | None = None) -> FastAPI:
     """The application; ``engine`` defaults to one for ``settings.resolved_database_url``."""
     settings = settings or Settings()
@@ -106,20 +130,26 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
         app.state.engine = engine or make_engine(
             settings.resolved_database_url, busy_timeout_ms=settings.sqlite_busy_timeout_ms,
             max_connections=settings.threads + settings.read_sessions + health.THREADS,
-            pool_timeout_s=settings.pool_timeout_s, sqlite_synchronous=settings.sqlite_synchronous)
+            pool_timeout_s=settings.pool_timeout_s, sqlite_synchronous=settings.sqlite_synchronous,
+            wal_limit_bytes=settings.sqlite_wal_limit_bytes)
         app.state.health_limiter = anyio.CapacityLimiter(health.THREADS)
         try:
             check_schema(app.state.engine)
             created = ensure_default_skills(lambda: write_session(app.state.engine))
             if created:
                 event(log, "skills_created", skills=created)
-            reaper = asyncio.create_task(_reaper(app.state.engine, settings.job_reap_seconds))
+            tasks = [asyncio.create_task(_reaper(app.state.engine, settings.job_reap_seconds))]
+            if wal_path(app.state.engine) is not None:
+                tasks.append(asyncio.create_task(_wal_keeper(
+                    app.state.engine, settings.sqlite_wal_limit_bytes,
+                    settings.sqlite_checkpoint_seconds)))
             try:
                 yield
             finally:
-                reaper.cancel()
-                with contextlib.suppress(asyncio.CancelledError):
-                    await reaper
+                for task in tasks:
+                    task.cancel()
+                    with contextlib.suppress(asyncio.CancelledError):
+                        await task
         finally:
             if own_engine:
                 app.state.engine.dispose()

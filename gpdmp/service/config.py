@@ -55,6 +55,14 @@ class Settings(BaseSettings):
     sqlite_synchronous: Literal["FULL", "NORMAL"] = Field(
         default="FULL", description="FULL: every acknowledged write survives power loss (an "
         "fsync per commit). NORMAL: consistent after a crash, the last commits may be lost.")
+    sqlite_wal_limit_bytes: int = Field(
+        default=64 * 2**20, ge=2**20, description="SQLite: the write-ahead log is truncated to "
+        "this size after a checkpoint (journal_size_limit), and the service checkpoints it "
+        "(TRUNCATE) whenever it holds a quarter of it, so readers that always overlap cannot "
+        "make it grow without bound.")
+    sqlite_checkpoint_seconds: float = Field(
+        default=1.0, gt=0, le=3600.0, description="SQLite: how often the service looks at the "
+        "write-ahead log's size (a stat call; the checkpoint only when it is due).")
     threads: int = Field(
         default=32, ge=1, le=1000, description="Worker threads per process running the "
         "endpoints (every database access happens in one).")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import sqlite3
 import threading
 import weakref
 from collections.abc import AsyncIterator, Callable
@@ -30,9 +31,10 @@ SqliteSynchronous = Literal["FULL", "NORMAL"]
 
 
 def make_engine(url: str, *, busy_timeout_ms: int = 10_000, max_connections: int = 40,
-                pool_timeout_s: float = 10.0, sqlite_synchronous: SqliteSynchronous = "FULL"
-                ) -> Engine:
-    """Create the engine; on SQLite every connection gets WAL, busy_timeout and foreign keys.
+                pool_timeout_s: float = 10.0, sqlite_synchronous: SqliteSynchronous = "FULL",
+                wal_limit_bytes: int = 64 * 2**20) -> Engine:
+    """Create the engine; on SQLite every connection gets WAL, busy_timeout and foreign keys,
+    and a journal_size_limit of ``wal_limit_bytes`` (see `checkpoint_wal`).
 
     The pool holds up to ``max_connections`` (the app sizes it to its thread pool, so a request
     in a worker thread normally finds one); a checkout that still waits ``pool_timeout_s``
@@ -71,6 +73,8 @@ def make_engine(url: str, *, busy_timeout_ms: int = 10_000, max_connections: int
         # NORMAL stays consistent after a crash but may lose the last commits on power loss
         # (its saving is measured in benchmarks/results/service.md).
         cursor.execute(f"PRAGMA synchronous={sqlite_synchronous}")
+        # Without it the log keeps the largest size it ever reached (30.9 MB, issue 19).
+        cursor.execute(f"PRAGMA journal_size_limit={int(wal_limit_bytes)}")
         cursor.close()
 
     @event.listens_for(engine, "begin")
@@ -130,6 +134,48 @@ def _sqlite_writer_lock(engine: Engine) -> threading.Lock | contextlib.nullconte
         return contextlib.nullcontext()
     with _LOCKS_LOCK:
         return _SQLITE_WRITERS.setdefault(engine, threading.Lock())
+
+
+# How long a checkpoint waits for the readers of older snapshots (writers wait meanwhile).
+CHECKPOINT_WAIT_MS = 1000
+
+
+def wal_path(engine: Engine) -> Path | None:
+    """The SQLite database's write-ahead log file; None for PostgreSQL or an in-memory one."""
+    database = engine.url.database if is_sqlite(engine) else None
+    return None if not database or database == ":memory:" else Path(database + "-wal")
+
+
+def wal_bytes(engine: Engine) -> int:
+    path = wal_path(engine)
+    try:
+        return 0 if path is None else path.stat().st_size
+    except FileNotFoundError:
+        return 0
+
+
+def checkpoint_wal(engine: Engine) -> tuple[int, int, int]:
+    """Copy the write-ahead log into the database and truncate it to zero bytes
+    (``PRAGMA wal_checkpoint(TRUNCATE)``): (busy, frames in the log, frames checkpointed), busy
+    1 when readers of older snapshots did not finish within CHECKPOINT_WAIT_MS (the log then
+    stays as it was; try again later).
+
+    SQLite's own checkpoints (every 1000 pages) are PASSIVE: they copy only the frames no
+    reader still needs, and the log restarts from its beginning only once it is copied whole
+    while no reader uses it. A read session holds its snapshot until its response is sent
+    (gpdmp.service.db._get_read_session), so under steady load some reader always does and the
+    log grew without bound (issue 19). TRUNCATE waits for those readers (new ones read the
+    database file) and holds the write lock meanwhile: this process's writers queue on the
+    writer lock as they do for each other.
+    """
+    database = engine.url.database
+    assert database, "checkpoint_wal needs an SQLite database file"
+    with _sqlite_writer_lock(engine), contextlib.closing(sqlite3.connect(
+            database, timeout=CHECKPOINT_WAIT_MS / 1000, isolation_level=None,
+            check_same_thread=False)) as connection:
+        # Its own connection: the wait above is not the pool's busy_timeout.
+        busy, frames, done = connection.execute("PRAGMA wal_checkpoint(TRUNCATE)").fetchone()
+    return int(busy), int(frames), int(done)
 
 
 class Writer:
