@@ -1,6 +1,6 @@
-"""Run every benchmark area, or the areas named (core, sim, service, jobs).
+"""Run every benchmark area, or the areas named (core, sim, service, jobs, growth).
 
-``python -m benchmarks [core] [sim] [service] [jobs]``; ``make bench ARGS=jobs``.
+``python -m benchmarks [core] [sim] [service] [jobs] [growth]``; ``make bench ARGS=jobs``.
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ AREAS = {
     "sim": "benchmarks.bench_sim",
     "service": "benchmarks.bench_service",
     "jobs": "benchmarks.bench_jobs",
+    "growth": "benchmarks.bench_growth",
 }
 
 

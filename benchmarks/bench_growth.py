@@ -1,0 +1,279 @@
+"""Growth benchmark: insert + refit p50 and bytes per insert at K = 1,000 / 10,000 / 100,000
+primitives, on SQLite and PostgreSQL.
+
+Run: ``python -m benchmarks growth`` (about 10-20 minutes, most of it building the databases).
+Per backend and K: a fresh database migrated to head; K primitives of the default skill, their K
+model versions (one insert each) and the skill's sufficient statistics written in bulk through
+SQLAlchemy Core (what K inserts through the service would leave, in a fraction of the time);
+then a real server (``gpdmp-service serve``, one process) and real ``POST /primitives``, timed
+by the client: 10 warm-up inserts, then INSERTS timed ones. Bytes per insert: the database's
+used bytes after the timed inserts less before, divided by INSERTS. Last, the statistics row is
+deleted and one more insert timed: the one-off rebuild from the K primitives (what the first
+write after migration 0007 costs). Results: benchmarks/results/growth.md.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import sqlite3
+import statistics
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import httpx
+import numpy as np
+from sqlalchemy import Engine, insert, select, text, update
+from sqlalchemy.orm import Session
+
+from benchmarks._env import write_results
+from benchmarks.bench_service import body, postgres_schema
+from gpdmp.constants import DEFAULT_SKILL
+from gpdmp.selection import fit_global_model
+from gpdmp.service.db import make_engine, write_session
+from gpdmp.service.migrate import upgrade
+from gpdmp.service.skills import (
+    SkillSpec,
+    bundled_definitions,
+    create_skill,
+    ensure_default_skills,
+)
+from gpdmp.service.tables import ModelVersion, Primitive, Skill, SufficientStatsRow
+from gpdmp.stats import STATS_CRITERIA, SufficientStats
+from gpdmp.worker.local import LocalService
+
+K_LEVELS = (1_000, 10_000, 100_000)
+WARMUP = 10
+INSERTS = 40
+CHUNK = 2_000
+TARGET_P50_MS = 50.0
+FULL_SKILL = "ball-in-cup-loo"
+FULL_PATH_LEVELS = (1_000, 10_000)  # at 100,000 the core's full fit alone takes 2.6 s
+FULL_INSERTS = 10
+TABLES = ("skills", "primitives", "model_versions", "sufficient_stats", "idempotency_keys",
+          "jobs", "validity_evaluations")
+
+
+def _primitives(rng: np.random.Generator, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Tasks [K] and weights [K, 2, 55] like benchmarks.bench_service.body's."""
+    lengths = rng.uniform(0.30, 0.45, k)
+    s = np.linspace(0, 1, 55)
+    y = (40 * np.sin(np.pi * s)[None] * (1 + 8 * (lengths[:, None] - 0.37) ** 2)
+         + rng.normal(0, 0.5, (k, 55)))
+    z = 10 * np.cos(np.pi * s)[None] + rng.normal(0, 0.5, (k, 55))
+    return lengths, np.stack([y, z], axis=1)
+
+
+def _twin(engine: Engine) -> None:
+    """The default skill selecting by LOO: the same data refitted on the stacked primitives with
+    every criterion, as every insert was before the statistics (the full path)."""
+    (default,) = [b for b in bundled_definitions() if b.name == DEFAULT_SKILL]
+    twin = default.model_copy(update={"name": FULL_SKILL, "selection": default.selection
+                                      .model_copy(update={"criterion": "loo"})})
+    with write_session(engine) as session:
+        create_skill(session, twin)
+
+
+def build(engine: Engine, k: int, rng: np.random.Generator, skill: str = DEFAULT_SKILL,
+          first_id: int = 0) -> float:
+    """Fill ``skill`` with K primitives (ids first_id + 1...), K versions and its statistics;
+    seconds."""
+    started = time.perf_counter()
+    now = dt.datetime.now(dt.UTC)
+    with Session(engine) as session:
+        spec = SkillSpec.of(session.scalars(select(Skill).where(Skill.name == skill)).one())
+    assert spec.domain is not None
+    lengths, weights = _primitives(rng, k)
+    # Every version carries a real fit's JSON (of the first 1000), so rows have their size.
+    head = min(k, 1000)
+    model, result = fit_global_model(lengths[:head, None], weights[:head], spec.selection,
+                                     STATS_CRITERIA, domain=spec.domain)
+    fit = {"orders": result.to_dict(spec.dims)["orders"], "model": model.to_dict(),
+           "selection_result": result.to_dict(spec.dims), "selection": spec.selection.to_dict()}
+    lo, hi = np.minimum.accumulate(lengths), np.maximum.accumulate(lengths)
+    for start in range(0, k, CHUNK):
+        stop = min(k, start + CHUNK)
+        with engine.begin() as connection:
+            connection.execute(insert(Primitive), [
+                {"id": first_id + i + 1, "skill_id": spec.id,
+                 "task": {"length": float(lengths[i])},
+                 "weights": spec.by_dim(weights[i]), "source": "learned", "reward": 0.9,
+                 "rollouts": 30, "created_at": now} for i in range(start, stop)])
+            connection.execute(insert(ModelVersion), [
+                {"id": first_id + i + 1, "skill_id": spec.id, "version": i + 1,
+                 "cause": "insert", "primitive_id": first_id + i + 1, "n_primitives": i + 1,
+                 **fit,
+                 "task_bounds": [[float(lo[i]), float(hi[i])]], "created_at": now}
+                for i in range(start, stop)])
+    stats = SufficientStats.from_primitives(spec.domain, lengths[:, None], weights,
+                                            spec.selection.max_order)
+    with engine.begin() as connection:
+        connection.execute(update(Skill).where(Skill.id == spec.id)
+                           .values(current_version=k))
+        connection.execute(insert(SufficientStatsRow).values(
+            skill_id=spec.id, version=k, data=stats.to_bytes(), updated_at=now))
+        if engine.dialect.name == "postgresql":  # explicit ids: move the sequences past them
+            for table in ("primitives", "model_versions"):
+                connection.execute(text(
+                    f"SELECT setval(pg_get_serial_sequence('{table}', 'id'), {first_id + k})"))
+    return time.perf_counter() - started
+
+
+def used_bytes(engine: Engine) -> int:
+    """SQLite: pages in use (file less free list, after a checkpoint). PostgreSQL: every table
+    of the schema with its indexes and TOAST, after VACUUM FULL (dead row versions, e.g. the
+    statistics row's old ones, are what autovacuum reclaims; they are not counted)."""
+    if engine.dialect.name == "sqlite":
+        with sqlite3.connect(engine.url.database or "") as connection:
+            connection.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+            pages, free, size = (connection.execute(f"PRAGMA {p}").fetchone()[0]
+                                 for p in ("page_count", "freelist_count", "page_size"))
+        return (pages - free) * size
+    with engine.connect().execution_options(isolation_level="AUTOCOMMIT") as connection:
+        # Named: a bare VACUUM FULL would lock every schema's tables of the database.
+        connection.execute(text(f"VACUUM FULL {', '.join(TABLES)}"))
+        return int(connection.execute(text(
+            "SELECT sum(pg_total_relation_size(c.oid)) FROM pg_class c JOIN pg_namespace n "
+            "ON n.oid = c.relnamespace WHERE n.nspname = current_schema() AND c.relkind = 'r'"
+        )).scalar_one())
+
+
+def _post(http: httpx.Client, rng: np.random.Generator, skill: str = DEFAULT_SKILL) -> float:
+    started = time.perf_counter()
+    response = http.post("/primitives", json={**body(rng), "skill": skill})
+    elapsed = (time.perf_counter() - started) * 1e3
+    response.raise_for_status()
+    return elapsed
+
+
+def level(name: str, url: str, k: int, env: dict[str, str]) -> dict:
+    rng = np.random.default_rng(k)
+    upgrade(url)
+    engine = make_engine(url)
+    full = k in FULL_PATH_LEVELS
+    try:
+        print(f"  {name} K = {k:,}: building ...", flush=True)
+        ensure_default_skills(lambda: write_session(engine))
+        build_s = build(engine, k, rng)
+        if full:
+            _twin(engine)
+            build(engine, k, rng, FULL_SKILL, first_id=k)
+        print(f"  {name} K = {k:,}: built in {build_s:.1f} s; inserting ...", flush=True)
+        with LocalService(env) as server, httpx.Client(base_url=server.url, timeout=120) as http:
+            for _ in range(WARMUP):
+                _post(http, rng)
+            before = used_bytes(engine)
+            times = [_post(http, rng) for _ in range(INSERTS)]
+            after = used_bytes(engine)
+            with engine.begin() as connection:
+                connection.execute(text("DELETE FROM sufficient_stats"))
+            rebuild_ms = _post(http, rng)
+            check = http.get("/model").json()
+            assert check["n_primitives"] == k + WARMUP + INSERTS + 1, check["n_primitives"]
+            full_times = []
+            if full:
+                print(f"  {name} K = {k:,}: full path ...", flush=True)
+                _post(http, rng, FULL_SKILL)  # loads the K primitives' stack once
+                full_times = [_post(http, rng, FULL_SKILL) for _ in range(FULL_INSERTS)]
+    finally:
+        engine.dispose()
+    return {"k": k, "build_s": build_s, "times": times, "per_insert": (after - before) / INSERTS,
+            "total": after, "rebuild_ms": rebuild_ms, "full_times": full_times}
+
+
+def backend(name: str, fresh: Callable[[], tuple[str, dict[str, str], Callable[[], None]]]
+            ) -> list[dict]:
+    rows = []
+    for k in K_LEVELS:
+        url, env, cleanup = fresh()
+        try:
+            rows.append(level(name, url, k, env))
+        finally:
+            cleanup()
+    return rows
+
+
+def main() -> None:
+    results: dict[str, list[dict]] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        counter = iter(range(len(K_LEVELS)))
+
+        def sqlite_db() -> tuple[str, dict[str, str], Callable[[], None]]:
+            path = Path(tmp) / f"growth-{next(counter)}.sqlite3"
+            url = f"sqlite:///{path}"
+
+            def cleanup() -> None:
+                for suffix in ("", "-wal", "-shm"):
+                    Path(f"{path}{suffix}").unlink(missing_ok=True)
+            return url, {"GPDMP_DATABASE_URL": url}, cleanup
+
+        results["SQLite"] = backend("SQLite", sqlite_db)
+
+    def postgres_db() -> tuple[str, dict[str, str], Callable[[], None]]:
+        schema = postgres_schema()
+        assert schema is not None
+        url, drop = schema
+        return url, {"GPDMP_DATABASE_URL": url}, drop
+
+    if postgres_schema_available():
+        results["PostgreSQL"] = backend("PostgreSQL", postgres_db)
+    path = write_results("growth.md", "Growth benchmark", report(results))
+    print(f"wrote {path}")
+
+
+def postgres_schema_available() -> bool:
+    schema = postgres_schema()
+    if schema is None:
+        return False
+    schema[1]()
+    return True
+
+
+def report(results: dict[str, list[dict]]) -> str:
+    lines = [
+        "## Insert + refit and bytes per insert as K grows",
+        "",
+        f"The default skill (P = 1, D = 2, N = 55, orders 0-4, modified BIC) holding K "
+        f"primitives and K model versions, written in bulk; then {WARMUP} warm-up and "
+        f"{INSERTS} timed sequential `POST /primitives` to a real server (one uvicorn process), "
+        "client-measured: HTTP, validation, the write transaction under the skill's lock, the "
+        "refit from the stored sufficient statistics (updated by the new primitive, every "
+        "criterion but LOO, the model at the chosen orders), the new version and statistics "
+        "rows, commit. Bytes per insert: used bytes after the timed inserts less before, / "
+        f"{INSERTS} (SQLite: pages in use; PostgreSQL: tables, indexes and TOAST after VACUUM "
+        "FULL, so the statistics row's dead versions, which autovacuum reclaims, are not "
+        "counted). Rebuild: one insert after the statistics row was deleted, which rebuilds it "
+        "from the K primitives (once, e.g. the first write after migration 0007). Full path: "
+        f"the same K primitives in a twin skill that selects by LOO, which refits on the "
+        f"stacked primitives with every criterion as every insert did before the statistics; "
+        f"{FULL_INSERTS} inserts after one that loads the stack, same server, after the "
+        "statistics' inserts.",
+        "",
+    ]
+    for name, rows in results.items():
+        lines += [f"### {name}", "",
+                  "| K | p50 ms | p99 ms | max ms | bytes per insert | database MB | "
+                  "rebuild ms | build s | p50 <= 50 ms | full path p50 ms | full / statistics |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
+        for row in rows:
+            times = sorted(row["times"])
+            p50 = statistics.median(times)
+            p99 = times[min(len(times) - 1, int(round(0.99 * (len(times) - 1))))]
+            lines.append(
+                f"| {row['k']:,} | {p50:.1f} | {p99:.1f} | {times[-1]:.1f} | "
+                f"{row['per_insert']:,.0f} | {row['total'] / 2**20:.0f} | "
+                f"{row['rebuild_ms']:,.0f} | {row['build_s']:.0f} | "
+                f"{'met' if p50 <= TARGET_P50_MS else 'MISSED'} | " + (
+                    f"{statistics.median(row['full_times']):.1f} | "
+                    f"{statistics.median(row['full_times']) / p50:.1f}x |"
+                    if row["full_times"] else "- | - |"))
+        first, last = rows[0], rows[-1]
+        grow = statistics.median(last["times"]) / statistics.median(first["times"])
+        lines += ["", f"- p50 at K = {last['k']:,} is {grow:.2f}x that at K = {first['k']:,}; "
+                  f"bytes per insert {last['per_insert'] / first['per_insert']:.2f}x.", ""]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    main()
