@@ -9,7 +9,9 @@ then a real server (``gpdmp-service serve``, one process) and real ``POST /primi
 by the client: 10 warm-up inserts, then INSERTS timed ones. Bytes per insert: the database's
 used bytes after the timed inserts less before, divided by INSERTS. Last, the statistics row is
 deleted and one more insert timed: the one-off rebuild from the K primitives (what the first
-write after migration 0007 costs). Results: benchmarks/results/growth.md.
+write after migration 0007 costs). At K = 1,000 and 10,000 also the full path beside it: a twin
+skill selecting by LOO (refitted on its stacked primitives with every criterion, as every insert
+was before). Results: benchmarks/results/growth.md and growth_insert.png.
 """
 
 from __future__ import annotations
@@ -220,6 +222,38 @@ def main() -> None:
         results["PostgreSQL"] = backend("PostgreSQL", postgres_db)
     path = write_results("growth.md", "Growth benchmark", report(results))
     print(f"wrote {path}")
+    figure(results, str(Path(path).with_name("growth_insert.png")))
+
+
+def figure(results: dict[str, list[dict]], path: str) -> None:
+    """p50 of insert + refit against K (statistics and full path) and bytes per insert."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 4))
+    for (name, rows), color in zip(results.items(), ("tab:blue", "tab:orange"), strict=False):
+        ks = [row["k"] for row in rows]
+        left.plot(ks, [statistics.median(row["times"]) for row in rows], marker="o",
+                  color=color, label=f"{name}: statistics")
+        full = [row for row in rows if row["full_times"]]
+        left.plot([row["k"] for row in full],
+                  [statistics.median(row["full_times"]) for row in full], marker="s",
+                  linestyle="--", color=color, label=f"{name}: full path (LOO skill)")
+        right.plot(ks, [row["per_insert"] / 1e3 for row in rows], marker="o", color=color,
+                   label=name)
+    left.axhline(TARGET_P50_MS, color="grey", linewidth=0.8, linestyle=":")
+    left.set(xscale="log", yscale="log", xlabel="K primitives in the skill",
+             ylabel="insert + refit p50, ms", title="POST /primitives (client-measured)")
+    right.set(xscale="log", xlabel="K primitives in the skill", ylabel="kB per insert",
+              title="database growth per insert")
+    right.set_ylim(bottom=0)
+    left.legend(fontsize=8)
+    right.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def postgres_schema_available() -> bool:

@@ -183,6 +183,9 @@ def load_stats(session: Session, stacks: StackCache, spec: SkillSpec, version: i
     version's primitives: O(K) once, e.g. after migration 0007 or for a skill whose versions
     were made before its statistics were kept."""
     assert spec.domain is not None
+    if version == 0:  # a skill's first primitive: nothing to rebuild
+        return SufficientStats(spec.domain, len(spec.dims), spec.n_kernels,
+                               spec.selection.max_order)
     row = session.get(SufficientStatsRow, spec.id)
     if row is not None and row.version == version:
         stats = SufficientStats.from_bytes(row.data)
