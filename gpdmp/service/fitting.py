@@ -49,8 +49,10 @@ class StackCache:
     """Primitives are immutable, so their arrays can be cached by id (one cache per database:
     gpdmp.service.caches).
 
-    The last stack per skill is kept too: an insert then costs one append instead of K row loads
-    (at K = 1000 loading and decoding every row's JSON costs more than the fit itself).
+    The last stack per skill refitted on its primitives (not from its statistics: `uses_stats`)
+    is kept too: an insert then costs one append instead of K row loads (at K = 1000 loading and
+    decoding every row's JSON costs more than the fit itself). The rows serve the baselines of
+    every skill (gpdmp.service.prediction) and a rebuild of a skill's statistics.
     Bounded in bytes (rows and last stacks together): least recently used rows go first, then
     the last stacks of other skills; whatever is evicted is loaded again when needed.
     """
