@@ -35,6 +35,7 @@ from gpdmp.constants import DEFAULT_SKILL
 from gpdmp.selection import fit_global_model
 from gpdmp.service.db import make_engine, write_session
 from gpdmp.service.migrate import upgrade
+from gpdmp.service.schemas import SkillCreate
 from gpdmp.service.skills import (
     SkillSpec,
     bundled_definitions,
@@ -71,10 +72,11 @@ def _twin(engine: Engine) -> None:
     """The default skill selecting by LOO: the same data refitted on the stacked primitives with
     every criterion, as every insert was before the statistics (the full path)."""
     (default,) = [b for b in bundled_definitions() if b.name == DEFAULT_SKILL]
-    twin = default.model_copy(update={"name": FULL_SKILL, "selection": default.selection
-                                      .model_copy(update={"criterion": "loo"})})
+    data = default.model_dump()
+    twin = SkillCreate.model_validate({**data, "name": FULL_SKILL,
+                                       "selection": {**data["selection"], "criterion": "loo"}})
     with write_session(engine) as session:
-        create_skill(session, twin)
+        assert create_skill(session, twin) is not None
 
 
 def build(engine: Engine, k: int, rng: np.random.Generator, skill: str = DEFAULT_SKILL,
@@ -149,51 +151,87 @@ def _post(http: httpx.Client, rng: np.random.Generator, skill: str = DEFAULT_SKI
     return elapsed
 
 
-def level(name: str, url: str, k: int, env: dict[str, str]) -> dict:
-    rng = np.random.default_rng(k)
-    upgrade(url)
-    engine = make_engine(url)
-    full = k in FULL_PATH_LEVELS
-    try:
-        print(f"  {name} K = {k:,}: building ...", flush=True)
-        ensure_default_skills(lambda: write_session(engine))
-        build_s = build(engine, k, rng)
-        if full:
-            _twin(engine)
-            build(engine, k, rng, FULL_SKILL, first_id=k)
-        print(f"  {name} K = {k:,}: built in {build_s:.1f} s; inserting ...", flush=True)
-        with LocalService(env) as server, httpx.Client(base_url=server.url, timeout=120) as http:
-            for _ in range(WARMUP):
-                _post(http, rng)
-            before = used_bytes(engine)
-            times = [_post(http, rng) for _ in range(INSERTS)]
-            after = used_bytes(engine)
-            with engine.begin() as connection:
-                connection.execute(text("DELETE FROM sufficient_stats"))
-            rebuild_ms = _post(http, rng)
-            check = http.get("/model").json()
-            assert check["n_primitives"] == k + WARMUP + INSERTS + 1, check["n_primitives"]
-            full_times = []
-            if full:
-                print(f"  {name} K = {k:,}: full path ...", flush=True)
-                _post(http, rng, FULL_SKILL)  # loads the K primitives' stack once
-                full_times = [_post(http, rng, FULL_SKILL) for _ in range(FULL_INSERTS)]
-    finally:
-        engine.dispose()
-    return {"k": k, "build_s": build_s, "times": times, "per_insert": (after - before) / INSERTS,
-            "total": after, "rebuild_ms": rebuild_ms, "full_times": full_times}
-
-
 def backend(name: str, fresh: Callable[[], tuple[str, dict[str, str], Callable[[], None]]]
             ) -> list[dict]:
-    rows = []
-    for k in K_LEVELS:
-        url, env, cleanup = fresh()
-        try:
-            rows.append(level(name, url, k, env))
-        finally:
-            cleanup()
-    return rows
+    """Every K level of one backend side by side: a database and a server per level, built
+    first; then the timed inserts in rounds, one per level in turn (rotating which goes
+    first), so that the levels share whatever else the machine is doing."""
+    levels: list[dict] = []
+    try:
+        for k in K_LEVELS:
+            url, env, cleanup = fresh()
+            levels.append({"k": k, "url": url, "env": env, "cleanup": cleanup,
+                           "rng": np.random.default_rng(k)})
+            upgrade(url)
+            engine = make_engine(url)
+            try:
+                print(f"  {name} K = {k:,}: building ...", flush=True)
+                ensure_default_skills(lambda engine=engine: write_session(engine))
+                levels[-1]["build_s"] = build(engine, k, levels[-1]["rng"])
+                if k in FULL_PATH_LEVELS:
+                    _twin(engine)
+                    build(engine, k, levels[-1]["rng"], FULL_SKILL, first_id=k)
+            finally:
+                engine.dispose()
+            print(f"  {name} K = {k:,}: built in {levels[-1]['build_s']:.1f} s", flush=True)
+        return _measure(name, levels)
+    finally:
+        for lv in levels:
+            lv["cleanup"]()
+
+
+def _measure(name: str, levels: list[dict]) -> list[dict]:
+    servers = [LocalService(lv["env"]) for lv in levels]
+    engines = [make_engine(lv["url"]) for lv in levels]
+    clients: list[httpx.Client] = []
+    try:
+        for server in servers:
+            server.start()
+            clients.append(httpx.Client(base_url=server.url, timeout=300))
+        for lv, http in zip(levels, clients, strict=True):
+            lv.update(times=[], full_times=[], stats_beside_full=[])
+            for _ in range(WARMUP):
+                _post(http, lv["rng"])
+        before = [used_bytes(engine) for engine in engines]
+        print(f"  {name}: {INSERTS} rounds of inserts ...", flush=True)
+        for r in range(INSERTS):
+            for i in range(len(levels)):
+                j = (i + r) % len(levels)
+                levels[j]["times"].append(_post(clients[j], levels[j]["rng"]))
+        after = [used_bytes(engine) for engine in engines]
+        full = [j for j, lv in enumerate(levels) if lv["k"] in FULL_PATH_LEVELS]
+        print(f"  {name}: full path beside the statistics ...", flush=True)
+        for j in full:
+            _post(clients[j], levels[j]["rng"], FULL_SKILL)  # loads the K primitives' stack
+        for _ in range(FULL_INSERTS):
+            for j in full:
+                lv = levels[j]
+                lv["stats_beside_full"].append(_post(clients[j], lv["rng"]))
+                lv["full_times"].append(_post(clients[j], lv["rng"], FULL_SKILL))
+        print(f"  {name}: rebuilds ...", flush=True)
+        out = []
+        for lv, http, engine, b, a in zip(levels, clients, engines, before, after, strict=True):
+            with engine.begin() as connection:
+                connection.execute(text("DELETE FROM sufficient_stats"))
+            rebuild_ms = _post(http, lv["rng"])
+            check = http.get("/model").json()
+            expected = lv["k"] + WARMUP + INSERTS + len(lv["stats_beside_full"]) + 1
+            assert check["n_primitives"] == expected, (check["n_primitives"], expected)
+            if lv["full_times"]:
+                loo = http.get("/model", params={"skill": FULL_SKILL}).json()
+                assert loo["criterion"] == "loo" and "loo" in loo["table"]
+            out.append({"k": lv["k"], "build_s": lv["build_s"], "times": lv["times"],
+                        "per_insert": (a - b) / INSERTS, "total": a, "rebuild_ms": rebuild_ms,
+                        "full_times": lv["full_times"],
+                        "stats_beside_full": lv["stats_beside_full"]})
+        return out
+    finally:
+        for http in clients:
+            http.close()
+        for server in servers:
+            server.close()
+        for engine in engines:
+            engine.dispose()
 
 
 def main() -> None:
@@ -212,8 +250,10 @@ def main() -> None:
 
         results["SQLite"] = backend("SQLite", sqlite_db)
 
+    tags = iter(range(len(K_LEVELS)))
+
     def postgres_db() -> tuple[str, dict[str, str], Callable[[], None]]:
-        schema = postgres_schema()
+        schema = postgres_schema(f"_growth_{next(tags)}")
         assert schema is not None
         url, drop = schema
         return url, {"GPDMP_DATABASE_URL": url}, drop
@@ -264,6 +304,10 @@ def postgres_schema_available() -> bool:
     return True
 
 
+def _ratio(a: list[float], b: list[float]) -> float:
+    return statistics.median(a) / statistics.median(b)
+
+
 def report(results: dict[str, list[dict]]) -> str:
     lines = [
         "## Insert + refit and bytes per insert as K grows",
@@ -281,15 +325,18 @@ def report(results: dict[str, list[dict]]) -> str:
         "from the K primitives (once, e.g. the first write after migration 0007). Full path: "
         f"the same K primitives in a twin skill that selects by LOO, which refits on the "
         f"stacked primitives with every criterion as every insert did before the statistics; "
-        f"{FULL_INSERTS} inserts after one that loads the stack, same server, after the "
-        "statistics' inserts.",
+        f"{FULL_INSERTS} inserts after one that loads the stack, each beside one insert into "
+        "the default skill on the same server (the next column). The levels of a backend run "
+        "side by side: one database and one server each, the timed inserts in rounds of one "
+        "per level in turn, so that they share whatever else the machine does.",
         "",
     ]
     for name, rows in results.items():
         lines += [f"### {name}", "",
                   "| K | p50 ms | p99 ms | max ms | bytes per insert | database MB | "
-                  "rebuild ms | build s | p50 <= 50 ms | full path p50 ms | full / statistics |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|"]
+                  "rebuild ms | build s | p50 <= 50 ms | full path p50 ms | statistics p50 ms "
+                  "beside it | full / statistics |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for row in rows:
             times = sorted(row["times"])
             p50 = statistics.median(times)
@@ -300,8 +347,9 @@ def report(results: dict[str, list[dict]]) -> str:
                 f"{row['rebuild_ms']:,.0f} | {row['build_s']:.0f} | "
                 f"{'met' if p50 <= TARGET_P50_MS else 'MISSED'} | " + (
                     f"{statistics.median(row['full_times']):.1f} | "
-                    f"{statistics.median(row['full_times']) / p50:.1f}x |"
-                    if row["full_times"] else "- | - |"))
+                    f"{statistics.median(row['stats_beside_full']):.1f} | "
+                    f"{_ratio(row['full_times'], row['stats_beside_full']):.1f}x |"
+                    if row["full_times"] else "- | - | - |"))
         first, last = rows[0], rows[-1]
         grow = statistics.median(last["times"]) / statistics.median(first["times"])
         lines += ["", f"- p50 at K = {last['k']:,} is {grow:.2f}x that at K = {first['k']:,}; "

@@ -253,15 +253,16 @@ def synchronous_cost(tmp: Path, rng: np.random.Generator) -> dict[str, list[floa
 
 # ---- server and data ----------------------------------------------------------------------------
 
-def postgres_schema() -> tuple[str, Callable[[], None]] | None:
-    """A fresh schema on GPDMP_BENCH_POSTGRES_URL (or the tests' URL) and its cleanup, or None."""
+def postgres_schema(tag: str = "") -> tuple[str, Callable[[], None]] | None:
+    """A fresh schema on GPDMP_BENCH_POSTGRES_URL (or the tests' URL) and its cleanup, or None;
+    ``tag`` tells apart several schemas of one run."""
     base = os.environ.get("GPDMP_BENCH_POSTGRES_URL") or os.environ.get("GPDMP_TEST_POSTGRES_URL")
     if not base:
         return None
     from sqlalchemy import create_engine, text
     from sqlalchemy.engine import make_url
 
-    schema = f"gpdmp_bench_{os.getpid()}"
+    schema = f"gpdmp_bench_{os.getpid()}{tag}"
     admin = create_engine(base, isolation_level="AUTOCOMMIT")
     try:
         with admin.connect() as connection:
