@@ -17,6 +17,7 @@ was before). Results: benchmarks/results/growth.md and growth_insert.png.
 from __future__ import annotations
 
 import datetime as dt
+import os
 import sqlite3
 import statistics
 import tempfile
@@ -236,6 +237,7 @@ def _measure(name: str, levels: list[dict]) -> list[dict]:
 
 def main() -> None:
     results: dict[str, list[dict]] = {}
+    load_before = os.getloadavg()[1]
     with tempfile.TemporaryDirectory() as tmp:
         counter = iter(range(len(K_LEVELS)))
 
@@ -260,7 +262,8 @@ def main() -> None:
 
     if postgres_schema_available():
         results["PostgreSQL"] = backend("PostgreSQL", postgres_db)
-    path = write_results("growth.md", "Growth benchmark", report(results))
+    load = (load_before, os.getloadavg()[1])
+    path = write_results("growth.md", "Growth benchmark", report(results, load))
     print(f"wrote {path}")
     figure(results, str(Path(path).with_name("growth_insert.png")))
 
@@ -308,7 +311,7 @@ def _ratio(a: list[float], b: list[float]) -> float:
     return statistics.median(a) / statistics.median(b)
 
 
-def report(results: dict[str, list[dict]]) -> str:
+def report(results: dict[str, list[dict]], load: tuple[float, float] | None = None) -> str:
     lines = [
         "## Insert + refit and bytes per insert as K grows",
         "",
@@ -329,6 +332,10 @@ def report(results: dict[str, list[dict]]) -> str:
         "the default skill on the same server (the next column). The levels of a backend run "
         "side by side: one database and one server each, the timed inserts in rounds of one "
         "per level in turn, so that they share whatever else the machine does.",
+        "",
+        "Figure: `growth_insert.png` (p50 against K, both paths; bytes per insert)."
+        + ("" if load is None else f" 5-minute load average {load[0]:.1f} at the start, "
+           f"{load[1]:.1f} at the end (the machine is shared)."),
         "",
     ]
     for name, rows in results.items():
