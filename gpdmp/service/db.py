@@ -168,8 +168,9 @@ def checkpoint_wal(engine: Engine) -> tuple[int, int, int]:
     database file) and holds the write lock meanwhile: this process's writers queue on the
     writer lock as they do for each other.
     """
-    database = engine.url.database
-    assert database, "checkpoint_wal needs an SQLite database file"
+    if wal_path(engine) is None:  # PostgreSQL or in memory: no log file to bound
+        return 0, 0, 0
+    database = str(engine.url.database)
     with _sqlite_writer_lock(engine), contextlib.closing(sqlite3.connect(
             database, timeout=CHECKPOINT_WAIT_MS / 1000, isolation_level=None,
             check_same_thread=False)) as connection:

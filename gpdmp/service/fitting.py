@@ -49,7 +49,7 @@ class StackCache:
     """Primitives are immutable, so their arrays can be cached by id (one cache per database:
     gpdmp.service.caches).
 
-    The last stack per skill refitted on its primitives (not from its statistics: `uses_stats`)
+    The last stack per skill refitted on its primitives (not from its statistics: `stats_domain`)
     is kept too: an insert then costs one append instead of K row loads (at K = 1000 loading and
     decoding every row's JSON costs more than the fit itself). The rows serve the baselines of
     every skill (gpdmp.service.prediction) and a rebuild of a skill's statistics.
@@ -162,41 +162,40 @@ def members(session: Session, skill_id: int, version: int) -> list[int]:
         .order_by(ModelVersion.primitive_id)))
 
 
-def uses_stats(spec: SkillSpec) -> bool:
-    """Whether the skill's refits update its sufficient statistics (independent of K) instead of
-    refitting on the primitives: every criterion but LOO, which needs each primitive's residual
-    and leverage (gpdmp.stats), given a fixed task domain (SkillSpec.domain)."""
-    return spec.domain is not None and spec.selection.criterion != "loo"
+def stats_domain(spec: SkillSpec) -> np.ndarray | None:
+    """The fixed task domain [P, 2] the skill's refits use sufficient statistics over, or None
+    when they take the full path on the stacked primitives: LOO needs each primitive's residual
+    and leverage (gpdmp.stats), and the statistics need a fixed domain (SkillSpec.domain)."""
+    return None if spec.selection.criterion == "loo" else spec.domain
 
 
-def _fits_spec(stats: SufficientStats, spec: SkillSpec) -> bool:
-    assert spec.domain is not None
+def _empty_stats(spec: SkillSpec, domain: np.ndarray) -> SufficientStats:
+    return SufficientStats(domain, len(spec.dims), spec.n_kernels, spec.selection.max_order)
+
+
+def _fits_spec(stats: SufficientStats, spec: SkillSpec, domain: np.ndarray) -> bool:
     return (stats.n_dims == len(spec.dims) and stats.n_kernels == spec.n_kernels
             and stats.max_order == spec.selection.max_order
-            and stats.domain.shape == spec.domain.shape
-            and bool(np.all(stats.domain == spec.domain)))
+            and stats.domain.shape == domain.shape and bool(np.all(stats.domain == domain)))
 
 
-def load_stats(session: Session, stacks: StackCache, spec: SkillSpec, version: int,
-               n_primitives: int) -> SufficientStats:
-    """The skill's statistics as of its model version ``version`` (``n_primitives`` = K), in the
-    caller's write transaction (the skill locked, so no other writer changes them before the
-    caller's commit). The stored row if it describes that version, else rebuilt from the
-    version's primitives: O(K) once, e.g. after migration 0007 or for a skill whose versions
-    were made before its statistics were kept."""
-    assert spec.domain is not None
+def load_stats(session: Session, stacks: StackCache, spec: SkillSpec, domain: np.ndarray,
+               version: int, n_primitives: int) -> SufficientStats:
+    """The skill's statistics (over ``domain``, `stats_domain`) as of its model version
+    ``version`` (``n_primitives`` = K), in the caller's write transaction (the skill locked, so
+    no other writer changes them before the caller's commit). The stored row if it describes
+    that version, else rebuilt from the version's primitives: O(K) once, e.g. after migration
+    0007 or for a skill whose versions were made before its statistics were kept."""
     if version == 0:  # a skill's first primitive: nothing to rebuild
-        return SufficientStats(spec.domain, len(spec.dims), spec.n_kernels,
-                               spec.selection.max_order)
+        return _empty_stats(spec, domain)
     row = session.get(SufficientStatsRow, spec.id)
     if row is not None and row.version == version:
         stats = SufficientStats.from_bytes(row.data)
-        if stats.n_samples == n_primitives and _fits_spec(stats, spec):
+        if stats.n_samples == n_primitives and _fits_spec(stats, spec, domain):
             return stats
     started = time.perf_counter()
     stack = stacks.stack(session, spec, members(session, spec.id, version))
-    stats = SufficientStats(spec.domain, len(spec.dims), spec.n_kernels,
-                            spec.selection.max_order)
+    stats = _empty_stats(spec, domain)
     if stack.ids:
         stats.extend(stack.tasks, stack.weights)
     event(log, "stats_rebuilt", skill=spec.name, version=version, K=len(stack.ids),

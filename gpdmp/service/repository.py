@@ -24,7 +24,7 @@ from gpdmp.service.fitting import (
     refit,
     refit_stats,
     save_stats,
-    uses_stats,
+    stats_domain,
 )
 from gpdmp.service.schemas import ModelVersionSummary, PrimitiveCreate, PrimitiveOut, PrimitiveWrite
 from gpdmp.service.skills import SkillSpec, SpecCache
@@ -122,7 +122,7 @@ def _change(session: Session, stacks: StackCache, spec: SkillSpec, skill: Skill,
     (its task [P] and weights [D, N]) of ``skill`` (locked by the caller), how long its refit
     took (ms), and the stack it was fitted on (None when fitted from the statistics).
 
-    With statistics (gpdmp.service.fitting.uses_stats) the refit costs O(J^2 D N + D N^2),
+    With statistics (gpdmp.service.fitting.stats_domain) the refit costs O(J^2 D N + D N^2),
     whatever K is: the statistics of the current version are updated by this primitive and
     stored as the new version's, in this transaction. Otherwise the version is refitted on its
     stacked primitives."""
@@ -133,8 +133,9 @@ def _change(session: Session, stacks: StackCache, spec: SkillSpec, skill: Skill,
         .where(ModelVersion.skill_id == skill.id,
                ModelVersion.version == skill.current_version)).one()
     stack: Stack | None = None
-    if uses_stats(spec):
-        stats = load_stats(session, stacks, spec, skill.current_version,
+    domain = stats_domain(spec)
+    if domain is not None:
+        stats = load_stats(session, stacks, spec, domain, skill.current_version,
                            0 if before is None else before.n_primitives)
         (stats.add if insert else stats.remove)(task, weights)
         bounds = _bounds_after(session, stacks, spec, skill, before, insert, primitive_id, task)

@@ -78,7 +78,7 @@ class SkillSpec:
     def domain(self) -> np.ndarray | None:
         """The skill's fixed task domain [P, 2] (gpdmp.stats): per component its parameter's
         limits, else its nominal range; None if a parameter declares neither (its refits then
-        take the full path on the primitives, gpdmp.service.fitting.uses_stats). Any fixed
+        take the full path on the primitives, gpdmp.service.fitting.stats_domain). Any fixed
         affine map will do: a task outside the domain is normalised beyond [-1, 1]."""
         rows = []
         for p in self.params:

@@ -86,14 +86,14 @@ def test_postgres_writers_of_one_skill_queue_on_its_row_lock(make_client, migrat
         pytest.skip("PostgreSQL row lock (SQLite: BEGIN IMMEDIATE, tested above)")
     from gpdmp.service import repository
 
-    fits: list[int] = []  # K of every refit
-    refit = repository.refit
+    fits: list[int] = []  # K of every refit (from the statistics: the default skill's path)
+    refit_stats = repository.refit_stats
 
-    def counted_refit(spec, stack):
-        fits.append(len(stack.ids))
-        return refit(spec, stack)
+    def counted_refit(spec, stats, task_bounds):
+        fits.append(stats.n_samples)
+        return refit_stats(spec, stats, task_bounds)
 
-    monkeypatch.setattr(repository, "refit", counted_refit)
+    monkeypatch.setattr(repository, "refit_stats", counted_refit)
     client = make_client()
     other = create_engine(migrated_url)
     statuses: list[int] = []
