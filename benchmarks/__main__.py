@@ -1,6 +1,6 @@
-"""Run every benchmark area, or the areas named (core, sim, service, jobs, growth).
+"""Run every benchmark area, or the areas named (core, sim, service, jobs, growth, memory).
 
-``python -m benchmarks [core] [sim] [service] [jobs] [growth]``; ``make bench ARGS=jobs``.
+``python -m benchmarks [core] [sim] [service] [jobs] [growth] [memory]``; ``make bench ARGS=jobs``.
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ AREAS = {
     "service": "benchmarks.bench_service",
     "jobs": "benchmarks.bench_jobs",
     "growth": "benchmarks.bench_growth",
+    "memory": "benchmarks.bench_memory",
 }
 
 

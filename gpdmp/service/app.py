@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import ctypes
+import gc
 import logging
+import os
 import sqlite3
+import time
 from contextlib import asynccontextmanager
 
 import anyio
@@ -113,6 +117,55 @@ async def _wal_keeper(engine: Engine, limit_bytes: int, interval: float) -> None
             event(log, "wal_checkpoint_failed", logging.WARNING, error=str(exc))
 
 
+def _rss_mb() -> float | None:
+    try:
+        with open("/proc/self/statm") as fh:
+            return round(int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20, 1)
+    except (OSError, ValueError, IndexError):  # not Linux
+        return None
+
+
+def _trim() -> None:
+    """Collect garbage and hand the C heap's free memory back to the system (glibc's
+    ``malloc_trim``; elsewhere only the collection)."""
+    before = _rss_mb()
+    gc.collect()
+    if _LIBC is not None:
+        _LIBC.malloc_trim(0)
+    event(log, "memory_trim", rss_mb_before=before, rss_mb=_rss_mb())
+
+
+_LIBC = None
+with contextlib.suppress(OSError, AttributeError):  # not glibc: nothing to trim
+    _LIBC = ctypes.CDLL("libc.so.6")
+    _LIBC.malloc_trim.argtypes = [ctypes.c_size_t]
+    _LIBC.mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
+M_ARENA_MAX = -8  # glibc's mallopt parameter
+
+
+def limit_arenas(n: int = 2) -> None:
+    """At most ``n`` malloc arenas (glibc; before the worker threads start): by default glibc
+    gives each of up to 8 x cores threads an arena of its own, whose freed memory stays there."""
+    if _LIBC is not None:
+        _LIBC.mallopt(M_ARENA_MAX, n)
+
+
+async def _memory_keeper(interval: float = 10.0, idle_share: float = 0.05) -> None:
+    """Once the process goes idle (below ``idle_share`` of a core over ``interval`` s), trim
+    its heap once: freed memory otherwise stays with the allocator's arenas after a load
+    (issue 19: RSS 568 MB 40 s after a load that began at 184 MB)."""
+    last, trimmed = time.process_time(), True
+    while True:
+        await asyncio.sleep(interval)
+        now = time.process_time()
+        busy, last = now - last > idle_share * interval, now
+        if busy:
+            trimmed = False
+        elif not trimmed:
+            await run_in_threadpool(_trim)
+            trimmed, last = True, time.process_time()
+
+
 def create_app(settings: Settings | None = None, engine: Engine | None = None) -> FastAPI:
     """The application; ``engine`` defaults to one for ``settings.resolved_database_url``."""
     settings = settings or Settings()
@@ -120,6 +173,7 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
     @asynccontextmanager
     async def lifespan(app: FastAPI):
         check_bind(settings)
+        limit_arenas()
         # Every endpoint that touches the database is sync, so it runs in this thread pool, and
         # requests beyond queue for a thread. The connection pool has one connection per thread
         # beyond those the read sessions may hold (gpdmp.service.db._get_read_session): no thread
@@ -138,7 +192,8 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
             created = ensure_default_skills(lambda: write_session(app.state.engine))
             if created:
                 event(log, "skills_created", skills=created)
-            tasks = [asyncio.create_task(_reaper(app.state.engine, settings.job_reap_seconds))]
+            tasks = [asyncio.create_task(_reaper(app.state.engine, settings.job_reap_seconds)),
+                     asyncio.create_task(_memory_keeper())]
             if wal_path(app.state.engine) is not None:
                 tasks.append(asyncio.create_task(_wal_keeper(
                     app.state.engine, settings.sqlite_wal_limit_bytes,

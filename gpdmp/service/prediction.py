@@ -52,7 +52,8 @@ def approx_nbytes(obj: Any, depth: int = 4) -> int:
 
 
 class PredictorCache:
-    """LRU of predictors keyed by (skill id, model version, method), bounded in bytes.
+    """LRU of predictors keyed by (skill id, model version, method), bounded in bytes; of a
+    baseline method only the newest version's predictor per skill is kept (`_put`).
 
     A version never changes once written, so an entry never goes stale: a new version is a new
     key. The current version is looked up per request (one indexed row), so every process serves
@@ -108,6 +109,14 @@ class PredictorCache:
         if size > self.max_bytes:
             return
         with self._lock:
+            if key[2] != "model":
+                # A baseline holds its version's training data (GPR a K x K factor too), and
+                # every write makes a version: kept per version they filled the whole budget
+                # under load (issue 19: RSS 3x the start's after the load ended). Older
+                # versions' baselines of the skill go; asked for again, they are refitted.
+                for old in [k for k in self._entries
+                            if k[0] == key[0] and k[2] == key[2] and k[1] < key[1]]:
+                    self._bytes -= self._entries.pop(old)[1]
             self._entries[key] = (predictor, size)
             self._bytes += size
             while self._bytes > self.max_bytes:
