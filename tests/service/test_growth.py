@@ -105,3 +105,22 @@ def test_wal_stays_below_its_limit_under_a_long_write_load(tmp_path, start_serve
     assert grown > 3 * WAL_LIMIT, f"only {inserted} inserts, {grown} bytes: not a long load"
     assert max(sizes) < WAL_LIMIT, (max(sizes), inserted)
     assert max(sizes) > WAL_LIMIT // 4 > min(sizes[len(sizes) // 2:])  # filled, emptied
+
+
+def test_a_baseline_is_cached_for_the_newest_version_only(client, primitive_body):
+    """Each write makes a version; a baseline's predictor holds its version's training data,
+    so an older version's goes when the skill's newer one is cached (the model's stay)."""
+    rng = np.random.default_rng(5)
+    for length in (0.32, 0.36, 0.40):
+        client.post("/primitives", json=primitive_body(length, rng))
+    for _ in range(2):
+        for method in ("model", "lwr", "nearest"):
+            answer = client.get("/predict", params={"length": 0.38, "method": method})
+            assert answer.status_code == 200, answer.text
+        client.post("/primitives", json=primitive_body(float(rng.uniform(0.3, 0.45)), rng))
+    old = client.get("/predict", params={"length": 0.38, "method": "lwr", "version": 3})
+    assert old.status_code == 200 and old.json()["version"] == 3  # refitted when asked for
+    # One skill: (version, method) of every cached predictor. Version 3's lwr and nearest went
+    # when version 4's were cached; asking for version 3's lwr again does not evict version 4's.
+    cached = {(v, m) for _, v, m in client.app.state.caches.predictors._entries}
+    assert cached == {(3, "model"), (4, "model"), (4, "lwr"), (4, "nearest"), (3, "lwr")}
