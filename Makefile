@@ -5,7 +5,7 @@ VENV   ?= .venv
 BIN     = $(VENV)/bin
 STAMP   = $(VENV)/.installed
 
-.PHONY: main-job test lint bench clean
+.PHONY: main-job test test-fast lint bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -22,6 +22,11 @@ lint: $(STAMP)
 
 test: lint
 	$(BIN)/pytest
+
+# The inner loop: the unit tests (no process, server, database or long learning; markers in
+# tests/conftest.py), no lint. `pytest -m "not slow"` adds the service's API tests on SQLite.
+test-fast: $(STAMP)
+	$(BIN)/pytest -m "not slow and not db" -q
 
 # The service benchmark also measures PostgreSQL when this server answers (as on this machine kind).
 BENCH_POSTGRES ?= postgresql+psycopg://postgres@127.0.0.1:5432/test

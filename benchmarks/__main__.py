@@ -1,6 +1,7 @@
-"""Run every benchmark area, or the areas named (core, sim, service, jobs, growth, memory).
+"""Run every benchmark area, or the areas named (core, sim, service, jobs, throw, growth, memory).
 
-``python -m benchmarks [core] [sim] [service] [jobs] [growth] [memory]``; ``make bench ARGS=jobs``.
+``python -m benchmarks [core] [sim] [service] [jobs] [throw] [growth] [memory]``;
+``make bench ARGS=jobs``.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ AREAS = {
     "sim": "benchmarks.bench_sim",
     "service": "benchmarks.bench_service",
     "jobs": "benchmarks.bench_jobs",
+    "throw": "benchmarks.bench_throw",
     "growth": "benchmarks.bench_growth",
     "memory": "benchmarks.bench_memory",
 }
