@@ -15,7 +15,7 @@ from gpdmp.baselines import Estimator, make_estimator
 from gpdmp.dmp import DMP
 from gpdmp.model import PolynomialModel
 from gpdmp.service.errors import Conflict, Invalid
-from gpdmp.service.fitting import StackCache
+from gpdmp.service.fitting import StackCache, members
 from gpdmp.service.repository import get_version
 from gpdmp.service.schemas import Method, Prediction
 from gpdmp.service.skills import SkillSpec
@@ -52,7 +52,8 @@ def approx_nbytes(obj: Any, depth: int = 4) -> int:
 
 
 class PredictorCache:
-    """LRU of predictors keyed by (skill id, model version, method), bounded in bytes.
+    """LRU of predictors keyed by (skill id, model version, method), bounded in bytes; of a
+    baseline method only the newest version's predictor per skill is kept (`_put`).
 
     A version never changes once written, so an entry never goes stale: a new version is a new
     key. The current version is looked up per request (one indexed row), so every process serves
@@ -108,6 +109,14 @@ class PredictorCache:
         if size > self.max_bytes:
             return
         with self._lock:
+            if key[2] != "model":
+                # A baseline holds its version's training data (GPR a K x K factor too), and
+                # every write makes a version: kept per version they filled the whole budget
+                # under load (issue 19: RSS 3x the start's after the load ended). Older
+                # versions' baselines of the skill go; asked for again, they are refitted.
+                for old in [k for k in self._entries
+                            if k[0] == key[0] and k[2] == key[2] and k[1] < key[1]]:
+                    self._bytes -= self._entries.pop(old)[1]
             self._entries[key] = (predictor, size)
             self._bytes += size
             while self._bytes > self.max_bytes:
@@ -131,7 +140,7 @@ class PredictorCache:
         if method == "model":
             estimator = PolynomialModel.from_dict(row.model)
         else:
-            stack = self.stacks.stack(session, skill, list(row.primitive_ids))
+            stack = self.stacks.stack(session, skill, members(session, skill.id, version))
             estimator = make_estimator(method).fit(stack.tasks, stack.weights)
         return Predictor(estimator=estimator, orders=row.orders if method == "model" else None,
                          bounds=np.asarray(row.task_bounds, float))
