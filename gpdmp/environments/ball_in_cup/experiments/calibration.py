@@ -35,6 +35,7 @@ import numpy as np
 from gpdmp.environments.ball_in_cup.experiments import protocol
 from gpdmp.environments.ball_in_cup.experiments.common import (
     grid,
+    imitation_at,
     learned_summary,
     range_stats,
     stats,
@@ -53,25 +54,10 @@ PREMISE = SPEC["premise"]
 
 def imitation(level: str) -> dict:
     """The premise's first half: the imitated demonstration at 0.37 m on calibration stream 0."""
-    from gpdmp.environments.ball_in_cup.demonstration import imitate_demonstration
-    from gpdmp.environments.ball_in_cup.environment import (
-        BallInCupEnvironment,
-        calibration_stream,
-    )
+    from gpdmp.environments.ball_in_cup.environment import calibration_stream
 
-    env = BallInCupEnvironment(level=level, nthread=1)
-    try:
-        dmp = imitate_demonstration()
-        n = SPEC["imitation_draws"]
-        res = env.evaluate(dmp.config, np.repeat(dmp.weights[None], n, axis=0),
-                           {"length": 0.37}, seed=calibration_stream(0))
-        nominal = env.evaluate(dmp.config, dmp.weights[None], {"length": 0.37})
-        return {"level": level, "successes": int(res.successes.sum()), "draws": n,
-                "rate": float(res.successes.mean()), "mean_return": float(res.returns.mean()),
-                "nominal_return": float(nominal.returns[0]),
-                "nominal_success": bool(nominal.successes[0])}
-    finally:
-        env.close()
+    return {"level": level,
+            **imitation_at(level, calibration_stream(0), SPEC["imitation_draws"])}
 
 
 def one_run(level: str, seed: int) -> dict:

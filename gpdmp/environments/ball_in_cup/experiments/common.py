@@ -102,3 +102,22 @@ def range_stats(ranges: Sequence[list[float] | None]) -> dict:
     return {"lo": stats([r[0] if r else None for r in ranges]),
             "hi": stats([r[1] if r else None for r in ranges]),
             "none": sum(r is None for r in ranges)}
+
+
+def imitation_at(level: str | None, stream: int, draws: int, length: float = 0.37) -> dict:
+    """The paper's premise on one stream: the imitated demonstration's successes at ``length``
+    on draws 0..draws-1 of ``stream``, beside its unperturbed return."""
+    from gpdmp.environments.ball_in_cup.demonstration import imitate_demonstration
+
+    env = BallInCupEnvironment(level=level, nthread=1)
+    try:
+        dmp = imitate_demonstration()
+        res = env.evaluate(dmp.config, np.repeat(dmp.weights[None], draws, axis=0),
+                           {"length": length}, seed=stream)
+        nominal = env.evaluate(dmp.config, dmp.weights[None], {"length": length})
+        return {"successes": int(res.successes.sum()), "draws": draws,
+                "rate": float(res.successes.mean()), "mean_return": float(res.returns.mean()),
+                "nominal_return": float(nominal.returns[0]),
+                "nominal_success": bool(nominal.successes[0])}
+    finally:
+        env.close()

@@ -38,6 +38,7 @@ from gpdmp.constants import DEFAULT_SKILL
 from gpdmp.dmp import parse_weights
 from gpdmp.environments.ball_in_cup.experiments.common import (
     grid,
+    imitation_at,
     learned_summary,
     n_valid,
     sweep,
@@ -470,20 +471,12 @@ def _commit() -> str | None:
 def imitation_check(settings: Settings) -> dict:
     """The premise's first half on verdict data: the imitated demonstration at 0.37 m on draws
     0..N-1 of held-out stream ``premise.imitation_stream`` (no sweep uses it)."""
-    from gpdmp.environments.ball_in_cup.demonstration import imitate_demonstration
-    from gpdmp.environments.ball_in_cup.environment import STREAMS, BallInCupEnvironment
+    from gpdmp.environments.ball_in_cup.environment import STREAMS
 
     spec = _spec()["premise"]
-    env = BallInCupEnvironment(level=settings.level, nthread=1)
-    try:
-        dmp = imitate_demonstration()
-        n = spec["imitation_draws"]
-        res = env.evaluate(dmp.config, np.repeat(dmp.weights[None], n, axis=0),
-                           {"length": BASE}, seed=STREAMS.heldout(spec["imitation_stream"]))
-        return {"successes": int(res.successes.sum()), "draws": n,
-                "stream": spec["imitation_stream"], "mean_return": float(res.returns.mean())}
-    finally:
-        env.close()
+    return {"stream": spec["imitation_stream"],
+            **imitation_at(settings.level, STREAMS.heldout(spec["imitation_stream"]),
+                           spec["imitation_draws"], BASE)}
 
 
 def paper(settings: Settings) -> dict:
