@@ -114,6 +114,16 @@ class Environment(Protocol):
         """Release the environment (thread pools, a robot connection)."""
 
 
+def check_sim_config(config: DMPConfig, dims: Sequence[str], dt: float) -> None:
+    """ValueError unless ``config`` has the simulator's dims and one DMP step per sim step of
+    ``dt`` (s): what every simulated environment's ``check_config`` starts with."""
+    if tuple(config.dims) != tuple(dims):
+        raise ValueError(f"primitive dims must be {tuple(dims)}, got {tuple(config.dims)}")
+    if not np.isclose(config.dt, dt, rtol=0, atol=1e-9):
+        raise ValueError(f"primitive dt {config.dt} s must equal the sim timestep "
+                         f"{dt} s (one DMP step per sim step)")
+
+
 def task_label(task: Task) -> str:
     """A file-name stem for a task, e.g. ``x0.4_y0.1`` (a vector parameter: ``p1-2-3``)."""
     def text(value: Any) -> str:

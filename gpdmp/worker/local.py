@@ -33,6 +33,14 @@ EXPERIMENT_MODULES = ("mujoco", "matplotlib", "uvicorn", "fastapi", "sqlalchemy"
 EXPERIMENT_EXTRA = "gpdmp[experiments]"
 
 
+def refuse_without_extra(command: str) -> bool:
+    """Print ``missing_extra``'s line on stderr and return True if ``command`` cannot run."""
+    missing = missing_extra(command)
+    if missing is not None:
+        print(f"gpdmp-worker: error: {missing}", file=sys.stderr)
+    return missing is not None
+
+
 def missing_extra(command: str, modules: Sequence[str] = EXPERIMENT_MODULES) -> str | None:
     """One line naming the extra to install when a module ``command`` needs is missing (the
     deployable worker image has no web framework, so an experiment would fail minutes in,

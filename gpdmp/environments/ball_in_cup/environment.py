@@ -26,7 +26,7 @@ from gpdmp.environments.ball_in_cup.sim import perturb
 from gpdmp.environments.ball_in_cup.sim.evaluate import Evaluator, Result
 from gpdmp.environments.ball_in_cup.sim.levels import Level, get_level
 from gpdmp.environments.ball_in_cup.sim.scene import CupSpec, check_length
-from gpdmp.worker.environment import KEYED_STREAMS
+from gpdmp.worker.environment import KEYED_STREAMS, check_sim_config
 
 HOLD = 0.6            # s the cup is held still after the DMP (the last 10 % lie inside it)
 STOP_TIME = 0.05      # s time constant of the cup's stop at the start of the hold
@@ -122,11 +122,7 @@ class BallInCupEnvironment:
 
     def check_config(self, config: DMPConfig) -> None:
         """Raise ValueError unless ``config`` drives this simulation (dims, dt, duration)."""
-        if tuple(config.dims) != DIMS:
-            raise ValueError(f"primitive dims must be {DIMS}, got {tuple(config.dims)}")
-        if not np.isclose(config.dt, self.evaluator.dt, rtol=0, atol=1e-9):
-            raise ValueError(f"primitive dt {config.dt} s must equal the sim timestep "
-                             f"{self.evaluator.dt} s (one DMP step per sim step)")
+        check_sim_config(config, DIMS, self.evaluator.dt)
         if config.duration > MAX_DURATION:
             raise ValueError(f"primitive duration {config.duration} s exceeds {MAX_DURATION} s")
 

@@ -24,7 +24,7 @@ from gpdmp.dmp import DMPConfig, rollout_batch
 from gpdmp.environments.throw.sim import perturb
 from gpdmp.environments.throw.sim.evaluate import Evaluator, Result
 from gpdmp.environments.throw.sim.scene import ThrowSpec, check_basket
-from gpdmp.worker.environment import KEYED_STREAMS
+from gpdmp.worker.environment import KEYED_STREAMS, check_sim_config
 
 DIMS = ("x", "z")
 RELEASE_TIME = 0.5    # s after the start: the grip opens
@@ -70,11 +70,7 @@ class ThrowEnvironment:
 
     def check_config(self, config: DMPConfig) -> None:
         """Raise ValueError unless ``config`` drives this simulation (dims, dt, duration)."""
-        if tuple(config.dims) != DIMS:
-            raise ValueError(f"primitive dims must be {DIMS}, got {tuple(config.dims)}")
-        if not np.isclose(config.dt, self.evaluator.dt, rtol=0, atol=1e-9):
-            raise ValueError(f"primitive dt {config.dt} s must equal the sim timestep "
-                             f"{self.evaluator.dt} s (one DMP step per sim step)")
+        check_sim_config(config, DIMS, self.evaluator.dt)
         if not RELEASE_TIME < config.duration <= MAX_DURATION:
             raise ValueError(f"primitive duration {config.duration} s must exceed the release "
                              f"time {RELEASE_TIME} s and be at most {MAX_DURATION} s")

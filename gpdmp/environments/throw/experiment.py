@@ -246,11 +246,9 @@ def main(argv: list[str]) -> int:
         args = _parser().parse_args(argv)
     except SystemExit as exc:  # argparse's own error (usage on stderr) or --help
         return int(exc.code or 0)
-    from gpdmp.worker.local import missing_extra
+    from gpdmp.worker.local import refuse_without_extra
 
-    missing = missing_extra("experiment throw")
-    if missing is not None:
-        print(f"gpdmp-worker: error: {missing}", file=sys.stderr)
+    if refuse_without_extra("experiment throw"):
         return EXIT_BAD_INPUT
     try:
         if args.seeds is not None and not 1 <= args.seeds <= 32:

@@ -68,11 +68,9 @@ def main(argv: list[str]) -> int:
         args = _parser().parse_args(argv)
     except SystemExit as exc:  # argparse's own error (usage on stderr) or --help
         return int(exc.code or 0)
-    from gpdmp.worker.local import missing_extra
+    from gpdmp.worker.local import refuse_without_extra
 
-    missing = missing_extra("experiment paper")
-    if missing is not None:
-        print(f"gpdmp-worker: error: {missing}", file=sys.stderr)
+    if refuse_without_extra("experiment paper"):
         return EXIT_BAD_INPUT
     return run(args)
 
