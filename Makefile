@@ -20,8 +20,12 @@ lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/mypy
 
+# The PostgreSQL tests use this machine kind's server by default (skipped where none answers;
+# .ci/run makes them required).
+TEST_POSTGRES ?= postgresql+psycopg://postgres@127.0.0.1:5432/test
+
 test: lint
-	$(BIN)/pytest
+	GPDMP_TEST_POSTGRES_URL="$${GPDMP_TEST_POSTGRES_URL:-$(TEST_POSTGRES)}" $(BIN)/pytest
 
 # The inner loop: the unit tests (no process, server, database or long learning; markers in
 # tests/conftest.py), no lint. `pytest -m "not slow"` adds the service's API tests on SQLite.

@@ -124,6 +124,10 @@ def test_make_test_runs_everything_and_test_fast_leaves_out_slow_and_db():
         elif line.startswith("\t") and target:
             recipes[target].append(line.strip())
     pytest_lines = {t: [c for c in cmds if "pytest" in c] for t, cmds in recipes.items()}
-    assert pytest_lines["test"] == ["$(BIN)/pytest"]
+    # `make test` runs pytest with no selection (its only prefix points the PostgreSQL tests at
+    # this machine's server, so they run outside CI too).
+    [line] = pytest_lines["test"]
+    prefix, _, args = line.partition("$(BIN)/pytest")
+    assert args == "" and prefix.startswith("GPDMP_TEST_POSTGRES_URL=")
     assert pytest_lines["test-fast"] == ['$(BIN)/pytest -m "not slow and not db" -q']
     assert "make test\n" in (REPO / ".ci" / "run").read_text()
