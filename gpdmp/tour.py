@@ -7,6 +7,8 @@ quadratically on the string length and whose z weights do not depend on it.
 
 from __future__ import annotations
 
+import argparse
+
 import numpy as np
 
 from gpdmp.dmp import imitate
@@ -26,7 +28,18 @@ def synthetic_demonstration(duration: float = 2.0, rate: float = 500.0
     return t, pos
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    """``gpdmp-tour`` (``python -m gpdmp.tour``): no options beyond ``--help`` and
+    ``--version``."""
+    from gpdmp.version import add_version
+
+    parser = argparse.ArgumentParser(
+        prog="gpdmp-tour", description="A tour of gpdmp's numerical core on synthetic data (no "
+        "simulator, no service): imitate a demonstration with both imitation methods, fit a "
+        "global model to synthetic primitives (y quadratic in the string length, z constant) "
+        "and print every criterion's order choice and the modified BIC per order.")
+    add_version(parser)
+    parser.parse_args(argv)
     t, pos = synthetic_demonstration()
     print(f"demonstration: {len(t)} samples over {t[-1]:.1f} s, dims (y, z)")
     for method in ("ridge", "locally_weighted"):

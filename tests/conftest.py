@@ -13,6 +13,7 @@ PostgreSQL): in-process, but not a unit test; ``pytest -m "not slow"`` runs thos
 
 from __future__ import annotations
 
+import os
 import threading
 from collections.abc import Callable, Iterator
 from contextlib import AbstractContextManager, contextmanager
@@ -61,6 +62,61 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
         if module in SLOW_MODULES or any(item.get_closest_marker(name)
                                          for name in ("e2e", "browser", "postgres")):
             item.add_marker("slow")
+
+
+# What the database tests did, for the one summary line: backend -> outcomes (passed, failed,
+# skipped), and the first skip reason of the PostgreSQL tests.
+_BACKEND_RUNS: dict[str, dict[str, int]] = {"sqlite": {}, "postgresql": {}}
+_POSTGRES_SKIP: list[str] = []
+
+
+def pytest_runtest_logreport(report: pytest.TestReport) -> None:
+    """Count each database test once per outcome: its call, or the setup that skipped it."""
+    if "db" not in report.keywords or not (report.when == "call" or report.skipped):
+        return
+    backend = "postgresql" if "postgres" in report.keywords else "sqlite"
+    counts = _BACKEND_RUNS[backend]
+    counts[report.outcome] = counts.get(report.outcome, 0) + 1
+    if backend == "postgresql" and report.skipped and not _POSTGRES_SKIP:
+        longrepr = report.longrepr
+        reason = longrepr[2] if isinstance(longrepr, tuple) else str(longrepr)
+        _POSTGRES_SKIP.append(reason.removeprefix("Skipped: ").strip().partition("\n")[0])
+
+
+def backends_line(runs: dict[str, dict[str, int]], skip_reason: str | None,
+                  postgres_url: str | None) -> str:
+    """One line saying which database backends the run exercised, e.g. ``backends: sqlite,
+    postgresql (127.0.0.1:5432, 213 tests)`` or ``backends: sqlite; postgresql skipped:
+    <reason>`` (the tests that take a database by fixture, tests/conftest.py's DB_FIXTURES)."""
+    from urllib.parse import urlsplit
+
+    parts, skipped = [], []
+    for backend, counts in runs.items():
+        ran = counts.get("passed", 0) + counts.get("failed", 0)
+        if ran and backend == "postgresql":
+            split = urlsplit(postgres_url or "")
+            where = f"{split.hostname}:{split.port or 5432}, " if split.hostname else ""
+            parts.append(f"{backend} ({where}{ran} tests)")
+        elif ran:
+            parts.append(backend)
+        elif counts.get("skipped"):
+            reason = skip_reason if backend == "postgresql" and skip_reason else "all skipped"
+            skipped.append(f"{backend} skipped: {reason}")
+    if not parts and not skipped:
+        return "backends: none (no database test selected)"
+    return "backends: " + (", ".join(parts) or "none") + "".join(f"; {s}" for s in skipped)
+
+
+def pytest_terminal_summary(terminalreporter) -> None:
+    terminalreporter.write_line(backends_line(
+        _BACKEND_RUNS, _POSTGRES_SKIP[0] if _POSTGRES_SKIP else None,
+        os.environ.get("GPDMP_TEST_POSTGRES_URL")))
+
+
+@pytest.fixture(scope="session")
+def summary_line() -> Callable[..., str]:
+    """`backends_line`, for tests/test_markers.py."""
+    return backends_line
 
 
 @pytest.fixture(scope="session")

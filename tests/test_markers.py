@@ -131,3 +131,15 @@ def test_make_test_runs_everything_and_test_fast_leaves_out_slow_and_db():
     assert args == "" and prefix.startswith("GPDMP_TEST_POSTGRES_URL=")
     assert pytest_lines["test-fast"] == ['$(BIN)/pytest -m "not slow and not db" -q']
     assert "make test\n" in (REPO / ".ci" / "run").read_text()
+
+
+def test_the_summary_line_says_which_backends_ran(summary_line):
+    url = "postgresql+psycopg://postgres@127.0.0.1:5432/test"
+    both = {"sqlite": {"passed": 40, "failed": 1}, "postgresql": {"passed": 20, "skipped": 2}}
+    assert summary_line(both, None, url) == ("backends: sqlite, postgresql (127.0.0.1:5432, "
+                                             "20 tests)")
+    skipped = {"sqlite": {"passed": 3}, "postgresql": {"skipped": 5}}
+    assert summary_line(skipped, "PostgreSQL at X unreachable: refused", url) == (
+        "backends: sqlite; postgresql skipped: PostgreSQL at X unreachable: refused")
+    assert summary_line({"sqlite": {}, "postgresql": {}}, None, None) == (
+        "backends: none (no database test selected)")

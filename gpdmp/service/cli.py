@@ -11,13 +11,63 @@ from pydantic import ValidationError
 from gpdmp.service.config import Settings
 
 
+class DatabaseNotReady(RuntimeError):
+    """The database cannot be served: unreachable, or not migrated; the message says the fix."""
+
+
+def _unreachable(url: str, exc: Exception) -> DatabaseNotReady:
+    from sqlalchemy.exc import DBAPIError
+
+    # The driver's own first line ("connection to server at ... failed: Connection refused"),
+    # not SQLAlchemy's wrapper with its link, nor a traceback.
+    reason = str(exc.orig if isinstance(exc, DBAPIError) and exc.orig else exc)
+    reason = reason.strip().splitlines()[0] if reason.strip() else type(exc).__name__
+    return DatabaseNotReady(f"cannot reach the database at {_safe(url)}: {reason} (start it, "
+                            "or set GPDMP_DATABASE_URL to one that answers)")
+
+
+def check_database(settings: Settings) -> None:
+    """Refuse, before uvicorn starts, a database that does not answer or is not at the
+    migrations' head (DatabaseNotReady with the fix); the app's start-up checks the same."""
+    from sqlalchemy.exc import SQLAlchemyError
+
+    from gpdmp.service.db import make_engine
+    from gpdmp.service.migrate import check_schema
+
+    url = settings.resolved_database_url
+    engine = make_engine(url, sqlite_synchronous=settings.sqlite_synchronous)
+    try:
+        check_schema(engine)
+    except SQLAlchemyError as exc:
+        raise _unreachable(url, exc) from None
+    except RuntimeError as exc:  # check_schema's "at revision X, needs Y: run migrate"
+        raise DatabaseNotReady(f"{exc} (database {_safe(url)})") from None
+    finally:
+        engine.dispose()
+
+
+def _not_ready(settings: Settings, exc: Exception) -> int:
+    """One line on stderr for a database that cannot be served or migrated; exit code 2."""
+    if isinstance(exc, OSError):  # e.g. a data directory that cannot be created
+        exc = DatabaseNotReady(
+            f"cannot create the database {_safe(settings.resolved_database_url)}: "
+            f"{exc.strerror or exc}: {exc.filename} (set GPDMP_DATA_DIR or GPDMP_DATABASE_URL)")
+    print(f"gpdmp-service: {exc}", file=sys.stderr)
+    return 2
+
+
 def _migrate(settings: Settings) -> None:
+    from sqlalchemy.exc import SQLAlchemyError
+
     from gpdmp.service.db import make_engine, write_session
     from gpdmp.service.migrate import upgrade
     from gpdmp.service.skills import ensure_default_skills
 
     url = settings.resolved_database_url
-    upgrade(url)
+    try:
+        upgrade(url)
+    except SQLAlchemyError as exc:
+        raise _unreachable(url, exc) from None
     engine = make_engine(url, sqlite_synchronous=settings.sqlite_synchronous)
     try:
         created = ensure_default_skills(lambda: write_session(engine))
@@ -63,10 +113,15 @@ def _serve(settings: Settings, workers: int, log_level: str, access_log: bool) -
     except InsecureBind as exc:
         print(f"gpdmp-service: {exc}", file=sys.stderr)
         return 2
-    if is_sqlite(settings.resolved_database_url):
-        # Embedded database: nothing else can run its migrations. With PostgreSQL migrating is a
-        # separate deployment step, so that several servers never race to migrate.
-        _migrate(settings)
+    try:
+        if is_sqlite(settings.resolved_database_url):
+            # Embedded database: nothing else can run its migrations. With PostgreSQL migrating
+            # is a separate deployment step, so that several servers never race to migrate.
+            _migrate(settings)
+        else:
+            check_database(settings)
+    except (DatabaseNotReady, OSError) as exc:
+        return _not_ready(settings, exc)
     # Worker processes read the settings from the environment again.
     os.environ["GPDMP_HOST"], os.environ["GPDMP_PORT"] = settings.host, str(settings.port)
     os.environ["GPDMP_DATABASE_URL"] = settings.resolved_database_url
@@ -86,20 +141,53 @@ def _serve(settings: Settings, workers: int, log_level: str, access_log: bool) -
 BLAS_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
-def main(argv: list[str] | None = None) -> int:
-    for name in BLAS_ENV:  # before numpy is imported, here and in uvicorn's workers
-        os.environ.setdefault(name, "1")
+def settings_help() -> str:
+    """Every setting of the service as ``GPDMP_NAME`` with its default and description, read
+    from the Settings model itself (so the list cannot drift from what is read)."""
+    import textwrap
+
+    lines = ["environment variables (every setting of gpdmp.service.config.Settings):"]
+    prefix = Settings.model_config.get("env_prefix", "")
+    for name, field in Settings.model_fields.items():
+        default = field.get_default(call_default_factory=True)
+        default = "unset" if default is None else default
+        lines.append(f"  {prefix}{name.upper()} (default {default})")
+        lines += textwrap.wrap(field.description or "", width=76, initial_indent="      ",
+                               subsequent_indent="      ")
+    return "\n".join(lines)
+
+
+def _parser() -> argparse.ArgumentParser:
+    from gpdmp.version import add_version
+
     parser = argparse.ArgumentParser(prog="gpdmp-service", description=__doc__)
+    add_version(parser)
     sub = parser.add_subparsers(dest="command", required=True)
-    sub.add_parser("migrate", help="run the Alembic migrations to head, create bundled skills")
-    serve = sub.add_parser("serve", help="start the HTTP API (uvicorn)")
+    migrate = sub.add_parser(
+        "migrate", help="run the Alembic migrations to head, create bundled skills",
+        description="Run the Alembic migrations to head on GPDMP_DATABASE_URL (default: the "
+                    "SQLite file in GPDMP_DATA_DIR) and create the bundled skills.")
+    add_version(migrate)
+    serve = sub.add_parser(
+        "serve", help="start the HTTP API (uvicorn)",
+        description="Start the HTTP API (uvicorn). On SQLite the database is migrated first; "
+                    "on PostgreSQL it must already be (`gpdmp-service migrate`).",
+        epilog=settings_help(), formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_version(serve)
     serve.add_argument("--host", help="bind address (default GPDMP_HOST or 127.0.0.1)")
     serve.add_argument("--port", type=int, help="port (default GPDMP_PORT or 8000)")
-    serve.add_argument("--workers", type=int, default=None, help="uvicorn worker processes")
+    serve.add_argument("--workers", type=int, default=None,
+                       help="uvicorn worker processes (default GPDMP_WORKERS or 1)")
     serve.add_argument("--log-level", default="info", choices=LOG_LEVELS,
                        help="uvicorn's and the service's own lines (default info)")
     serve.add_argument("--access-log", action="store_true", help="log every request")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    for name in BLAS_ENV:  # before numpy is imported, here and in uvicorn's workers
+        os.environ.setdefault(name, "1")
+    args = _parser().parse_args(argv)
 
     try:
         settings = Settings()
@@ -107,7 +195,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"gpdmp-service: invalid setting: {exc}", file=sys.stderr)
         return 2
     if args.command == "migrate":
-        _migrate(settings)
+        try:
+            _migrate(settings)
+        except (DatabaseNotReady, OSError) as exc:
+            return _not_ready(settings, exc)
         return 0
     overrides = {k: v for k, v in (("host", args.host), ("port", args.port)) if v is not None}
     settings = settings.model_copy(update=overrides)

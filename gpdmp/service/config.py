@@ -24,8 +24,9 @@ class Settings(BaseSettings):
         description="SQLAlchemy URL; default sqlite:///<data_dir>/gpdmp.sqlite3. "
         "PostgreSQL: postgresql+psycopg://user@host:5432/db",
     )
-    host: str = "127.0.0.1"
-    port: int = Field(default=8000, ge=0, le=65535)
+    host: str = Field(default="127.0.0.1", description="Address serve binds to (a "
+                      "non-loopback one needs GPDMP_API_TOKEN).")
+    port: int = Field(default=8000, ge=0, le=65535, description="Port serve listens on.")
     api_token: SecretStr | None = Field(
         default=None, description="When set, every endpoint but /health needs 'Bearer <token>'."
     )
@@ -42,7 +43,9 @@ class Settings(BaseSettings):
     predictor_cache_bytes: int = Field(
         default=256 * 2**20, ge=0, description="Per process: fitted predictors (the model's V; "
         "a baseline's training data) kept for /predict (least recently used evicted first).")
-    sqlite_busy_timeout_ms: int = Field(default=10_000, ge=0)
+    sqlite_busy_timeout_ms: int = Field(
+        default=10_000, ge=0, description="SQLite: how long a write waits for the database "
+        "lock before it fails (503).")
     job_lease_seconds: float = Field(
         default=60.0, ge=1.0, le=86_400.0, description="A claimed job's lease; a worker that "
         "does not heartbeat within it loses the job (it is queued again).")

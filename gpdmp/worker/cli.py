@@ -79,13 +79,17 @@ def _parser() -> argparse.ArgumentParser:
         description="Run the experiment NAME (entry point group gpdmp.experiments) with ARGS; "
                     "`gpdmp-worker experiment NAME --help` shows its options.")
     experiment.add_argument("name", metavar="NAME", help="e.g. paper (the paper's Section IV)")
-    experiment.add_argument("args", nargs=argparse.REMAINDER, metavar="ARGS")
+    experiment.add_argument("args", nargs=argparse.REMAINDER, metavar="ARGS",
+                            help="the experiment's own options (passed on as they are)")
     from gpdmp.logfmt import LEVELS
+    from gpdmp.version import add_version
 
+    add_version(parser)
     for command in sub.choices.values():  # an option of every command: `run --log-level debug`
         command.add_argument("--log-level", choices=LEVELS, default="info",
                              help="lines at this level and above, on stderr (default info; "
                                   "debug: run's progress at every heartbeat)")
+        add_version(command)  # but validate's --version is the model version it tests
     return parser
 
 
@@ -210,17 +214,21 @@ def main(argv: list[str] | None = None) -> int:
     # key=value format (gpdmp.logfmt), so that stdout stays the commands' output.
     logfmt.configure(args.log_level, sys.stderr)
     logging.getLogger("httpx").setLevel(logging.WARNING)  # not a line per request
-    if args.command == "learn":
-        return _learn(args)
-    if args.command == "experiment":
-        return _experiment(args)
-    if args.command == "validate":
-        from gpdmp.worker import validate
+    try:
+        if args.command == "learn":
+            return _learn(args)
+        if args.command == "experiment":
+            return _experiment(args)
+        if args.command == "validate":
+            from gpdmp.worker import validate
 
-        return validate.run(args)
-    from gpdmp.worker import jobs_cli
+            return validate.run(args)
+        from gpdmp.worker import jobs_cli
 
-    return jobs_cli.run(args)
+        return jobs_cli.run(args)
+    except KeyboardInterrupt:  # Ctrl-C: one line, no traceback (`run` hands its job back itself)
+        print(f"\ngpdmp-worker {args.command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

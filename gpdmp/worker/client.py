@@ -19,13 +19,17 @@ import random
 import threading
 import time
 import uuid
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import httpx
 
 from gpdmp.constants import MAX_ROLLOUTS
-from gpdmp.dmp import DMP, DMPConfig, parse_weights
 from gpdmp.logfmt import event
+
+# gpdmp.dmp (numpy and scipy, ~4 s cold) only where a DMP is built: `gpdmp-worker status`,
+# `submit` and `cancel` need none of it (tests/worker/test_cli.py checks).
+if TYPE_CHECKING:
+    from gpdmp.dmp import DMP, DMPConfig
 
 log = logging.getLogger("gpdmp.worker")
 RETRY_STATUS = frozenset({502, 503, 504})
@@ -114,6 +118,8 @@ class ServiceClient:
 
     def dmp_config(self, skill: str) -> DMPConfig:
         """The skill's DMP configuration, which every stored primitive shares."""
+        from gpdmp.dmp import DMPConfig
+
         return DMPConfig.from_dict(self.skill(skill)["dmp"])
 
     def post_primitive(self, skill: str, task: dict, dmp: DMP, *, source: str = "learned",
@@ -143,6 +149,8 @@ class ServiceClient:
                       config: DMPConfig | None = None) -> tuple[DMP, dict]:
         """The predicted starting policy as a DMP, and the raw prediction; ``config`` is the
         skill's DMP config if the caller has it already (else it is fetched)."""
+        from gpdmp.dmp import DMP, parse_weights
+
         pred = self.predict(skill, task, method)
         config = config if config is not None else self.dmp_config(skill)
         return DMP(config, parse_weights(config, pred["weights"])), pred

@@ -3,7 +3,8 @@
 Every command talks to a service by URL (``--service`` or ``GPDMP_SERVICE_URL``, default
 http://127.0.0.1:8000) with its token (``--token`` or ``GPDMP_API_TOKEN``). Exit codes: 0 ok
 (``submit --wait``: the job is done), 1 the service refused or could not be reached, 2 bad
-input, 3 (``submit --wait``) the job ended without a primitive (failed, dead or cancelled).
+input, 3 (``submit --wait``) the job ended without a primitive (failed, dead or cancelled), 130
+(``submit --wait``) interrupted with Ctrl-C while following: the job goes on in the queue.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import sys
 import time
 from pathlib import Path
 
-from pydantic import SecretStr
+from pydantic import Field, SecretStr
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from gpdmp.constants import ENDED_STATUSES, JOB_INITS, JOB_STATUSES, MAX_ROLLOUTS, METHODS
@@ -26,6 +27,8 @@ from gpdmp.worker.tasks import parse_task
 EXIT_SERVICE = 1
 EXIT_BAD_INPUT = 2
 EXIT_NO_PRIMITIVE = 3
+EXIT_INTERRUPTED = 130  # 128 + SIGINT, as a shell reports a Ctrl-C
+DEFAULT_SERVICE_URL = "http://127.0.0.1:8000"
 ENDED = ENDED_STATUSES
 log = logging.getLogger("gpdmp.worker")
 
@@ -35,8 +38,10 @@ class WorkerSettings(BaseSettings):
 
     model_config = SettingsConfigDict(env_prefix="GPDMP_", extra="ignore")
 
-    service_url: str = "http://127.0.0.1:8000"
-    api_token: SecretStr | None = None
+    service_url: str = Field(default=DEFAULT_SERVICE_URL,
+                             description="Base URL of the service the commands talk to.")
+    api_token: SecretStr | None = Field(
+        default=None, description="The service's API token (sent as 'Bearer <token>').")
 
     @property
     def token(self) -> str | None:
@@ -97,21 +102,31 @@ def add_parsers(sub) -> None:
                         help="starting policy (default %(default)s)")
     submit.add_argument("--method", choices=METHODS, default="model",
                         help="estimator of the prediction when --init model (default model)")
-    submit.add_argument("--seed", type=int, default=0)
-    submit.add_argument("--max-rollouts", type=int, default=MAX_ROLLOUTS)
+    submit.add_argument("--seed", type=int, default=0,
+                        help="seed of the job's exploration and perturbations (default "
+                             "%(default)s)")
+    submit.add_argument("--max-rollouts", type=int, default=MAX_ROLLOUTS,
+                        help="cap on PoWER exploration rollouts (default %(default)s)")
     submit.add_argument("--wait", action="store_true",
-                        help="follow the job with a progress bar until it ends")
+                        help="follow the job with a progress bar until it ends (Ctrl-C "
+                             "stops following; the job goes on)")
 
     status = sub.add_parser("status", help="the queue at a glance, or one job")
     service_options(status)
     status.add_argument("job", nargs="?", type=int, help="a job id: show it in full")
     status.add_argument("--status", choices=JOB_STATUSES, dest="only",
                         help="only jobs in this state")
-    status.add_argument("--limit", type=int, default=50)
+    status.add_argument("--limit", type=int, default=50,
+                        help="list at most this many jobs, newest first (default %(default)s)")
 
     cancel = sub.add_parser("cancel", help="cancel a queued or running job")
     service_options(cancel)
-    cancel.add_argument("job", type=int)
+    cancel.add_argument("job", type=int, help="the job id")
+
+
+def service_url(args) -> str:
+    """The service's base URL: ``--service``, else GPDMP_SERVICE_URL, else the default."""
+    return getattr(args, "service", None) or WorkerSettings().service_url
 
 
 def service_client(args, **options):
@@ -119,8 +134,7 @@ def service_client(args, **options):
     from gpdmp.worker.client import ServiceClient
 
     settings = WorkerSettings()
-    return ServiceClient(args.service or settings.service_url,
-                         token=args.token or settings.token, **options)
+    return ServiceClient(service_url(args), token=args.token or settings.token, **options)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -139,8 +153,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"gpdmp-worker {args.command}: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT if exc.status == 422 else EXIT_SERVICE
     except httpx.HTTPError as exc:
-        print(f"gpdmp-worker {args.command}: the service is unreachable: {exc}",
-              file=sys.stderr)
+        print(f"gpdmp-worker {args.command}: the service at {service_url(args)} is "
+              f"unreachable: {exc} (start it with `gpdmp-service serve`, or point --service / "
+              "GPDMP_SERVICE_URL at it)", file=sys.stderr)
         return EXIT_SERVICE
 
 
@@ -191,7 +206,13 @@ def _submit(args) -> int:
         print(f"queued job {job['id']}: {job['skill']} {job['task']} from {job['init']}")
         if not args.wait:
             return 0
-        job = follow(client, job["id"])
+        try:
+            job = follow(client, job["id"])
+        except KeyboardInterrupt:  # stop following, not the job: say how to pick it up again
+            print(f"\nstopped following job {job['id']}; it goes on in the queue: "
+                  f"`gpdmp-worker status {job['id']}` shows it, `gpdmp-worker cancel "
+                  f"{job['id']}` cancels it", file=sys.stderr)
+            return EXIT_INTERRUPTED
         return report(client, job)
 
 

@@ -3,8 +3,12 @@ with a message and a non-zero exit code before anything is queued or claimed."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import pytest
 
+from gpdmp.worker import jobs_cli
 from gpdmp.worker.cli import main
 
 NOWHERE = "http://127.0.0.1:9"  # the discard port: nothing listens there
@@ -36,7 +40,51 @@ def test_bad_input_exits_2_with_the_reason(argv, message, capsys):
                                   ["run", "--once", "--retry-for", "0"]])
 def test_unreachable_service_exits_1(argv, capsys):
     assert main([*argv, "--service", NOWHERE]) == 1
-    assert "unreachable" in capsys.readouterr().err
+    assert f"the service at {NOWHERE} is unreachable" in capsys.readouterr().err
+
+
+def test_unreachable_names_the_url_from_the_environment(monkeypatch, capsys):
+    monkeypatch.setenv("GPDMP_SERVICE_URL", "http://127.0.0.1:7")
+    assert main(["status"]) == 1
+    assert "the service at http://127.0.0.1:7 is unreachable" in capsys.readouterr().err
+
+
+class _Queue:
+    """A service that queues the job, then the user presses Ctrl-C while it is followed."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def submit_job(self, task, **options):
+        return {"id": 7, "skill": "ball-in-cup", "task": task, "init": options["init"]}
+
+    def job(self, job_id):
+        raise KeyboardInterrupt
+
+
+def test_ctrl_c_in_submit_wait_stops_following_without_a_traceback(monkeypatch, capsys):
+    monkeypatch.setattr(jobs_cli, "service_client", lambda args: _Queue())
+    assert main(["submit", "--length", "0.4", "--wait"]) == jobs_cli.EXIT_INTERRUPTED == 130
+    out, err = capsys.readouterr()
+    assert "queued job 7" in out
+    assert "stopped following job 7" in err and "gpdmp-worker cancel 7" in err
+    assert "Traceback" not in err
+
+
+@pytest.mark.slow  # a Python process: what a user's `gpdmp-worker status` imports
+def test_status_does_not_import_scipy():
+    """`status` is the queue at a glance: no numpy, scipy or MuJoCo behind it (scipy alone was
+    4 s of its 6-11 s on a loaded machine)."""
+    code = ("import sys; from gpdmp.worker.cli import main; "
+            f"code = main(['status', '--service', '{NOWHERE}']); "
+            "print(code, sorted(m for m in ('scipy', 'numpy', 'mujoco', 'sklearn') "
+            "if m in sys.modules))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=60)
+    assert done.stdout.split(None, 1) == ["1", "[]\n"], done.stderr
 
 
 def test_argparse_refuses_unknown_choices():
