@@ -3,17 +3,34 @@
 PYTHON ?= python3
 VENV   ?= .venv
 BIN     = $(VENV)/bin
+CREATED = $(VENV)/.created
+# What the main job needs (`.[all]`: service, PostgreSQL driver, worker), and the development
+# install (`.[dev]`: all, tests, lint, benchmarks) that every other target uses.
+RUNTIME = $(VENV)/.installed-runtime
 STAMP   = $(VENV)/.installed
+# setuptools reports on every editable install of this flat layout that folders named like the
+# package take precedence over it (an InformationOnly warning, which pip shows as a
+# BuildBackendWarning): true by design here (gpdmp/ is the package, docs/decisions/0001), so
+# it is filtered by its text; every other warning of the build still shows.
+EDITABLE = PYTHONWARNINGS="ignore:Editable installation:UserWarning" $(BIN)/pip install --quiet -e
 
 .PHONY: main-job test test-fast lint bench clean
 
-$(STAMP): pyproject.toml
+$(CREATED):
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[dev]'
-	touch $(STAMP)
+	touch $(CREATED)
 
-main-job: $(STAMP)
+$(RUNTIME): pyproject.toml | $(CREATED)
+	$(EDITABLE) '.[all]'
+	touch $(RUNTIME)
+
+# dev includes all: the runtime stamp is satisfied too.
+$(STAMP): pyproject.toml | $(CREATED)
+	$(EDITABLE) '.[dev]'
+	touch $(STAMP) $(RUNTIME)
+
+main-job: $(RUNTIME)
 	$(BIN)/python -m gpdmp.worker.main_job
 
 lint: $(STAMP)

@@ -143,3 +143,13 @@ def test_the_summary_line_says_which_backends_ran(summary_line):
         "backends: sqlite; postgresql skipped: PostgreSQL at X unreachable: refused")
     assert summary_line({"sqlite": {}, "postgresql": {}}, None, None) == (
         "backends: none (no database test selected)")
+
+
+def test_make_main_job_installs_the_runtime_alone_and_make_test_the_dev_extra():
+    makefile = (REPO / "Makefile").read_text()
+    assert re.search(r"^main-job: \$\(RUNTIME\)$", makefile, re.M)
+    assert re.search(r"^\$\(RUNTIME\): pyproject.toml.*\n\t\$\(EDITABLE\) '\.\[all\]'$",
+                     makefile, re.M)
+    assert re.search(r"^\$\(STAMP\): pyproject.toml.*\n\t\$\(EDITABLE\) '\.\[dev\]'$",
+                     makefile, re.M)
+    assert re.search(r"^lint: \$\(STAMP\)$", makefile, re.M)  # test runs lint first
