@@ -74,6 +74,10 @@ def test_main_view_shows_primitives_orders_and_no_console_errors(seeded, open_pa
             values = [model["table"][criterion][dim][str(p)] for p in plotted["data"][0]]
             best = min(v for v in values if v is not None)
             assert costs == [None if v is None else v - best for v in values]
+        # Its asinh axis has a tick per decade; the labels drawn never crowd each other.
+        labelled = sorted(position for _, _, position in plotted["ticks"][1])
+        assert len(labelled) >= 2
+        assert min(b - a for a, b in zip(labelled, labelled[1:])) >= 14
     history = page.evaluate("gpdmp.plotData('history')")
     assert history["data"][0] == list(range(1, model["version"] + 1))
     # Training range of the current version, marked on the task axis and next to the slider.
@@ -172,6 +176,8 @@ def test_validity_evaluations_show_as_bars_along_the_task_axis(seeded, open_page
     assert "valid (every trial succeeded) at 0.360" in page.inner_text("#validity-note")
     overview = page.evaluate("gpdmp.plotData('validity-versions')")  # (task, version) dots
     assert overview["data"][1:] == [[[0.36], [version]], [[0.38], [version]]]
+    # Its version axis labels the versions shown, not round numbers around them.
+    assert [label for _, label, _ in overview["ticks"][1]] == [f"v{version}"]
     assert console.errors == []
 
 
@@ -207,10 +213,18 @@ def test_narrow_screen_keeps_every_panel_inside_the_viewport(seeded, open_page):
     page, console = open_page(url + UI, width=390, height=844)
     wait_ready(page)
     assert page.evaluate("document.documentElement.scrollWidth") <= 390
-    # Wide tables scroll inside their own box.
-    for selector in ("#length-range", "#length-number", "#plot-pred-y", "#task-panel .table-wrap"):
+    # Wide tables scroll inside their own box, and show it: a table cut off at the right has
+    # the shadow of .table-wrap there (an overlay scrollbar is hidden until touched).
+    for selector in ("#length-range", "#length-number", "#plot-pred-y", "#task-panel .table-wrap",
+                     "#model-panel .table-wrap", "#history-panel .table-wrap"):
         box = page.locator(selector).bounding_box()
         assert box["x"] >= 0 and box["x"] + box["width"] <= 390, selector
+    wraps = page.evaluate("""() => [...document.querySelectorAll('.table-wrap')]
+        .filter(w => w.offsetParent !== null)
+        .map(w => [w.scrollWidth > w.clientWidth, getComputedStyle(w).overflowX,
+                   getComputedStyle(w).backgroundImage.split('radial-gradient').length - 1])""")
+    assert any(cut for cut, _, _ in wraps)  # the primitives' table at least
+    assert all(overflow == "auto" and shadows == 2 for cut, overflow, shadows in wraps if cut)
     assert console.errors == []
 
 

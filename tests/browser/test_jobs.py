@@ -52,7 +52,9 @@ def test_job_from_the_page_is_cancelled_or_runs_to_done(live_server, open_page, 
     # As the page gets it: the queue's list (which may thin long learning curves).
     job = next(j for j in httpx.get(f"{url}/jobs").json()["items"] if j["id"] == job_id)
     row = page.locator(f"#jobs tr[data-job-id='{job_id}']")
-    assert int(row.locator("td.rollouts").inner_text()) == job["progress"]["rollouts"] > 0
+    # Rollouts against the job's cap.
+    assert row.locator("td.rollouts").inner_text() == f"{job['progress']['rollouts']} / 150"
+    assert int(row.locator("td.rollouts .count").inner_text()) == job["progress"]["rollouts"] > 0
     assert float(row.locator("td.best").inner_text()) == pytest.approx(
         job["progress"]["best"], abs=5e-4)
     page.get_by_role("button", name=f"learning curve of job {job_id}").click()
@@ -62,4 +64,23 @@ def test_job_from_the_page_is_cancelled_or_runs_to_done(live_server, open_page, 
     # The stored primitive shows up (the page follows the model version) linked to its job.
     page.wait_for_selector(f"#primitives a[data-job='{job_id}']")
     assert page.locator("#primitives tbody tr").count() == 1
+
+    # A newer job that failed at once, with a long error: no learning curve of its own.
+    failed = httpx.post(f"{url}/jobs", json={"task": {"length": 0.41},
+                                             "init": "demonstration"}).json()["id"]
+    lease = httpx.post(f"{url}/jobs/claim", json={"worker": "a-browser-test"}).json()
+    httpx.post(f"{url}/jobs/{failed}/fail", json={
+        "lease_token": lease["lease_token"], "retryable": False,
+        "error": "RuntimeError: the robot's arm controller is not responding " * 3,
+    }).raise_for_status()
+    page.reload()
+    page.wait_for_selector(f"#jobs tr[data-job-id='{failed}'][data-status='failed']")
+    # At 1280 px the whole table fits, its actions included (the error is cut, with a title).
+    table, wrap = page.evaluate("""() => [document.querySelector('#jobs').scrollWidth,
+        document.querySelector('#jobs').parentElement.clientWidth]""")
+    assert table <= wrap
+    assert page.locator(f"#jobs tr[data-job-id='{job_id}'] td.actions button").is_visible()
+    # With no job chosen, the curve is the newest job's that has one: the done job's.
+    curve = page.evaluate("gpdmp.plotData('job-curve')")
+    assert curve["data"][0] == [c["rollout"] for c in job["progress"]["curve"]]
     assert console.errors == [], (tmp_path / "worker.log").read_text()

@@ -123,15 +123,19 @@ function render() {
   h("td", {}, `${job.init}${job.init === "demonstration" ? "" : ` (${job.method})`}`
     + (job.start_version ? ` v${job.start_version}` : "")),
   h("td", { class: `status status-${job.status}` }, job.status),
-  h("td", { class: "rollouts" }, job.progress?.rollouts ?? 0),
+  // Rollouts against the job's cap (exploration rollouts; the stop test's come on top).
+  h("td", { class: "rollouts", title: `${job.progress?.check_rollouts ?? 0} stop-test rollouts besides` },
+    h("span", { class: "count" }, job.progress?.rollouts ?? 0), ` / ${job.max_rollouts}`),
   h("td", { class: "best" }, num(job.progress?.best)),
   h("td", {}, `${job.attempts}/${job.max_attempts}`),
-  h("td", {}, resultCell(job)),
-  h("td", {},
+  h("td", { class: "result" }, resultCell(job)),
+  h("td", { class: "actions" },
     h("button", { type: "button", onclick: () => select(job.id), "aria-label": `learning curve of job ${job.id}` }, "curve"),
     ended(job) ? null
       : h("button", { type: "button", class: "cancel", onclick: () => cancel(job.id), "aria-label": `cancel job ${job.id}` }, "cancel")))));
-  const job = jobs.find((j) => j.id === selected) ?? shown[0];
+  // The job chosen on the page, else the newest that has a learning curve to show.
+  const job = jobs.find((j) => j.id === selected)
+    ?? shown.find((j) => j.progress?.curve?.length) ?? shown[0];
   const curve = job?.progress?.curve ?? [];
   plot("job-curve", $("#plot-job-curve"), {
     key: `curve-${job?.id}-${job?.status}`,  // the title names the job and its status

@@ -1,22 +1,23 @@
 // The model panel (orders per dimension and every criterion's cost per order) and the version
 // history (orders and K over versions, what each insert or retraction changed).
 import { $, fill, h, num, orders, when } from "./dom.js";
-import { destroyOthers, plot, uPlot } from "./plot.js";
+import { destroyOthers, plot, spaced, uPlot } from "./plot.js";
 import * as task from "./task.js";
 
 const CRITERION_COLORS = ["#1f63b4", "#d97000", "#23913a", "#b8323c", "#7b4fb0", "#6b6b6b"];
 const DIM_COLORS = ["#1f63b4", "#d97000", "#23913a", "#b8323c"];
 
 // Asinh axis labels at 0 and whole decades only (its minor ticks would overlap), 1e+8 rather
-// than 100,000,000.
-function compact(u, splits) {
-  return splits.map((v) => {
+// than 100,000,000, and of those only as many as fit without overlapping (`spaced`: a cost
+// range of 22 decades has a tick per decade).
+function compact(u, splits, axisIdx) {
+  return spaced(u, splits, axisIdx, splits.map((v) => {
     if (v === null || v === undefined) return "";
     if (v === 0) return "0";
     const decade = Math.log10(Math.abs(v));
     if (Math.abs(decade - Math.round(decade)) > 1e-9) return "";
     return Math.abs(v) >= 1e4 ? v.toExponential(0) : String(v);
-  });
+  }));
 }
 
 export function render(state) {

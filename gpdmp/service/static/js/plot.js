@@ -9,12 +9,15 @@ export const GREY = "#9a9a9a";
 
 const plots = {};
 
-// What the plot shows, for tests and the console: series labels, the data arrays and the
-// heat map's cells.
+// What the plot shows, for tests and the console: series labels, the data arrays, the heat
+// map's cells and, per axis, the labelled ticks as [value, label, position in CSS px] (from
+// uPlot's last drawn splits and values).
 export function plotData(name) {
   const p = plots[name];
   if (!p) return null;
-  return { labels: p.u.series.map((s) => s.label ?? null), data: p.u.data, cells: p.cells };
+  const ticks = p.u.axes.map((a) => (a._splits ?? []).map((v, i) => [v, a._values?.[i] ?? "", p.u.valToPos(v, a.scale)])
+    .filter(([, label]) => label !== "" && label !== null));
+  return { labels: p.u.series.map((s) => s.label ?? null), data: p.u.data, cells: p.cells, ticks };
 }
 
 // A colour for a value in [0, 1] on a red-yellow-green scale (a heat map's), translucent.
@@ -104,6 +107,22 @@ export function xyPoints(u, seriesIdx) {
     dots.arc(x, y, radius, 0, 2 * Math.PI);
   }
   return { stroke: dots, fill: dots, clip: null, band: null, gaps: null, flags: 0 };
+}
+
+// Axis labels no closer than `gap` CSS px: of `labels` (one per split, "" for none) keep the
+// ones nearest 0 first, then every other label that is at least `gap` from each kept one.
+// Dense ticks (an asinh scale's decades, many model versions) would print over each other.
+export function spaced(u, splits, axisIdx, labels, gap = 14) {
+  const scale = u.axes[axisIdx].scale;
+  const kept = [];
+  const order = splits.map((v, i) => i).filter((i) => labels[i])
+    .sort((a, b) => Math.abs(splits[a]) - Math.abs(splits[b]));
+  for (const i of order) {
+    const pos = u.valToPos(splits[i], scale);
+    if (kept.every((k) => Math.abs(k - pos) >= gap)) kept.push(pos);
+    else labels[i] = "";
+  }
+  return labels;
 }
 
 export const bars = () => uPlot.paths.bars({ size: [0.7, 60] });

@@ -5,7 +5,7 @@
 import { api, apiAll } from "./api.js";
 import { $, h, num, when } from "./dom.js";
 import { axisComponent, planeComponents, taskRanges } from "./primitives.js";
-import { bars, plot, xyPoints } from "./plot.js";
+import { bars, plot, spaced, xyPoints } from "./plot.js";
 import * as task from "./task.js";
 
 const VALID = "#23913a";
@@ -121,16 +121,19 @@ function overview(state, method) {
     }
   }
   const versions = evaluations.map((e) => e.version);
+  // A tick and a label at each version shown (as many as fit: `spaced`), not round numbers.
+  const shown = [...new Set([...pairs.valid[1], ...pairs.tried[1]])].sort((a, b) => a - b);
   const facets = [{ scale: "x", auto: false }, { scale: "y", auto: false }];
   plot("validity-versions", $("#plot-validity-versions"), {
-    key: `versions-${along.key}`,
+    key: `versions-${along.key}-${shown.join(",")}`,  // its ticks are the versions shown
     mode: 2,
     title: `where each version was tested (method ${method}): green = valid`,
     height: 200,
     series: [{}, { label: "valid", stroke: VALID, fill: VALID, facets, paths: xyPoints, points: { size: 9 } },
       { label: "not valid", stroke: "#bbb", fill: "#ddd", facets, paths: xyPoints, points: { size: 7 } }],
     axes: [{ label: task.withUnit(along) },
-      { label: "model version", incrs: [1, 2, 5, 10, 20, 50, 100, 200, 500] }],
+      { label: "model version", splits: () => shown,
+        values: (u, splits, axisIdx) => spaced(u, splits, axisIdx, splits.map((v) => `v${v}`)) }],
     scales: { x: { range: state.axes[along.key] }, y: { range: [Math.min(0, ...versions) + 0.5, Math.max(1, ...versions) + 0.5] } },
   }, [null, pairs.valid, pairs.tried]);
 }
