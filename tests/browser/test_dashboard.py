@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import httpx
 import pytest
 
@@ -77,7 +79,7 @@ def test_main_view_shows_primitives_orders_and_no_console_errors(seeded, open_pa
         # Its asinh axis has a tick per decade; the labels drawn never crowd each other.
         labelled = sorted(position for _, _, position in plotted["ticks"][1])
         assert len(labelled) >= 2
-        assert min(b - a for a, b in zip(labelled, labelled[1:])) >= 14
+        assert min(b - a for a, b in itertools.pairwise(labelled)) >= 14
     history = page.evaluate("gpdmp.plotData('history')")
     assert history["data"][0] == list(range(1, model["version"] + 1))
     # Training range of the current version, marked on the task axis and next to the slider.
