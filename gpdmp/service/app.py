@@ -20,8 +20,8 @@ from sqlalchemy import Engine, select
 from sqlalchemy.exc import SQLAlchemyError
 
 from gpdmp.logfmt import event
-from gpdmp.service import http_errors, jobs
-from gpdmp.service.auth import BearerToken
+from gpdmp.service import http_errors, jobs, tokens
+from gpdmp.service.auth import ScopedTokens, declare_security
 from gpdmp.service.caches import Caches
 from gpdmp.service.config import Settings, is_loopback
 from gpdmp.service.db import (
@@ -32,6 +32,7 @@ from gpdmp.service.db import (
     wal_path,
     write_session,
 )
+from gpdmp.service.headers import SecurityHeaders
 from gpdmp.service.limits import BodySizeLimit
 from gpdmp.service.migrate import check_schema
 from gpdmp.service.request_id import RequestId
@@ -39,6 +40,7 @@ from gpdmp.service.routes import (
     RETRY_AFTER,
     error,
     health,
+    me,
     model,
     predict,
     primitives,
@@ -62,8 +64,11 @@ COMMON_RESPONSES = {
     **BODY_TOO_LARGE,
     **error(503, "database busy or unreachable; retry", headers=RETRY_AFTER),
 }
-UNAUTHORISED = error(401, "missing or wrong bearer token", headers={"WWW-Authenticate": {
-    "description": "Bearer", "required": True, "schema": {"type": "string"}}})
+UNAUTHORISED = {
+    **error(401, "missing, unknown or revoked bearer token", headers={"WWW-Authenticate": {
+        "description": "Bearer", "required": True, "schema": {"type": "string"}}}),
+    **error(403, "the token's scope does not grant the operation's x-required-scope"),
+}
 
 
 class InsecureBind(RuntimeError):
@@ -189,6 +194,7 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
         app.state.health_limiter = anyio.CapacityLimiter(health.THREADS)
         try:
             check_schema(app.state.engine)
+            tokens.refuse_open_with_tokens(app.state.engine, settings.token)
             created = ensure_default_skills(lambda: write_session(app.state.engine))
             if created:
                 event(log, "skills_created", skills=created)
@@ -229,9 +235,14 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
     if settings.token is not None:
         # Added last, so it runs first: no body of an unauthenticated request is read. The docs
         # and the dashboard's files stay readable (a browser cannot send the header for them);
-        # they hold no data.
-        open_paths = {p for p in (health.PATH, app.openapi_url, *static_paths) if p is not None}
-        app.add_middleware(BearerToken, token=settings.token, open_paths=open_paths)
+        # they hold no data. Each operation's scope: its route's needs(...) (gpdmp.service.auth).
+        open_paths = {p for p in (app.openapi_url, *static_paths) if p is not None}
+        app.add_middleware(ScopedTokens, fastapi_app=app, token=settings.token,
+                           open_paths=open_paths, lookup=tokens.lookup,
+                           cache_seconds=settings.token_cache_seconds)
+        declare_security(app)
+    # CSP, nosniff, no framing, on every answer (401s and 413s included).
+    app.add_middleware(SecurityHeaders, page_prefixes=(ui.UI_PATH, ui.DOCS_PATH))
     # Added after everything, so it runs before everything: every answer (a 401 or a 413 of the
     # middlewares above included) carries X-Request-ID, and every line logged for it.
     app.add_middleware(RequestId)
@@ -241,6 +252,6 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
     # /health is never guarded and answers its own 503; the body limit runs before it too.
     app.include_router(health.router, responses=BODY_TOO_LARGE)
     common = {**COMMON_RESPONSES, **(UNAUTHORISED if settings.token else {})}
-    for module in (primitives, predict, model, validity, skills, job_routes):
+    for module in (primitives, predict, model, validity, skills, job_routes, me):
         app.include_router(module.router, responses=common)
     return app

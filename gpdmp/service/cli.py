@@ -1,4 +1,5 @@
-"""Command line: ``gpdmp-service migrate`` and ``gpdmp-service serve [--host H] [--port P]``."""
+"""Command line: ``gpdmp-service migrate``, ``gpdmp-service serve [--host H] [--port P]`` and
+``gpdmp-service token create|list|revoke`` (API tokens with scopes, in the database)."""
 
 from __future__ import annotations
 
@@ -30,6 +31,59 @@ def _safe(url: str) -> str:
     from sqlalchemy.engine import make_url
 
     return make_url(url).render_as_string(hide_password=True)
+
+
+def _token(settings: Settings, args: argparse.Namespace) -> int:
+    """create / list / revoke on the database of GPDMP_DATABASE_URL (migrated first)."""
+    from sqlalchemy.exc import SQLAlchemyError
+
+    from gpdmp.service import tokens
+    from gpdmp.service.auth import GRANTS, SCOPES
+    from gpdmp.service.db import make_engine, read_session, write_session
+    from gpdmp.service.migrate import check_schema
+
+    url = settings.resolved_database_url
+    engine = make_engine(url, sqlite_synchronous=settings.sqlite_synchronous)
+    try:
+        check_schema(engine)
+        if args.token_command == "create":
+            with write_session(engine) as session:
+                token = tokens.create(session, args.name, args.scope)
+            grants = ", ".join(s for s in SCOPES if s in GRANTS[args.scope])
+            print(f"created token '{args.name}' with scope {args.scope} (grants {grants}); it "
+                  "is shown only now, keep it:", file=sys.stderr)
+            print(token)  # alone on stdout, for scripts
+            if settings.token is None:
+                print("note: GPDMP_API_TOKEN is not set here; the service checks tokens only "
+                      "when it is, and refuses to start without it while tokens exist",
+                      file=sys.stderr)
+        elif args.token_command == "revoke":
+            with write_session(engine) as session:
+                row = tokens.revoke(session, args.name)
+            print(f"token '{row.name}' revoked at {row.revoked_at:%Y-%m-%d %H:%M:%S} UTC "
+                  f"(servers refuse it within GPDMP_TOKEN_CACHE_SECONDS = "
+                  f"{settings.token_cache_seconds:g} s)")
+        else:
+            with read_session(engine) as session:
+                rows = tokens.list_tokens(session)
+            print(f"{'name':<24} {'scope':<7} {'created (UTC)':<20} revoked (UTC)")
+            for row in rows:
+                revoked = f"{row.revoked_at:%Y-%m-%d %H:%M:%S}" if row.revoked_at else "-"
+                print(f"{row.name:<24} {row.scope:<7} {row.created_at:%Y-%m-%d %H:%M:%S}  "
+                      f"{revoked}")
+        return 0
+    except tokens.TokenError as exc:
+        print(f"gpdmp-service token: {exc}", file=sys.stderr)
+        return 1
+    except RuntimeError as exc:  # not migrated (check_schema says what to run)
+        print(f"gpdmp-service token: {exc}", file=sys.stderr)
+        return 1
+    except SQLAlchemyError as exc:
+        print(f"gpdmp-service token: database {_safe(url)} unusable: {exc.__class__.__name__}: "
+              f"{exc.args[0] if exc.args else exc}", file=sys.stderr)
+        return 1
+    finally:
+        engine.dispose()
 
 
 LOG_LEVELS = ("critical", "error", "warning", "info", "debug", "trace")  # uvicorn's
@@ -99,6 +153,16 @@ def main(argv: list[str] | None = None) -> int:
     serve.add_argument("--log-level", default="info", choices=LOG_LEVELS,
                        help="uvicorn's and the service's own lines (default info)")
     serve.add_argument("--access-log", action="store_true", help="log every request")
+    token = sub.add_parser("token", help="API tokens with scopes (stored hashed in the database)")
+    token_sub = token.add_subparsers(dest="token_command", required=True)
+    create = token_sub.add_parser("create", help="make a token; prints it once (stdout)")
+    create.add_argument("--name", required=True, help="unique name, e.g. robot-3 (never reused)")
+    create.add_argument("--scope", required=True, choices=("read", "worker", "write", "admin"),
+                        help="read: GETs; worker: the job protocol and validity posts; write: "
+                        "primitives and jobs; admin: everything (skills, retractions, tokens)")
+    token_sub.add_parser("list", help="every token: name, scope, created, revoked")
+    revoke = token_sub.add_parser("revoke", help="revoke a token by name")
+    revoke.add_argument("name", help="the token's name")
     args = parser.parse_args(argv)
 
     try:
@@ -109,6 +173,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "migrate":
         _migrate(settings)
         return 0
+    if args.command == "token":
+        return _token(settings, args)
     overrides = {k: v for k, v in (("host", args.host), ("port", args.port)) if v is not None}
     settings = settings.model_copy(update=overrides)
     return _serve(settings, args.workers or settings.workers, args.log_level, args.access_log)

@@ -27,8 +27,13 @@ class Settings(BaseSettings):
     host: str = "127.0.0.1"
     port: int = Field(default=8000, ge=0, le=65535)
     api_token: SecretStr | None = Field(
-        default=None, description="When set, every endpoint but /health needs 'Bearer <token>'."
+        default=None, description="When set, every endpoint but /health needs 'Bearer <token>': "
+        "this token (scope admin) or one made by `gpdmp-service token create`. Unset: the "
+        "service needs no token (and refuses to start while the database holds active ones)."
     )
+    token_cache_seconds: float = Field(
+        default=5.0, ge=0, le=3600.0, description="How long a server keeps a database token's "
+        "lookup (also 'unknown'): a revoked token is refused by every server within this time.")
     max_body_bytes: int = Field(
         default=1_000_000, gt=0, description="Request bodies above this size are refused (413)."
     )

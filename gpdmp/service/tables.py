@@ -1,5 +1,5 @@
 """ORM tables: skills, primitives (immutable; retracted, never deleted), model versions, keys,
-learning jobs, validity evaluations.
+learning jobs, validity evaluations, API tokens.
 
 Named tables, not models: "model" in this project means the global model only (docs/glossary.md).
 
@@ -35,6 +35,7 @@ from sqlalchemy.orm import DeclarativeBase, Mapped, column_property, mapped_colu
 from sqlalchemy.types import TypeDecorator
 
 from gpdmp.constants import JOB_STATUSES, JobStatus
+from gpdmp.service.auth import SCOPES
 
 # JSONB on PostgreSQL (indexable, compact), JSON text elsewhere.
 JSONType = JSON().with_variant(JSONB(), "postgresql")
@@ -263,3 +264,21 @@ class ValidityEvaluation(Base):
         select(Skill.name).join(ModelVersion, ModelVersion.skill_id == Skill.id)
         .where(ModelVersion.id == model_version_id).correlate_except(Skill, ModelVersion)
         .scalar_subquery())
+
+
+class ApiToken(Base):
+    """A bearer token of the API with its scope (gpdmp.service.auth), stored as the SHA-256 of
+    the token only: the token itself is shown once, when it is created (migration 0009).
+    Revoked tokens stay, so a name is never reused and the list says who had access."""
+
+    __tablename__ = "api_tokens"
+    __table_args__ = (
+        CheckConstraint(f"scope IN ({', '.join(repr(s) for s in SCOPES)})", name="scope"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(64), unique=True)
+    scope: Mapped[str] = mapped_column(String(16))
+    token_hash: Mapped[str] = mapped_column(String(64), unique=True)
+    created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    revoked_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime(), nullable=True)

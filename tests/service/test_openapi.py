@@ -42,10 +42,11 @@ OPERATION_IDS = {
     "POST /jobs/{job_id}/heartbeat": "heartbeat_job",
     "POST /jobs/{job_id}/complete": "complete_job",
     "POST /jobs/{job_id}/fail": "fail_job",
+    "GET /auth/me": "get_me",
 }
 SNAKE_CASE = re.compile(r"^[a-z][a-z0-9]*(_[a-z0-9]+)*$")
 # Operations without a parameter or body: nothing to refuse with 422 (or 400).
-NO_INPUT = {"health", "list_skills"}
+NO_INPUT = {"health", "list_skills", "get_me"}
 WITH_BODY = {"add_primitive", "add_validity", "add_skill", "submit_job", "claim_job",
              "heartbeat_job", "complete_job", "fail_job"}
 FIELD_ERRORS = {"$ref": "#/components/schemas/FieldErrors"}

@@ -8,6 +8,7 @@ from fastapi.responses import JSONResponse
 from sqlalchemy import text
 from sqlalchemy.exc import SQLAlchemyError
 
+from gpdmp.service.auth import PUBLIC, needs
 from gpdmp.service.db import read_session
 from gpdmp.service.routes import RETRY_AFTER
 from gpdmp.service.schemas import Health
@@ -32,7 +33,7 @@ def _check(engine) -> JSONResponse:
     return JSONResponse({"status": "ok", "database": "ok"})
 
 
-@router.get(PATH, response_model=Health, operation_id="health",
+@router.get(PATH, response_model=Health, operation_id="health", openapi_extra=needs(PUBLIC),
             responses={503: {"model": Health, "description": "the database is unreachable",
                              "headers": RETRY_AFTER}})
 async def health(request: Request):

@@ -10,6 +10,7 @@ from fastapi import APIRouter, Header, Request, Response
 from fastapi.responses import JSONResponse
 
 from gpdmp.service import jobs
+from gpdmp.service.auth import READ, WORKER, WRITE, needs
 from gpdmp.service.caches import AppCaches
 from gpdmp.service.db import ReadSession, WriteTransaction
 from gpdmp.service.routes import INVALID, WITH_BODY, Paged, created, error, location
@@ -39,6 +40,7 @@ def _settings(request: Request):
 
 
 @router.post("", status_code=202, response_model=JobOut, operation_id="submit_job",
+             openapi_extra=needs(WRITE),
              responses={**WITH_BODY, **error(404, "unknown skill"), 202: location("queued")})
 def submit_job(
     body: JobCreate,
@@ -55,7 +57,7 @@ def submit_job(
     return created(202, answer, f"/jobs/{answer.content['id']}")
 
 
-@router.get("", response_model=JobPage, operation_id="list_jobs",
+@router.get("", response_model=JobPage, operation_id="list_jobs", openapi_extra=needs(READ),
             responses={**INVALID, **error(404, "unknown skill")})
 def list_jobs(
     session: ReadSession,
@@ -68,20 +70,21 @@ def list_jobs(
     return jobs.list_jobs(session, skill, status, page)
 
 
-@router.get("/{job_id}", response_model=JobOut, operation_id="get_job",
+@router.get("/{job_id}", response_model=JobOut, operation_id="get_job", openapi_extra=needs(READ),
             responses={**INVALID, **_UNKNOWN})
 def read_job(job_id: RowId, session: ReadSession) -> JobOut:
     return jobs.read(session, job_id)
 
 
 @router.post("/{job_id}/cancel", response_model=JobOut, operation_id="cancel_job",
+             openapi_extra=needs(WRITE),
              responses={**INVALID, **_UNKNOWN, **error(409, "the job has already ended")})
 def cancel_job(job_id: RowId, write: WriteTransaction) -> JobOut:
     """Cancel a queued or running job; its worker stops at its next heartbeat."""
     return write(lambda session: jobs.cancel(session, job_id, now=utcnow()))
 
 
-@router.post("/claim", response_model=Lease, operation_id="claim_job",
+@router.post("/claim", response_model=Lease, operation_id="claim_job", openapi_extra=needs(WORKER),
              responses={**WITH_BODY, 200: {"description": "the claimed job and its lease"},
                         204: {"description": "no job is queued"}})
 def claim_job(body: JobClaim, request: Request, write: WriteTransaction) -> Response:
@@ -103,6 +106,7 @@ def claim_job(body: JobClaim, request: Request, write: WriteTransaction) -> Resp
 
 
 @router.post("/{job_id}/heartbeat", response_model=HeartbeatAnswer, operation_id="heartbeat_job",
+             openapi_extra=needs(WORKER),
              responses={**WITH_BODY, **_UNKNOWN, **_CONFLICT})
 def heartbeat_job(job_id: RowId, body: JobHeartbeat, request: Request,
                   write: WriteTransaction) -> HeartbeatAnswer:
@@ -113,6 +117,7 @@ def heartbeat_job(job_id: RowId, body: JobHeartbeat, request: Request,
 
 
 @router.post("/{job_id}/complete", response_model=JobDone, operation_id="complete_job",
+             openapi_extra=needs(WORKER),
              responses={**WITH_BODY, **_UNKNOWN, **_CONFLICT})
 def complete_job(job_id: RowId, body: JobComplete, write: WriteTransaction,
                  caches: AppCaches) -> JobDone:
@@ -123,6 +128,7 @@ def complete_job(job_id: RowId, body: JobComplete, write: WriteTransaction,
 
 
 @router.post("/{job_id}/fail", response_model=JobOut, operation_id="fail_job",
+             openapi_extra=needs(WORKER),
              responses={**WITH_BODY, **_UNKNOWN, **_CONFLICT})
 def fail_job(job_id: RowId, body: JobFail, write: WriteTransaction) -> JobOut:
     """Report a failed attempt: retried while attempts remain (``retryable``), else ended."""

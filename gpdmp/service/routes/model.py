@@ -9,6 +9,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import load_only
 
 from gpdmp.selection import SelectionResult
+from gpdmp.service.auth import READ, needs
 from gpdmp.service.caches import AppCaches
 from gpdmp.service.db import ReadSession
 from gpdmp.service.errors import Conflict
@@ -30,7 +31,8 @@ SUMMARY_COLUMNS = ("version", "cause", "primitive_id", "n_primitives", "orders",
                    "skill")
 
 
-@router.get("", response_model=ModelOut, operation_id="get_model", responses={
+@router.get("", response_model=ModelOut, operation_id="get_model",
+            openapi_extra=needs(READ), responses={
     **INVALID, **error(404, "unknown skill or model version"),
     **error(409, "the skill has no model version yet"),
 })
@@ -64,6 +66,7 @@ def read_model(
 
 
 @router.get("/history", response_model=ModelHistory, operation_id="get_model_history",
+            openapi_extra=needs(READ),
             responses={**INVALID, **error(404, "unknown skill")})
 def model_history(session: ReadSession, page: PagedVersions,
                   skill: SkillName | None = None) -> ModelHistory:

@@ -6,6 +6,7 @@ from fastapi import APIRouter, Request, Response
 from pydantic import TypeAdapter, ValidationError
 
 from gpdmp.constants import METHODS
+from gpdmp.service.auth import READ, needs
 from gpdmp.service.db import read_session
 from gpdmp.service.errors import Invalid
 from gpdmp.service.prediction import predict
@@ -65,7 +66,8 @@ def _task(query) -> dict[str, float | list[float]]:
 
 
 # 422 declared by hand: FastAPI adds its default only to routes with declared parameters.
-@router.get("/predict", response_model=Prediction, openapi_extra={"parameters": _PARAMETERS},
+@router.get("/predict", response_model=Prediction,
+            openapi_extra={**needs(READ), "parameters": _PARAMETERS},
             operation_id="predict",
             responses={**INVALID, **error(404, "unknown skill or model version"),
                        **error(409, "the skill has no primitives yet (or too many for gpr)")})

@@ -9,6 +9,7 @@ from fastapi import APIRouter, Header, Query, Request
 from fastapi.responses import JSONResponse
 from sqlalchemy import select
 
+from gpdmp.service.auth import ADMIN, READ, WRITE, needs
 from gpdmp.service.caches import AppCaches
 from gpdmp.service.db import ReadSession, WriteTransaction
 from gpdmp.service.errors import Invalid, NotFound
@@ -40,6 +41,7 @@ _ID = {"primitive_id": "$response.body#/primitive/id"}
 
 
 @router.post("", status_code=201, response_model=PrimitiveWrite, operation_id="add_primitive",
+             openapi_extra=needs(WRITE),
              responses={
                  **WITH_BODY, **error(404, "unknown skill"),
                  # OpenAPI links: what a client (and the stateful fuzz test) can do with it.
@@ -65,6 +67,7 @@ def add_primitive(
 
 
 @router.get("", response_model=PrimitivePage, operation_id="list_primitives",
+            openapi_extra=needs(READ),
             responses={**INVALID, **error(404, "unknown skill")})
 def list_primitives(
     request: Request,
@@ -110,6 +113,7 @@ def list_primitives(
 
 
 @router.get("/{primitive_id}", response_model=PrimitiveOut, operation_id="get_primitive",
+            openapi_extra=needs(READ),
             responses={**INVALID, **error(404, "unknown primitive")})
 def read_primitive(primitive_id: RowId, session: ReadSession) -> PrimitiveOut:
     row = row_by_id(session, Primitive, primitive_id, NotFound(f"primitive {primitive_id}"))
@@ -117,7 +121,7 @@ def read_primitive(primitive_id: RowId, session: ReadSession) -> PrimitiveOut:
 
 
 @router.delete("/{primitive_id}", response_model=PrimitiveWrite,
-               operation_id="retract_primitive",
+               operation_id="retract_primitive", openapi_extra=needs(ADMIN),
                responses={**INVALID, **error(404, "unknown primitive")})
 def retract(
     primitive_id: RowId,

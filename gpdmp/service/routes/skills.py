@@ -9,6 +9,7 @@ from sqlalchemy import exists, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
+from gpdmp.service.auth import ADMIN, READ, needs
 from gpdmp.service.db import ReadSession, WriteTransaction
 from gpdmp.service.errors import Conflict
 from gpdmp.service.repository import get_skill
@@ -22,13 +23,14 @@ router = APIRouter(prefix="/skills", tags=["skills"])
 NameInPath = Annotated[SkillName, Path(description="the skill's name")]
 
 
-@router.get("", response_model=list[SkillOut], operation_id="list_skills")
+@router.get("", response_model=list[SkillOut], operation_id="list_skills",
+            openapi_extra=needs(READ))
 def list_skills(session: ReadSession) -> list[SkillOut]:
     return [SkillOut.model_validate(s, from_attributes=True)
             for s in session.scalars(select(Skill).order_by(Skill.name))]
 
 
-@router.get("/{name}", response_model=SkillOut, operation_id="get_skill",
+@router.get("/{name}", response_model=SkillOut, operation_id="get_skill", openapi_extra=needs(READ),
             responses={**INVALID, **error(404, "unknown skill")})
 def read_skill(name: NameInPath, session: ReadSession) -> SkillOut:
     return SkillOut.model_validate(get_skill(session, name), from_attributes=True)
@@ -38,7 +40,8 @@ _SKILL = "#/paths/~1skills~1{name}"
 _NAME = {"name": "$response.body#/name"}
 
 
-@router.post("", status_code=201, response_model=SkillOut, operation_id="add_skill", responses={
+@router.post("", status_code=201, response_model=SkillOut, operation_id="add_skill",
+             openapi_extra=needs(ADMIN), responses={
     **WITH_BODY, **error(409, "a skill of that name exists"),
     # OpenAPI links: what a client (and the stateful fuzz test) can do with the answer.
     201: {"links": {"ReadSkill": {"operationRef": f"{_SKILL}/get", "parameters": _NAME},
@@ -68,6 +71,7 @@ def _delete_skill(session: Session, name: str) -> None:
 
 
 @router.delete("/{name}", status_code=204, response_class=Response, operation_id="delete_skill",
+               openapi_extra=needs(ADMIN),
                 responses={**INVALID, **error(404, "unknown skill"), **error(
                     409, "the skill holds primitives or learning jobs (or something else "
                     "refers to it)")})

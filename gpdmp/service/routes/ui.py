@@ -3,16 +3,17 @@
 Both are plain files: the page holds no data and reads everything through the public JSON API
 with the user's token, so they stay readable without a token (like /openapi.json). Swagger UI's
 script and style are vendored (service/static/vendor) because FastAPI's default /docs loads them
-from a CDN and renders an empty page offline.
+from a CDN and renders an empty page offline; the page starts it from static/docs.js, not an
+inline script, so its Content-Security-Policy needs no 'unsafe-inline' (gpdmp.service.headers).
 """
 
 from __future__ import annotations
 
+from html import escape
 from importlib.resources import files
 from pathlib import Path
 
 from fastapi import APIRouter, FastAPI
-from fastapi.openapi.docs import get_swagger_ui_html
 from fastapi.responses import HTMLResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
 
@@ -31,12 +32,21 @@ def to_dashboard() -> RedirectResponse:
 
 
 def docs_page(openapi_url: str, title: str) -> HTMLResponse:
-    return get_swagger_ui_html(
-        openapi_url=openapi_url, title=f"{title} - API docs",
-        swagger_js_url=f"{_SWAGGER}/swagger-ui-bundle.js",
-        swagger_css_url=f"{_SWAGGER}/swagger-ui.css",
-        swagger_favicon_url=f"{_SWAGGER}/favicon-32x32.png",
-    )
+    return HTMLResponse(f"""<!doctype html>
+<html lang="en">
+<head>
+<meta charset="utf-8">
+<title>{escape(title)} - API docs</title>
+<link rel="stylesheet" href="{_SWAGGER}/swagger-ui.css">
+<link rel="icon" href="{_SWAGGER}/favicon-32x32.png">
+</head>
+<body data-openapi="{escape(openapi_url)}">
+<div id="swagger-ui"></div>
+<script src="{_SWAGGER}/swagger-ui-bundle.js"></script>
+<script src="{UI_PATH}/docs.js"></script>
+</body>
+</html>
+""")
 
 
 def install(app: FastAPI) -> set[str]:

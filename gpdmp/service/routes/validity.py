@@ -7,6 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, Query
 from fastapi.responses import JSONResponse
 
+from gpdmp.service.auth import READ, WORKER, needs
 from gpdmp.service.caches import AppCaches
 from gpdmp.service.db import ReadSession, WriteTransaction
 from gpdmp.service.routes import INVALID, WITH_BODY, Paged, error, location
@@ -25,6 +26,7 @@ router = APIRouter(prefix="/model/validity", tags=["model"])
 
 
 @router.post("", status_code=201, response_model=ValidityOut, operation_id="add_validity",
+             openapi_extra=needs(WORKER),
              responses={**WITH_BODY, **error(404, "unknown skill or model version"),
                         201: location("stored")})
 def add_validity(body: ValidityCreate, write: WriteTransaction, caches: AppCaches) -> JSONResponse:
@@ -36,6 +38,7 @@ def add_validity(body: ValidityCreate, write: WriteTransaction, caches: AppCache
 
 
 @router.get("", response_model=ValidityPage, operation_id="list_validity",
+            openapi_extra=needs(READ),
             responses={**INVALID, **error(404, "unknown skill or model version")})
 def list_validity(
     session: ReadSession,
@@ -49,6 +52,7 @@ def list_validity(
 
 
 @router.get("/{evaluation_id}", response_model=ValidityOut, operation_id="get_validity",
+            openapi_extra=needs(READ),
             responses={**INVALID, **error(404, "unknown validity evaluation")})
 def read_validity(evaluation_id: RowId, session: ReadSession) -> ValidityOut:
     return read_evaluation(session, evaluation_id)
