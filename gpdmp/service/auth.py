@@ -26,7 +26,7 @@ from __future__ import annotations
 import json
 import secrets
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -73,7 +73,7 @@ OPEN = Identity(None, ADMIN)  # every caller of a service without GPDMP_API_TOKE
 BOOTSTRAP = Identity(BOOTSTRAP_NAME, ADMIN)
 
 
-def caller(scope: dict[str, Any]) -> Identity:
+def caller(scope: Mapping[str, Any]) -> Identity:
     """The identity the middleware found for this request (OPEN without a token)."""
     return scope.get(IDENTITY_KEY, OPEN)
 

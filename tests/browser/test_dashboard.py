@@ -165,7 +165,7 @@ def test_validity_evaluations_show_as_bars_along_the_task_axis(seeded, open_page
     assert answer.status_code == 201, answer.text
     page, console = open_page(url + UI)
     wait_ready(page)
-    page.wait_for_function("gpdmp.plotData('validity')?.data[0].length === 2")
+    page.wait_for_function("() => gpdmp.plotData('validity')?.data[0].length === 2")
     plotted = page.evaluate("gpdmp.plotData('validity')")
     assert plotted["labels"][1:] == ["valid", "not valid"]
     assert plotted["data"] == [[0.36, 0.38], [1.0, None], [None, 0.4]]
@@ -200,6 +200,51 @@ def test_token_prompt_appears_and_the_token_stays_out_of_urls(live_server, seed_
     wait_ready(page)
     assert not dialog.is_visible()
     assert not [u for u in urls if token in u]
+    # The bootstrap token: scope admin, every action offered.
+    assert page.inner_text("#identity") == "token GPDMP_API_TOKEN \u00b7 scope admin"
+    assert page.locator("#job-form button[type=submit]").is_enabled()
+
+
+def test_a_read_token_sees_everything_and_may_change_nothing(live_server, seed_database,
+                                                             open_page, tmp_path):
+    """A read-scoped token (gpdmp-service token create --scope read): the page shows its name
+    and scope, disables the job form and offers no cancel; /docs shows Authorize (the bearer
+    scheme) and, like the dashboard, loads under its Content-Security-Policy without errors."""
+    from gpdmp.service import tokens
+    from gpdmp.service.db import make_engine, write_session
+
+    admin = "s3cret-token"
+    url = live_server(api_token=admin)  # its database: live0.sqlite3 (tests/conftest.py)
+    seed_database(url, admin)
+    engine = make_engine(f"sqlite:///{tmp_path / 'live0.sqlite3'}")
+    try:
+        with write_session(engine) as session:
+            reader = tokens.create(session, "viewer", "read")
+    finally:
+        engine.dispose()
+    queued = httpx.post(f"{url}/jobs", json={"task": {"length": 0.4}, "init": "demonstration"},
+                        headers={"Authorization": f"Bearer {admin}"})
+    assert queued.status_code == 202, queued.text
+    page, console = open_page(url + UI)
+    page.get_by_role("textbox", name="Token").fill(reader)
+    page.get_by_role("button", name="Use token").click()
+    wait_ready(page)
+    page.wait_for_selector("body[data-scope=read]")
+    assert page.inner_text("#identity") == "token viewer \u00b7 scope read"
+    assert page.locator("#primitives tbody tr").count() == 6  # reads work
+    job = page.locator(f"#jobs tr[data-job-id='{queued.json()['id']}']")
+    job.wait_for()
+    assert job.get_attribute("data-status") == "queued"
+    assert job.locator("button.cancel").count() == 0  # no cancel for a read token
+    assert page.locator("#job-form button[type=submit]").is_disabled()
+    assert "needs scope write" in page.inner_text("#job-form-status")
+    assert all("401" in e for e in console.errors), console.errors  # only the first requests
+
+    docs, docs_console = open_page(url + "/docs")
+    docs.wait_for_selector(".swagger-ui .info .title")
+    docs.get_by_role("button", name="Authorize").first.click()
+    docs.wait_for_selector(".auth-container input")  # the bearer scheme's token box
+    assert docs_console.errors == []  # no Content-Security-Policy violation either
 
 
 def test_narrow_screen_keeps_every_panel_inside_the_viewport(seeded, open_page):

@@ -95,7 +95,7 @@ def wait_plotted(page, plot: str, label: str, expected: list) -> None:
 def _open(open_page, url: str, skill: str):
     page, console = open_page(f"{url}/ui/?skill={skill}")
     page.wait_for_selector(f"body[data-ready=true][data-skill='{skill}']")
-    page.wait_for_function("gpdmp.plotData('pred-y')?.labels.includes('model')")
+    page.wait_for_function("() => gpdmp.plotData('pred-y')?.labels.includes('model')")
     return page, console
 
 
@@ -140,12 +140,12 @@ def test_a_two_parameter_task_has_an_input_per_parameter_and_a_task_plane(skills
 
     # Along another parameter: the task-axis plot follows the chosen one.
     page.select_option("#task-axis", label="height (m)")
-    page.wait_for_function("gpdmp.plotData('task').labels[0] === 'height (m)'")
+    page.wait_for_function("() => gpdmp.plotData('task').labels[0] === 'height (m)'")
     assert page.evaluate("gpdmp.plotData('task').data[0]") == sorted(
         p["task"]["height"] for p in stored)
 
     # Validity: where the version was tested, in the task plane.
-    page.wait_for_function("gpdmp.plotData('validity-plane')?.data[1][0].length === 1")
+    page.wait_for_function("() => gpdmp.plotData('validity-plane')?.data[1][0].length === 1")
     validity = page.evaluate("gpdmp.plotData('validity-plane')")
     assert validity["data"][1:] == [[[1.3], [0.2]], [[1.7], [0.3]]]
     # The heat map under the dots: a cell per task, its value successes / trials, as wide as the

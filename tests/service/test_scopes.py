@@ -9,7 +9,7 @@ import sqlalchemy as sa
 
 from gpdmp.service import tokens
 from gpdmp.service.app import create_app
-from gpdmp.service.auth import GRANTS, PUBLIC, SCOPE_KEY, SCOPES
+from gpdmp.service.auth import GRANTS, PUBLIC, SCOPE_KEY, SCOPES, Identity
 from gpdmp.service.cli import main as cli_main
 from gpdmp.service.config import Settings
 from gpdmp.service.db import make_engine, read_session, write_session
@@ -185,7 +185,7 @@ def test_token_store(migrated_url):
             stored = connection.execute(sa.text("SELECT name, scope, token_hash FROM api_tokens")
                                         ).one()
         assert stored == ("robot-3", "worker", tokens.digest(token)) and token not in stored
-        assert tokens.lookup(engine, tokens.digest(token)).scope == "worker"
+        assert tokens.lookup(engine, tokens.digest(token)) == Identity("robot-3", "worker")
         with write_session(engine) as session:
             first = tokens.revoke(session, "robot-3").revoked_at
             assert tokens.revoke(session, "robot-3").revoked_at == first  # again: unchanged

@@ -31,6 +31,8 @@ function askToken(message) {
       dialog.close();
       pendingToken = null;
       resolve();
+      // Another token may have another scope: the page asks GET /auth/me again (main.js).
+      document.dispatchEvent(new Event("gpdmp-token"));
     };
     dialog.showModal();
     input.focus();

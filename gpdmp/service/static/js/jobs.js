@@ -18,6 +18,7 @@ let selected = null;     // job id whose learning curve is plotted
 let jobs = [];
 let timer = null;
 let stateRef = null;
+let allowed = { submit: true, cancel: true };  // what the tab's token may do (permit)
 
 export async function init(state, available) {
   enabled = available;
@@ -35,6 +36,18 @@ export async function init(state, available) {
     const link = event.target.closest("a[data-job]");
     if (link) select(Number(link.dataset.job));
   });
+}
+
+// What the tab's token may do (js/access.js): without `submit` the form is disabled and says
+// why; without `cancel` no cancel buttons.
+export function permit(what, me) {
+  allowed = what;
+  if (!enabled) return;
+  const form = $("#job-form");
+  for (const control of form.elements) control.disabled = !what.submit;
+  $("#job-form-status").textContent = what.submit ? ""
+    : `token ${me.name} (scope ${me.scope}) cannot queue jobs: that needs scope write`;
+  render();
 }
 
 // A new skill: one number box per task component, starting at the prediction's task.
@@ -113,6 +126,7 @@ function resultCell(job) {
 }
 
 function render() {
+  if (!stateRef?.skill) return;  // permit() before the first skill is loaded
   const shown = [...jobs].reverse().slice(0, SHOWN);
   fill($("#jobs tbody"), shown.map((job) => h("tr", {
     id: `job-${job.id}`, class: job.id === selected ? "selected" : null,
@@ -129,7 +143,7 @@ function render() {
   h("td", {}, resultCell(job)),
   h("td", {},
     h("button", { type: "button", onclick: () => select(job.id), "aria-label": `learning curve of job ${job.id}` }, "curve"),
-    ended(job) ? null
+    ended(job) || !allowed.cancel ? null
       : h("button", { type: "button", class: "cancel", onclick: () => cancel(job.id), "aria-label": `cancel job ${job.id}` }, "cancel")))));
   const job = jobs.find((j) => j.id === selected) ?? shown[0];
   const curve = job?.progress?.curve ?? [];

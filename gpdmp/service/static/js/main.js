@@ -3,6 +3,7 @@
 // What a skill is (its task components, its DMP dimensions) comes from GET /skills/{name}; which
 // prediction methods and job options exist from the OpenAPI document. `?skill=NAME` opens that
 // skill.
+import * as access from "./access.js";
 import { api, apiAll } from "./api.js";
 import { $, h, setStatus } from "./dom.js";
 import * as jobs from "./jobs.js";
@@ -89,13 +90,23 @@ async function poll() {
 }
 
 async function start() {
-  const [skills, openapi] = await Promise.all([api("/skills"), api("/openapi.json")]);
+  const [skills, openapi, me] = await Promise.all([api("/skills"), api("/openapi.json"),
+    access.whoami()]);
   Object.assign(state, fromOpenApi(openapi));
+  const permit = (identity) => {
+    access.show(identity);
+    jobs.permit({
+      submit: access.allows(openapi, identity, "post", "/jobs"),
+      cancel: access.allows(openapi, identity, "post", "/jobs/{job_id}/cancel"),
+    }, identity);
+  };
+  document.addEventListener("gpdmp-token", () => access.whoami().then(permit).catch(fail));
   prediction.init(state, () => primitives.markTask(state));
   prediction.methods(state);
   validity.init(state);
   // The jobs panel appears only where the service has the job queue (its OpenAPI says so).
   await jobs.init(state, "/jobs" in openapi.paths);
+  permit(me);
   const select = $("#skill");
   select.replaceChildren(...skills.map((s) => h("option", { value: s.name }, s.name)));
   select.addEventListener("change", () => loadSkill(select.value).catch(fail));
