@@ -11,6 +11,8 @@ parse error, as it would for a user.
 from __future__ import annotations
 
 import importlib
+import inspect
+import typing
 import subprocess
 import sys
 
@@ -50,6 +52,12 @@ def generated(tmp_path, start_server):
             del sys.modules[name]
 
 
+def _client_types(function) -> list[str]:
+    """The class names the ``client`` parameter of a generated function accepts."""
+    annotation = inspect.signature(function).parameters["client"].annotation
+    return sorted(t.__name__ for t in typing.get_args(annotation) or (annotation,))
+
+
 def test_generated_client_inserts_predicts_and_parses_errors(generated, primitive_body):
     module, server = generated
     client_module = module("client")
@@ -59,6 +67,10 @@ def test_generated_client_inserts_predicts_and_parses_errors(generated, primitiv
     predict = module("api.predict.predict")
     get_primitive = module("api.primitives.get_primitive")
     client = client_module.AuthenticatedClient(base_url=server.url, token=TOKEN, timeout=30.0)
+    # The document's bearer scheme: secured operations take only the client with a token,
+    # /health (security: []) either.
+    assert _client_types(predict.sync) == ["AuthenticatedClient"]
+    assert _client_types(module("api.health.health").sync) == ["AuthenticatedClient", "Client"]
 
     with client:
         skill = get_skill.sync(name="ball-in-cup", client=client)  # seeded at start

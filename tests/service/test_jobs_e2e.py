@@ -15,6 +15,8 @@ from pathlib import Path
 import httpx
 import pytest
 
+from gpdmp.service import tokens
+from gpdmp.service.db import make_engine, write_session
 from gpdmp.service.migrate import upgrade
 from gpdmp.worker.local import start_worker
 
@@ -246,12 +248,24 @@ def cli(*args: str, env: dict[str, str]) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)
-def test_cli_submit_wait_status_cancel_with_a_token(serve, workers):
+def test_cli_submit_wait_status_cancel_with_a_token(serve, workers, database_url):
+    """Scoped tokens end to end: the worker process runs its job with a `worker` token, the
+    user's CLI submits and cancels with a `write` token; the robot's token cannot submit."""
     server = serve(api_token="s3cret")
-    env = {"GPDMP_SERVICE_URL": server.url, "GPDMP_API_TOKEN": "s3cret"}
+    engine = make_engine(database_url)
+    try:
+        with write_session(engine) as session:
+            robot = tokens.create(session, "robot-1", "worker")
+            user = tokens.create(session, "lab-user", "write")
+    finally:
+        engine.dispose()
+    env = {"GPDMP_SERVICE_URL": server.url, "GPDMP_API_TOKEN": user}
     refused = cli("status", env={**env, "GPDMP_API_TOKEN": "wrong"})
     assert refused.returncode == 1 and "401" in refused.stderr
-    workers.start(server.url, "w1", token="s3cret")
+    not_allowed = cli("submit", "--length", "0.37", env={**env, "GPDMP_API_TOKEN": robot})
+    assert not_allowed.returncode == 1 and "403" in not_allowed.stderr
+    assert "needs scope 'write'" in not_allowed.stderr
+    workers.start(server.url, "w1", token=robot)
     done = cli("submit", "--length", "0.37", "--init", "demonstration", "--max-rollouts", "150",
                "--wait", env=env)
     assert done.returncode == 0, done.stderr[-2000:]
