@@ -23,7 +23,9 @@ database, hashed (gpdmp.service.tokens). Without GPDMP_API_TOKEN the service is 
 
 from __future__ import annotations
 
+import hashlib
 import json
+import re
 import secrets
 import time
 from collections.abc import Callable, Iterable, Mapping
@@ -46,7 +48,14 @@ SCOPE_KEY = "x-required-scope"  # in each operation of the OpenAPI document
 BOOTSTRAP_NAME = "GPDMP_API_TOKEN"  # the name the bootstrap token goes by (not a valid token name)
 IDENTITY_KEY = "gpdmp.identity"  # where the middleware leaves the caller in the ASGI scope
 
+# What gpdmp.service.tokens.new_token makes: the prefix and 32 random bytes in URL-safe base64.
+TOKEN_FORMAT = re.compile(rb"gpdmp_[A-Za-z0-9_-]{43}")
 DETAIL = "missing, unknown or revoked bearer token (Authorization: Bearer <token>)"
+
+
+def digest(token: str | bytes) -> str:
+    """SHA-256 of a token, hex (64 characters): what the database stores (gpdmp.service.tokens)."""
+    return hashlib.sha256(token.encode() if isinstance(token, str) else token).hexdigest()
 
 
 def needs(scope: str) -> dict[str, Any]:
@@ -149,8 +158,8 @@ class ScopedTokens:
     async def _identity(self, scope, given: bytes) -> Identity | None:
         if secrets.compare_digest(given, self.token):
             return BOOTSTRAP
-        from gpdmp.service.tokens import digest
-
+        if not TOKEN_FORMAT.fullmatch(given):  # no database lookup for what no token can be
+            return None
         key = digest(given)
         now = time.monotonic()
         cached = self._cache.get(key)

@@ -10,7 +10,6 @@ every row's hash, at ~100 ms of CPU each, per request (a lever for anyone sendin
 from __future__ import annotations
 
 import datetime as dt
-import hashlib
 import re
 import secrets
 
@@ -18,7 +17,7 @@ from sqlalchemy import Engine, func, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from gpdmp.service.auth import SCOPES, Identity
+from gpdmp.service.auth import SCOPES, Identity, digest
 from gpdmp.service.db import read_session
 from gpdmp.service.tables import ApiToken, utcnow
 
@@ -35,11 +34,6 @@ class TokenError(ValueError):
 
 def new_token() -> str:
     return PREFIX + secrets.token_urlsafe(32)
-
-
-def digest(token: str | bytes) -> str:
-    """SHA-256 of the token, hex (64 characters)."""
-    return hashlib.sha256(token.encode() if isinstance(token, str) else token).hexdigest()
 
 
 def create(session: Session, name: str, scope: str, *, now: dt.datetime | None = None) -> str:

@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import importlib
 import inspect
-import typing
 import subprocess
 import sys
+import typing
 
 import pytest
 

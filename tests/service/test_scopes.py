@@ -9,7 +9,7 @@ import sqlalchemy as sa
 
 from gpdmp.service import tokens
 from gpdmp.service.app import create_app
-from gpdmp.service.auth import GRANTS, PUBLIC, SCOPE_KEY, SCOPES, Identity
+from gpdmp.service.auth import GRANTS, PUBLIC, SCOPE_KEY, SCOPES, TOKEN_FORMAT, Identity
 from gpdmp.service.cli import main as cli_main
 from gpdmp.service.config import Settings
 from gpdmp.service.db import make_engine, read_session, write_session
@@ -172,7 +172,7 @@ def test_token_store(migrated_url):
     try:
         with write_session(engine) as session:
             token = tokens.create(session, "robot-3", "worker")
-            assert token.startswith("gpdmp_") and len(token) >= 6 + 43
+            assert TOKEN_FORMAT.fullmatch(token.encode())  # the middleware's cheap check
             with pytest.raises(tokens.TokenError, match="exists"):
                 tokens.create(session, "robot-3", "read")
             with pytest.raises(tokens.TokenError, match="bad scope"):
