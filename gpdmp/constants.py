@@ -36,3 +36,7 @@ JOB_INITS: tuple[JobInit, ...] = get_args(JobInit)
 JobStatus = Literal["queued", "running", "done", "failed", "dead", "cancelled"]
 JOB_STATUSES: tuple[JobStatus, ...] = get_args(JobStatus)
 ENDED_STATUSES: tuple[JobStatus, ...] = ("done", "failed", "dead", "cancelled")
+
+# The scopes of an API token (what each grants: gpdmp.service.auth.GRANTS).
+TokenScope = Literal["read", "worker", "write", "admin"]
+SCOPES: tuple[TokenScope, ...] = get_args(TokenScope)

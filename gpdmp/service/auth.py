@@ -35,8 +35,9 @@ from typing import Any
 import anyio.to_thread
 from starlette.routing import compile_path
 
-READ, WORKER, WRITE, ADMIN = "read", "worker", "write", "admin"
-SCOPES = (READ, WORKER, WRITE, ADMIN)
+from gpdmp.constants import SCOPES
+
+READ, WORKER, WRITE, ADMIN = SCOPES  # in this order (gpdmp.constants.TokenScope)
 PUBLIC = "public"  # declared by /health only: no token needed
 GRANTS: dict[str, frozenset[str]] = {
     READ: frozenset({READ}),

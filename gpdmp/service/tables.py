@@ -34,8 +34,7 @@ from sqlalchemy.dialects.postgresql import JSONB
 from sqlalchemy.orm import DeclarativeBase, Mapped, column_property, mapped_column
 from sqlalchemy.types import TypeDecorator
 
-from gpdmp.constants import JOB_STATUSES, JobStatus
-from gpdmp.service.auth import SCOPES
+from gpdmp.constants import JOB_STATUSES, SCOPES, JobStatus
 
 # JSONB on PostgreSQL (indexable, compact), JSON text elsewhere.
 JSONType = JSON().with_variant(JSONB(), "postgresql")

@@ -3,23 +3,20 @@ shows it and hides what the scope does not allow)."""
 
 from __future__ import annotations
 
-from typing import Literal, get_args
-
 from fastapi import APIRouter, Request
 from pydantic import BaseModel, Field
 
-from gpdmp.service.auth import READ, SCOPES, caller, needs
+from gpdmp.constants import SCOPES, TokenScope
+from gpdmp.service.auth import READ, caller, needs
 
 router = APIRouter(prefix="/auth", tags=["auth"])
-Scope = Literal["read", "worker", "write", "admin"]
-assert get_args(Scope) == SCOPES  # one list of scopes (gpdmp.service.auth)
 
 
 class Me(BaseModel):
     name: str | None = Field(description="the token's name; GPDMP_API_TOKEN for the bootstrap "
                              "token; null when the service needs no token")
-    scope: Scope
-    grants: list[Scope] = Field(description="the scopes this one includes: an operation that "
+    scope: TokenScope
+    grants: list[TokenScope] = Field(description="the scopes this one includes: an operation that "
                                 "declares one of them (x-required-scope) is allowed")
 
 
