@@ -86,6 +86,29 @@ def _token(settings: Settings, args: argparse.Namespace) -> int:
         engine.dispose()
 
 
+def _open_with_tokens(settings: Settings) -> str | None:
+    """The start-up refusal of tokens in the database without GPDMP_API_TOKEN, as one line
+    before uvicorn starts (the application checks it again; an unmigrated database is its
+    to report)."""
+    if settings.token is not None:
+        return None
+    from sqlalchemy.exc import SQLAlchemyError
+
+    from gpdmp.service import tokens
+    from gpdmp.service.db import make_engine
+
+    engine = make_engine(settings.resolved_database_url)
+    try:
+        tokens.refuse_open_with_tokens(engine, None)
+    except tokens.OpenWithTokens as exc:
+        return str(exc)
+    except SQLAlchemyError:  # e.g. not migrated: the application says what to run
+        return None
+    finally:
+        engine.dispose()
+    return None
+
+
 LOG_LEVELS = ("critical", "error", "warning", "info", "debug", "trace")  # uvicorn's
 
 
@@ -121,6 +144,10 @@ def _serve(settings: Settings, workers: int, log_level: str, access_log: bool) -
         # Embedded database: nothing else can run its migrations. With PostgreSQL migrating is a
         # separate deployment step, so that several servers never race to migrate.
         _migrate(settings)
+    refused = _open_with_tokens(settings)
+    if refused:
+        print(f"gpdmp-service: {refused}", file=sys.stderr)
+        return 2
     # Worker processes read the settings from the environment again.
     os.environ["GPDMP_HOST"], os.environ["GPDMP_PORT"] = settings.host, str(settings.port)
     os.environ["GPDMP_DATABASE_URL"] = settings.resolved_database_url

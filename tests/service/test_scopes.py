@@ -244,6 +244,18 @@ def test_token_cli(migrated_url, monkeypatch, capsys):
     assert row.split()[-1] != "-"  # the revocation time
 
 
+@pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)  # serve migrates SQLite
+def test_serve_refuses_tokens_without_bootstrap_in_one_line(migrated_url, monkeypatch, capsys):
+    monkeypatch.setenv("GPDMP_DATABASE_URL", migrated_url)
+    monkeypatch.delenv("GPDMP_API_TOKEN", raising=False)
+    assert cli_main(["token", "create", "--scope", "read", "--name", "viewer"]) == 0
+    capsys.readouterr()
+    assert cli_main(["serve", "--port", "0"]) == 2  # before uvicorn starts
+    err = capsys.readouterr().err
+    assert "1 active API token(s) but GPDMP_API_TOKEN is not set" in err
+    assert "Traceback" not in err
+
+
 def test_token_cli_on_an_unmigrated_database(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("GPDMP_DATABASE_URL", f"sqlite:///{tmp_path / 'empty.sqlite3'}")
     assert cli_main(["token", "list"]) == 1
