@@ -9,6 +9,7 @@ import sys
 
 from pydantic import ValidationError
 
+from gpdmp.constants import SCOPES
 from gpdmp.service.config import Settings
 
 
@@ -38,7 +39,7 @@ def _token(settings: Settings, args: argparse.Namespace) -> int:
     from sqlalchemy.exc import SQLAlchemyError
 
     from gpdmp.service import tokens
-    from gpdmp.service.auth import GRANTS, SCOPES
+    from gpdmp.service.auth import GRANTS
     from gpdmp.service.db import make_engine, read_session, write_session
     from gpdmp.service.migrate import check_schema
 
@@ -184,7 +185,7 @@ def main(argv: list[str] | None = None) -> int:
     token_sub = token.add_subparsers(dest="token_command", required=True)
     create = token_sub.add_parser("create", help="make a token; prints it once (stdout)")
     create.add_argument("--name", required=True, help="unique name, e.g. robot-3 (never reused)")
-    create.add_argument("--scope", required=True, choices=("read", "worker", "write", "admin"),
+    create.add_argument("--scope", required=True, choices=SCOPES,
                         help="read: GETs; worker: the job protocol and validity posts; write: "
                         "primitives and jobs; admin: everything (skills, retractions, tokens)")
     token_sub.add_parser("list", help="every token: name, scope, created, revoked")
