@@ -18,8 +18,11 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+from gpdmp.campaign import VALID_RATE
+
+__all__ = ["MARGIN", "VALID_RATE", "verdict"]
+
 MARGIN = 0.1
-VALID_RATE = 0.9   # as ball-in-cup's experiments (gpdmp.environments.ball_in_cup.experiments)
 
 
 def verdict(model: Sequence[float], baseline: Sequence[float], margin: float = MARGIN) -> str:

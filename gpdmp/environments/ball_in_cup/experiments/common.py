@@ -3,10 +3,12 @@
 - Held-out validity: a policy's success rate at a length is measured on ``streams`` held-out
   perturbation streams (``gpdmp.environments.ball_in_cup.environment.STREAMS.heldout(k)``)
   of ``draws`` rollouts each, never seen by any learner; it is *valid* there when the success
-  rate is at least ``VALID_RATE``. The paper's test (10 consecutive successes) passes a policy of
-  true rate p with probability p^10 (0.35 at p = 0.9); a rate over several streams is the steadier
-  verdict, and each stream's pass/fail of the paper's test is reported beside it.
-- A validity range is the contiguous run of valid lengths around a reference length.
+  rate is at least ``VALID_RATE`` (``gpdmp.campaign.VALID_RATE``, the one threshold). The
+  paper's test (10 consecutive successes) passes a policy of true rate p with probability p^10
+  (0.35 at p = 0.9); a rate over several streams is the steadier verdict, and each stream's
+  pass/fail of the paper's test is reported beside it.
+- A validity range is the contiguous run of valid lengths around a reference length; the widest
+  run is a campaign's coverage (``gpdmp.campaign.coverage``, the same runs).
 - Learning numbers: exploration rollouts (the paper's count, 11 initial included) and stopping
   test rollouts are reported separately, and their sum; a run that hits the cap counts as
   ">= cap" (its number is the cap, with ``converged`` false).
@@ -19,11 +21,13 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from gpdmp.campaign import VALID_RATE, valid_runs
 from gpdmp.constants import N_VALIDITY
 from gpdmp.environments.ball_in_cup.environment import BallInCupEnvironment
 from gpdmp.worker.learn import Learned
 
-VALID_RATE = 0.9
+__all__ = ["VALID_RATE", "grid", "imitation_at", "learned_summary", "n_valid", "range_stats",
+           "stats", "sweep", "valid_range"]
 
 
 def grid(lo: float, hi: float, step: float) -> list[float]:
@@ -49,19 +53,9 @@ def sweep(env: BallInCupEnvironment, config, weights: np.ndarray,
 
 
 def valid_range(result: dict, at: float | None = None) -> list[float] | None:
-    """[lo, hi] (m): the contiguous valid run containing ``at`` (None = the widest run)."""
-    lengths, valid = result["lengths"], result["valid"]
-    runs: list[tuple[float, float]] = []
-    i = 0
-    while i < len(valid):
-        if valid[i]:
-            j = i
-            while j + 1 < len(valid) and valid[j + 1]:
-                j += 1
-            runs.append((lengths[i], lengths[j]))
-            i = j + 1
-        else:
-            i += 1
+    """[lo, hi] (m): the contiguous valid run containing ``at`` (None = the widest run: the
+    coverage of ``gpdmp.campaign.coverage``)."""
+    runs = valid_runs(result["lengths"], result["valid"])
     if at is not None:
         runs = [r for r in runs if r[0] - 1e-9 <= at <= r[1] + 1e-9]
     if not runs:
