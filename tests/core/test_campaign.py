@@ -164,8 +164,8 @@ def test_random_plan_is_uniform_in_range_and_reproducible():
     xs = lengths([s.task for s in a])
     assert all(0.30 <= x <= 0.45 for x in xs)
     assert min(abs(p - q) for i, p in enumerate(xs) for q in xs[i + 1:]) >= 0.015 - 1e-9
-    many = [next_steps("random", state, 1, np.random.default_rng(s))[0].task["length"]
-            for s in range(200)]
+    many = lengths([next_steps("random", state, 1, np.random.default_rng(s))[0].task
+                    for s in range(200)])
     assert 0.35 < np.mean(many) < 0.40 and min(many) < 0.32 and max(many) > 0.43
 
 
@@ -181,7 +181,8 @@ def test_active_picks_the_high_variance_end(peak):
     state = CampaignState(RANGE, learned=[LearnedTask({"length": 0.37}, 40)], model_version=1,
                           validating=1, variance=synthetic_variance(peak))
     (step,) = next_steps("active", state, 1)
-    assert step.kind == "learn" and step.task["length"] == pytest.approx(peak)
+    assert step.kind == "learn" and step.task is not None
+    assert step.task["length"] == pytest.approx(peak)
     assert step.score > 0 and "variance 1.00" in step.reason
 
 
@@ -199,7 +200,7 @@ def test_active_does_not_relearn_or_pick_covered_tasks():
     k41 = lengths(cands).index(0.41)
     assert parts["score"][k41] == 0                               # learned, not re-learned
     (step,) = next_steps("active", state, 1)
-    assert step.task["length"] == pytest.approx(0.42)             # next to the covered range
+    assert step.task is not None and step.task["length"] == pytest.approx(0.42)  # next to B
 
 
 def test_active_batch_picks_distinct_neighbourhoods():
