@@ -421,7 +421,12 @@ def markdown(doc: dict) -> str:
             cells.append(f"{_num(tc[th1])} / {_num(tc[th2])} ({r['rollouts']['total']}); "
                          f"{cpt[th1]:.2f} / {cpt[th2]:.2f}")
         lines.append(f"| {seed} | " + " | ".join(cells) + " |")
+    m, v = doc.get("machine") or {}, doc.get("versions") or {}
     lines += ["", "![coverage against trials](coverage.png)", "",
+              f"Machine: {m.get('platform', '?')}, {m.get('cpus', '?')} CPUs, Python "
+              f"{m.get('python', '?')}" + (" (recorded after the run, same machine)"
+                                            if m.get("recorded_after_run") else "")
+              + f"; MuJoCo {v.get('mujoco', '?')}, NumPy {v.get('numpy', '?')}.", "",
               f"Wall time {doc['total_wall_s']:.0f} s with {doc['workers']} process(es); "
               f"CPU time of the campaigns {doc['total_cpu_s']:.0f} s (the machine was shared)."]
     return "\n".join(lines) + "\n"
@@ -531,7 +536,7 @@ def run(settings: Settings, out: Path, progress: Callable[[str], None] = print,
     import mujoco
 
     doc = {"settings": dataclasses.asdict(settings), "protocol": protocol_record(),
-           "level": runs[0]["level"] if runs else None,
+           "level": runs[0]["level"] if runs else None, "machine": machine(),
            "versions": {"mujoco": mujoco.__version__, "numpy": np.__version__},
            "workers": workers, "runs": runs, "summary": summarize(runs, settings),
            "total_wall_s": round(time.perf_counter() - t0, 1),
@@ -541,6 +546,15 @@ def run(settings: Settings, out: Path, progress: Callable[[str], None] = print,
     figure(doc, out / "coverage.png")
     (out / "results.md").write_text(markdown(doc))
     return doc
+
+
+def machine() -> dict[str, Any]:
+    """Where it ran: platform, processor, CPU count, Python."""
+    import os
+    import platform
+
+    return {"platform": platform.platform(), "processor": platform.processor() or None,
+            "cpus": os.cpu_count(), "python": platform.python_version()}
 
 
 def _parser() -> argparse.ArgumentParser:
