@@ -44,9 +44,19 @@ def test_ratios_and_verdict_words():
     assert exp.coverage_verdict([0.5] * 8, [0.25] * 8)["verdict"] == "more coverage per trial"
 
 
-def test_bad_arguments_exit_2(tmp_path, capsys):
+def test_bad_arguments_and_a_missing_extra_exit_2(monkeypatch, tmp_path, capsys):
+    import importlib.util
+
     assert main(["experiment", "campaigns", "--out", str(tmp_path), "--seeds", "x"]) == 2
     assert "seeds must be" in capsys.readouterr().err
+    assert main(["experiment", "campaigns", "--out", str(tmp_path), "--workers", "0"]) == 2
+    assert "--workers must be in [1, 16]" in capsys.readouterr().err
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "mujoco" else real(name, *a))
+    assert main(["experiment", "campaigns", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "experiment campaigns" in err and "gpdmp[experiments]" in err
     assert not (tmp_path / "campaigns.json").exists()
 
 
