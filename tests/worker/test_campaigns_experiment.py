@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from gpdmp.environments.ball_in_cup.experiments import campaigns as exp
+from gpdmp.environments.ball_in_cup.experiments import campaigns_report as rep
 from gpdmp.worker.cli import main
 
 
@@ -34,14 +35,14 @@ def test_ratios_and_verdict_words():
     covered = lambda t, total=1200: {"trials_to_cover": {"0.9": t}, "rollouts": {"total": total}}  # noqa: E731
     a = [covered(300), covered(None), covered(200), covered(None)]
     b = [covered(600), covered(500), covered(None, 1250), covered(None)]
-    assert exp.trial_ratios(a, b, "0.9") == [0.5, float("inf"), 200 / 1250, None]
-    assert exp.goal_verdict([0.5] * 8)["verdict"] == "met"
-    assert exp.goal_verdict([0.9] * 8)["verdict"] == "partly"      # clearly fewer, not 30 %
-    assert exp.goal_verdict([0.5, 0.6, 2.0, 3.0, 0.4, 5.0])["verdict"] == "not met"
-    assert exp.goal_verdict([0.5, None, None, None, None, 0.5, 0.5])["verdict"] == "not testable"
-    stats = exp.median_ci([1.0, float("inf"), float("inf")])
+    assert rep.trial_ratios(a, b, "0.9") == [0.5, float("inf"), 200 / 1250, None]
+    assert rep.goal_verdict([0.5] * 8)["verdict"] == "met"
+    assert rep.goal_verdict([0.9] * 8)["verdict"] == "partly"      # clearly fewer, not 30 %
+    assert rep.goal_verdict([0.5, 0.6, 2.0, 3.0, 0.4, 5.0])["verdict"] == "not met"
+    assert rep.goal_verdict([0.5, None, None, None, None, 0.5, 0.5])["verdict"] == "not testable"
+    stats = rep.median_ci([1.0, float("inf"), float("inf")])
     assert stats["median"] == float("inf") and not np.isnan(stats["ci95"]).any()
-    assert exp.coverage_verdict([0.5] * 8, [0.25] * 8)["verdict"] == "more coverage per trial"
+    assert rep.coverage_verdict([0.5] * 8, [0.25] * 8)["verdict"] == "more coverage per trial"
 
 
 def test_bad_arguments_and_a_missing_extra_exit_2(monkeypatch, tmp_path, capsys):
