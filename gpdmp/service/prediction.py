@@ -14,6 +14,7 @@ from sqlalchemy.orm import Session
 from gpdmp.baselines import Estimator, make_estimator
 from gpdmp.dmp import DMP
 from gpdmp.model import PolynomialModel
+from gpdmp.safety import peaks
 from gpdmp.service.errors import Conflict, Invalid
 from gpdmp.service.fitting import StackCache, members
 from gpdmp.service.repository import get_version
@@ -155,8 +156,11 @@ def _check_finite(values: np.ndarray, spec: SkillSpec) -> None:
 
 
 def predict(session: Session, predictors: PredictorCache, spec: SkillSpec, version: int,
-            task: np.ndarray, *, method: str, trajectory: bool, max_gpr: int) -> Prediction:
-    """Weights [D, N] for ``task`` [P] from model version ``version`` (Conflict while it is 0)."""
+            task: np.ndarray, *, method: str, trajectory: bool, max_gpr: int,
+            alias: str | None = None) -> Prediction:
+    """Weights [D, N] for ``task`` [P] from model version ``version`` (Conflict while it is 0),
+    with the safety gate's verdict on the trajectory they imply (gpdmp.safety) when the skill
+    declares its robot's limits."""
     predictor = predictors.get(session, spec, version, method, max_gpr=max_gpr)
     with np.errstate(over="ignore", invalid="ignore"):  # checked: _check_finite
         weights = predictor.estimator.predict(task[None])[0]  # [D, N]
@@ -173,7 +177,16 @@ def predict(session: Session, predictors: PredictorCache, spec: SkillSpec, versi
         extrapolation=bool(np.any(task < lo) or np.any(task > hi)),
         in_nominal_range=spec.in_nominal_range(task),
         method=cast(Method, method),  # checked against METHODS by the route
+        alias=alias,
+        within_limits=None,
+        peaks=None,
+        violations=[],
     )
+    if spec.limits is not None:
+        found = peaks(spec.config, weights[None])
+        result.within_limits = bool(found.within(spec.limits)[0])
+        result.peaks = found.to_dict()
+        result.violations = found.violations(spec.limits)
     if trajectory:
         with np.errstate(over="ignore", invalid="ignore"):
             rollout = DMP(spec.config, weights).rollout()

@@ -33,6 +33,7 @@ from gpdmp.constants import MAX_JOB_ROLLOUTS, MAX_ROLLOUTS, JobInit, JobStatus, 
 from gpdmp.selection import SelectionSettings
 from gpdmp.service.types import (
     DbInt,
+    AliasName,
     DimensionName,
     ParameterName,
     SkillName,
@@ -42,7 +43,7 @@ from gpdmp.service.types import (
 
 Source = Literal["demonstration", "learned", "manual"]
 # Query parameters of GET /predict beside the task's own: no task parameter may take these names.
-PREDICT_OPTIONS = frozenset({"skill", "method", "version", "include"})
+PREDICT_OPTIONS = frozenset({"skill", "method", "version", "alias", "include"})
 # strict: "0.37" or true are not numbers here (lax mode would convert them).
 Finite = Annotated[float, Field(allow_inf_nan=False, strict=True)]
 
@@ -137,6 +138,35 @@ class DMPDefinition(Strict):
         return self
 
 
+PeakLimit = Annotated[Finite, Field(gt=0, le=1e9)]
+Extent = Annotated[list[Coordinate], Field(min_length=2, max_length=2)]
+
+
+class SafetyDefinition(Strict):
+    """The robot's limits per DMP dimension (gpdmp.safety.RobotLimits): every policy of the
+    skill is checked against them (GET /predict reports it, a worker never executes a policy
+    outside them)."""
+
+    description: Annotated[str, safe_text(2000)] = Field(
+        default="", description="where the limits come from and their margins")
+    velocity: dict[DimensionName, PeakLimit] = Field(
+        max_length=MAX_DIMS, description="per dimension the largest |velocity|, m/s")
+    acceleration: dict[DimensionName, PeakLimit] = Field(
+        max_length=MAX_DIMS, description="per dimension the largest |acceleration|, m/s^2")
+    jerk: dict[DimensionName, PeakLimit] = Field(
+        max_length=MAX_DIMS, description="per dimension the largest |jerk|, m/s^3")
+    workspace: dict[DimensionName, Extent] = Field(
+        max_length=MAX_DIMS, description="per dimension the box [lo, hi] positions stay in, m")
+
+    @field_validator("workspace")
+    @classmethod
+    def _ordered(cls, value: dict[str, list[float]]) -> dict[str, list[float]]:
+        for axis, (lo, hi) in value.items():
+            if not lo < hi:
+                raise ValueError(f"{axis}: lower bound must be below upper bound")
+        return value
+
+
 def _json_form(hint: Any) -> Any:
     """A core annotation as JSON carries it: a tuple is a JSON array, read as a list (strict
     mode reads nothing else as a list); constraints and unions are kept."""
@@ -199,6 +229,8 @@ class SkillCreate(Strict):
     max_abs_weight: Annotated[Positive, Field(le=MAX_ABS_WEIGHT_LIMIT)] = Field(
         default=DEFAULT_MAX_ABS_WEIGHT, description="largest |weight| a primitive of this "
         "skill may have (422 above); bounds the numbers every fit works with")
+    safety: SafetyDefinition | None = Field(
+        default=None, description="the robot's limits; none: policies are not checked")
 
     @field_validator("parameters")
     @classmethod
@@ -229,6 +261,15 @@ class SkillCreate(Strict):
                              f"components gives {basis} basis functions, above {MAX_BASIS}")
         return self
 
+    @model_validator(mode="after")
+    def _safety_axes(self) -> SkillCreate:
+        if self.safety is not None:
+            for name in ("velocity", "acceleration", "jerk", "workspace"):
+                if set(getattr(self.safety, name)) != set(self.dmp.dims):
+                    raise ValueError(f"safety.{name} must name exactly the DMP dims "
+                                     f"{self.dmp.dims}")
+        return self
+
 
 # Rows stored before the edge refused lone surrogates (issue 8) are answered escaped.
 Escaped = BeforeValidator(encodable_json)
@@ -241,6 +282,8 @@ class SkillOut(BaseModel):
     dmp: Annotated[dict[str, Any], Escaped]
     selection: Annotated[dict[str, Any], Escaped]
     max_abs_weight: float
+    safety: Annotated[dict[str, Any], Escaped] | None = Field(
+        description="the robot's limits (SafetyDefinition); null: none declared")
     current_version: int
     created_at: dt.datetime
 
@@ -300,6 +343,22 @@ class PrimitiveWrite(BaseModel):
     model_version: ModelVersionSummary | None
 
 
+class AliasSet(Strict):
+    version: Annotated[int, Field(ge=1, le=2**31 - 1, strict=True)] = Field(
+        description="the model version the alias pins")
+
+
+class AliasOut(BaseModel):
+    skill: str
+    alias: str
+    version: int = Field(description="the model version it pins")
+    retracted: list[int] = Field(
+        description="retracted primitives that version was fitted on (retracted after the "
+        "alias was set; empty: none)")
+    created_at: dt.datetime
+    updated_at: dt.datetime
+
+
 class ModelHistory(BaseModel):
     items: list[ModelVersionSummary]
     next_after: int | None
@@ -339,6 +398,16 @@ class Prediction(BaseModel):
     extrapolation: bool = Field(description="task outside the bounds of the fitted primitives")
     in_nominal_range: bool = Field(description="task inside the skill's declared nominal range")
     method: Method
+    alias: str | None = Field(default=None, description="the alias that named the version")
+    within_limits: bool | None = Field(
+        default=None, description="the trajectory the weights imply stays within the skill's "
+        "robot limits (null: the skill declares none)")
+    peaks: dict[str, dict[str, Any]] | None = Field(
+        default=None, description="of that trajectory: per dimension the largest |velocity| "
+        "(m/s), |acceleration| (m/s^2), |jerk| (m/s^3) and the workspace extent [low, high] "
+        "(m); null: the skill declares no limits")
+    violations: list[str] = Field(default_factory=list,
+                                  description="what exceeds the limits, one line each")
     trajectory: dict[str, list[float]] | None = None
 
 

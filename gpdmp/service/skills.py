@@ -18,6 +18,7 @@ from sqlalchemy.orm import Session
 
 from gpdmp import assets
 from gpdmp.dmp import DMPConfig, WeightsError, parse_weights
+from gpdmp.safety import RobotLimits
 from gpdmp.selection import SelectionSettings
 from gpdmp.service.errors import Invalid
 from gpdmp.service.schemas import TASK_ABS_MAX, SkillCreate, TaskParameter
@@ -38,17 +39,21 @@ class SkillSpec:
     selection: SelectionSettings  # parsed once per skill, used by every refit
     max_abs_weight: float
     created_at: dt.datetime
+    limits: RobotLimits | None = None  # the robot's (the definition's "safety"); None: none
 
     @classmethod
     def of(cls, skill: Skill) -> SkillSpec:
+        config = DMPConfig.from_dict(skill.dmp)
         return cls(
             id=skill.id,
             name=skill.name,
             params=tuple(TaskParameter.model_validate(p) for p in skill.parameters),
-            config=DMPConfig.from_dict(skill.dmp),
+            config=config,
             selection=SelectionSettings.from_dict(skill.selection),
             max_abs_weight=skill.max_abs_weight,
             created_at=skill.created_at,
+            limits=(None if skill.safety is None
+                    else RobotLimits.from_dict(skill.safety, config.dims)),
         )
 
     @property
@@ -172,6 +177,11 @@ def validate_definition(body: SkillCreate) -> None:
             parse(getattr(body, field).model_dump())
         except (TypeError, ValueError, KeyError) as exc:
             raise Invalid(("body", field), f"rejected by gpdmp: {exc}") from exc
+    if body.safety is not None:
+        try:
+            RobotLimits.from_dict(body.safety.model_dump(), body.dmp.dims)
+        except (TypeError, ValueError, KeyError) as exc:
+            raise Invalid(("body", "safety"), f"rejected by gpdmp: {exc}") from exc
 
 
 def create_skill(session: Session, body: SkillCreate) -> Skill | None:
@@ -187,6 +197,7 @@ def create_skill(session: Session, body: SkillCreate) -> Skill | None:
         dmp=body.dmp.model_dump(),
         selection=body.selection.core().to_dict(),
         max_abs_weight=body.max_abs_weight,
+        safety=None if body.safety is None else body.safety.model_dump(),
         current_version=0,
     )
     session.add(skill)

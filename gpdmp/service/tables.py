@@ -88,6 +88,9 @@ class Skill(Base):
     selection: Mapped[dict[str, Any]] = mapped_column(JSONType)  # SelectionSettings.to_dict()
     # Largest |weight| a primitive may have (schemas.SkillCreate.max_abs_weight).
     max_abs_weight: Mapped[float] = mapped_column(Float, default=1e6, server_default="1000000")
+    # The robot's limits (gpdmp.safety.RobotLimits.to_dict, schemas.SafetyDefinition); None:
+    # the skill declares none and nothing is checked (migration 0008).
+    safety: Mapped[dict[str, Any] | None] = mapped_column(JSONType, nullable=True)
     # The newest model version; bumped inside the write transaction that creates it, so readers
     # invalidate their caches with one cheap lookup.
     current_version: Mapped[int] = mapped_column(Integer, default=0)
@@ -212,6 +215,8 @@ class Job(Base):
     task: Mapped[dict[str, Any]] = mapped_column(JSONType)  # {"length": 0.40}
     init: Mapped[str] = mapped_column(String(16))  # model | nearest | demonstration
     method: Mapped[str] = mapped_column(String(16))  # estimator of /predict when init = model
+    # The model alias whose pinned version predicts the start (init = model only; 0008).
+    alias: Mapped[str | None] = mapped_column(String(64), nullable=True)
     seed: Mapped[int] = mapped_column(BigInteger)  # learning seeds span [0, 2**32)
     max_rollouts: Mapped[int] = mapped_column(Integer)
     status: Mapped[JobStatus] = mapped_column(String(16))
@@ -231,6 +236,25 @@ class Job(Base):
     created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime(), default=utcnow)
     updated_at: Mapped[dt.datetime] = mapped_column(UTCDateTime(), default=utcnow)
     finished_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime(), nullable=True)
+    skill: Mapped[str] = column_property(
+        select(Skill.name).where(Skill.id == skill_id).correlate_except(Skill)
+        .scalar_subquery())
+
+
+class ModelAlias(Base):
+    """A name pinning one model version of a skill (as MLflow's registry aliases do):
+    ``GET /predict?alias=production`` predicts with ``version`` until the alias is moved or
+    deleted, whatever is learned meanwhile (migration 0008)."""
+
+    __tablename__ = "model_aliases"
+    __table_args__ = (UniqueConstraint("skill_id", "name", name="uq_model_aliases_skill_name"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    skill_id: Mapped[int] = mapped_column(ForeignKey("skills.id", ondelete="RESTRICT"))
+    name: Mapped[str] = mapped_column(String(64))
+    version: Mapped[int] = mapped_column(Integer)
+    created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    updated_at: Mapped[dt.datetime] = mapped_column(UTCDateTime(), default=utcnow)
     skill: Mapped[str] = column_property(
         select(Skill.name).where(Skill.id == skill_id).correlate_except(Skill)
         .scalar_subquery())

@@ -12,7 +12,7 @@ endpoints) instead of a bare ``int`` or ``str``:
 - ``SafeStr`` / ``Annotated[str, safe_text(max_length)]``: free text without NUL (PostgreSQL
   cannot store it, SQLite can: both backends must behave alike) and without lone UTF-16
   surrogates (no response could encode them); always give a length limit.
-- ``SkillName``, ``ParameterName``, ``DimensionName``: identifiers with length limits.
+- ``SkillName``, ``ParameterName``, ``DimensionName``, ``AliasName``: identifiers with length limits.
 - ``query_number(name, raw)``: a finite number from a query parameter parsed by hand.
 
 A refused value is a 422 naming the field and the reason (gpdmp.service.http_errors never
@@ -66,6 +66,8 @@ def safe_text(max_length: int) -> StringConstraints:
 SkillName = Annotated[str, StringConstraints(pattern=r"^[a-z0-9][a-z0-9_-]{0,63}$")]
 ParameterName = Annotated[str, StringConstraints(pattern=r"^[a-z][a-z0-9_]{0,31}$")]
 DimensionName = Annotated[str, StringConstraints(pattern=r"^[A-Za-z][A-Za-z0-9_]{0,31}$")]
+# A model alias (``production``, ``lab-2``): the skill name's alphabet and length.
+AliasName = Annotated[str, StringConstraints(pattern=r"^[a-z0-9][a-z0-9_-]{0,63}$")]
 
 
 def query_number(name: str, raw: str) -> float:

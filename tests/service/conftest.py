@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import os
 import sqlite3
 import uuid
@@ -15,6 +16,8 @@ import pytest
 from sqlalchemy import create_engine, text
 from sqlalchemy.engine import make_url
 
+from gpdmp import assets
+from gpdmp.dmp import imitate
 from gpdmp.worker.local import LocalService, free_port
 
 PG_URL = os.environ.get("GPDMP_TEST_POSTGRES_URL")
@@ -151,6 +154,27 @@ def weights_for(length: float, rng: np.random.Generator | None = None,
         y = y + rng.normal(scale=0.01, size=n)
         z = z + rng.normal(scale=0.01, size=n)
     return {"y": y.tolist(), "z": z.tolist()}
+
+
+@functools.cache
+def _demonstration_weights() -> np.ndarray:
+    data = np.loadtxt(assets.path("demonstration.csv"), delimiter=",", skiprows=1)
+    return imitate(data[:, 0], data[:, 1:3], dims=("y", "z"), n_kernels=55, dt=0.002).weights
+
+
+# Lengths of the deliberately unsafe database: its primitives are within ball-in-cup's robot
+# limits, the trend they follow is not at 0.45 m (tests/worker/test_safety.py measures it).
+UNSAFE_DATABASE = (0.30, 0.33, 0.37, 0.40)
+UNSAFE_AT = 0.45
+
+
+def steep_weights(length: float) -> dict[str, list[float]]:
+    """The demonstration's weights scaled by 1 + 10 (l - 0.37): a swing that grows fast with
+    the string length. Within ball-in-cup's limits at 0.30-0.40 m (peak speed 1.72 m/s at 0.40),
+    above them at 0.45 (2.38 m/s > 2 m/s): a model fitted on UNSAFE_DATABASE extrapolates to an
+    unsafe policy, as the paper's Fig. 7 warns."""
+    w = _demonstration_weights() * (1.0 + 10.0 * (length - 0.37))
+    return {"y": w[0].tolist(), "z": w[1].tolist()}
 
 
 def primitive_body(length: float, rng=None, **extra) -> dict:

@@ -26,7 +26,8 @@ def test_no_primitives_is_409_with_a_clear_message(client):
 def test_model_prediction_shape_and_flags(filled, weights_for):
     inside = filled.get("/predict", params={"length": 0.36}).json()
     assert set(inside) == {"skill", "task", "weights", "orders", "version",
-                           "extrapolation", "in_nominal_range", "method"}
+                           "extrapolation", "in_nominal_range", "method", "alias",
+                           "within_limits", "peaks", "violations"}
     assert inside["skill"] == "ball-in-cup" and inside["method"] == "model"
     assert inside["task"] == {"length": 0.36} and inside["version"] == 5
     assert [len(inside["weights"][d]) for d in ("y", "z")] == [55, 55]

@@ -6,13 +6,14 @@ from fastapi import APIRouter, Request, Response
 from pydantic import TypeAdapter, ValidationError
 
 from gpdmp.constants import METHODS
+from gpdmp.service.aliases import get_alias
 from gpdmp.service.db import read_session
 from gpdmp.service.errors import Invalid
 from gpdmp.service.prediction import predict
 from gpdmp.service.repository import current_skill
 from gpdmp.service.routes import INVALID, error
 from gpdmp.service.schemas import PREDICT_OPTIONS, TASK_ABS_MAX, Prediction
-from gpdmp.service.types import DB_INT_MAX, SkillName, VersionNumber, query_number
+from gpdmp.service.types import DB_INT_MAX, AliasName, SkillName, VersionNumber, query_number
 
 router = APIRouter(tags=["predict"])
 
@@ -36,6 +37,9 @@ _PARAMETERS = [
            {"type": "string", "enum": list(METHODS), "default": "model"}),
     _query("version", "model version (default: current)",
            {"type": "integer", "minimum": 1, "maximum": DB_INT_MAX}),
+    _query("alias", "predict with the model version this alias pins (PUT "
+           "/skills/{name}/aliases/{alias}); not with version",
+           TypeAdapter(AliasName).json_schema()),
     _query("include", "'trajectory' adds the DMP rollout (t and one list per dimension)",
            {"type": "string", "enum": ["trajectory"]}),
 ]
@@ -51,6 +55,7 @@ def _checked(adapter: TypeAdapter, name: str, raw: str):
 
 _VERSION = TypeAdapter(VersionNumber)
 _SKILL = TypeAdapter(SkillName)
+_ALIAS = TypeAdapter(AliasName)
 
 
 def _task(query) -> dict[str, float | list[float]]:
@@ -67,13 +72,15 @@ def _task(query) -> dict[str, float | list[float]]:
 # 422 declared by hand: FastAPI adds its default only to routes with declared parameters.
 @router.get("/predict", response_model=Prediction, openapi_extra={"parameters": _PARAMETERS},
             operation_id="predict",
-            responses={**INVALID, **error(404, "unknown skill or model version"),
+            responses={**INVALID, **error(404, "unknown skill, model version or alias"),
                        **error(409, "the skill has no primitives yet (or too many for gpr)")})
 def predict_weights(request: Request) -> Response:
-    """Weights for a task: ``?length=0.40[&skill=][&method=][&version=][&include=trajectory]``.
+    """Weights for a task: ``?length=0.40[&skill=][&method=][&version=|&alias=]
+    [&include=trajectory]``.
 
     ``extrapolation`` is true when the task lies outside the bounds of the primitives the model
-    version was fitted on. Sync, so it runs in the thread pool like every endpoint that reads
+    version was fitted on; ``within_limits`` and ``peaks`` judge the trajectory the weights
+    imply against the skill's robot limits (gpdmp.safety). Sync, so it runs in the thread pool like every endpoint that reads
     the database: a pool checkout on the event loop could freeze the server (issue 8).
     """
     query = request.query_params
@@ -82,6 +89,9 @@ def predict_weights(request: Request) -> Response:
         raise Invalid(("query", "method"), f"must be one of {list(METHODS)}", method)
     version = _checked(_VERSION, "version", query["version"]) if "version" in query else None
     skill = _checked(_SKILL, "skill", query["skill"]) if "skill" in query else None
+    alias = _checked(_ALIAS, "alias", query["alias"]) if "alias" in query else None
+    if alias is not None and version is not None:
+        raise Invalid(("query", "alias"), "give version or alias, not both", alias)
     include = query.get("include")
     if include not in (None, "trajectory"):
         raise Invalid(("query", "include"), "must be 'trajectory'", include)
@@ -93,9 +103,12 @@ def predict_weights(request: Request) -> Response:
         caches = request.app.state.caches  # not a dependency either, for the same reason
         spec, current = current_skill(session, caches.specs, skill)
         vector = spec.parse_task(_task(query), ("query",))
-        number = current if version is None else version
+        if alias is not None:
+            number = get_alias(session, spec, alias).version
+        else:
+            number = current if version is None else version
         result = predict(session, caches.predictors, spec, number, vector, method=method,
-                         trajectory=trajectory,
+                         trajectory=trajectory, alias=alias,
                          max_gpr=request.app.state.settings.max_gpr_primitives)
     # Serialised by pydantic-core directly: jsonable_encoder on 110 floats costs more than the
     # prediction itself.

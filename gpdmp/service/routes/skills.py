@@ -1,25 +1,29 @@
-"""Skills: GET /skills, GET /skills/{name}, POST /skills, DELETE /skills/{name}."""
+"""Skills: GET /skills, GET /skills/{name}, POST /skills, DELETE /skills/{name}; a skill's
+model aliases: GET /skills/{name}/aliases, GET, PUT and DELETE /skills/{name}/aliases/{alias}."""
 
 from __future__ import annotations
 
 from typing import Annotated
 
 from fastapi import APIRouter, Path, Response
+from fastapi.responses import JSONResponse
 from sqlalchemy import exists, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
+from gpdmp.service import aliases
 from gpdmp.service.db import ReadSession, WriteTransaction
 from gpdmp.service.errors import Conflict
 from gpdmp.service.repository import get_skill
 from gpdmp.service.routes import INVALID, WITH_BODY, error
-from gpdmp.service.schemas import SkillCreate, SkillOut
+from gpdmp.service.schemas import AliasOut, AliasSet, SkillCreate, SkillOut
 from gpdmp.service.skills import create_skill
 from gpdmp.service.tables import Job, Primitive, Skill
-from gpdmp.service.types import SkillName
+from gpdmp.service.types import AliasName, SkillName
 
 router = APIRouter(prefix="/skills", tags=["skills"])
 NameInPath = Annotated[SkillName, Path(description="the skill's name")]
+AliasInPath = Annotated[AliasName, Path(description="the alias, e.g. production")]
 
 
 @router.get("", response_model=list[SkillOut], operation_id="list_skills")
@@ -75,4 +79,43 @@ def delete_skill(name: NameInPath, write: WriteTransaction) -> Response:
     """Remove a skill created by mistake; only while it holds no primitive (retracted
     primitives count: they stay stored for audit)."""
     write(lambda session: _delete_skill(session, name))
+    return Response(status_code=204)
+
+
+# ---- model aliases (gpdmp.service.aliases) --------------------------------------------------------
+
+@router.get("/{name}/aliases", response_model=list[AliasOut], operation_id="list_aliases",
+            tags=["aliases"], responses={**INVALID, **error(404, "unknown skill")})
+def list_aliases(name: NameInPath, session: ReadSession) -> list[AliasOut]:
+    """The skill's aliases by name, each with the model version it pins."""
+    return [aliases.alias_out(session, row)
+            for row in aliases.list_aliases(session, get_skill(session, name))]
+
+
+@router.get("/{name}/aliases/{alias}", response_model=AliasOut, operation_id="get_alias",
+            tags=["aliases"], responses={**INVALID, **error(404, "unknown skill or alias")})
+def read_alias(name: NameInPath, alias: AliasInPath, session: ReadSession) -> AliasOut:
+    return aliases.alias_out(session, aliases.get_alias(session, get_skill(session, name), alias))
+
+
+@router.put("/{name}/aliases/{alias}", response_model=AliasOut, operation_id="set_alias",
+            tags=["aliases"], responses={
+                **WITH_BODY, 201: {"model": AliasOut, "description": "the alias was created"},
+                **error(404, "unknown skill or model version"),
+                **error(409, "the version is retracted (fitted on a retracted primitive)")})
+def put_alias(name: NameInPath, alias: AliasInPath, body: AliasSet,
+              write: WriteTransaction) -> JSONResponse:
+    """Pin ``alias`` to model version ``version`` (created, or moved: 200); ``GET
+    /predict?alias=`` then predicts with that version whatever is learned meanwhile."""
+    out, created = write(lambda session: aliases.set_alias(
+        session, get_skill(session, name, lock=True), alias, body.version))
+    return JSONResponse(status_code=201 if created else 200, content=out.model_dump(mode="json"))
+
+
+@router.delete("/{name}/aliases/{alias}", status_code=204, response_class=Response,
+               operation_id="delete_alias", tags=["aliases"],
+               responses={**INVALID, **error(404, "unknown skill or alias")})
+def delete_alias(name: NameInPath, alias: AliasInPath, write: WriteTransaction) -> Response:
+    write(lambda session: aliases.delete_alias(session, get_skill(session, name, lock=True),
+                                               alias))
     return Response(status_code=204)
