@@ -33,7 +33,6 @@ from gpdmp.constants import MAX_JOB_ROLLOUTS, MAX_ROLLOUTS, JobInit, JobStatus, 
 from gpdmp.selection import SelectionSettings
 from gpdmp.service.types import (
     DbInt,
-    AliasName,
     DimensionName,
     ParameterName,
     SkillName,

@@ -12,7 +12,8 @@ endpoints) instead of a bare ``int`` or ``str``:
 - ``SafeStr`` / ``Annotated[str, safe_text(max_length)]``: free text without NUL (PostgreSQL
   cannot store it, SQLite can: both backends must behave alike) and without lone UTF-16
   surrogates (no response could encode them); always give a length limit.
-- ``SkillName``, ``ParameterName``, ``DimensionName``, ``AliasName``: identifiers with length limits.
+- ``SkillName``, ``ParameterName``, ``DimensionName``, ``AliasName``: identifiers with length
+  limits.
 - ``query_number(name, raw)``: a finite number from a query parameter parsed by hand.
 
 A refused value is a 422 naming the field and the reason (gpdmp.service.http_errors never

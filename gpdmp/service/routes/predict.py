@@ -80,8 +80,9 @@ def predict_weights(request: Request) -> Response:
 
     ``extrapolation`` is true when the task lies outside the bounds of the primitives the model
     version was fitted on; ``within_limits`` and ``peaks`` judge the trajectory the weights
-    imply against the skill's robot limits (gpdmp.safety). Sync, so it runs in the thread pool like every endpoint that reads
-    the database: a pool checkout on the event loop could freeze the server (issue 8).
+    imply against the skill's robot limits (gpdmp.safety). Sync, so it runs in the thread pool
+    like every endpoint that reads the database: a pool checkout on the event loop could freeze
+    the server (issue 8).
     """
     query = request.query_params
     method = query.get("method", "model")

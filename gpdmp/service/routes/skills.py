@@ -82,7 +82,7 @@ def delete_skill(name: NameInPath, write: WriteTransaction) -> Response:
     return Response(status_code=204)
 
 
-# ---- model aliases (gpdmp.service.aliases) --------------------------------------------------------
+# ---- model aliases (gpdmp.service.aliases) ------------------------------------------------
 
 @router.get("/{name}/aliases", response_model=list[AliasOut], operation_id="list_aliases",
             tags=["aliases"], responses={**INVALID, **error(404, "unknown skill")})
