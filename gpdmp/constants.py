@@ -31,6 +31,10 @@ METHODS: tuple[Method, ...] = get_args(Method)
 # stored primitive, or the skill's demonstration.
 JobInit = Literal["model", "nearest", "demonstration"]
 JOB_INITS: tuple[JobInit, ...] = get_args(JobInit)
+# What a submitted job may ask for: one of those, or "auto" (the default), which the service
+# resolves at submit: the model when the skill has primitives, else the demonstration.
+JobStart = Literal["auto", "model", "nearest", "demonstration"]
+JOB_STARTS: tuple[JobStart, ...] = get_args(JobStart)
 # A learning job's states (the moves between them: gpdmp.service.jobs.TRANSITIONS); the last
 # four are ended: nothing leaves them.
 JobStatus = Literal["queued", "running", "done", "failed", "dead", "cancelled"]

@@ -16,6 +16,14 @@ as the best returns approach 1 (with 10 kept returns of 1, beta = 0.1).
 Update (Kober & Peters): keep the best ``n_best`` rollouts of all so far, take each one's
 epsilon relative to the CURRENT mean, theta += sum_j eps_j r_j / sum_j r_j. While every kept
 return is 0 the update is skipped (it would be 0/0) and exploration continues around theta.
+
+Admissible samples (the safety gate, gpdmp.safety): with ``admissible`` given, a sample it
+refuses is never evaluated (on a robot: never executed) and is drawn again from the same
+distribution; such samples are counted (``PowerResult.skipped``), not as rollouts. The update
+is a convex combination of evaluated samples (theta + sum_j r_j (theta_j - theta) / sum_j r_j
+= sum_j r_j theta_j / sum_j r_j), so when the admissible set is convex (the robot's limits
+are) and theta0 and every evaluated sample lie in it, every mean does too. Without
+``admissible``, or when every sample is admissible, the draws are exactly those of before.
 """
 
 from __future__ import annotations
@@ -128,6 +136,8 @@ class PowerConfig:
     final_evaluation : evaluate the final mean once more with `evaluate` (no exploration
     noise); a caller whose `evaluate` is noisy for other reasons (a perturbed robot) and who
     judges the final policy itself turns it off, and `final_return` is then NaN.
+    max_skipped : with ``admissible``, learning ends (``stopped_by = "skipped"``) once this many
+    samples have been refused: exploration that keeps leaving the admissible set.
     """
 
     n_initial: int = 11
@@ -140,9 +150,10 @@ class PowerConfig:
     tol: float = 1e-3
     patience: int = 20
     final_evaluation: bool = True
+    max_skipped: int = 10_000
 
     def __post_init__(self) -> None:
-        for name in ("n_initial", "n_best", "batch_size", "max_rollouts"):
+        for name in ("n_initial", "n_best", "batch_size", "max_rollouts", "max_skipped"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1")
         if np.any(np.asarray(self.gamma, float) <= 0):
@@ -154,7 +165,8 @@ class PowerResult:
     """theta [D, N]; final_return of theta without exploration noise (NaN if
     ``final_evaluation`` is off); n_rollouts exploration rollouts used (the final evaluation
     not included); curve rows (rollout index, return, best so
-    far); converged: stopped by the convergence test or by `stop`, not by max_rollouts."""
+    far); converged: stopped by the convergence test or by `stop`, not by max_rollouts;
+    skipped: samples refused by ``admissible`` (never evaluated, not rollouts)."""
 
     theta: np.ndarray
     final_return: float
@@ -162,21 +174,25 @@ class PowerResult:
     curve: list[tuple[int, float, float]] = field(default_factory=list)
     converged: bool = False
     stopped_by: str = "max_rollouts"
+    skipped: int = 0
 
 
 def power(evaluate: Callable[[np.ndarray], np.ndarray], theta0: np.ndarray,
           config: PowerConfig | None = None, seed: int = 0,
           callback: Callable[[dict], None] | None = None,
-          stop: Callable[[np.ndarray], bool] | None = None) -> PowerResult:
+          stop: Callable[[np.ndarray], bool] | None = None,
+          admissible: Callable[[np.ndarray], np.ndarray] | None = None) -> PowerResult:
     """Run PoWER from theta0 [D, N].
 
     Parameters
     ----------
     evaluate : weights [P, D, N] -> returns [P], each >= 0 (e.g. eq. 28's reward).
     callback : called after each evaluated batch with {"rollouts", "returns", "best",
-        "beta", "theta"} for progress display.
+        "beta", "theta", "skipped"} for progress display.
     stop : extra stopping test on the updated mean theta (e.g. "the noiseless policy succeeds");
         the caller counts any rollouts it spends there.
+    admissible : weights [P, D, N] -> [P] bool; a refused sample is drawn again, never
+        evaluated, and counted in ``skipped`` (module docstring).
 
     Deterministic for a given seed (and a deterministic `evaluate`). The noise comes from
     ``gpdmp.streams.power_rng(seed)``, a key of its own, so it never equals a perturbation draw.
@@ -196,10 +212,24 @@ def power(evaluate: Callable[[np.ndarray], np.ndarray], theta0: np.ndarray,
     curve: list[tuple[int, float, float]] = []
     beta = config.beta_max
     quiet = 0
+    skipped = 0
 
-    def explore(count: int) -> None:
+    def draw(count: int) -> np.ndarray:
         eps = np.stack([noise.sample(rng, count, gamma[d] * beta) for d in range(n_dims)], axis=1)
-        batch = theta[None] + eps                                          # [count, D, N]
+        return theta[None] + eps                                           # [count, D, N]
+
+    def explore(count: int) -> bool:
+        """Evaluate ``count`` admissible samples; False if the skip budget ran out first."""
+        nonlocal skipped
+        batch = draw(count)
+        if admissible is not None:
+            refused = np.flatnonzero(~np.asarray(admissible(batch), bool))
+            while refused.size:
+                skipped += refused.size
+                if skipped >= config.max_skipped:
+                    return False
+                batch[refused] = draw(refused.size)
+                refused = refused[~np.asarray(admissible(batch[refused]), bool)]
         r = np.asarray(evaluate(batch), dtype=float).reshape(-1)
         if r.shape[0] != count or not np.all(np.isfinite(r)) or np.any(r < 0):
             raise ValueError(f"evaluate must return {count} finite returns >= 0, got {r}")
@@ -209,10 +239,13 @@ def power(evaluate: Callable[[np.ndarray], np.ndarray], theta0: np.ndarray,
             curve.append((len(returns), float(r[b]), max(returns)))
         if callback is not None:
             callback({"rollouts": len(returns), "returns": r, "best": max(returns),
-                      "beta": beta, "theta": theta})
+                      "beta": beta, "theta": theta, "skipped": skipped})
+        return True
 
-    explore(min(config.n_initial, config.max_rollouts))
     stopped_by = "max_rollouts"
+    if not explore(min(config.n_initial, config.max_rollouts)):
+        return PowerResult(theta=theta, final_return=math.nan, n_rollouts=len(returns),
+                           curve=curve, stopped_by="skipped", skipped=skipped)
     while True:
         best = np.argsort(returns, kind="stable")[::-1][: config.n_best]
         r_best = np.asarray(returns)[best]
@@ -231,8 +264,11 @@ def power(evaluate: Callable[[np.ndarray], np.ndarray], theta0: np.ndarray,
                 break
         if len(returns) >= config.max_rollouts:
             break
-        explore(min(config.batch_size, config.max_rollouts - len(returns)))
+        if not explore(min(config.batch_size, config.max_rollouts - len(returns))):
+            stopped_by = "skipped"
+            break
     final = (float(np.asarray(evaluate(theta[None]), dtype=float).reshape(-1)[0])
              if config.final_evaluation else math.nan)
     return PowerResult(theta=theta, final_return=final, n_rollouts=len(returns), curve=curve,
-                       converged=stopped_by != "max_rollouts", stopped_by=stopped_by)
+                       converged=stopped_by in ("converged", "stop"), stopped_by=stopped_by,
+                       skipped=skipped)

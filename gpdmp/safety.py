@@ -82,8 +82,11 @@ class RobotLimits:
         for name in (*QUANTITIES, "workspace"):
             if set(d[name]) != set(dims):
                 raise ValueError(f"{name} must name exactly the axes {list(dims)}")
-        return cls(dims=dims, **{name: [d[name][a] for a in dims] for name in QUANTITIES},
-                   workspace=[d["workspace"][a] for a in dims])
+        def rows(name: str) -> np.ndarray:
+            return np.asarray([d[name][a] for a in dims], float)
+
+        return cls(dims=dims, velocity=rows("velocity"), acceleration=rows("acceleration"),
+                   jerk=rows("jerk"), workspace=rows("workspace"))
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {name: dict(zip(self.dims, getattr(self, name).tolist(),

@@ -41,7 +41,7 @@ from typing import Any, Literal, get_args
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from gpdmp.constants import ENDED_STATUSES, JOB_STATUSES, JobStatus
+from gpdmp.constants import ENDED_STATUSES, JOB_STATUSES, JobInit, JobStatus
 from gpdmp.logfmt import event as log_event
 from gpdmp.service.errors import Invalid, JobNotFound, LeaseLost, NotAllowed, NotFound
 from gpdmp.service.fitting import StackCache
@@ -50,6 +50,7 @@ from gpdmp.service.repository import (
     Keyed,
     add_primitive,
     get_skill,
+    get_version,
     remember_key,
     replay,
     row_by_id,
@@ -70,7 +71,7 @@ from gpdmp.service.schemas import (
     PrimitiveOut,
 )
 from gpdmp.service.skills import SpecCache
-from gpdmp.service.tables import Job, ModelVersion, Primitive, Skill
+from gpdmp.service.tables import Job, ModelAlias, ModelVersion, Primitive, Skill
 
 log = logging.getLogger(__name__)
 
@@ -254,6 +255,29 @@ def job_out(job: Job) -> JobOut:
 
 # ---- the user's side ----------------------------------------------------------------------------
 
+def _start(session: Session, skill: Skill, body: JobCreate) -> JobInit:
+    """The job's starting policy, resolved and checked at submit: ``auto`` is the model when
+    the skill has primitives (or a method or alias asks for a prediction), else the
+    demonstration; a start that needs primitives on a skill without any, or an unknown alias,
+    is a 422 with the fix (it would fail at claim otherwise, after a wait)."""
+    version = get_version(session, skill, skill.current_version)
+    has_model = version is not None and version.n_primitives > 0
+    init = body.init
+    if init == "auto":
+        wants_prediction = body.method != "model" or body.alias is not None
+        init = "model" if has_model or wants_prediction else "demonstration"
+    if init in ("model", "nearest") and not has_model:
+        raise Invalid(("body", "init"), f"skill '{skill.name}' has no primitives yet, so there "
+                      f"is no {'model' if init == 'model' else 'stored primitive'} to start "
+                      "from: POST /primitives first, or use init 'demonstration' (or 'auto', "
+                      "which picks it)", init)
+    if body.alias is not None and session.scalar(select(ModelAlias.id).where(
+            ModelAlias.skill_id == skill.id, ModelAlias.name == body.alias)) is None:
+        raise Invalid(("body", "alias"), f"skill '{skill.name}' has no alias '{body.alias}': "
+                      f"PUT /skills/{skill.name}/aliases/{body.alias} first", body.alias)
+    return init
+
+
 def submit(session: Session, specs: SpecCache, body: JobCreate, idempotency_key: str | None, *,
            max_attempts: int, now: dt.datetime) -> Keyed:
     """Queue a job; commit. The task is checked against the skill here, so a job that cannot
@@ -265,9 +289,10 @@ def submit(session: Session, specs: SpecCache, body: JobCreate, idempotency_key:
         return Keyed(stored, replayed=True)
     spec = specs.of(skill)
     vector = spec.parse_task(body.task, ("body", "task"))
-    job = Job(skill_id=skill.id, task=spec.task_dict(vector), init=body.init, method=body.method,
-              seed=body.seed, max_rollouts=body.max_rollouts, status=None, attempts=0,
-              max_attempts=max_attempts, created_at=now)
+    init = _start(session, skill, body)
+    job = Job(skill_id=skill.id, task=spec.task_dict(vector), init=init, method=body.method,
+              alias=body.alias, seed=body.seed, max_rollouts=body.max_rollouts, status=None,
+              attempts=0, max_attempts=max_attempts, created_at=now)
     _step(job, "submit", now)
     session.add(job)
     session.flush()
@@ -397,7 +422,16 @@ def _leased(session: Session, job_id: int, token: str, now: dt.datetime) -> tupl
 
 
 def _progress(progress: JobProgress | None) -> dict[str, Any] | None:
-    return None if progress is None else progress.model_dump(mode="json", by_alias=True)
+    if progress is None:
+        return None
+    out = progress.model_dump(mode="json", by_alias=True)
+    # "skipped" only where the worker reported it (a worker before the safety gate does not).
+    if out["skipped"] is None:
+        del out["skipped"]
+    for point in out["curve"]:
+        if point["skipped"] is None:
+            del point["skipped"]
+    return out
 
 
 def heartbeat(session: Session, job_id: int, body: JobHeartbeat, *, lease_seconds: float,

@@ -29,9 +29,10 @@ from pydantic import (
     model_validator,
 )
 
-from gpdmp.constants import MAX_JOB_ROLLOUTS, MAX_ROLLOUTS, JobInit, JobStatus, Method
+from gpdmp.constants import MAX_JOB_ROLLOUTS, MAX_ROLLOUTS, JobInit, JobStart, JobStatus, Method
 from gpdmp.selection import SelectionSettings
 from gpdmp.service.types import (
+    AliasName,
     DbInt,
     DimensionName,
     ParameterName,
@@ -428,18 +429,25 @@ class JobCreate(Strict):
                                     description="default: the service's default skill")
     task: dict[ParameterName, TaskValue | list[TaskValue]] = Field(
         examples=[{"length": 0.40}], max_length=8)
-    init: JobInit = Field(
-        default="model", description="starting policy: the global model's prediction (with "
-        "`method`), the nearest stored primitive, or the skill's demonstration")
+    init: JobStart = Field(
+        default="auto", description="starting policy: the global model's prediction (with "
+        "`method`), the nearest stored primitive, or the skill's demonstration; `auto`: the "
+        "model when the skill has primitives, else the demonstration (resolved at submit; the "
+        "job's init says which)")
     method: Method = Field(default="model", description="estimator of /predict when init=model")
+    alias: AliasName | None = Field(
+        default=None, description="start from the prediction of the model version this alias "
+        "pins (init=model or auto)")
     seed: Seed = 0
     max_rollouts: int = Field(default=MAX_ROLLOUTS, ge=1, le=MAX_JOB_ROLLOUTS, strict=True,
                               description="cap on exploration rollouts")
 
     @model_validator(mode="after")
     def _method_needs_model(self) -> JobCreate:
-        if self.init != "model" and self.method != "model":
+        if self.init not in ("model", "auto") and self.method != "model":
             raise ValueError("method applies to init='model' only")
+        if self.init not in ("model", "auto") and self.alias is not None:
+            raise ValueError("alias applies to init='model' only")
         return self
 
 
@@ -450,6 +458,9 @@ class CurvePoint(Strict):
     rollout: Annotated[DbInt, Field(strict=True)]
     return_: Finite = Field(alias="return")
     best: Finite
+    skipped: Annotated[DbInt, Field(strict=True)] | None = Field(
+        default=None, description="exploration samples outside the robot's limits skipped so "
+        "far (omitted by workers before the safety gate)")
 
 
 class JobProgress(Strict):
@@ -459,6 +470,10 @@ class JobProgress(Strict):
         default=0, description="exploration rollouts so far")
     check_rollouts: Annotated[DbInt, Field(strict=True)] = Field(
         default=0, description="rollouts spent on stopping tests so far")
+    skipped: Annotated[DbInt, Field(strict=True)] | None = Field(
+        default=None, description="policies outside the robot's limits not executed so far "
+        "(exploration samples drawn again, stopping tests of a mean outside): no rollouts "
+        "(omitted by workers before the safety gate)")
     return_: Finite | None = Field(default=None, alias="return",
                                    description="return of the latest rollout")
     best: Finite | None = None
@@ -472,6 +487,8 @@ class JobOut(BaseModel):
     task: dict[str, Any]
     init: JobInit
     method: Method
+    alias: str | None = Field(default=None, description="the alias whose version predicts the "
+                              "start (init=model)")
     seed: int
     max_rollouts: int
     status: JobStatus

@@ -133,17 +133,21 @@ class ServiceClient:
         return self._call("GET", "/primitives", params=params)["items"]
 
     def predict(self, skill: str, task: dict, method: str = "model",
-                version: int | None = None) -> dict:
+                version: int | None = None, alias: str | None = None) -> dict:
         params = {"skill": skill, "method": method, **task}
         if version is not None:
             params["version"] = version
+        if alias is not None:
+            params["alias"] = alias
         return self._call("GET", "/predict", params=params)
 
     def predicted_dmp(self, skill: str, task: dict, method: str = "model",
-                      config: DMPConfig | None = None) -> tuple[DMP, dict]:
+                      config: DMPConfig | None = None,
+                      alias: str | None = None) -> tuple[DMP, dict]:
         """The predicted starting policy as a DMP, and the raw prediction; ``config`` is the
-        skill's DMP config if the caller has it already (else it is fetched)."""
-        pred = self.predict(skill, task, method)
+        skill's DMP config if the caller has it already (else it is fetched); ``alias``: the
+        version that alias pins (else the current one)."""
+        pred = self.predict(skill, task, method, alias=alias)
         config = config if config is not None else self.dmp_config(skill)
         return DMP(config, parse_weights(config, pred["weights"])), pred
 
@@ -175,12 +179,14 @@ class ServiceClient:
 
     # ---- learning jobs: the user's side ------------------------------------------------------
 
-    def submit_job(self, task: dict, *, skill: str | None = None, init: str = "model",
+    def submit_job(self, task: dict, *, skill: str | None = None, init: str = "auto",
                    method: str = "model", seed: int = 0, max_rollouts: int = MAX_ROLLOUTS,
-                   idempotency_key: str | None = None) -> dict:
+                   idempotency_key: str | None = None, alias: str | None = None) -> dict:
         """Queue a learning job (``POST /jobs``); returns the job."""
-        body = {"task": task, "init": init, "method": method, "seed": seed,
-                "max_rollouts": max_rollouts}
+        body: dict[str, Any] = {"task": task, "init": init, "method": method, "seed": seed,
+                                "max_rollouts": max_rollouts}
+        if alias is not None:
+            body["alias"] = alias
         if skill is not None:
             body["skill"] = skill
         headers = {"Idempotency-Key": idempotency_key} if idempotency_key else {}

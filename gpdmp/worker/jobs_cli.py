@@ -19,7 +19,7 @@ from pathlib import Path
 from pydantic import SecretStr
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from gpdmp.constants import ENDED_STATUSES, JOB_INITS, JOB_STATUSES, MAX_ROLLOUTS, METHODS
+from gpdmp.constants import ENDED_STATUSES, JOB_STARTS, JOB_STATUSES, MAX_ROLLOUTS, METHODS
 from gpdmp.logfmt import event
 from gpdmp.worker.tasks import parse_task
 
@@ -93,10 +93,14 @@ def add_parsers(sub) -> None:
                         help="a task parameter (repeatable; VALUE a number, or a,b,c for a "
                              "vector parameter), e.g. --task distance=1.2 --task height=0.3")
     submit.add_argument("--skill", help="skill (default: the service's default skill)")
-    submit.add_argument("--init", choices=JOB_INITS, default="model",
-                        help="starting policy (default %(default)s)")
+    submit.add_argument("--init", choices=JOB_STARTS, default="auto",
+                        help="starting policy (default %(default)s: the model's prediction when "
+                             "the skill has primitives, else the demonstration)")
     submit.add_argument("--method", choices=METHODS, default="model",
                         help="estimator of the prediction when --init model (default model)")
+    submit.add_argument("--alias", metavar="NAME",
+                        help="start from the prediction of the model version this alias pins "
+                             "(PUT /skills/{skill}/aliases/{alias}; --init model or auto)")
     submit.add_argument("--seed", type=int, default=0)
     submit.add_argument("--max-rollouts", type=int, default=MAX_ROLLOUTS)
     submit.add_argument("--wait", action="store_true",
@@ -187,8 +191,10 @@ def _submit(args) -> int:
     task = parse_task(args.task, args.length)
     with service_client(args) as client:
         job = client.submit_job(task, skill=args.skill, init=args.init, method=args.method,
-                                seed=args.seed, max_rollouts=args.max_rollouts)
-        print(f"queued job {job['id']}: {job['skill']} {job['task']} from {job['init']}")
+                                seed=args.seed, max_rollouts=args.max_rollouts,
+                                alias=args.alias)
+        start = job["init"] if job.get("alias") is None else f"{job['init']} (alias {job['alias']})"
+        print(f"queued job {job['id']}: {job['skill']} {job['task']} from {start}")
         if not args.wait:
             return 0
         job = follow(client, job["id"])

@@ -23,6 +23,13 @@ is a real trial):
    check_rollouts <= exploration rollouts + N_VALIDITY + 1 (the 1 is the final unperturbed rollout).
 
 The final policy's unperturbed return and success are reported (one rollout).
+
+Safety gate (``limits``, the robot's: gpdmp.safety): nothing outside them is ever handed to the
+environment. A start outside them raises :class:`UnsafePolicy` before any rollout; PoWER's
+exploration samples outside them are skipped (never executed, drawn again) and counted in
+``Learned.skipped``, not as rollouts (they are no robot trials); the stopping test and the final
+rollout run the mean, which stays inside (a convex combination of executed samples, gpdmp.power)
+and is checked all the same: a test of a mean outside is not run (counted in ``skipped`` too).
 Verdicts on the learned primitive belong on held-out streams (``streams.heldout(k)``), never on
 the stopping test's draws.
 """
@@ -40,8 +47,28 @@ import numpy as np
 from gpdmp.constants import MAX_ROLLOUTS, MAX_SEED, N_VALIDITY
 from gpdmp.dmp import DMP, DMPConfig, parse_weights
 from gpdmp.power import PowerConfig, exploration_gamma, power
+from gpdmp.safety import RobotLimits, peaks, within_limits
 from gpdmp.worker.environment import Environment, Task
 
+
+class UnsafePolicy(ValueError):
+    """A policy outside the robot's limits, refused before anything moved; ``violations`` say
+    what it exceeds (gpdmp.safety.Peaks.violations)."""
+
+    def __init__(self, what: str, violations: list[str]) -> None:
+        super().__init__(f"{what} is outside the robot's limits: {'; '.join(violations)}")
+        self.violations = violations
+
+
+def check_policy(config: DMPConfig, weights: np.ndarray, limits: RobotLimits | None,
+                 what: str = "the starting policy") -> None:
+    """UnsafePolicy unless the rollout of ``weights`` [D, N] is within ``limits`` (None: no
+    limits declared, nothing to check)."""
+    if limits is None:
+        return
+    found = peaks(config, np.asarray(weights, float)[None])
+    if not found.within(limits)[0]:
+        raise UnsafePolicy(what, found.violations(limits))
 
 def check_seed(seed: int) -> int:
     """Validate a learning seed ([0, MAX_SEED) = [0, 2**32)); return it as int."""
@@ -82,6 +109,9 @@ class Learned:
         Stopping tests run (passed or failed).
     level : str or None
         Calibration level of the environment it was learned in (None: the environment has none).
+    skipped : int
+        Policies outside the robot's limits that were not executed: PoWER's exploration samples
+        (drawn again) and stopping tests of a mean outside (not rollouts, not in any count above).
     """
 
     config: DMPConfig
@@ -97,6 +127,7 @@ class Learned:
     unstable: int = 0
     stop_tests: int = 0
     level: str | None = None
+    skipped: int = 0
 
     @property
     def valid(self) -> bool:
@@ -124,6 +155,7 @@ class Learned:
             "unstable_rollouts": self.unstable,
             "stop_tests": self.stop_tests,
             "level": self.level,
+            "skipped_samples": self.skipped,
             "learning_curve": [{"rollout": i, "return": r, "best": b} for i, r, b in self.curve],
         }
 
@@ -159,7 +191,8 @@ def load_primitive(path: str | Path) -> DMP:
 
 def learn(env: Environment, dmp: DMP, task: Task, *, seed: int = 0,
           max_rollouts: int = MAX_ROLLOUTS, position_std: float | None = None,
-          progress: Callable[[dict], None] | None = None) -> Learned:
+          progress: Callable[[dict], None] | None = None,
+          limits: RobotLimits | None = None) -> Learned:
     """Run PoWER from ``dmp`` at ``task`` until the policy passes the stopping test.
 
     Parameters
@@ -179,20 +212,28 @@ def learn(env: Environment, dmp: DMP, task: Task, *, seed: int = 0,
         Exploration scale: largest position std at beta = 1 (sets PoWER's gamma); None = the
         environment's ``position_std``.
     progress : callable or None
-        Called with ``{"rollouts", "return", "best", "check_rollouts"}`` after every
+        Called with ``{"rollouts", "return", "best", "check_rollouts", "skipped"}`` after every
         exploration rollout; an exception raised there aborts learning (it propagates).
+    limits : RobotLimits or None
+        The robot's limits (module docstring: the safety gate); None: nothing is checked.
 
     Returns
     -------
     Learned
+
+    Raises
+    ------
+    UnsafePolicy
+        The start ``dmp`` is outside ``limits`` (before any rollout).
     """
     task = dict(task)
     env.check_task(task)
     seed = check_seed(seed)
     config = dmp.config
     env.check_config(config)
+    check_policy(config, dmp.weights, limits)
     explore = env.streams.exploration(seed)
-    test = _StopTest(env, config, task, env.streams.stop_test(seed))
+    test = _StopTest(env, config, task, env.streams.stop_test(seed), limits)
     unstable_before = _unstable(env)
 
     def evaluate(weights: np.ndarray) -> np.ndarray:
@@ -206,7 +247,12 @@ def learn(env: Environment, dmp: DMP, task: Task, *, seed: int = 0,
     def callback(record: dict) -> None:
         if progress is not None:
             progress({"rollouts": record["rollouts"], "return": float(record["returns"][-1]),
-                      "best": float(record["best"]), "check_rollouts": test.rollouts})
+                      "best": float(record["best"]), "check_rollouts": test.rollouts,
+                      "skipped": record["skipped"] + test.skipped})
+
+    def admissible(weights: np.ndarray) -> np.ndarray:
+        assert limits is not None  # passed to PoWER only with limits
+        return within_limits(config, weights, limits)
 
     std = env.position_std if position_std is None else position_std
     gamma = tuple(float(g) for g in exploration_gamma(config, std))
@@ -215,7 +261,9 @@ def learn(env: Environment, dmp: DMP, task: Task, *, seed: int = 0,
     # on the unperturbed one below.
     pcfg = PowerConfig(n_initial=11, n_best=10, batch_size=1, max_rollouts=max_rollouts,
                        gamma=gamma, patience=0, final_evaluation=False)
-    result = power(evaluate, dmp.weights, pcfg, seed=seed, callback=callback, stop=test)
+    result = power(evaluate, dmp.weights, pcfg, seed=seed, callback=callback, stop=test,
+                   admissible=None if limits is None else admissible)
+    check_policy(config, result.theta, limits, "the learned policy")
     unperturbed = env.evaluate(config, result.theta[None], task)
     test.rollouts += 1
     return Learned(config=config, weights=result.theta, task=task,
@@ -224,7 +272,8 @@ def learn(env: Environment, dmp: DMP, task: Task, *, seed: int = 0,
                    converged=result.stopped_by == "stop", rollouts=result.n_rollouts,
                    check_rollouts=test.rollouts, curve=list(result.curve), seed=seed,
                    unstable=_unstable(env) - unstable_before, stop_tests=test.n_tests,
-                   level=getattr(getattr(env, "level", None), "name", None))
+                   level=getattr(getattr(env, "level", None), "name", None),
+                   skipped=result.skipped + test.skipped)
 
 
 def _unstable(env: Environment) -> int:
@@ -236,8 +285,11 @@ def _unstable(env: Environment) -> int:
 class _StopTest:
     """The stopping rule of the module docstring; called by PoWER with each updated mean."""
 
-    def __init__(self, env: Environment, config: DMPConfig, task: Task, stream: int) -> None:
+    def __init__(self, env: Environment, config: DMPConfig, task: Task, stream: int,
+                 limits: RobotLimits | None = None) -> None:
         self.env, self.config, self.task, self.stream = env, config, task, stream
+        self.limits = limits
+        self.skipped = 0                 # tests not run: the mean outside the limits
         self.explored = 0                # exploration rollouts so far
         self.last_explore_success = False
         self.rollouts = 0                # rollouts of the stopping tests (and the final check)
@@ -247,6 +299,9 @@ class _StopTest:
 
     def __call__(self, theta: np.ndarray) -> bool:
         if not self.last_explore_success or self.explored < self._next_allowed:
+            return False
+        if self.limits is not None and not within_limits(self.config, theta, self.limits)[0]:
+            self.skipped += 1
             return False
         w = np.repeat(theta[None], N_VALIDITY, axis=0)
         idx = np.arange(self._used, self._used + N_VALIDITY)

@@ -7,7 +7,10 @@ nothing else: every step goes over HTTP (``gpdmp.worker.client``). Per job:
 2. the starting policy: the global model's prediction (``GET /predict`` with the job's
    method), the nearest stored primitive (``method=nearest``), or the skill's demonstration;
 3. PoWER in the skill's environment (``gpdmp.worker.learn.learn``, the job's task dict handed to
-   the environment as it came); a heartbeat thread extends the lease every ``heartbeat_seconds``
+   the environment as it came) behind the safety gate: the robot's limits are the plugin's
+   (its definition's ``safety``), else the skill's as the service holds them; a start outside
+   them fails the job before any rollout, exploration samples outside them are skipped and
+   counted (``progress.skipped``); a heartbeat thread extends the lease every ``heartbeat_seconds``
    with the progress so far and hears of a cancellation;
 4. ``POST /jobs/{id}/complete`` with the primitive when it converged, else ``fail``.
 
@@ -33,9 +36,10 @@ from typing import Any
 
 from gpdmp.dmp import DMP
 from gpdmp.logfmt import event
+from gpdmp.safety import RobotLimits
 from gpdmp.worker.client import ServiceClient, ServiceError
 from gpdmp.worker.environment import Environment, EnvironmentPlugin, Environments
-from gpdmp.worker.learn import Learned, learn
+from gpdmp.worker.learn import Learned, check_policy, learn
 
 log = logging.getLogger("gpdmp.worker")
 
@@ -58,6 +62,7 @@ class _Progress:
 
     rollouts: int = 0
     check_rollouts: int = 0
+    skipped: int = 0  # policies outside the robot's limits, not executed (not rollouts)
     last: float | None = None
     best: float | None = None
     curve: list[dict[str, Any]] = field(default_factory=list)
@@ -67,13 +72,29 @@ class _Progress:
         with self.lock:
             self.rollouts = int(record["rollouts"])
             self.check_rollouts = int(record.get("check_rollouts", self.check_rollouts))
+            self.skipped = int(record.get("skipped", self.skipped))
             self.last, self.best = float(record["return"]), float(record["best"])
-            self.curve.append({"rollout": self.rollouts, "return": self.last, "best": self.best})
+            self.curve.append({"rollout": self.rollouts, "return": self.last, "best": self.best,
+                               "skipped": self.skipped})
 
     def snapshot(self) -> dict[str, Any]:
         with self.lock:
             return {"rollouts": self.rollouts, "check_rollouts": self.check_rollouts,
-                    "return": self.last, "best": self.best, "curve": list(self.curve)}
+                    "skipped": self.skipped, "return": self.last, "best": self.best,
+                    "curve": list(self.curve)}
+
+    def skipped_by_rollout(self, n: int) -> list[int]:
+        """Per rollout 1..n the samples skipped so far, as of the batch it was part of (the
+        learner reports once per batch: PoWER's first 11 rollouts are one)."""
+        with self.lock:
+            marks = [(int(p["rollout"]), int(p["skipped"])) for p in self.curve]
+        out, k, last = [], 0, 0
+        for i in range(1, n + 1):
+            while k < len(marks) and marks[k][0] < i:
+                k += 1
+            last = marks[k][1] if k < len(marks) else self.skipped
+            out.append(last)
+        return out
 
 
 class _Heartbeat(threading.Thread):
@@ -226,8 +247,12 @@ class Worker:
                        retryable=False)
             return "failed"
         try:
+            limits = self._limits(skill, plugin)
             start, start_version = self._start(job, plugin)
             environment.check_config(start.config)
+            # The gate before anything moves: a start outside the robot's limits ends the job
+            # here (UnsafePolicy is a ValueError: not retryable, the same start would come).
+            check_policy(start.config, start.weights, limits)
             event(log, "job_start", job=job_id, skill=skill, start_version=start_version,
                   max_rollouts=job["max_rollouts"],
                   # the prediction's call; the demonstration needs none
@@ -245,16 +270,20 @@ class Worker:
         if beat.abort:
             raise _Abort(beat.abort)
         learned = learn(environment, start, job["task"], seed=job["seed"],
-                        max_rollouts=job["max_rollouts"], progress=on_rollout)
+                        max_rollouts=job["max_rollouts"], progress=on_rollout, limits=limits)
         beat.stop()  # no heartbeat may race the final call
         final = progress.snapshot()
+        skipped = progress.skipped_by_rollout(len(learned.curve))
         final.update(rollouts=learned.rollouts, check_rollouts=learned.check_rollouts,
-                     curve=[{"rollout": i, "return": r, "best": b} for i, r, b in learned.curve])
+                     skipped=learned.skipped,
+                     curve=[{"rollout": i, "return": r, "best": b, "skipped": s}
+                            for (i, r, b), s in zip(learned.curve, skipped, strict=True)])
         if self.plot_dir is not None:
             self._plot(plugin, environment, start, learned)
         if not learned.converged:
             error = (f"not converged within {job['max_rollouts']} rollouts (final reward "
-                     f"{learned.reward:.3f}, success {learned.success}, valid {learned.valid})")
+                     f"{learned.reward:.3f}, success {learned.success}, valid {learned.valid}, "
+                     f"{learned.skipped} samples outside the robot's limits skipped)")
             self._fail(job_id, token, error, retryable=False, progress=final,
                        reward=learned.reward)
             return "failed"
@@ -279,12 +308,24 @@ class Worker:
               orders=version["orders"], request_id=self.client.request_id)
         return "done"
 
+    def _limits(self, skill: str, plugin: EnvironmentPlugin) -> RobotLimits | None:
+        """The robot's limits: the plugin's own (its definition's ``safety``: the robot knows
+        them best), else the skill's as the service holds them; None if neither declares any."""
+        definition = plugin.definition or {}
+        safety = definition.get("safety")
+        dims = definition.get("dmp", {}).get("dims")
+        if safety is None or dims is None:
+            remote = self.client.skill(skill)
+            safety, dims = remote.get("safety"), remote["dmp"]["dims"]
+        return None if safety is None else RobotLimits.from_dict(safety, dims)
+
     def _start(self, job: dict, plugin: EnvironmentPlugin) -> tuple[DMP, int | None]:
         """The starting policy and the model version it came from (None: demonstration)."""
         if job["init"] == "demonstration":
             return plugin.demonstration(), None
         method = "nearest" if job["init"] == "nearest" else job["method"]
-        dmp, prediction = self.client.predicted_dmp(job["skill"], job["task"], method)
+        dmp, prediction = self.client.predicted_dmp(job["skill"], job["task"], method,
+                                                    alias=job.get("alias"))
         return dmp, prediction["version"]
 
     def _aborted(self, job_id: int, token: str, why: str) -> str:

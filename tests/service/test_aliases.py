@@ -3,6 +3,8 @@ safety gate's verdict on every prediction (within_limits, peaks), on both backen
 
 from __future__ import annotations
 
+from typing import Any
+
 import pytest
 
 from gpdmp.constants import METHODS
@@ -46,7 +48,7 @@ def test_skills_declare_their_limits(client):
         safety = client.get(f"/skills/{name}").json()["safety"]
         assert set(safety) >= {"velocity", "acceleration", "jerk", "workspace"}
     assert client.get("/skills/ball-in-cup").json()["safety"]["velocity"] == {"y": 2.0, "z": 2.0}
-    body = {"name": "no-limits", "parameters": [{"name": "x"}],
+    body: dict[str, Any] = {"name": "no-limits", "parameters": [{"name": "x"}],
             "dmp": {"dims": ["a"], "duration": 1.0, "start": [0.0], "goal": [1.0],
                     "n_kernels": 5}}
     assert client.post("/skills", json=body).json()["safety"] is None

@@ -44,8 +44,8 @@ def test_submit_claim_heartbeat_complete(client, weights_for):
         "running", 1, "w1")
     assert claim(client, "w2") is None  # one job, one holder
 
-    progress = {"rollouts": 5, "check_rollouts": 0, "return": 0.3, "best": 0.4,
-                "curve": [{"rollout": 1, "return": 0.4, "best": 0.4}]}
+    progress = {"rollouts": 5, "check_rollouts": 0, "skipped": 2, "return": 0.3, "best": 0.4,
+                "curve": [{"rollout": 1, "return": 0.4, "best": 0.4, "skipped": 2}]}
     answer = client.post(f"/jobs/{job['id']}/heartbeat", json={
         "lease_token": lease["lease_token"], "progress": progress, "start_version": 0})
     assert answer.status_code == 200 and answer.json()["cancelled"] is False
