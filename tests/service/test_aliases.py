@@ -111,3 +111,33 @@ def test_unknown_and_retracted_versions_and_bad_input_are_refused(unsafe):
     assert unsafe.get("/predict", params={"length": 0.3, "alias": "none"}).status_code == 404
     both = unsafe.get("/predict", params={"length": 0.3, "alias": "production", "version": 5})
     assert both.status_code == 422 and both.json()["detail"][0]["loc"] == ["query", "alias"]
+
+
+def test_a_jobs_start_is_resolved_and_checked_at_submit(client):
+    """``auto`` (the default): the demonstration while the skill has no primitives, the model
+    after; a start needing primitives on an empty skill, or an unknown alias, is a 422 with the
+    fix rather than a job failing at claim."""
+    empty = client.post("/jobs", json={"task": {"length": 0.37}})
+    assert empty.status_code == 202 and empty.json()["init"] == "demonstration"
+    for body, field, fix in (
+            ({"init": "model"}, "init", "POST /primitives first"),
+            ({"init": "nearest"}, "init", "POST /primitives first"),
+            ({"method": "lwr"}, "init", "use init 'demonstration'"),
+            ({"alias": "production"}, "init", "POST /primitives first")):
+        answer = client.post("/jobs", json={"task": {"length": 0.37}, **body})
+        assert answer.status_code == 422, body
+        (detail,) = answer.json()["detail"]
+        assert detail["loc"] == ["body", field] and fix in detail["msg"], detail
+    _insert(client, 0.37)
+    assert client.post("/jobs", json={"task": {"length": 0.37}}).json()["init"] == "model"
+    unknown = client.post("/jobs", json={"task": {"length": 0.37}, "alias": "production"})
+    assert unknown.status_code == 422
+    assert unknown.json()["detail"][0]["loc"] == ["body", "alias"]
+    assert "PUT /skills/ball-in-cup/aliases/production first" in unknown.text
+    client.put("/skills/ball-in-cup/aliases/production", json={"version": 1})
+    pinned = client.post("/jobs", json={"task": {"length": 0.37}, "alias": "production"})
+    assert pinned.status_code == 202
+    assert (pinned.json()["init"], pinned.json()["alias"]) == ("model", "production")
+    wrong = client.post("/jobs", json={"task": {"length": 0.37}, "init": "demonstration",
+                                       "alias": "production"})
+    assert wrong.status_code == 422 and "alias applies to init='model' only" in wrong.text

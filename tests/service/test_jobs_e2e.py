@@ -25,6 +25,7 @@ QUICK = {"task": {"length": 0.37}, "init": "demonstration", "max_rollouts": 150}
 LONG = {"task": {"length": 0.45}, "init": "demonstration", "seed": 1, "max_rollouts": 400}
 SLOW = "ball-in-cup=robots:slow"        # real MuJoCo, + 0.05 s per rollout
 BROKEN = "ball-in-cup=robots:broken"    # every rollout raises
+GUARDED = "ball-in-cup=robots:guarded"  # refuses (and records) any unsafe trajectory
 
 
 class Workers:
@@ -207,6 +208,46 @@ def test_sigterm_hands_the_job_back_and_exits_0(serve, workers):
         assert len(assert_one_primitive_per_done_job(http)) == 1
 
 
+def test_the_safety_gate_and_an_alias_end_to_end(serve, workers, tmp_path, monkeypatch):
+    """A deliberately unsafe database (its primitives safe, the trend they follow not at
+    0.45 m): a job whose predicted start is unsafe ends failed before any rollout; a job started
+    from an alias (``gpdmp-worker submit --alias``) learns from the pinned version; the worker's
+    robot (a plugin that records, and refuses, any unsafe trajectory) is never asked to execute
+    one."""
+    from tests.service.conftest import UNSAFE_AT, UNSAFE_DATABASE, steep_weights
+
+    guard_log = tmp_path / "guard.log"
+    monkeypatch.setenv("GPDMP_TEST_GUARD_LOG", str(guard_log))
+    server = serve()
+    workers.start(server.url, "guarded", "--environment", GUARDED)
+    with httpx.Client(base_url=server.url, timeout=30) as http:
+        for length in UNSAFE_DATABASE:
+            body = {"task": {"length": length}, "weights": steep_weights(length)}
+            assert http.post("/primitives", json=body).status_code == 201
+        assert http.put("/skills/ball-in-cup/aliases/production",
+                        json={"version": 3}).status_code == 201
+        predicted = http.get("/predict", params={"length": UNSAFE_AT}).json()
+        assert predicted["within_limits"] is False
+        unsafe = wait_for(http, submit(http, task={"length": UNSAFE_AT}, init="auto")["id"],
+                          ended)
+        assert (unsafe["status"], unsafe["attempts"], unsafe["init"]) == ("failed", 1, "model")
+        assert "outside the robot's limits: peak velocity of y" in unsafe["error"]
+        assert not (unsafe["progress"] or {}).get("rollouts")
+        queued = subprocess.run(
+            [sys.executable, "-m", "gpdmp.worker", "submit", "--service", server.url,
+             "--length", "0.37", "--alias", "production", "--max-rollouts", "30"],
+            capture_output=True, text=True, timeout=60, check=True).stdout
+        assert "from model (alias production)" in queued
+        job_id = int(queued.split()[2].rstrip(":"))
+        pinned = wait_for(http, job_id, ended)
+        assert pinned["alias"] == "production" and pinned["start_version"] == 3, pinned
+        assert pinned["progress"]["rollouts"] >= 11 and "skipped" in pinned["progress"]
+        assert all("skipped" in point for point in pinned["progress"]["curve"])
+    lines = guard_log.read_text().splitlines()
+    assert not [line for line in lines if line.startswith("UNSAFE")], lines
+    assert sum(int(line.split()[1]) for line in lines) >= pinned["progress"]["rollouts"]
+
+
 def test_a_job_failing_on_every_attempt_ends_dead(serve, workers):
     server = serve(job_max_attempts=3)
     workers.start(server.url, "w1", "--environment", BROKEN)
@@ -214,10 +255,10 @@ def test_a_job_failing_on_every_attempt_ends_dead(serve, workers):
         job = wait_for(http, submit(http)["id"], ended)
         assert (job["status"], job["attempts"]) == ("dead", 3)
         assert "arm controller is not responding" in job["error"]
-        # A job that cannot start at all fails at once (a retry would meet the same).
-        no_model = wait_for(http, submit(http, init="model")["id"], ended)
-        assert no_model["status"] == "failed" and no_model["attempts"] == 1
-        assert "no usable starting policy" in no_model["error"]
+        # A job that cannot start at all is refused at submit (test_jobs_safety_e2e: one whose
+        # start is unsafe fails at claim).
+        no_model = http.post("/jobs", json={**QUICK, "init": "model"})
+        assert no_model.status_code == 422 and "POST /primitives first" in no_model.text
         assert assert_one_primitive_per_done_job(http) == []
 
 
