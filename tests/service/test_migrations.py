@@ -18,6 +18,7 @@ from gpdmp.service.app import create_app
 from gpdmp.service.config import Settings
 from gpdmp.service.db import make_engine
 from gpdmp.service.migrate import current_revision, downgrade, head_revision, upgrade
+from gpdmp.service.skills import bundled_definitions
 from gpdmp.service.tables import Base
 
 TABLES = {"skills", "primitives", "model_versions", "idempotency_keys"}
@@ -365,5 +366,46 @@ def test_version_changes_migration_refuses_lists_the_changes_do_not_give(databas
             upgrade(database_url)
         assert current_revision(engine) == "0006"
         assert _lists(engine)[(1, 4)] == [1, 2, 3]
+    finally:
+        engine.dispose()
+
+
+def test_aliases_migration_gives_the_bundled_skills_their_limits(database_url, test_client_class):
+    """0008 on a database at 0007: the bundled skills get the robot limits of their definitions
+    (a skill of a bundled name with other DMP dims, and any other skill, none); jobs and
+    aliases work; downgraded, the columns and the table are gone and the rest stays."""
+    engine = make_engine(database_url)
+    now = dt.datetime(2026, 12, 17, tzinfo=dt.UTC)
+    try:
+        upgrade(database_url, "0007")
+        old = sa.MetaData()
+        old.reflect(engine)
+        bundled = {s.name: s for s in bundled_definitions()}
+        with engine.begin() as connection:
+            for i, (name, dims) in enumerate((("ball-in-cup", ["y", "z"]), ("throw", ["q"]),
+                                              ("mine", ["y", "z"])), 1):
+                dmp = bundled["ball-in-cup"].dmp.model_dump() | {
+                    "dims": dims, "start": [0.0] * len(dims), "goal": [0.1] * len(dims)}
+                connection.execute(old.tables["skills"].insert().values(
+                    id=i, name=name, description="", dmp=dmp,
+                    parameters=[p.model_dump(exclude_none=True)
+                                for p in bundled["ball-in-cup"].parameters],
+                    selection={"criterion": "modified_bic"}, max_abs_weight=1e6,
+                    current_version=0, created_at=now))
+        upgrade(database_url)
+        app = create_app(Settings(database_url=database_url))
+        with test_client_class(app) as client:
+            safety = {s["name"]: s["safety"] for s in client.get("/skills").json()}
+            assert safety["throw"] is None and safety["mine"] is None
+            expected = bundled["ball-in-cup"].safety
+            assert expected is not None
+            assert safety["ball-in-cup"] == expected.model_dump(exclude={"description"})
+            assert client.get("/skills/ball-in-cup/aliases").json() == []
+        downgrade(database_url, "0007")
+        columns = {c["name"] for c in sa.inspect(engine).get_columns("skills")}
+        assert "safety" not in columns and "model_aliases" not in _tables(engine)
+        assert "alias" not in {c["name"] for c in sa.inspect(engine).get_columns("jobs")}
+        with engine.connect() as connection:
+            assert connection.execute(sa.text("SELECT count(*) FROM skills")).scalar() == 3
     finally:
         engine.dispose()

@@ -34,6 +34,10 @@ OPERATION_IDS = {
     "POST /skills": "add_skill",
     "GET /skills/{name}": "get_skill",
     "DELETE /skills/{name}": "delete_skill",
+    "GET /skills/{name}/aliases": "list_aliases",
+    "GET /skills/{name}/aliases/{alias}": "get_alias",
+    "PUT /skills/{name}/aliases/{alias}": "set_alias",
+    "DELETE /skills/{name}/aliases/{alias}": "delete_alias",
     "POST /jobs": "submit_job",
     "GET /jobs": "list_jobs",
     "GET /jobs/{job_id}": "get_job",
@@ -47,7 +51,7 @@ SNAKE_CASE = re.compile(r"^[a-z][a-z0-9]*(_[a-z0-9]+)*$")
 # Operations without a parameter or body: nothing to refuse with 422 (or 400).
 NO_INPUT = {"health", "list_skills"}
 WITH_BODY = {"add_primitive", "add_validity", "add_skill", "submit_job", "claim_job",
-             "heartbeat_job", "complete_job", "fail_job"}
+             "heartbeat_job", "complete_job", "fail_job", "set_alias"}
 FIELD_ERRORS = {"$ref": "#/components/schemas/FieldErrors"}
 ERROR_MESSAGE = {"$ref": "#/components/schemas/ErrorMessage"}
 
@@ -97,7 +101,8 @@ def test_every_answer_is_declared_with_its_real_body(tmp_path):
                 assert response["headers"]["Retry-After"]["required"], key
         success = sorted(c for c in codes if c.startswith("2"))
         expected = {"add_primitive": ["201"], "add_skill": ["201"], "add_validity": ["201"],
-                    "submit_job": ["202"], "delete_skill": ["204"], "claim_job": ["200", "204"]}
+                    "submit_job": ["202"], "delete_skill": ["204"], "claim_job": ["200", "204"],
+                    "set_alias": ["200", "201"], "delete_alias": ["204"]}
         assert success == expected.get(op_id, ["200"]), key
         if op_id != "delete_skill" and "204" not in codes:
             assert _body_schema(responses[success[0]]), key
