@@ -81,3 +81,15 @@ export async function apiAll(path, params = {}, { limit = 500, maxPages = 20 } =
   }
   return items;
 }
+
+// Save what a GET endpoint answers as a JSON file (a primitive, a model version): fetched with
+// the tab's token like every call, so it works against a token-protected service too.
+export async function download(path, params, filename) {
+  const data = await api(path, { params });
+  const url = URL.createObjectURL(new Blob([JSON.stringify(data, null, 2)], { type: "application/json" }));
+  const link = Object.assign(document.createElement("a"), { href: url, download: filename });
+  document.body.append(link);
+  link.click();
+  link.remove();
+  setTimeout(() => URL.revokeObjectURL(url), 1000);
+}

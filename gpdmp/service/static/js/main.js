@@ -19,23 +19,29 @@ const POLL_MS = 3000;
 // Everything the panels show, as the API returned it. `components` are the skill's task
 // components (js/task.js), `axes` their ranges by key, `task` the prediction panel's task (a
 // task dict, as the API takes it), `axis` the component the task-axis plots run along and
-// `plane` the two that span the task plane (indices into `components`).
+// `plane` the two that span the task plane (indices into `components`). `version` is the model
+// version every panel shows: the current one (`current`), or an older one opened from the
+// version history (`pinned`); `aliases` the skill's aliases (GET /skills/{name}/aliases).
 const state = {
   skill: null, components: [], dims: [], axes: {}, task: {}, axis: 0, plane: [0, 1],
-  version: 0, model: null, primitives: [], history: [],
+  version: 0, current: 0, pinned: null, aliases: [], model: null, primitives: [], history: [],
   methods: [], defaultMethod: "model", inits: [],
 };
 window.gpdmp = { state, plotData };
 
 async function fetchAll() {
   const { skill } = state;
-  const [items, history] = await Promise.all([
+  const [items, history, aliases] = await Promise.all([
     apiAll("/primitives", { skill: skill.name, include_retracted: true }),
     apiAll("/model/history", { skill: skill.name }),
+    api(`/skills/${encodeURIComponent(skill.name)}/aliases`).catch(() => []),
   ]);
-  const version = history.length ? history[history.length - 1].version : 0;
+  const current = history.length ? history[history.length - 1].version : 0;
+  const version = state.pinned ?? current;
   state.model = version ? await api("/model", { params: { skill: skill.name, version } }) : null;
   state.version = version;
+  state.current = current;
+  state.aliases = aliases;
   state.primitives = items;
   state.history = history;
 }
@@ -56,6 +62,7 @@ async function refresh() {
 async function loadSkill(name) {
   const skill = await api(`/skills/${encodeURIComponent(name)}`);
   state.skill = skill;
+  state.pinned = null;
   state.components = task.components(skill);
   state.dims = skill.dmp.dims;
   state.axis = 0;
@@ -77,10 +84,16 @@ async function loadSkill(name) {
   document.body.dataset.skill = skill.name;  // tests wait for this
 }
 
+// Open an older model version in every panel (null: back to the current one).
+async function openVersion(version) {
+  state.pinned = version === state.current ? null : version;
+  await refresh();
+}
+
 async function poll() {
   try {
     const skill = await api(`/skills/${encodeURIComponent(state.skill.name)}`);
-    if (skill.current_version !== state.version) await refresh();
+    if (skill.current_version !== state.current) await refresh();
   } catch (error) {
     setStatus(`service unreachable: ${error.message}`, "error");
   } finally {
@@ -91,6 +104,7 @@ async function poll() {
 async function start() {
   const [skills, openapi] = await Promise.all([api("/skills"), api("/openapi.json")]);
   Object.assign(state, fromOpenApi(openapi));
+  model.init((version) => openVersion(version).catch(fail));
   prediction.init(state, () => primitives.markTask(state));
   prediction.methods(state);
   validity.init(state);

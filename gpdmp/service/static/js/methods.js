@@ -22,7 +22,10 @@ export function drawOrder(methods, preferred) {
 }
 
 // Labels of the starting policies of a learning job (JobCreate.init's enum).
-const INIT_LABELS = { model: "model prediction", nearest: "nearest primitive", demonstration: "demonstration" };
+const INIT_LABELS = {
+  auto: "auto (model, else demonstration)", model: "model prediction", nearest: "nearest primitive",
+  demonstration: "demonstration",
+};
 export const initLabel = (init) => INIT_LABELS[init] ?? init;
 
 // What the OpenAPI document says: the methods of GET /predict (and its default), the starting

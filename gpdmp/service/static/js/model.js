@@ -1,6 +1,7 @@
 // The model panel (orders per dimension and every criterion's cost per order) and the version
 // history (orders and K over versions, what each insert or retraction changed).
-import { $, fill, h, num, orders, when } from "./dom.js";
+import { download } from "./api.js";
+import { $, fill, h, num, orders, setStatus, when } from "./dom.js";
 import { destroyOthers, plot, uPlot } from "./plot.js";
 import * as task from "./task.js";
 
@@ -17,6 +18,13 @@ function compact(u, splits) {
     if (Math.abs(decade - Math.round(decade)) > 1e-9) return "";
     return Math.abs(v) >= 1e4 ? v.toExponential(0) : String(v);
   });
+}
+
+let open = () => {};
+
+// `onOpen(version)`: show that model version in every panel (main.js).
+export function init(onOpen) {
+  open = onOpen;
 }
 
 export function render(state) {
@@ -85,13 +93,36 @@ function criteriaTable(m, criteria, dims) {
   $("#criteria-table").replaceChildren(h("thead", {}, head), h("tbody", {}, rows));
 }
 
+// The aliases (PUT /skills/{name}/aliases/{alias}) and which version the panels show.
+function renderAliases(state) {
+  $("#aliases-note").textContent = state.aliases.length
+    ? `Aliases: ${state.aliases.map((a) => `${a.alias} → v${a.version}${a.retracted.length ? " (fitted on a since retracted primitive)" : ""}`).join(", ")}`
+    : "No aliases (PUT /skills/{name}/aliases/{alias} pins a version).";
+  const note = $("#pinned-note");
+  note.hidden = state.pinned === null;
+  note.replaceChildren(...(state.pinned === null ? [] : [
+    `Showing version ${state.pinned}, not the current ${state.current}: the model, predictions and primitives are that version's. `,
+    h("button", { type: "button", id: "back-to-current", onclick: () => open(state.current) }, "back to the current version")]));
+}
+
 function renderHistory(state) {
   const items = state.history;
   const dims = [...new Set(items.flatMap((v) => Object.keys(v.orders ?? {})))];
-  fill($("#history tbody"), [...items].reverse().map((v) => h("tr", { dataset: { version: v.version } },
-    h("td", {}, `v${v.version}`),
-    h("td", {}, v.cause === "insert" ? `+ primitive ${v.primitive_id}` : `- primitive ${v.primitive_id} (retracted)`),
-    h("td", {}, v.n_primitives), h("td", {}, orders(v.orders)), h("td", {}, when(v.created_at)))));
+  renderAliases(state);
+  const pinnedBy = (version) => state.aliases.filter((a) => a.version === version).map((a) => a.alias).join(", ");
+  const skill = state.skill.name;
+  fill($("#history tbody"), [...items].reverse().map((v) => h("tr", {
+    dataset: { version: v.version }, class: v.version === state.version ? "shown-version" : null },
+  h("td", {}, `v${v.version}`),
+  h("td", {}, v.cause === "insert" ? `+ primitive ${v.primitive_id}` : `- primitive ${v.primitive_id} (retracted)`),
+  h("td", {}, v.n_primitives), h("td", {}, orders(v.orders)), h("td", { class: "aliases" }, pinnedBy(v.version)),
+  h("td", {}, when(v.created_at)),
+  h("td", { class: "actions" },
+    h("button", { type: "button", class: "open-version", disabled: v.version === state.version,
+      "aria-label": `open version ${v.version}`, onclick: () => open(v.version) }, "open"),
+    h("button", { type: "button", class: "download", "aria-label": `download version ${v.version} as JSON`,
+      onclick: () => download("/model", { skill, version: v.version }, `${skill}-v${v.version}.json`)
+        .catch((e) => setStatus(e.message, "error")) }, "JSON")))));
   plot("history", $("#plot-history"), {
     key: dims.join(","),
     height: 200,

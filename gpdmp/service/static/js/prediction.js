@@ -159,7 +159,7 @@ export async function update(state) {
   const seq = ++latest;
   inFlight?.abort();
   if (!state.version || !state.model) {
-    fill($("#prediction-summary tbody"), [h("tr", {}, h("td", { colspan: 5 }, "no model version yet: store a primitive"))]);
+    fill($("#prediction-summary tbody"), [h("tr", {}, h("td", { colspan: 7 }, "no model version yet: store a primitive"))]);
     return;
   }
   const controller = (inFlight = new AbortController());
@@ -192,12 +192,33 @@ function summary(state, results) {
   const listed = [...results].reverse();  // the default method first
   fill($("#prediction-summary tbody"), listed.map(([method, r]) => h("tr", { dataset: { method } },
     h("td", {}, h("span", { class: "chip", style: `background:${style(method).color}` }), style(method).label),
-    ...(r.error ? [h("td", { colspan: 4, class: "error" }, r.error)] : [
-      h("td", {}, `v${r.version}`),
+    ...(r.error ? [h("td", { colspan: 6, class: "error" }, r.error)] : [
+      h("td", {}, `v${r.version}${r.alias ? ` (${r.alias})` : ""}`),
       h("td", {}, orders(r.orders)),
       h("td", { class: r.extrapolation ? "flag" : null }, r.extrapolation ? "yes" : "no"),
       h("td", {}, r.in_nominal_range ? "yes" : "no"),
+      limitsCell(r),
+      h("td", { class: "peaks" }, peaksText(r.peaks)),
     ]))));
+}
+
+// The safety gate's verdict (GET /predict's within_limits): what exceeds the robot's limits as
+// the cell's tooltip and below the table.
+function limitsCell(r) {
+  if (r.within_limits === null || r.within_limits === undefined) return h("td", {}, "no limits");
+  if (r.within_limits) return h("td", { class: "within-limits" }, "yes");
+  return h("td", { class: "flag outside-limits", title: r.violations.join("\n") },
+    `NO: ${r.violations[0]}${r.violations.length > 1 ? ` (+${r.violations.length - 1})` : ""}`);
+}
+
+// Per quantity the largest peak over the axes, e.g. "|v| 1.33 m/s (y), |a| 14.0 m/s² (z)".
+function peaksText(peaks) {
+  if (!peaks) return "-";
+  const units = { velocity: ["|v|", "m/s"], acceleration: ["|a|", "m/s²"], jerk: ["|j|", "m/s³"] };
+  return Object.entries(units).map(([name, [symbol, unit]]) => {
+    const [axis, value] = Object.entries(peaks[name]).reduce((a, b) => (b[1] > a[1] ? b : a));
+    return `${symbol} ${value.toPrecision(3)} ${unit} (${axis})`;
+  }).join(", ");
 }
 
 function draw(state, results, stored) {

@@ -2,7 +2,8 @@
 // grey) with the model's task bounds and the skill's nominal range shaded, for a task of two or
 // more components the task plane (the primitives as points, the prediction's task marked), and
 // a table with a column per task component.
-import { $, fill, h, num } from "./dom.js";
+import { download } from "./api.js";
+import { $, fill, h, num, setStatus } from "./dom.js";
 import { ACCENT, GREY, plot, redraw, xyPoints } from "./plot.js";
 import * as task from "./task.js";
 
@@ -58,7 +59,7 @@ export function configure(state, onChange) {
   }
   $("#primitives thead tr").replaceChildren(h("th", { scope: "col" }, "id"),
     ...state.components.map((c) => h("th", { scope: "col", class: "param-name" }, task.withUnit(c))),
-    ...["source", "reward", "rollouts", "job", "status"].map((name) => h("th", { scope: "col" }, name)));
+    ...["source", "reward", "rollouts", "job", "status", "JSON"].map((name) => h("th", { scope: "col" }, name)));
 }
 
 export function render(state) {
@@ -74,7 +75,10 @@ export function render(state) {
   },
   h("td", {}, p.id), ...state.components.map((c) => h("td", {}, num(at(p, c)))), h("td", {}, p.source),
   h("td", {}, num(p.reward)), h("td", {}, p.rollouts ?? "-"), h("td", {}, jobCell(p)),
-  h("td", {}, statusCell(p, fitted, state.version)))));
+  h("td", {}, statusCell(p, fitted, state.version)),
+  h("td", {}, h("button", { type: "button", class: "download", "aria-label": `download primitive ${p.id} as JSON`,
+    onclick: () => download(`/primitives/${p.id}`, {}, `primitive-${p.id}.json`).catch((e) => setStatus(e.message, "error")) },
+  "JSON")))));
 
   const reward = (keep) => sorted.map((p) => (keep(p) ? p.reward ?? 0 : null));
   const points = (color) => ({ show: true, size: 9, fill: color, stroke: color });
