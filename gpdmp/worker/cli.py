@@ -136,7 +136,7 @@ def _validated(args: argparse.Namespace, plugin: EnvironmentPlugin, env: Environ
 
 
 def _learn(args: argparse.Namespace) -> int:
-    from gpdmp.worker.environment import parse_specs, plugin_for
+    from gpdmp.worker.environment import parse_specs, plugin_for, robot_limits
 
     try:
         plugin = plugin_for(args.skill, parse_specs(args.environment))
@@ -146,10 +146,11 @@ def _learn(args: argparse.Namespace) -> int:
     try:
         try:
             task, dmp = _validated(args, plugin, env)
-        except (ValueError, OSError) as exc:
+            learned = learn_with_progress(env, dmp, task, seed=args.seed,
+                                          max_rollouts=args.max_rollouts, quiet=args.quiet,
+                                          limits=robot_limits(plugin.definition))
+        except (ValueError, OSError) as exc:  # a start outside the limits too (UnsafePolicy)
             return _fail(str(exc))
-        learned = learn_with_progress(env, dmp, task, seed=args.seed,
-                                      max_rollouts=args.max_rollouts, quiet=args.quiet)
         if args.plot is not None:
             from gpdmp.worker import plots  # matplotlib: only when figures are asked for
 
@@ -165,14 +166,17 @@ def _learn(args: argparse.Namespace) -> int:
     print(f"{status}: {task_text(task)}, {learned.rollouts} rollouts "
           f"(+{learned.check_rollouts} for the stopping test), reward {learned.reward:.3f}, "
           f"success {learned.success}, valid {learned.valid}"
-          + (f", {learned.unstable} unstable rollouts" if learned.unstable else ""),
+          + (f", {learned.unstable} unstable rollouts" if learned.unstable else "")
+          + (f", {learned.skipped} samples outside the robot's limits skipped"
+             if learned.skipped else ""),
           file=sys.stderr)
     return 0 if learned.converged else EXIT_NOT_CONVERGED
 
 
-def learn_with_progress(env, dmp, task, *, seed: int, max_rollouts: int, quiet: bool = False):
+def learn_with_progress(env, dmp, task, *, seed: int, max_rollouts: int, quiet: bool = False,
+                        limits=None):
     """`gpdmp.worker.learn.learn` with a progress bar on stderr (rollouts, current and best
-    return)."""
+    return), behind the safety gate of ``limits`` (gpdmp.safety.RobotLimits or None)."""
     from tqdm import tqdm
 
     from gpdmp.worker.learn import learn
@@ -187,7 +191,8 @@ def learn_with_progress(env, dmp, task, *, seed: int, max_rollouts: int, quiet: 
         bar.refresh()
 
     try:
-        return learn(env, dmp, task, seed=seed, max_rollouts=max_rollouts, progress=progress)
+        return learn(env, dmp, task, seed=seed, max_rollouts=max_rollouts, progress=progress,
+                     limits=limits)
     finally:
         bar.close()
 

@@ -29,6 +29,7 @@ import numpy as np
 
 from gpdmp import streams
 from gpdmp.dmp import DMP, DMPConfig
+from gpdmp.safety import RobotLimits
 
 ENTRY_POINT_GROUP = "gpdmp.environments"
 
@@ -144,9 +145,10 @@ class EnvironmentPlugin:
         () -> the skill's demonstrated policy as a DMP (a job's ``init: "demonstration"``).
     definition : dict or None
         The skill definition the plugin is made for, as ``POST /skills`` takes it (name,
-        parameters with their ``limits``, DMP configuration). ``gpdmp-worker learn`` and
-        ``validate`` check a task against its limits before anything runs, the same limits the
-        service checks; None: only the service checks them.
+        parameters with their ``limits``, DMP configuration, the robot's limits ``safety``,
+        which the worker's safety gate then uses rather than the service's). ``gpdmp-worker
+        learn`` and ``validate`` check a task against its limits before anything runs, the
+        same limits the service checks; None: only the service checks them.
     label : callable
         task -> the file-name stem of its figures (default :func:`task_label`).
     figures : callable or None
@@ -160,6 +162,15 @@ class EnvironmentPlugin:
     definition: Mapping[str, Any] | None = None
     label: Callable[[Task], str] = task_label
     figures: Callable[..., Sequence[Path]] | None = None
+
+
+def robot_limits(definition: Mapping[str, Any] | None) -> RobotLimits | None:
+    """The robot's limits a skill definition declares (its ``safety``, as ``POST /skills`` and
+    ``GET /skills/{name}`` carry it); None when it declares none (or there is no definition).
+    The safety gate of ``gpdmp.worker.learn``, the job loop and ``validate`` uses them."""
+    if not definition or definition.get("safety") is None:
+        return None
+    return RobotLimits.from_dict(definition["safety"], definition["dmp"]["dims"])
 
 
 def load_object(spec: str) -> Any:

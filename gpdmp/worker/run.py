@@ -38,7 +38,12 @@ from gpdmp.dmp import DMP
 from gpdmp.logfmt import event
 from gpdmp.safety import RobotLimits
 from gpdmp.worker.client import ServiceClient, ServiceError
-from gpdmp.worker.environment import Environment, EnvironmentPlugin, Environments
+from gpdmp.worker.environment import (
+    Environment,
+    EnvironmentPlugin,
+    Environments,
+    robot_limits,
+)
 from gpdmp.worker.learn import Learned, check_policy, learn
 
 log = logging.getLogger("gpdmp.worker")
@@ -311,13 +316,7 @@ class Worker:
     def _limits(self, skill: str, plugin: EnvironmentPlugin) -> RobotLimits | None:
         """The robot's limits: the plugin's own (its definition's ``safety``: the robot knows
         them best), else the skill's as the service holds them; None if neither declares any."""
-        definition = plugin.definition or {}
-        safety = definition.get("safety")
-        dims = definition.get("dmp", {}).get("dims")
-        if safety is None or dims is None:
-            remote = self.client.skill(skill)
-            safety, dims = remote.get("safety"), remote["dmp"]["dims"]
-        return None if safety is None else RobotLimits.from_dict(safety, dims)
+        return robot_limits(plugin.definition) or robot_limits(self.client.skill(skill))
 
     def _start(self, job: dict, plugin: EnvironmentPlugin) -> tuple[DMP, int | None]:
         """The starting policy and the model version it came from (None: demonstration)."""

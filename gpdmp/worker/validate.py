@@ -9,7 +9,8 @@ The grid: ``--grid NAME=START:STOP:STEP`` (or ``NAME=V1,V2,...``) per task param
 tasks being every combination; a parameter without ``--grid`` takes 16 evenly spaced values
 over its nominal range (ball-in-cup: 0.30 to 0.45 m in 1 cm steps). ``--lengths SPEC`` is
 ball-in-cup's shorthand for ``--grid length=SPEC``. Tasks are checked against the skill's
-limits before anything runs.
+limits before anything runs. The safety gate: a predicted policy outside the robot's limits
+(the plugin's, else the skill's) is not executed; its task is named on stderr and left out.
 
 Held-out perturbations: the environment's held-out stream 0 (``streams.heldout(0)``;
 for ball-in-cup the first held-out stream of ``gpdmp.streams``). Learning never draws from it.
@@ -67,19 +68,32 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def measure(env, config, weights_at: Callable[[dict], Any], tasks: list[dict[str, Any]],
-            trials: int, seed: int, quiet: bool = False) -> list[dict]:
+            trials: int, seed: int, quiet: bool = False, limits=None,
+            unsafe: list[tuple[dict, str]] | None = None) -> list[dict]:
     """Per task: successes of ``trials`` perturbed rollouts of ``weights_at(task)`` [D, N].
 
     One batched call per task: the policy repeated ``trials`` times, rollout i with
-    perturbation i of stream ``seed``. Returns the service's result items.
+    perturbation i of stream ``seed``. Returns the service's result items. The safety gate:
+    a policy outside ``limits`` (gpdmp.safety.RobotLimits; None: none declared) is never
+    executed; its task is left out of the results and appended to ``unsafe`` with the reason
+    (it was not tested, so it is no evidence either way).
     """
     import numpy as np  # here, not at the top: --help builds this parser without numpy
     from tqdm import tqdm
 
+    from gpdmp.worker.learn import UnsafePolicy, check_policy
+
     results = []
     bar = tqdm(tasks, unit="task", disable=quiet, file=sys.stderr, desc="validity")
     for task in bar:
-        weights = np.repeat(np.asarray(weights_at(task), dtype=float)[None], trials, axis=0)
+        policy = np.asarray(weights_at(task), dtype=float)
+        try:
+            check_policy(config, policy, limits, "the predicted policy")
+        except UnsafePolicy as exc:
+            if unsafe is not None:
+                unsafe.append((task, str(exc)))
+            continue
+        weights = np.repeat(policy[None], trials, axis=0)
         outcome = env.evaluate(config, weights, task, seed=seed, indices=np.arange(trials))
         successes = int(outcome.successes.sum())
         results.append({"task": task, "trials": trials, "successes": successes,
@@ -110,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
     # Imported here, not at the top: `gpdmp-worker --help` builds this parser without numpy.
     from gpdmp.dmp import parse_weights
     from gpdmp.worker.client import ServiceError
-    from gpdmp.worker.environment import parse_specs, plugin_for
+    from gpdmp.worker.environment import parse_specs, plugin_for, robot_limits
 
     option = "--lengths" if args.lengths is not None else "--grid"
     try:
@@ -141,6 +155,8 @@ def run(args: argparse.Namespace) -> int:
                 pred = client.predict(args.skill, task, args.method, version=version)
                 return parse_weights(config, pred["weights"])
 
+            limits = robot_limits(plugin.definition) or robot_limits(client.skill(args.skill))
+            unsafe: list[tuple[dict, str]] = []
             env = plugin.make()
             try:
                 env.check_config(config)
@@ -148,9 +164,14 @@ def run(args: argparse.Namespace) -> int:
                     env.check_task(task)
                 seed = env.streams.heldout(0) if args.seed is None else args.seed
                 results = measure(env, config, weights_at, tasks, args.trials, seed,
-                                  args.quiet)
+                                  args.quiet, limits=limits, unsafe=unsafe)
             finally:
                 env.close()
+            for task, why in unsafe:
+                print(f"{task_text(task)}: not tested: {why}", file=sys.stderr)
+            if not results:
+                raise ValueError("every predicted policy is outside the robot's limits: "
+                                 "nothing was tested, nothing is stored")
             stored = client.post_validity({
                 "skill": args.skill, "version": version, "method": args.method,
                 "seed": seed, "results": results})

@@ -166,8 +166,13 @@ def test_power_never_evaluates_an_inadmissible_sample_and_counts_the_skipped():
 
 def test_power_stops_when_exploration_keeps_leaving_the_admissible_set():
     evaluate, start = _target_problem()
-    calls = []
-    res = power(lambda w: calls.append(len(w)) or evaluate(w), start,
+    calls: list[int] = []
+
+    def counted(w):
+        calls.append(len(w))
+        return evaluate(w)
+
+    res = power(counted, start,
                 PowerConfig(max_rollouts=50, max_skipped=30, final_evaluation=False), seed=0,
                 admissible=lambda w: np.zeros(len(w), bool))
     assert res.stopped_by == "skipped" and not res.converged

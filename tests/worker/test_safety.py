@@ -85,3 +85,22 @@ def test_exploration_outside_the_limits_is_skipped_never_executed_and_counted(en
     # Ungated (no limits), the same seed executes samples outside these limits.
     free = learn(env, demo, {"length": 0.37}, seed=0, max_rollouts=11)
     assert free.skipped == 0
+
+
+def test_validation_never_executes_a_predicted_policy_outside_the_limits(env):
+    """`gpdmp-worker validate`'s measure: the unsafe extrapolation is named and left out, the
+    safe tasks are tested."""
+    from gpdmp.worker.validate import measure
+
+    demo = imitate_demonstration()
+    lengths = np.array([0.30, 0.33, 0.37, 0.40])
+    weights = np.stack([demo.weights * (1.0 + 10.0 * (length - 0.37)) for length in lengths])
+    model = PolynomialModel((1, 1)).fit(lengths[:, None], weights)
+    guard = Guard(env, LIMITS)
+    unsafe: list = []
+    results = measure(guard, demo.config, lambda task: model.predict([[task["length"]]])[0],
+                      [{"length": 0.37}, {"length": 0.45}], trials=2, seed=0, quiet=True,
+                      limits=LIMITS, unsafe=unsafe)
+    assert [r["task"] for r in results] == [{"length": 0.37}] and guard.executed == 2
+    assert [task for task, _ in unsafe] == [{"length": 0.45}]
+    assert "predicted policy is outside the robot's limits" in unsafe[0][1]
