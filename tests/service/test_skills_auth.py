@@ -88,7 +88,7 @@ def test_bearer_token_everywhere_but_health(make_client, primitive_body, stored_
     # fails here.
     endpoints = sorted((method, path) for path, methods in client.app.openapi()["paths"].items()
                        if path != "/health" for method in methods)
-    assert len(endpoints) == 22, endpoints  # 19 + the validity evaluations (3)
+    assert len(endpoints) == 26, endpoints  # 19 + the validity evaluations (3) + aliases (4)
     for method, path in endpoints:
         url = (path.replace("{primitive_id}", "1").replace("{name}", "ball-in-cup")
                .replace("{job_id}", "1"))
