@@ -8,7 +8,7 @@ the paper's incremental sequence through the job queue.
    one worker process (``gpdmp-worker run``) pointed at it by URL;
 2. queues the paper's sequence one job at a time, each once the previous one has ended:
    0.37 m from the demonstration, then 0.34, 0.33 and 0.40 m, each starting from the global
-   model's prediction (``init: model``); follows each job's progress (rollouts, best return);
+   model's prediction (``init: auto``, which is the model once a primitive is stored); follows each job's progress (rollouts, best return);
    the worker learns it with PoWER in MuJoCo and posts the primitive back, so the service
    refits and reselects the model on every insert;
 3. ends with the database's primitives, the orders of every model version and the model's
@@ -77,10 +77,12 @@ def run_sequence(client: ServiceClient, out: Path, *, seed: int, max_rollouts: i
             continue
         job = _job_for(client, length)
         if job is None:
-            init = "demonstration" if i == 0 else "model"
+            # "auto": the model's prediction, or the demonstration should no earlier job have
+            # stored a primitive (a start needing one would be refused at submit).
+            init = "demonstration" if i == 0 else "auto"
             job = client.submit_job(task, skill=SKILL, init=init, seed=seed,
                                     max_rollouts=max_rollouts)
-            print(f"\nl = {length} m: queued job {job['id']} (start: {init})")
+            print(f"\nl = {length} m: queued job {job['id']} (start: {job['init']})")
         else:
             print(f"\nl = {length} m: following job {job['id']} of an earlier run")
         job = follow(client, job["id"], quiet=quiet)
