@@ -23,6 +23,8 @@ is a real trial):
    check_rollouts <= exploration rollouts + N_VALIDITY + 1 (the 1 is the final unperturbed rollout).
 
 The final policy's unperturbed return and success are reported (one rollout).
+Verdicts on the learned primitive belong on held-out streams (``streams.heldout(k)``), never on
+the stopping test's draws.
 
 Safety gate (``limits``, the robot's: gpdmp.safety): nothing outside them is ever handed to the
 environment. A start outside them raises :class:`UnsafePolicy` before any rollout; PoWER's
@@ -30,8 +32,6 @@ exploration samples outside them are skipped (never executed, drawn again) and c
 ``Learned.skipped``, not as rollouts (they are no robot trials); the stopping test and the final
 rollout run the mean, which stays inside (a convex combination of executed samples, gpdmp.power)
 and is checked all the same: a test of a mean outside is not run (counted in ``skipped`` too).
-Verdicts on the learned primitive belong on held-out streams (``streams.heldout(k)``), never on
-the stopping test's draws.
 """
 
 from __future__ import annotations
@@ -69,6 +69,7 @@ def check_policy(config: DMPConfig, weights: np.ndarray, limits: RobotLimits | N
     found = peaks(config, np.asarray(weights, float)[None])
     if not found.within(limits)[0]:
         raise UnsafePolicy(what, found.violations(limits))
+
 
 def check_seed(seed: int) -> int:
     """Validate a learning seed ([0, MAX_SEED) = [0, 2**32)); return it as int."""

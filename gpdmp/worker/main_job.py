@@ -8,7 +8,8 @@ the paper's incremental sequence through the job queue.
    one worker process (``gpdmp-worker run``) pointed at it by URL;
 2. queues the paper's sequence one job at a time, each once the previous one has ended:
    0.37 m from the demonstration, then 0.34, 0.33 and 0.40 m, each starting from the global
-   model's prediction (``init: auto``, which is the model once a primitive is stored); follows each job's progress (rollouts, best return);
+   model's prediction (``init: auto``, which is the model once a primitive is stored);
+   follows each job's progress (rollouts, best return);
    the worker learns it with PoWER in MuJoCo and posts the primitive back, so the service
    refits and reselects the model on every insert;
 3. ends with the database's primitives, the orders of every model version and the model's

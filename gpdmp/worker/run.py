@@ -93,12 +93,11 @@ class _Progress:
         learner reports once per batch: PoWER's first 11 rollouts are one)."""
         with self.lock:
             marks = [(int(p["rollout"]), int(p["skipped"])) for p in self.curve]
-        out, k, last = [], 0, 0
+        out, k = [], 0
         for i in range(1, n + 1):
             while k < len(marks) and marks[k][0] < i:
                 k += 1
-            last = marks[k][1] if k < len(marks) else self.skipped
-            out.append(last)
+            out.append(marks[k][1] if k < len(marks) else self.skipped)
         return out
 
 

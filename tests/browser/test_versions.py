@@ -44,7 +44,8 @@ def test_aliases_old_versions_downloads_and_the_safety_verdict(seeded, open_page
     assert json.loads(saved.read_text()) == httpx.get(f"{url}/model",
                                                       params={"version": 3}).json()
     with page.expect_download() as caught:
-        page.get_by_role("button", name=f"download primitive {info['retracted_id']} as JSON").click()
+        name = f"download primitive {info['retracted_id']} as JSON"
+        page.get_by_role("button", name=name).click()
     caught.value.save_as(saved)
     assert json.loads(saved.read_text())["retracted"] is True
 
