@@ -121,7 +121,7 @@ function render() {
   h("td", {}, job.id),
   h("td", {}, task.text(stateRef, job.task ?? {}, num)),
   h("td", {}, `${job.init}${job.init === "demonstration" ? "" : ` (${job.method})`}`
-    + (job.start_version ? ` v${job.start_version}` : "")),
+    + (job.alias ? ` alias ${job.alias}` : "") + (job.start_version ? ` v${job.start_version}` : "")),
   h("td", { class: `status status-${job.status}` }, job.status),
   h("td", { class: "rollouts" }, job.progress?.rollouts ?? 0),
   h("td", { class: "best" }, num(job.progress?.best)),
