@@ -19,7 +19,8 @@ from gpdmp.service.migrate import current_revision, downgrade, upgrade
 BOOTSTRAP = "bootstrap-s3cret"
 # Values for the path parameters of every operation (unknown ids answer 404, which is fine:
 # what is checked is only whether the middleware let the request through).
-PATH_VALUES = {"primitive_id": "1", "job_id": "1", "evaluation_id": "1", "name": "ball-in-cup"}
+PATH_VALUES = {"primitive_id": "1", "job_id": "1", "evaluation_id": "1", "name": "ball-in-cup",
+               "alias": "production"}
 
 
 def _operations(document: dict) -> list[tuple[str, str, dict]]:

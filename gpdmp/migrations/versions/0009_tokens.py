@@ -5,7 +5,7 @@ gpdmp.service.auth), the SHA-256 of the token (the token itself is never stored)
 created and, once revoked, when. Revoked rows stay: a name is never reused.
 
 Revision ID: 0009
-Revises: 0007
+Revises: 0008
 Create Date: 2026-12-17
 """
 
@@ -17,7 +17,7 @@ import sqlalchemy as sa
 from alembic import op
 
 revision: str = "0009"
-down_revision: str | None = "0007"
+down_revision: str | None = "0008"
 branch_labels: str | Sequence[str] | None = None
 depends_on: str | Sequence[str] | None = None
 

@@ -135,7 +135,7 @@ function render() {
   h("td", {}, job.id),
   h("td", {}, task.text(stateRef, job.task ?? {}, num)),
   h("td", {}, `${job.init}${job.init === "demonstration" ? "" : ` (${job.method})`}`
-    + (job.start_version ? ` v${job.start_version}` : "")),
+    + (job.alias ? ` alias ${job.alias}` : "") + (job.start_version ? ` v${job.start_version}` : "")),
   h("td", { class: `status status-${job.status}` }, job.status),
   // Rollouts against the job's cap (exploration rollouts; the stop test's come on top).
   h("td", { class: "rollouts", title: `${job.progress?.check_rollouts ?? 0} stop-test rollouts besides` },
