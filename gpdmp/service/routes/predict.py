@@ -6,8 +6,8 @@ from fastapi import APIRouter, Request, Response
 from pydantic import TypeAdapter, ValidationError
 
 from gpdmp.constants import METHODS
-from gpdmp.service.auth import READ, needs
 from gpdmp.service.aliases import get_alias
+from gpdmp.service.auth import READ, needs
 from gpdmp.service.db import read_session
 from gpdmp.service.errors import Invalid
 from gpdmp.service.prediction import predict

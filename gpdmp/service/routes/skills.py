@@ -11,8 +11,8 @@ from sqlalchemy import exists, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from gpdmp.service.auth import ADMIN, READ, needs
 from gpdmp.service import aliases
+from gpdmp.service.auth import ADMIN, READ, needs
 from gpdmp.service.db import ReadSession, WriteTransaction
 from gpdmp.service.errors import Conflict
 from gpdmp.service.repository import get_skill
@@ -89,7 +89,8 @@ def delete_skill(name: NameInPath, write: WriteTransaction) -> Response:
 # ---- model aliases (gpdmp.service.aliases) ------------------------------------------------
 
 @router.get("/{name}/aliases", response_model=list[AliasOut], operation_id="list_aliases",
-            openapi_extra=needs(READ), tags=["aliases"], responses={**INVALID, **error(404, "unknown skill")})
+            openapi_extra=needs(READ), tags=["aliases"],
+            responses={**INVALID, **error(404, "unknown skill")})
 def list_aliases(name: NameInPath, session: ReadSession) -> list[AliasOut]:
     """The skill's aliases by name, each with the model version it pins."""
     return [aliases.alias_out(session, row)
@@ -97,7 +98,8 @@ def list_aliases(name: NameInPath, session: ReadSession) -> list[AliasOut]:
 
 
 @router.get("/{name}/aliases/{alias}", response_model=AliasOut, operation_id="get_alias",
-            openapi_extra=needs(READ), tags=["aliases"], responses={**INVALID, **error(404, "unknown skill or alias")})
+            openapi_extra=needs(READ), tags=["aliases"],
+            responses={**INVALID, **error(404, "unknown skill or alias")})
 def read_alias(name: NameInPath, alias: AliasInPath, session: ReadSession) -> AliasOut:
     return aliases.alias_out(session, aliases.get_alias(session, get_skill(session, name), alias))
 
