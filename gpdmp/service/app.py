@@ -32,7 +32,7 @@ from gpdmp.service.db import (
     wal_path,
     write_session,
 )
-from gpdmp.service.limits import BodySizeLimit
+from gpdmp.service.limits import Admission, BodySizeLimit
 from gpdmp.service.migrate import check_schema
 from gpdmp.service.request_id import RequestId
 from gpdmp.service.routes import (
@@ -206,6 +206,7 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
                     with contextlib.suppress(asyncio.CancelledError):
                         await task
         finally:
+            app.state.caches.predictors.close()
             if own_engine:
                 app.state.engine.dispose()
 
@@ -224,6 +225,9 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
     # Keyed by database ids, so owned by this application (its database), never shared with
     # another one in the process; the routes get it as a dependency (gpdmp.service.caches).
     app.state.caches = Caches.from_settings(settings)
+    # Inside the body limit (added first, runs after it): a request queues for a place only
+    # once its body is received, and a refused body never queues.
+    app.add_middleware(Admission, capacity=settings.threads, wait_s=settings.overload_wait_s)
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
     static_paths = ui.install(app)
     if settings.token is not None:

@@ -71,6 +71,7 @@ def _serve(settings: Settings, workers: int, log_level: str, access_log: bool) -
     os.environ["GPDMP_HOST"], os.environ["GPDMP_PORT"] = settings.host, str(settings.port)
     os.environ["GPDMP_DATABASE_URL"] = settings.resolved_database_url
     os.environ["GPDMP_TIMEOUT_REQUEST_HEAD_S"] = str(settings.timeout_request_head_s)
+    os.environ["GPDMP_TIMEOUT_REQUEST_BODY_S"] = str(settings.timeout_request_body_s)
     uvicorn.run("gpdmp.service.app:create_app", factory=True, host=settings.host,
                 port=settings.port,
                 workers=workers, log_level=log_level, access_log=access_log,

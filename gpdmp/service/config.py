@@ -73,6 +73,11 @@ class Settings(BaseSettings):
     pool_timeout_s: float = Field(
         default=10.0, gt=0, description="A request waiting this long for a database connection "
         "gets 503 with Retry-After instead of hanging.")
+    overload_wait_s: float = Field(
+        default=2.0, gt=0, le=600.0, description="The longest a request waits for capacity "
+        "(a place among `threads` requests in progress, a read session, SQLite's write lock, "
+        "a baseline's fit) before it gets 503 with Retry-After: overload sheds instead of "
+        "queueing. /health never waits for it.")
     workers: int = Field(default=1, ge=1, description="uvicorn worker processes for serve.")
     # HTTP limits of `serve` (uvicorn); every one bounds what idle or slow clients can hold.
     limit_concurrency: int = Field(
@@ -83,6 +88,10 @@ class Settings(BaseSettings):
     timeout_request_head_s: float = Field(
         default=10.0, gt=0, description="A connection that has not sent a complete request "
         "head this long after opening (or after its last response) is closed (slowloris).")
+    timeout_request_body_s: float = Field(
+        default=10.0, gt=0, description="A request whose body is not complete this long after "
+        "its head (a trickled body, a Content-Length longer than what is sent) gets 408 and "
+        "its connection is closed; with the head's timeout it bounds a whole request.")
     backlog: int = Field(default=2048, ge=1, description="Pending TCP connections queued.")
 
     @field_validator("api_token")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import sqlite3
 import threading
+import time
 import weakref
 from collections.abc import AsyncIterator, Callable
 from pathlib import Path
@@ -16,6 +17,9 @@ from sqlalchemy import Engine, create_engine, event
 from sqlalchemy.engine import make_url
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
+
+from gpdmp.service.errors import Overloaded
+from gpdmp.service.limits import DEADLINE, remaining_s
 
 # Execution option that marks a connection as a writer; on SQLite it begins IMMEDIATE.
 WRITE_OPTION = "gpdmp_write"
@@ -109,13 +113,23 @@ async def _get_read_session(request: Request) -> AsyncIterator[Session]:
     (gpdmp.service.app): a thread never waits for a connection. Closing (a rollback: I/O) runs in a
     thread that waits for no thread-pool token. Nothing touches the pool on the event loop.
     """
-    async with request.app.state.read_sessions:
+    sessions = request.app.state.read_sessions
+    # At most until the request's deadline (gpdmp.service.limits.Admission): overload sheds.
+    wait = remaining_s(request.scope.get("state", {}))
+    try:
+        with anyio.fail_after(wait):
+            await sessions.acquire()
+    except TimeoutError:
+        raise Overloaded("no read session within GPDMP_OVERLOAD_WAIT_S") from None
+    try:
         session = read_session(request.app.state.engine)
         try:
             yield session
         finally:
             with anyio.CancelScope(shield=True):
                 await anyio.to_thread.run_sync(session.close, limiter=anyio.CapacityLimiter(1))
+    finally:
+        sessions.release()
 
 
 _SQLITE_WRITERS: weakref.WeakKeyDictionary[Engine, threading.Lock] = weakref.WeakKeyDictionary()
@@ -187,13 +201,22 @@ class Writer:
     other writer's commit.
     """
 
-    def __init__(self, engine: Engine, attempts: int = 3) -> None:
+    def __init__(self, engine: Engine, attempts: int = 3, deadline: float | None = None) -> None:
         self.engine = engine
         self.attempts = attempts
+        self.deadline = deadline  # time.monotonic(): wait for the writer lock until then
 
     def __call__(self, transaction: Callable[[Session], T]) -> T:
-        with _sqlite_writer_lock(self.engine):
+        lock = _sqlite_writer_lock(self.engine)
+        if isinstance(lock, contextlib.nullcontext) or self.deadline is None:
+            with lock:
+                return self._run(transaction)
+        if not lock.acquire(timeout=max(0.0, self.deadline - time.monotonic())):
+            raise Overloaded("the write lock was not free within GPDMP_OVERLOAD_WAIT_S")
+        try:
             return self._run(transaction)
+        finally:
+            lock.release()
 
     def _run(self, transaction: Callable[[Session], T]) -> T:
         attempt = 1
@@ -209,7 +232,8 @@ class Writer:
 
 
 async def _get_writer(request: Request) -> Writer:
-    return Writer(request.app.state.engine)
+    return Writer(request.app.state.engine,
+                  deadline=request.scope.get("state", {}).get(DEADLINE))
 
 
 ReadSession = Annotated[Session, Depends(_get_read_session)]

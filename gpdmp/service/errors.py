@@ -11,7 +11,8 @@ chosen in one place::
     │   └── QueueRefusal     409  a job's move refused by the queue (job, state, event, reason)
     │       ├── NotAllowed   409  the queue's table refuses this event in the job's state
     │       └── LeaseLost    409  the caller does not hold the job's current lease
-    └── Invalid              422  a field's value is refused: where (loc) and why (msg)
+    ├── Invalid              422  a field's value is refused: where (loc) and why (msg)
+    └── Overloaded           503  not served within the overload bound; retry after a pause
 """
 
 from __future__ import annotations
@@ -72,3 +73,13 @@ class Invalid(ServiceError):
     def __init__(self, loc: Sequence[str | int], msg: str, value: object = None) -> None:
         super().__init__(msg)
         self.loc, self.msg, self.value = tuple(loc), msg, value
+
+
+class Overloaded(ServiceError):
+    """The request waited its whole overload bound (GPDMP_OVERLOAD_WAIT_S) for a read session,
+    the write lock or a baseline's fit, and is turned away rather than queued further;
+    ``retry_after_s`` is when a retry is worth it."""
+
+    def __init__(self, what: str, retry_after_s: int = 1) -> None:
+        super().__init__(f"overloaded: {what}; retry after {retry_after_s} s")
+        self.retry_after_s = retry_after_s

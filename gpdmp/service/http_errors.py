@@ -17,13 +17,14 @@ from sqlalchemy.exc import TimeoutError as PoolTimeout
 from starlette.exceptions import HTTPException
 
 from gpdmp.logfmt import event
-from gpdmp.service.errors import Conflict, Invalid, NotFound, ServiceError
+from gpdmp.service.errors import Conflict, Invalid, NotFound, Overloaded, ServiceError
 from gpdmp.service.types import encodable
 
 log = logging.getLogger("gpdmp.service")
 
 # The one mapping of the domain's errors to status codes (a subclass answers as its base).
-STATUS: dict[type[ServiceError], int] = {NotFound: 404, Conflict: 409, Invalid: 422}
+STATUS: dict[type[ServiceError], int] = {NotFound: 404, Conflict: 409, Invalid: 422,
+                                         Overloaded: 503}
 
 
 def status_of(exc: ServiceError) -> int:
@@ -43,15 +44,21 @@ def _loc_item(item: object) -> object:
     return encodable(item) if isinstance(item, str) else item
 
 
+# An answer lists at most this many errors, then one saying how many more there were.
+MAX_ERRORS = 20
+
+
 def validation_details(errors: Sequence[dict]) -> list[dict]:
-    """JSON-safe 422 details: the field and the reason.
+    """JSON-safe 422 details: the field and the reason, at most MAX_ERRORS of them and then
+    one ``too_many_errors`` item with the count of the others (a body with 100,000 errors had
+    a 9.8 MB answer, issue 19).
 
     An input is echoed only if it is a number (an int of at most 64 bits: json cannot write
     a 5000-digit one) or a short string UTF-8 can encode; never NaN, a whole body or a lone
     surrogate. Field names and messages (a dict key can be anything) are escaped to encode.
     """
     out = []
-    for error in errors:
+    for error in errors[:MAX_ERRORS]:
         item = {"loc": [_loc_item(x) for x in error.get("loc", ())],
                 "msg": encodable(str(error.get("msg", ""))), "type": error.get("type", "")}
         if item["type"] == "json_invalid" and "error" in (error.get("ctx") or {}):
@@ -62,6 +69,9 @@ def validation_details(errors: Sequence[dict]) -> list[dict]:
                 isinstance(value, str) and len(value) <= 100 and encodable(value) == value):
             item["input"] = _json_safe(value)
         out.append(item)
+    if len(errors) > MAX_ERRORS:
+        out.append({"loc": [], "type": "too_many_errors",
+                    "msg": f"{len(errors) - MAX_ERRORS} more errors not listed"})
     return out
 
 
@@ -79,6 +89,9 @@ def install(app: FastAPI) -> None:
     async def _refused(_request: Request, exc: ServiceError) -> JSONResponse:
         if isinstance(exc, Invalid):
             return invalid_answer(exc)
+        if isinstance(exc, Overloaded):
+            return JSONResponse(status_code=503, content={"detail": exc.message},
+                                headers={"Retry-After": str(exc.retry_after_s)})
         return JSONResponse(status_code=status_of(exc), content={"detail": exc.message})
 
     @app.exception_handler(RequestValidationError)

@@ -132,3 +132,58 @@ def test_idle_and_slow_connections_are_closed(tmp_path, start_server):
     assert _closed_by_server(kept, within_s=10)
     for sock in (*idle, slow, kept):
         sock.close()
+
+
+def _answer_within(sock: socket.socket, within_s: float) -> bytes:
+    """What the server sends until it closes the connection (b"" if it never does)."""
+    sock.settimeout(within_s)
+    data = b""
+    try:
+        while chunk := sock.recv(4096):
+            data += chunk
+    except TimeoutError:
+        return b""
+    except ConnectionResetError:
+        pass
+    return data or b"closed"
+
+
+def test_slow_and_ambiguous_bodies_are_answered_and_health_keeps_answering(tmp_path,
+                                                                            start_server):
+    server = start_server({"GPDMP_DATA_DIR": str(tmp_path / "data"),
+                           "GPDMP_TIMEOUT_REQUEST_BODY_S": "2",
+                           "GPDMP_LIMIT_CONCURRENCY": "40"})
+    head = (b"POST /primitives HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+            b"Content-Length: 100000\r\n\r\n")
+    began = time.monotonic()
+    trickling = [socket.create_connection(("127.0.0.1", server.port)) for _ in range(30)]
+    for sock in trickling:
+        sock.sendall(head + b"{")
+    # A Content-Length longer than what is sent, and both Content-Length and chunked.
+    short = socket.create_connection(("127.0.0.1", server.port))
+    short.sendall(head + b'{"task": {}}')
+    both = socket.create_connection(("127.0.0.1", server.port))
+    both.sendall(b"POST /primitives HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+                 b"Content-Length: 12\r\nTransfer-Encoding: chunked\r\n\r\n" + b'{"task": {}}')
+    assert _answer_within(both, 5).startswith(b"HTTP/1.1 400")
+    # More open connections than the limit of 40: other requests are turned away, /health not.
+    idle = [socket.create_connection(("127.0.0.1", server.port)) for _ in range(20)]
+    with httpx.Client(base_url=server.url, timeout=5) as http:
+        assert http.get("/skills").status_code == 503
+        assert http.get("/health").status_code == 200
+    for sock in idle:
+        sock.close()
+    # Every trickling body gets 408 and its connection closed, its bytes notwithstanding.
+    for sock in trickling:
+        sock.sendall(b" ")
+    answers = [_answer_within(sock, 10) for sock in trickling]
+    assert all(a.startswith(b"HTTP/1.1 408") for a in answers), {a[:12] for a in answers}
+    assert b"GPDMP_TIMEOUT_REQUEST_BODY_S" in answers[0]
+    assert _answer_within(short, 10).startswith(b"HTTP/1.1 408")
+    assert time.monotonic() - began < 15
+    with httpx.Client(base_url=server.url, timeout=5) as http:
+        assert http.get("/health").status_code == 200
+        assert http.get("/skills").status_code == 200
+    assert "Traceback" not in server.output()
+    for sock in (*trickling, short, both):
+        sock.close()
