@@ -64,8 +64,28 @@ Positive = Annotated[Finite, Field(gt=0)]
 Coordinate = Annotated[Finite, Field(ge=-1e6, le=1e6)]  # a start or goal (metres or radians)
 
 
+# More unknown fields than this in one object are refused in one error (see Strict).
+MAX_UNKNOWN_FIELDS = 20
+
+
 class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _few_unknown_fields(cls, data: Any) -> Any:
+        # extra="forbid" makes one error per unknown key: 100,000 of them (a 930 KB body)
+        # took seconds of the event loop to list (FastAPI validates bodies there) and a 9.8 MB
+        # answer (issue 19). Beyond MAX_UNKNOWN_FIELDS they are refused in one error.
+        if isinstance(data, dict) and len(data) > len(cls.model_fields) + MAX_UNKNOWN_FIELDS:
+            known = {name for name, f in cls.model_fields.items()} | {
+                f.alias for f in cls.model_fields.values() if f.alias}
+            unknown = [key for key in data if key not in known]
+            if len(unknown) > MAX_UNKNOWN_FIELDS:
+                first = ", ".join(repr(str(key)[:40]) for key in unknown[:5])
+                raise ValueError(f"{len(unknown)} unknown fields (at most "
+                                 f"{MAX_UNKNOWN_FIELDS} are listed one by one): {first}, ...")
+        return data
 
 
 # ---- skills -------------------------------------------------------------------------------------

@@ -129,3 +129,21 @@ def test_malformed_json_is_422(client, stored_state):
     assert response.status_code == 422
     assert response.json()["detail"][0]["loc"][0] == "body"
     assert stored_state(client) == (0, 0)
+
+
+def test_error_answers_are_bounded(client, primitive_body):
+    # Many unknown keys (issue 19: 100,000 of them made a 9.8 MB answer): one error.
+    body = {"task": {"length": 0.4}, **{f"k{i}": 1 for i in range(5000)}}
+    response = client.post("/jobs", json=body)
+    assert response.status_code == 422 and len(response.content) < 1000
+    (error,) = response.json()["detail"]
+    assert error["loc"] == ["body"] and "5000 unknown fields" in error["msg"]
+    # Many errors of another kind: the first 20 and how many more; no input echoed in full.
+    bad = primitive_body(0.4)
+    bad["weights"]["y"] = ["x" * 5000] * 50
+    response = client.post("/primitives", json=bad)
+    assert response.status_code == 422 and len(response.content) < 10_000
+    detail = response.json()["detail"]
+    assert len(detail) == 21 and detail[-1]["type"] == "too_many_errors"
+    assert detail[-1]["msg"] == "30 more errors not listed"
+    assert all("input" not in e for e in detail)
