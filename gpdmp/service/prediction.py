@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import threading
 from collections import OrderedDict
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
+from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import dataclass
 from typing import Any, cast
 
@@ -14,7 +16,7 @@ from sqlalchemy.orm import Session
 from gpdmp.baselines import Estimator, make_estimator
 from gpdmp.dmp import DMP
 from gpdmp.model import PolynomialModel
-from gpdmp.service.errors import Conflict, Invalid
+from gpdmp.service.errors import Conflict, Invalid, Overloaded
 from gpdmp.service.fitting import StackCache, members
 from gpdmp.service.repository import get_version
 from gpdmp.service.schemas import Method, Prediction
@@ -60,7 +62,18 @@ class PredictorCache:
     the newest model as soon as it is committed, whoever wrote it. An entry larger than the
     whole budget is used for its request and not kept. The baselines are fitted on ``stacks``
     (the stack cache of the same database).
+
+    A baseline is fitted off the request path, once per version, in FIT_THREADS threads of its
+    own (`_fit_later`): a request waits for it at most ``wait_s`` and then gets Overloaded
+    (503, Retry-After) while the fit goes on for the next one. A GPR fit on a new version took
+    7.8 s at K = 218, and every write makes a version: under writes, requests holding worker
+    threads for such fits timed out (issue 19). At most FIT_QUEUE fits wait to start (more are
+    refused at once), and a queued fit of an older version that nobody waits for any more is
+    skipped once a newer version of the same skill and method is asked for.
     """
+
+    FIT_THREADS = 2
+    FIT_QUEUE = 8
 
     def __init__(self, stacks: StackCache, max_bytes: int = 256 * 2**20) -> None:
         self.stacks = stacks
@@ -69,6 +82,9 @@ class PredictorCache:
         self._entries: OrderedDict[tuple[int, int, str], tuple[Predictor, int]] = OrderedDict()
         self._bytes = 0
         self._building: dict[tuple[int, int, str], threading.Lock] = {}
+        self._fits: dict[tuple[int, int, str], Future[Predictor | None]] = {}
+        self._waiting: dict[tuple[int, int, str], int] = {}
+        self._executor: ThreadPoolExecutor | None = None
 
     @property
     def nbytes(self) -> int:
@@ -83,11 +99,17 @@ class PredictorCache:
             return None
 
     def get(self, session: Session, skill: SkillSpec, version: int, method: str, *,
-            max_gpr: int) -> Predictor:
+            max_gpr: int, wait_s: float | None = None,
+            open_session: Callable[[], Session] | None = None) -> Predictor:
+        """The predictor of ``version``; a baseline's is fitted in the background when
+        ``open_session`` is given (a fresh session for the fit's thread) and waited for at most
+        ``wait_s`` (None: as long as it takes)."""
         key = (skill.id, version, method)
         hit = self._lookup(key)
         if hit is not None:
             return hit
+        if method != "model" and open_session is not None:
+            return self._fitted(key, skill, max_gpr, wait_s, open_session)
         # One build per key: concurrent first requests for a baseline wait for it instead of
         # each fitting it again (a GPR fit takes seconds).
         with self._lock:
@@ -103,6 +125,59 @@ class PredictorCache:
                     self._building.pop(key, None)
             self._put(key, predictor)
         return predictor
+
+    def _fitted(self, key: tuple[int, int, str], skill: SkillSpec, max_gpr: int,
+                wait_s: float | None, open_session: Callable[[], Session]) -> Predictor:
+        with self._lock:
+            future = self._fits.get(key)
+            if future is None:
+                queued = sum(1 for f in self._fits.values() if not f.running())
+                if queued >= self.FIT_QUEUE:
+                    raise Overloaded(f"{queued} baseline fits are queued already")
+                if self._executor is None:
+                    self._executor = ThreadPoolExecutor(self.FIT_THREADS,
+                                                        thread_name_prefix="baseline-fit")
+                future = self._executor.submit(self._fit, key, skill, max_gpr, open_session)
+                self._fits[key] = future
+                future.add_done_callback(lambda _f: self._fit_done(key))
+            self._waiting[key] = self._waiting.get(key, 0) + 1
+        try:
+            predictor = future.result(timeout=wait_s)
+        except FutureTimeout:
+            raise Overloaded(f"the {key[2]} baseline of model version {key[1]} is being "
+                             "fitted") from None
+        finally:
+            with self._lock:
+                self._waiting[key] -= 1
+                if not self._waiting[key]:
+                    del self._waiting[key]
+        if predictor is None:  # skipped (see _fit); asked for again: fitted now
+            return self._fitted(key, skill, max_gpr, wait_s, open_session)
+        return predictor
+
+    def _fit_done(self, key: tuple[int, int, str]) -> None:
+        with self._lock:
+            self._fits.pop(key, None)
+
+    def _fit(self, key: tuple[int, int, str], skill: SkillSpec, max_gpr: int,
+             open_session: Callable[[], Session]) -> Predictor | None:
+        with self._lock:
+            superseded = any(k[0] == key[0] and k[2] == key[2] and k[1] > key[1]
+                             for k in self._fits)
+            if superseded and not self._waiting.get(key):
+                return None  # nobody waits for it, and a newer version's fit is asked for
+        hit = self._lookup(key)
+        if hit is not None:
+            return hit
+        with open_session() as session:
+            predictor = self._build(session, skill, key[1], key[2], max_gpr)
+        self._put(key, predictor)
+        return predictor
+
+    def close(self) -> None:
+        """Stop the fitting threads (fits in progress finish; queued ones are dropped)."""
+        if self._executor is not None:
+            self._executor.shutdown(wait=False, cancel_futures=True)
 
     def _put(self, key: tuple[int, int, str], predictor: Predictor) -> None:
         size = approx_nbytes(predictor)
@@ -155,9 +230,13 @@ def _check_finite(values: np.ndarray, spec: SkillSpec) -> None:
 
 
 def predict(session: Session, predictors: PredictorCache, spec: SkillSpec, version: int,
-            task: np.ndarray, *, method: str, trajectory: bool, max_gpr: int) -> Prediction:
-    """Weights [D, N] for ``task`` [P] from model version ``version`` (Conflict while it is 0)."""
-    predictor = predictors.get(session, spec, version, method, max_gpr=max_gpr)
+            task: np.ndarray, *, method: str, trajectory: bool, max_gpr: int,
+            wait_s: float | None = None,
+            open_session: Callable[[], Session] | None = None) -> Prediction:
+    """Weights [D, N] for ``task`` [P] from model version ``version`` (Conflict while it is 0);
+    a baseline not fitted yet is waited for at most ``wait_s`` (`PredictorCache.get`)."""
+    predictor = predictors.get(session, spec, version, method, max_gpr=max_gpr, wait_s=wait_s,
+                               open_session=open_session)
     with np.errstate(over="ignore", invalid="ignore"):  # checked: _check_finite
         weights = predictor.estimator.predict(task[None])[0]  # [D, N]
     _check_finite(weights, spec)

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import threading
+import time
+
 import numpy as np
 import pytest
 
@@ -157,3 +160,36 @@ def test_two_apps_in_one_process_keep_their_own_caches(tmp_path, test_client_cla
             np.testing.assert_allclose(predictions[1], 3.0 * predictions[0], rtol=1e-6,
                                        atol=1e-6)
             np.testing.assert_array_equal(predictions[2], predictions[0])
+
+
+def test_a_baseline_being_fitted_answers_503_promptly_and_serves_once_fitted(
+        make_client, primitive_body, monkeypatch):
+    # A GPR fit taking 1.5 s (7.8 s at K = 218 in issue 19) never holds the request longer than
+    # the overload bound: 503 with Retry-After, the fit going on in its own thread.
+    client = make_client(overload_wait_s=0.3)
+    rng = np.random.default_rng(3)
+    for length in (0.31, 0.35, 0.40):
+        assert client.post("/primitives", json=primitive_body(length, rng)).status_code == 201
+    build = PredictorCache._build
+    fitting_threads = []
+
+    def slow(self, session, skill, version, method, max_gpr):
+        fitting_threads.append(threading.current_thread().name)
+        time.sleep(1.5)
+        return build(self, session, skill, version, method, max_gpr)
+
+    monkeypatch.setattr(PredictorCache, "_build", slow)
+    began = time.monotonic()
+    first = client.get("/predict", params={"length": 0.36, "method": "gpr"})
+    assert time.monotonic() - began < 1.2
+    assert first.status_code == 503 and first.headers["Retry-After"] == "1"
+    assert "being fitted" in first.json()["detail"]
+    assert fitting_threads[0].startswith("baseline-fit")
+    deadline = time.monotonic() + 30
+    while (second := client.get("/predict", params={"length": 0.36, "method": "gpr"})
+           ).status_code == 503 and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert second.status_code == 200 and second.json()["version"] == 3, second.text
+    assert len(fitting_threads) == 1  # fitted once, for every request that asked meanwhile
+    # The global model is not a baseline: it is built in the request, never a 503.
+    assert client.get("/predict", params={"length": 0.36}).status_code == 200

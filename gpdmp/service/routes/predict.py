@@ -8,9 +8,10 @@ from pydantic import TypeAdapter, ValidationError
 from gpdmp.constants import METHODS
 from gpdmp.service.db import read_session
 from gpdmp.service.errors import Invalid
+from gpdmp.service.limits import remaining_s
 from gpdmp.service.prediction import predict
 from gpdmp.service.repository import current_skill
-from gpdmp.service.routes import INVALID, error
+from gpdmp.service.routes import INVALID, RETRY_AFTER, error
 from gpdmp.service.schemas import PREDICT_OPTIONS, TASK_ABS_MAX, Prediction
 from gpdmp.service.types import DB_INT_MAX, SkillName, VersionNumber, query_number
 
@@ -68,7 +69,9 @@ def _task(query) -> dict[str, float | list[float]]:
 @router.get("/predict", response_model=Prediction, openapi_extra={"parameters": _PARAMETERS},
             operation_id="predict",
             responses={**INVALID, **error(404, "unknown skill or model version"),
-                       **error(409, "the skill has no primitives yet (or too many for gpr)")})
+                       **error(409, "the skill has no primitives yet (or too many for gpr)"),
+                       **error(503, "overloaded, or the baseline of this version is still "
+                               "being fitted; retry", headers=RETRY_AFTER)})
 def predict_weights(request: Request) -> Response:
     """Weights for a task: ``?length=0.40[&skill=][&method=][&version=][&include=trajectory]``.
 
@@ -94,9 +97,14 @@ def predict_weights(request: Request) -> Response:
         spec, current = current_skill(session, caches.specs, skill)
         vector = spec.parse_task(_task(query), ("query",))
         number = current if version is None else version
+        engine = request.app.state.engine
+        # A baseline's fit runs in the cache's own threads; this one waits for it at most
+        # until the request's deadline (gpdmp.service.limits.Admission), then 503.
         result = predict(session, caches.predictors, spec, number, vector, method=method,
                          trajectory=trajectory,
-                         max_gpr=request.app.state.settings.max_gpr_primitives)
+                         max_gpr=request.app.state.settings.max_gpr_primitives,
+                         wait_s=remaining_s(request.scope.get("state", {})),
+                         open_session=lambda: read_session(engine))
     # Serialised by pydantic-core directly: jsonable_encoder on 110 floats costs more than the
     # prediction itself.
     return Response(content=result.model_dump_json(
