@@ -9,7 +9,8 @@ nothing else: every step goes over HTTP (``gpdmp.worker.client``). Per job:
 3. PoWER in the skill's environment (``gpdmp.worker.learn.learn``, the job's task dict handed to
    the environment as it came); a heartbeat thread extends the lease every ``heartbeat_seconds``
    with the progress so far and hears of a cancellation;
-4. ``POST /jobs/{id}/complete`` with the primitive when it converged, else ``fail``.
+4. ``POST /jobs/{id}/complete`` with the primitive when it converged, else ``fail``; the
+   heartbeat goes on while that call is retried (a restarting service), until it is answered.
 
 Stopping (SIGTERM/SIGINT, or :meth:`Worker.stop`): the current job is handed back at the
 learner's next rollout (``fail`` with ``release``: queued again, the attempt not counted) and
@@ -246,10 +247,13 @@ class Worker:
             raise _Abort(beat.abort)
         learned = learn(environment, start, job["task"], seed=job["seed"],
                         max_rollouts=job["max_rollouts"], progress=on_rollout)
-        beat.stop()  # no heartbeat may race the final call
         final = progress.snapshot()
         final.update(rollouts=learned.rollouts, check_rollouts=learned.check_rollouts,
                      curve=[{"rollout": i, "return": r, "best": b} for i, r, b in learned.curve])
+        # The heartbeat goes on until the final call has its answer (run_job stops it): a
+        # complete retried across service restarts outlived its lease without it and was
+        # refused, and the job was learned again (issue 19). A beat landing after the complete
+        # is refused (409, the lease is gone), which changes nothing.
         if self.plot_dir is not None:
             self._plot(plugin, environment, start, learned)
         if not learned.converged:
