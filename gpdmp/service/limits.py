@@ -297,6 +297,8 @@ class Admission:
             event(log, "overloaded", logging.WARNING, method=scope["method"], path=scope["path"],
                   waited_s=self.wait_s)
             start, end = _answer(503, OVERLOADED)
+            # The body was read whole: the connection stays usable for the retry.
+            start["headers"] = [h for h in start["headers"] if h[0] != b"connection"]
             start["headers"].append((b"retry-after", b"1"))
             await send(start)
             await send(end)
