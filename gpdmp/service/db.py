@@ -117,10 +117,13 @@ async def _get_read_session(request: Request) -> AsyncIterator[Session]:
     # At most until the request's deadline (gpdmp.service.limits.Admission): overload sheds.
     wait = remaining_s(request.scope.get("state", {}))
     try:
-        with anyio.fail_after(wait):
-            await sessions.acquire()
-    except TimeoutError:
-        raise Overloaded("no read session within GPDMP_OVERLOAD_WAIT_S") from None
+        sessions.acquire_nowait()  # a free one is taken even once the deadline has passed
+    except anyio.WouldBlock:
+        try:
+            with anyio.fail_after(wait):
+                await sessions.acquire()
+        except TimeoutError:
+            raise Overloaded("no read session within GPDMP_OVERLOAD_WAIT_S") from None
     try:
         session = read_session(request.app.state.engine)
         try:
