@@ -4,6 +4,7 @@ Retry-After; /health never waits (gpdmp.service.limits.Admission, gpdmp.service.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import time
 
 import anyio
@@ -53,3 +54,21 @@ def test_a_read_waits_at_most_the_bound_for_a_session_then_503(make_client):
     assert "read session" in response.json()["detail"]
     assert 0.25 < time.monotonic() - began < 2.0
     assert client.get("/health").status_code == 200
+
+
+def test_a_writer_waits_for_the_sqlite_lock_at_most_until_its_deadline(tmp_path):
+    from gpdmp.service.db import Writer, _sqlite_writer_lock, make_engine
+    from gpdmp.service.errors import Overloaded
+
+    engine = make_engine(f"sqlite:///{tmp_path}/w.sqlite3")
+    try:
+        lock = _sqlite_writer_lock(engine)
+        assert not isinstance(lock, contextlib.nullcontext)
+        with lock:  # another writer of this process holds it
+            began = time.monotonic()
+            with pytest.raises(Overloaded, match="write lock"):
+                Writer(engine, deadline=began + 0.3)(lambda session: None)
+            assert 0.25 < time.monotonic() - began < 2.0
+        assert Writer(engine, deadline=time.monotonic() + 0.3)(lambda session: 7) == 7
+    finally:
+        engine.dispose()
