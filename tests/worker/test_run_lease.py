@@ -53,6 +53,8 @@ class _Service:
                                           json={"detail": "restarting"})
                 return httpx.Response(200, json={
                     "primitive": {"id": 7}, "model_version": {"version": 3, "orders": {}}})
+            if path == "/skills/ball-in-cup":  # the safety gate's limits: none declared
+                return httpx.Response(200, json={"name": "ball-in-cup", "safety": None})
         return httpx.Response(404, json={"detail": f"unexpected {path}"})
 
 
@@ -70,7 +72,8 @@ def test_heartbeats_go_on_while_a_complete_is_retried(monkeypatch):
     client = ServiceClient("http://service", retry_for=10.0)
     client._http = httpx.Client(base_url="http://service", transport=httpx.MockTransport(service))
     environment = SimpleNamespace(check_task=lambda task: None, check_config=lambda config: None)
-    plugin = SimpleNamespace(demonstration=lambda: DMP(CONFIG, np.zeros((2, 5))))
+    plugin = SimpleNamespace(demonstration=lambda: DMP(CONFIG, np.zeros((2, 5))),
+                             definition=None)
     environments = SimpleNamespace(skills=["ball-in-cup"], plugin=lambda skill: plugin,
                                    get=lambda skill: environment)
     worker = Worker(client, environments, name="w", heartbeat_seconds=0.05)  # type: ignore[arg-type]
