@@ -36,3 +36,13 @@ JOB_INITS: tuple[JobInit, ...] = get_args(JobInit)
 JobStatus = Literal["queued", "running", "done", "failed", "dead", "cancelled"]
 JOB_STATUSES: tuple[JobStatus, ...] = get_args(JobStatus)
 ENDED_STATUSES: tuple[JobStatus, ...] = ("done", "failed", "dead", "cancelled")
+
+# Kinds of job: learn a primitive at a task, or validate a model version at a set of tasks on
+# held-out draws (a campaign's step; gpdmp.service.campaigns).
+JobKind = Literal["learn", "validate"]
+JOB_KINDS: tuple[JobKind, ...] = get_args(JobKind)
+# A campaign's plans (gpdmp.campaign) and states; the last four are ended.
+Plan = Literal["active", "grid", "fixed"]
+PLANS: tuple[Plan, ...] = get_args(Plan)
+CampaignStatus = Literal["running", "done", "exhausted", "cancelled", "failed"]
+CAMPAIGN_STATUSES: tuple[CampaignStatus, ...] = get_args(CampaignStatus)

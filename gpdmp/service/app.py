@@ -23,6 +23,7 @@ from gpdmp.logfmt import event
 from gpdmp.service import http_errors, jobs
 from gpdmp.service.auth import BearerToken
 from gpdmp.service.caches import Caches
+from gpdmp.service.campaign_loop import Loop
 from gpdmp.service.config import Settings, is_loopback
 from gpdmp.service.db import (
     checkpoint_wal,
@@ -37,6 +38,7 @@ from gpdmp.service.migrate import check_schema
 from gpdmp.service.request_id import RequestId
 from gpdmp.service.routes import (
     RETRY_AFTER,
+    campaigns,
     error,
     health,
     model,
@@ -192,6 +194,12 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
             created = ensure_default_skills(lambda: write_session(app.state.engine))
             if created:
                 event(log, "skills_created", skills=created)
+            # Campaigns whose planning a stop interrupted go on from the database.
+            planning = Loop(app.state.caches.specs, settings.job_max_attempts)
+            with write_session(app.state.engine) as session:
+                running = planning.reconcile(session, utcnow())
+            if running:
+                event(log, "campaigns_reconciled", running=running)
             tasks = [asyncio.create_task(_reaper(app.state.engine, settings.job_reap_seconds)),
                      asyncio.create_task(_memory_keeper())]
             if wal_path(app.state.engine) is not None:
@@ -241,6 +249,6 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
     # /health is never guarded and answers its own 503; the body limit runs before it too.
     app.include_router(health.router, responses=BODY_TOO_LARGE)
     common = {**COMMON_RESPONSES, **(UNAUTHORISED if settings.token else {})}
-    for module in (primitives, predict, model, validity, skills, job_routes):
+    for module in (primitives, predict, model, validity, skills, job_routes, campaigns):
         app.include_router(module.router, responses=common)
     return app

@@ -25,6 +25,10 @@ take different jobs without waiting for each other); SQLite's write transaction 
 IMMEDIATE (gpdmp.service.db), which serialises claimers on the database lock.
 
 Each function takes ``now`` so that tests can drive the clock; the routes pass the wall clock.
+
+``ended``: the functions that can end a job take a hook called with the job, in the same
+transaction, once it has ended (a campaign plans its next step there: gpdmp.service
+.campaign_loop); None for none.
 """
 
 from __future__ import annotations
@@ -41,7 +45,7 @@ from typing import Any, Literal, get_args
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from gpdmp.constants import ENDED_STATUSES, JOB_STATUSES, JobStatus
+from gpdmp.constants import ENDED_STATUSES, JOB_STATUSES, JobKind, JobStatus
 from gpdmp.logfmt import event as log_event
 from gpdmp.service.errors import Invalid, JobNotFound, LeaseLost, NotAllowed, NotFound
 from gpdmp.service.fitting import StackCache
@@ -83,6 +87,8 @@ EVENTS: tuple[Event, ...] = get_args(Event)
 # is not the current one is LeaseLost in every state, before the table is read).
 LEASED: frozenset[Event] = frozenset({"heartbeat", "complete", "fail", "release"})
 EXPIRED_ERROR = "lease expired: the worker stopped heartbeating"
+# Called with a job that has just ended, inside the transaction that ended it.
+Ended = Callable[[Session, Job, dt.datetime], None] | None
 
 
 # ---- the rules ----------------------------------------------------------------------------------
@@ -265,17 +271,28 @@ def submit(session: Session, specs: SpecCache, body: JobCreate, idempotency_key:
         return Keyed(stored, replayed=True)
     spec = specs.of(skill)
     vector = spec.parse_task(body.task, ("body", "task"))
-    job = Job(skill_id=skill.id, task=spec.task_dict(vector), init=body.init, method=body.method,
-              seed=body.seed, max_rollouts=body.max_rollouts, status=None, attempts=0,
-              max_attempts=max_attempts, created_at=now)
-    _step(job, "submit", now)
-    session.add(job)
-    session.flush()
+    job = queue(session, skill.id, spec.task_dict(vector), init=body.init, method=body.method,
+                seed=body.seed, max_rollouts=body.max_rollouts, max_attempts=max_attempts,
+                now=now)
     answer = job_out(job).model_dump(mode="json")
     remember_key(session, idempotency_key, "POST /jobs", digest, 202, answer)
     session.commit()
     _log("submit", job, init=job.init, method=job.method, seed=job.seed)
     return Keyed(answer, replayed=False)
+
+
+def queue(session: Session, skill_id: int, task: dict[str, Any], *, init: str, method: str,
+          seed: int, max_rollouts: int, max_attempts: int, now: dt.datetime,
+          kind: JobKind = "learn", params: dict[str, Any] | None = None) -> Job:
+    """A new queued job (checked by the caller), added and flushed; not committed. Also the
+    campaigns' way in (gpdmp.service.campaign_loop)."""
+    job = Job(skill_id=skill_id, task=task, kind=kind, params=params, init=init, method=method,
+              seed=seed, max_rollouts=max_rollouts, status=None, attempts=0,
+              max_attempts=max_attempts, created_at=now)
+    _step(job, "submit", now)
+    session.add(job)
+    session.flush()
+    return job
 
 
 def read(session: Session, job_id: int) -> JobOut:
@@ -295,7 +312,7 @@ def list_jobs(session: Session, skill: str | None, status: JobStatus | None, whe
                           for j in rows], next_after=next_after)
 
 
-def cancel(session: Session, job_id: int, *, now: dt.datetime) -> JobOut:
+def cancel(session: Session, job_id: int, *, now: dt.datetime, ended: Ended = None) -> JobOut:
     """Cancel a queued or running job; commit. Its worker hears of it on its next heartbeat,
     and its complete is refused. Cancelling a cancelled job changes nothing."""
     job = _locked(session, job_id)
@@ -305,9 +322,22 @@ def cancel(session: Session, job_id: int, *, now: dt.datetime) -> JobOut:
         return answer
     job.error = "cancelled"
     answer = job_out(job)
+    if ended is not None:
+        ended(session, job, now)
     session.commit()
     _log("cancel", job, worker=job.worker)
     return answer
+
+
+def cancel_in(job: Job, now: dt.datetime, why: str) -> bool:
+    """Cancel a queued or running job in the caller's transaction (locked by the caller; not
+    committed), e.g. when its campaign ends. -> whether it was cancelled (False: ended)."""
+    if job.status in ENDED:
+        return False
+    _step(job, "cancel", now)
+    job.error = why
+    _log("cancel", job, worker=job.worker, why=why)
+    return True
 
 
 # ---- the worker's side --------------------------------------------------------------------------
@@ -347,15 +377,16 @@ def _end_attempt(job: Job, ev: Event, error: str, *, retryable: bool,
 
 
 def claim(session: Session, worker: str, skills: list[str] | None, *, lease_seconds: float,
-          now: dt.datetime) -> Claimed | None:
-    """Hand the oldest queued job (of ``skills``, if given) to ``worker``; commit.
+          now: dt.datetime, kinds: list[JobKind] | None = None) -> Claimed | None:
+    """Hand the oldest queued job (of ``skills``, if given; of ``kinds``, default learn only:
+    a worker from before validation jobs runs none) to ``worker``; commit.
     None when nothing is queued. Invalid for a filter naming a skill that does not exist (a
     typo would idle forever)."""
     for i, name in enumerate(skills or ()):
         if session.scalar(select(Skill.id).where(Skill.name == name)) is None:
             raise Invalid(("body", "skills", i), f"unknown skill '{name}'", name)
     expire(session, now)
-    query = select(Job).where(Job.status == QUEUED)
+    query = select(Job).where(Job.status == QUEUED, Job.kind.in_(kinds or ["learn"]))
     if skills:
         query = query.join(Skill, Skill.id == Job.skill_id).where(Skill.name.in_(skills))
     job = session.scalar(query.order_by(Job.id).limit(1).with_for_update(skip_locked=True,
@@ -422,7 +453,7 @@ def heartbeat(session: Session, job_id: int, body: JobHeartbeat, *, lease_second
 
 
 def complete(session: Session, specs: SpecCache, stacks: StackCache, job_id: int,
-             body: JobComplete, *, now: dt.datetime) -> JobDone:
+             body: JobComplete, *, now: dt.datetime, ended: Ended = None) -> JobDone:
     """Store the learned primitive with ``job_id``, refit, mark the job done: one transaction.
 
     Repeated with the same lease (a retry after a lost answer) it returns the first answer and
@@ -434,6 +465,10 @@ def complete(session: Session, specs: SpecCache, stacks: StackCache, job_id: int
         answer = _done_answer(session, job)
         session.rollback()
         return answer
+    if job.kind != "learn":
+        raise NotAllowed(job.id, "a validation job completes by posting its evaluation "
+                         "(POST /model/validity with job_id)", state=job.status,
+                         event="complete")
     skill = skill_by_id(session, job.skill_id, lock=True)
     added = add_primitive(session, stacks, specs.of(skill), skill, job.task, body.weights,
                           source="learned", reward=body.reward,
@@ -446,6 +481,8 @@ def complete(session: Session, specs: SpecCache, stacks: StackCache, job_id: int
     job.error = None
     session.flush()
     done = _done(job, added.primitive, added.version)
+    if ended is not None:
+        ended(session, job, now)
     session.commit()
     added.committed(stacks, started, source="learned", job=job.id)
     _log("complete", job, worker=job.worker, primitive=added.primitive.id,
@@ -471,7 +508,8 @@ def _done(job: Job, primitive: Primitive, version: ModelVersion) -> JobDone:
                                                                     from_attributes=True))
 
 
-def fail(session: Session, job_id: int, body: JobFail, *, now: dt.datetime) -> JobOut:
+def fail(session: Session, job_id: int, body: JobFail, *, now: dt.datetime,
+         ended: Ended = None) -> JobOut:
     """Record a failure of the current attempt; commit. Retryable: queued again (or dead when
     its attempts are used up); not retryable: failed; ``release``: queued again and the attempt
     not counted. On a cancelled job it changes nothing."""
@@ -487,8 +525,36 @@ def fail(session: Session, job_id: int, body: JobFail, *, now: dt.datetime) -> J
         job.attempts -= 1
     _end_attempt(job, ev, body.error, retryable=body.retryable, now=now)
     answer = job_out(job)
+    if ended is not None and job.status in ENDED:
+        ended(session, job, now)
     session.commit()
     _log(ev, job, logging.INFO if body.release else logging.WARNING, worker=job.worker,
          retryable=body.retryable, attempts=job.attempts, max_attempts=job.max_attempts,
          error=_first_line(body.error))
+    return answer
+
+
+def complete_validation(session: Session, job_id: int, lease_token: str,
+                        store: Callable[[Job], Any], *, now: dt.datetime,
+                        ended: Ended = None) -> Any:
+    """End a validation job with its evaluation: ``store(job)`` adds the evaluation (flushed,
+    not committed), the job is done, ``ended`` plans: one transaction; commit. -> what
+    ``store`` returned. Invalid for a learn job (it completes with its primitive)."""
+    job, facts = _leased(session, job_id, lease_token, now)
+    if job.kind != "validate":
+        raise Invalid(("body", "job_id"), "not a validation job: a learn job completes with "
+                      "its primitive (POST /jobs/{id}/complete)", job_id)
+    if decide(job.id, job.status, "complete", facts) is None:  # done: a repeat
+        raise NotAllowed(job.id, "the validation has been stored already", state=job.status,
+                         event="complete")
+    answer = store(job)
+    _step(job, "complete", now, facts)
+    job.version = int((job.params or {})["version"])
+    job.lease_expires_at = None
+    job.error = None
+    session.flush()
+    if ended is not None:
+        ended(session, job, now)
+    session.commit()
+    _log("complete", job, worker=job.worker, version=job.version)
     return answer

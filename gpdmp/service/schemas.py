@@ -29,7 +29,14 @@ from pydantic import (
     model_validator,
 )
 
-from gpdmp.constants import MAX_JOB_ROLLOUTS, MAX_ROLLOUTS, JobInit, JobStatus, Method
+from gpdmp.constants import (
+    MAX_JOB_ROLLOUTS,
+    MAX_ROLLOUTS,
+    JobInit,
+    JobKind,
+    JobStatus,
+    Method,
+)
 from gpdmp.selection import SelectionSettings
 from gpdmp.service.types import (
     DbInt,
@@ -401,7 +408,13 @@ class JobProgress(Strict):
 class JobOut(BaseModel):
     id: int
     skill: str
+    kind: JobKind = Field(description="learn a primitive at `task`, or validate a model "
+                          "version at `params.tasks` on held-out draws (a campaign's step)")
     task: dict[str, Any]
+    params: dict[str, Any] | None = Field(
+        description="validate: {version, method, tasks, trials, heldout}: roll out the "
+        "version's predictions at each task `trials` times on the environment's held-out "
+        "stream `heldout`; null for learn")
     init: JobInit
     method: Method
     seed: int
@@ -432,6 +445,9 @@ class JobClaim(Strict):
                         description="the worker's name (printable ASCII, no spaces)")
     skills: list[SkillName] | None = Field(default=None, min_length=1, max_length=64,
                                            description="claim only jobs of these skills")
+    kinds: list[JobKind] | None = Field(default=None, min_length=1, max_length=2,
+                                        description="claim only jobs of these kinds "
+                                        "(default: learn only)")
 
 
 class Lease(BaseModel):

@@ -1,5 +1,5 @@
 """ORM tables: skills, primitives (immutable; retracted, never deleted), model versions, keys,
-learning jobs, validity evaluations.
+learning jobs, validity evaluations, campaigns and their steps.
 
 Named tables, not models: "model" in this project means the global model only (docs/glossary.md).
 
@@ -34,7 +34,14 @@ from sqlalchemy.dialects.postgresql import JSONB
 from sqlalchemy.orm import DeclarativeBase, Mapped, column_property, mapped_column
 from sqlalchemy.types import TypeDecorator
 
-from gpdmp.constants import JOB_STATUSES, JobStatus
+from gpdmp.constants import (
+    CAMPAIGN_STATUSES,
+    JOB_KINDS,
+    JOB_STATUSES,
+    CampaignStatus,
+    JobKind,
+    JobStatus,
+)
 
 # JSONB on PostgreSQL (indexable, compact), JSON text elsewhere.
 JSONType = JSON().with_variant(JSONB(), "postgresql")
@@ -205,11 +212,17 @@ class Job(Base):
         # The database refuses a status outside the queue's (migration 0006).
         CheckConstraint(f"status IN ({', '.join(repr(s) for s in JOB_STATUSES)})",
                         name="status"),
+        CheckConstraint(f"kind IN ({', '.join(repr(k) for k in JOB_KINDS)})", name="kind"),
     )
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     skill_id: Mapped[int] = mapped_column(ForeignKey("skills.id", ondelete="RESTRICT"))
     task: Mapped[dict[str, Any]] = mapped_column(JSONType)  # {"length": 0.40}
+    # learn (a primitive at ``task``) | validate (``params``: a model version at a set of tasks
+    # on held-out draws; migration 0010)
+    kind: Mapped[JobKind] = mapped_column(String(16), default="learn", server_default="learn")
+    # validate: {"version", "method", "tasks": [task, ...], "trials", "seed": held-out stream}
+    params: Mapped[dict[str, Any] | None] = mapped_column(JSONType, nullable=True)
     init: Mapped[str] = mapped_column(String(16))  # model | nearest | demonstration
     method: Mapped[str] = mapped_column(String(16))  # estimator of /predict when init = model
     seed: Mapped[int] = mapped_column(BigInteger)  # learning seeds span [0, 2**32)
@@ -254,6 +267,9 @@ class ValidityEvaluation(Base):
     seed: Mapped[int] = mapped_column(BigInteger)
     # [{"task": {"length": 0.3}, "successes": 7, "trials": 10, "mean_return": 0.8}, ...]
     results: Mapped[list[dict[str, Any]]] = mapped_column(JSONType)
+    # The validation job that posted it (migration 0010); null when posted by hand.
+    job_id: Mapped[int | None] = mapped_column(
+        ForeignKey("jobs.id", ondelete="RESTRICT"), nullable=True, unique=True)
     created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime(), default=utcnow)
     # The number of the model version tested, and its skill's name.
     version: Mapped[int] = column_property(
@@ -263,3 +279,65 @@ class ValidityEvaluation(Base):
         select(Skill.name).join(ModelVersion, ModelVersion.skill_id == Skill.id)
         .where(ModelVersion.id == model_version_id).correlate_except(Skill, ModelVersion)
         .scalar_subquery())
+
+
+class Campaign(Base):
+    """A task range a skill must cover: the service chooses, queues and validates its steps
+    (gpdmp.service.campaigns) until the coverage contains the range (``done``) or the budget
+    of rollouts is spent (``exhausted``). ``status`` running is the only state that plans."""
+
+    __tablename__ = "campaigns"
+    __table_args__ = (
+        Index("ix_campaigns_status_id", "status", "id"),
+        CheckConstraint(f"status IN ({', '.join(repr(s) for s in CAMPAIGN_STATUSES)})",
+                        name="status"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    skill_id: Mapped[int] = mapped_column(ForeignKey("skills.id", ondelete="RESTRICT"))
+    # {"length": [0.30, 0.45]}: per task parameter (component), the closed range to cover
+    task_range: Mapped[dict[str, Any]] = mapped_column(JSONType)
+    plan: Mapped[str] = mapped_column(String(16))  # active | grid | fixed
+    tasks: Mapped[list[dict[str, Any]] | None] = mapped_column(JSONType, nullable=True)  # fixed
+    budget: Mapped[int] = mapped_column(Integer)  # rollouts of every kind
+    seed: Mapped[int] = mapped_column(BigInteger)
+    workers: Mapped[int] = mapped_column(Integer)  # jobs at once
+    max_rollouts: Mapped[int] = mapped_column(Integer)  # exploration cap of each learn job
+    trials: Mapped[int] = mapped_column(Integer)  # held-out rollouts per validated task
+    status: Mapped[CampaignStatus] = mapped_column(String(16))
+    error: Mapped[str | None] = mapped_column(Text, nullable=True)  # why it ended so
+    # The latest validation's coverage (gpdmp.campaign.coverage) and the version it tested.
+    coverage: Mapped[dict[str, Any] | None] = mapped_column(JSONType, nullable=True)
+    coverage_version: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    updated_at: Mapped[dt.datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    finished_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime(), nullable=True)
+    skill: Mapped[str] = column_property(
+        select(Skill.name).where(Skill.id == skill_id).correlate_except(Skill)
+        .scalar_subquery())
+
+
+class CampaignStep(Base):
+    """One step of a campaign: the job queued for it, why it was chosen, and (once the job has
+    ended) the rollouts it spent by kind and the campaign's coverage after it."""
+
+    __tablename__ = "campaign_steps"
+    __table_args__ = (
+        UniqueConstraint("campaign_id", "position", name="uq_campaign_steps_position"),
+        CheckConstraint(f"kind IN ({', '.join(repr(k) for k in JOB_KINDS)})", name="kind"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    campaign_id: Mapped[int] = mapped_column(ForeignKey("campaigns.id", ondelete="RESTRICT"))
+    position: Mapped[int] = mapped_column(Integer)  # 1, 2, ... in the order chosen
+    kind: Mapped[JobKind] = mapped_column(String(16))
+    task: Mapped[dict[str, Any] | None] = mapped_column(JSONType, nullable=True)
+    job_id: Mapped[int] = mapped_column(ForeignKey("jobs.id", ondelete="RESTRICT"), unique=True)
+    score: Mapped[float | None] = mapped_column(Float, nullable=True)
+    reason: Mapped[str] = mapped_column(Text)
+    # {"exploration", "stop_test", "validation"}: set when its job has ended
+    rollouts: Mapped[dict[str, int] | None] = mapped_column(JSONType, nullable=True)
+    version: Mapped[int | None] = mapped_column(Integer, nullable=True)  # made or validated
+    coverage: Mapped[dict[str, Any] | None] = mapped_column(JSONType, nullable=True)
+    created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    finished_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime(), nullable=True)

@@ -14,13 +14,14 @@ from pydantic import BaseModel, Field, model_validator
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from gpdmp import streams
 from gpdmp.service.errors import Invalid, NotFound
 from gpdmp.service.pages import Page, keyset
 from gpdmp.service.repository import get_skill, row_by_id, version_row
-from gpdmp.service.schemas import Finite, Method, Strict, TaskValue
-from gpdmp.service.skills import SpecCache
-from gpdmp.service.tables import ModelVersion, ValidityEvaluation
-from gpdmp.service.types import ParameterName, SkillName, VersionNumber
+from gpdmp.service.schemas import Finite, LeaseToken, Method, Strict, TaskValue
+from gpdmp.service.skills import SkillSpec, SpecCache
+from gpdmp.service.tables import Job, ModelVersion, ValidityEvaluation
+from gpdmp.service.types import DbInt, ParameterName, SkillName, VersionNumber
 
 MAX_TRIALS = 10_000
 MAX_RESULTS = 1_000
@@ -53,6 +54,16 @@ class ValidityCreate(Strict):
     seed: int = Field(ge=0, lt=MAX_SEED, strict=True,
                       description="perturbation stream of the trials (held out from learning)")
     results: list[ValidityResult] = Field(min_length=1, max_length=MAX_RESULTS)
+    job_id: Annotated[DbInt, Field(strict=True)] | None = Field(
+        default=None, description="the validation job this evaluation ends (with its "
+        "lease_token): stored, the job done and its campaign's next step queued, atomically")
+    lease_token: LeaseToken | None = None
+
+    @model_validator(mode="after")
+    def _lease_with_job(self) -> ValidityCreate:
+        if (self.job_id is None) != (self.lease_token is None):
+            raise ValueError("job_id and lease_token go together")
+        return self
 
 
 class ValidityResultOut(BaseModel):
@@ -77,6 +88,7 @@ class ValidityOut(BaseModel):
     version: int
     method: Method
     seed: int
+    job_id: int | None = Field(default=None, description="the validation job that posted it")
     results: list[ValidityResultOut]
     created_at: dt.datetime
 
@@ -89,6 +101,16 @@ class ValidityPage(BaseModel):
 def add_evaluation(session: Session, specs: SpecCache, body: ValidityCreate) -> ValidityOut:
     """Store one evaluation of an existing model version; commit. NotFound for an unknown
     version, Invalid for a task the skill refuses or one tried twice in the same evaluation."""
+    answer = stage_evaluation(session, specs, body)
+    session.commit()
+    return answer
+
+
+def stage_evaluation(session: Session, specs: SpecCache, body: ValidityCreate,
+                     job: Job | None = None) -> ValidityOut:
+    """`add_evaluation` without the commit; ``job``: the validation job it ends, whose skill,
+    version, method, tasks and trials it must match (Invalid naming the field otherwise), and
+    whose held-out purpose its stream must have."""
     skill = get_skill(session, body.skill)
     version = version_row(session, skill, body.version)
     spec = specs.of(skill)
@@ -101,13 +123,39 @@ def add_evaluation(session: Session, specs: SpecCache, body: ValidityCreate) -> 
             raise Invalid(loc, "task tried twice in one evaluation")
         seen.add(key)
         results.append({**result.model_dump(), "task": task})
+    if job is not None:
+        _matches_job(spec, job, skill.id, body, results)
     row = ValidityEvaluation(model_version_id=version.id, method=body.method, seed=body.seed,
-                             results=results)
+                             results=results, job_id=None if job is None else job.id)
     session.add(row)
     session.flush()
-    answer = ValidityOut.model_validate(row, from_attributes=True)  # read in the transaction
-    session.commit()
-    return answer
+    return ValidityOut.model_validate(row, from_attributes=True)  # read in the transaction
+
+
+def _matches_job(spec: SkillSpec, job: Job, skill_id: int, body: ValidityCreate,
+                 results: list[dict[str, Any]]) -> None:
+    """A validation job's evaluation is the one it asked for: its skill, version, method,
+    tasks, trials, on a held-out stream (gpdmp.streams: never the learner's draws)."""
+    params = job.params or {}
+    checks = [("skill", skill_id == job.skill_id, "the job's skill"),
+              ("version", body.version == params.get("version"), "the job's version"),
+              ("method", body.method == params.get("method"), "the job's method")]
+    for field, ok, what in checks:
+        if not ok:
+            raise Invalid(("body", field), f"must be {what}")
+    try:
+        purpose, _ = streams.split(body.seed)
+    except ValueError:
+        purpose = None
+    if purpose is not streams.Purpose.HELDOUT:
+        raise Invalid(("body", "seed"), "a validation job's stream must be held out "
+                      "(gpdmp.streams.Purpose.HELDOUT)", body.seed)
+    asked = sorted(tuple(spec.flatten(t)) for t in params.get("tasks", []))
+    if sorted(tuple(spec.flatten(r["task"])) for r in results) != asked:
+        raise Invalid(("body", "results"), "must hold exactly the job's tasks")
+    if any(r["trials"] != params.get("trials") for r in results):
+        raise Invalid(("body", "results"), f"each task needs the job's {params.get('trials')} "
+                      "trials")
 
 
 def list_evaluations(session: Session, skill_name: str | None, version: int | None,

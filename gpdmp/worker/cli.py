@@ -69,11 +69,16 @@ def _parser() -> argparse.ArgumentParser:
     learn.add_argument("--plot", type=Path, default=None, metavar="DIR",
                        help="write learning-curve and trajectory PNGs into DIR")
     learn.add_argument("--quiet", action="store_true", help="no progress bar")
-    from gpdmp.worker import jobs_cli, validate  # light: heavy imports happen in their run()
+    from gpdmp.worker import (  # light: heavy imports happen in their run()
+        campaign_cli,
+        jobs_cli,
+        validate,
+    )
 
     jobs_cli.environment_option(learn)
     jobs_cli.add_parsers(sub)
     validate.add_parser(sub)
+    campaign_cli.add_parser(sub)
     experiment = sub.add_parser(
         "experiment", help="run an experiment an installed plugin ships (ball-in-cup: paper)",
         description="Run the experiment NAME (entry point group gpdmp.experiments) with ARGS; "

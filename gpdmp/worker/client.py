@@ -201,12 +201,15 @@ class ServiceClient:
 
     # ---- learning jobs: the worker's side ----------------------------------------------------
 
-    def claim(self, worker: str, skills: list[str] | None = None) -> dict | None:
+    def claim(self, worker: str, skills: list[str] | None = None,
+              kinds: list[str] | None = None) -> dict | None:
         """A job and its lease (``job``, ``lease_token``, ``lease_expires_at``,
-        ``lease_seconds``), or None when nothing is queued."""
+        ``lease_seconds``), or None when nothing is queued. ``kinds``: default learn only."""
         body: dict[str, Any] = {"worker": worker}
         if skills:
             body["skills"] = skills
+        if kinds:
+            body["kinds"] = kinds
         return self._call("POST", "/jobs/claim", json=body)
 
     def heartbeat(self, job_id: int, lease_token: str, progress: dict | None = None,
@@ -237,3 +240,23 @@ class ServiceClient:
     def post_validity(self, body: dict) -> dict:
         """POST /model/validity: store a validity evaluation; returns it with its id."""
         return self._call("POST", "/model/validity", json=body)
+
+    # ---- campaigns ----
+
+    def start_campaign(self, body: dict, idempotency_key: str | None = None) -> dict:
+        """POST /campaigns: -> the campaign (202), its first steps queued."""
+        headers = {"Idempotency-Key": idempotency_key} if idempotency_key else {}
+        return self._call("POST", "/campaigns", json=body, headers=headers)
+
+    def campaign(self, campaign_id: int) -> dict:
+        return self._call("GET", f"/campaigns/{campaign_id}")
+
+    def campaigns(self, *, status: str | None = None, limit: int = 100) -> list[dict]:
+        """The first page of campaigns (newest last)."""
+        params: dict[str, Any] = {"limit": limit}
+        if status:
+            params["status"] = status
+        return self._call("GET", "/campaigns", params=params)["items"]
+
+    def cancel_campaign(self, campaign_id: int) -> dict:
+        return self._call("POST", f"/campaigns/{campaign_id}/cancel")

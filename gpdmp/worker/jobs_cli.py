@@ -130,6 +130,10 @@ def run(args: argparse.Namespace) -> int:
     from gpdmp.worker.client import ServiceError
 
     try:
+        if args.command == "campaign":
+            from gpdmp.worker import campaign_cli
+
+            return campaign_cli.run(args)
         command = {"run": _run, "submit": _submit, "status": _status, "cancel": _cancel}
         return command[args.command](args)
     except ValueError as exc:

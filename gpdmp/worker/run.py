@@ -11,6 +11,12 @@ nothing else: every step goes over HTTP (``gpdmp.worker.client``). Per job:
    with the progress so far and hears of a cancellation;
 4. ``POST /jobs/{id}/complete`` with the primitive when it converged, else ``fail``.
 
+A validation job (``kind: validate``, a campaign's step) instead rolls out the predictions of
+the model version ``params.version`` at each of ``params.tasks``, ``params.trials`` times, on
+the environment's held-out stream ``params.heldout`` (``Environment.streams.heldout``: never a
+draw the learner uses), and posts them as a validity evaluation with the job's id and lease
+(``POST /model/validity``), which ends the job.
+
 Stopping (SIGTERM/SIGINT, or :meth:`Worker.stop`): the current job is handed back at the
 learner's next rollout (``fail`` with ``release``: queued again, the attempt not counted) and
 the loop ends. A crash leaves the lease to expire; the service then queues the job again.
@@ -150,6 +156,10 @@ class Worker:
         Write each learned job's learning curve and trajectories here (PNG).
     """
 
+    # The kinds of job this worker runs (claims send them: a worker from before validation
+    # jobs claims learn jobs only).
+    KINDS = ["learn", "validate"]
+
     def __init__(self, client: ServiceClient, environments: Environments, *, name: str,
                  skills: list[str] | None = None, poll_seconds: float = 2.0,
                  heartbeat_seconds: float | None = None, plot_dir: Path | None = None) -> None:
@@ -167,7 +177,7 @@ class Worker:
         """Claim and run jobs until stopped; ``once``: at most one job. -> jobs run."""
         count = 0
         while not self._stopping.is_set():
-            lease = self.client.claim(self.name, self.skills)
+            lease = self.client.claim(self.name, self.skills, self.KINDS)
             if lease is None:
                 if once:
                     break
@@ -200,8 +210,9 @@ class Worker:
                 raise _Abort("stopping")
 
         beat.start()
+        run = self._validate_and_report if job.get("kind") == "validate" else self._learn_and_report
         try:
-            outcome = self._learn_and_report(job, token, beat, on_rollout, progress)
+            outcome = run(job, token, beat, on_rollout, progress)
         except _Abort as abort:
             outcome = self._aborted(job_id, token, abort.why)
         except Exception as exc:  # noqa: BLE001 (any error of one job must not kill the loop)
@@ -277,6 +288,59 @@ class Worker:
               check_rollouts=learned.check_rollouts, reward=learned.reward,
               primitive=done["primitive"]["id"], version=version["version"],
               orders=version["orders"], request_id=self.client.request_id)
+        return "done"
+
+    def _validate_and_report(self, job: dict, token: str, beat: _Heartbeat, on_rollout,
+                             progress: _Progress) -> str:
+        """Roll out the pinned version's predictions at the job's tasks on held-out draws and
+        post them as a validity evaluation (which ends the job)."""
+        from gpdmp.dmp import parse_weights
+        from gpdmp.worker.validate import measure
+
+        job_id, skill, params = job["id"], job["skill"], job["params"]
+        environment = self.environments.get(skill)
+        try:
+            for task in params["tasks"]:
+                environment.check_task(task)
+            config = self.client.dmp_config(skill)
+            environment.check_config(config)
+        except ValueError as exc:  # every attempt would meet the same
+            self._fail(job_id, token, f"the environment cannot run this validation: {exc}",
+                       retryable=False)
+            return "failed"
+        seed = environment.streams.heldout(int(params["heldout"]))
+        event(log, "job_start", job=job_id, skill=skill, kind="validate",
+              version=params["version"], tasks=len(params["tasks"]), trials=params["trials"])
+
+        def weights_at(task: dict):  # -> [D, N]; between tasks: hear of a cancellation
+            if beat.abort:
+                raise _Abort(beat.abort)
+            if self._stopping.is_set():
+                raise _Abort("stopping")
+            pred = self.client.predict(skill, task, params["method"], version=params["version"])
+            return parse_weights(config, pred["weights"])
+
+        results = measure(environment, config, weights_at, params["tasks"],
+                          int(params["trials"]), seed, quiet=True)
+        beat.stop()  # no heartbeat may race the final call
+        try:
+            stored = self.client.post_validity({
+                "skill": skill, "version": params["version"], "method": params["method"],
+                "seed": seed, "results": results, "job_id": job_id, "lease_token": token})
+        except ServiceError as exc:
+            if exc.status == 409:  # cancelled meanwhile, or the lease expired and was reclaimed
+                event(log, "job_refused", logging.WARNING, job=job_id, status=exc.status,
+                      error=str(exc.detail), request_id=self.client.request_id)
+                return "cancelled" if "cancelled" in str(exc.detail) else "lease lost"
+            if 400 <= exc.status < 500:  # the same trials would be refused again
+                self._fail(job_id, token, f"the service refused the evaluation: {exc.detail}",
+                           retryable=False)
+                return "failed"
+            raise
+        event(log, "job_done", job=job_id, skill=skill, kind="validate",
+              validity=stored["id"], version=params["version"],
+              successes=sum(r["successes"] for r in results),
+              trials=sum(r["trials"] for r in results), request_id=self.client.request_id)
         return "done"
 
     def _start(self, job: dict, plugin: EnvironmentPlugin) -> tuple[DMP, int | None]:

@@ -13,6 +13,7 @@ from gpdmp.service import jobs
 from gpdmp.service.caches import AppCaches
 from gpdmp.service.db import ReadSession, WriteTransaction
 from gpdmp.service.routes import INVALID, WITH_BODY, Paged, created, error, location
+from gpdmp.service.routes.campaigns import Planning, reconcile
 from gpdmp.service.schemas import (
     HeartbeatAnswer,
     JobClaim,
@@ -76,21 +77,26 @@ def read_job(job_id: RowId, session: ReadSession) -> JobOut:
 
 @router.post("/{job_id}/cancel", response_model=JobOut, operation_id="cancel_job",
              responses={**INVALID, **_UNKNOWN, **error(409, "the job has already ended")})
-def cancel_job(job_id: RowId, write: WriteTransaction) -> JobOut:
-    """Cancel a queued or running job; its worker stops at its next heartbeat."""
-    return write(lambda session: jobs.cancel(session, job_id, now=utcnow()))
+def cancel_job(job_id: RowId, write: WriteTransaction, loop: Planning) -> JobOut:
+    """Cancel a queued or running job; its worker stops at its next heartbeat. A campaign's
+    job: the campaign plans its next step."""
+    return write(lambda session: jobs.cancel(session, job_id, now=utcnow(),
+                                             ended=loop.job_ended))
 
 
 @router.post("/claim", response_model=Lease, operation_id="claim_job",
              responses={**WITH_BODY, 200: {"description": "the claimed job and its lease"},
                         204: {"description": "no job is queued"}})
-def claim_job(body: JobClaim, request: Request, write: WriteTransaction) -> Response:
-    """Claim the oldest queued job: 200 with the job and a lease, 204 when nothing is queued."""
+def claim_job(body: JobClaim, request: Request, write: WriteTransaction,
+              session: ReadSession, loop: Planning) -> Response:
+    """Claim the oldest queued job (of ``kinds``, default learn): 200 with the job and a lease,
+    204 when nothing is queued. Running campaigns are planned first (their reconcile)."""
     lease_seconds = _settings(request).job_lease_seconds
+    reconcile(session, write, loop)
 
     def transaction(session):
         claimed = jobs.claim(session, body.worker, body.skills, lease_seconds=lease_seconds,
-                             now=utcnow())
+                             now=utcnow(), kinds=body.kinds)
         if claimed is None:
             return None
         return Lease(job=claimed.job, lease_token=claimed.token,
@@ -115,15 +121,17 @@ def heartbeat_job(job_id: RowId, body: JobHeartbeat, request: Request,
 @router.post("/{job_id}/complete", response_model=JobDone, operation_id="complete_job",
              responses={**WITH_BODY, **_UNKNOWN, **_CONFLICT})
 def complete_job(job_id: RowId, body: JobComplete, write: WriteTransaction,
-                 caches: AppCaches) -> JobDone:
-    """Store the learned primitive (with ``job_id``), refit, and mark the job done, atomically.
-    A repeat with the same lease returns the same primitive and stores nothing."""
+                 caches: AppCaches, loop: Planning) -> JobDone:
+    """Store the learned primitive (with ``job_id``), refit, and mark the job done, atomically
+    (a campaign's job: with its campaign's next steps queued). A repeat with the same lease
+    returns the same primitive and stores nothing."""
     return write(lambda session: jobs.complete(session, caches.specs, caches.stacks, job_id,
-                                               body, now=utcnow()))
+                                               body, now=utcnow(), ended=loop.job_ended))
 
 
 @router.post("/{job_id}/fail", response_model=JobOut, operation_id="fail_job",
              responses={**WITH_BODY, **_UNKNOWN, **_CONFLICT})
-def fail_job(job_id: RowId, body: JobFail, write: WriteTransaction) -> JobOut:
+def fail_job(job_id: RowId, body: JobFail, write: WriteTransaction, loop: Planning) -> JobOut:
     """Report a failed attempt: retried while attempts remain (``retryable``), else ended."""
-    return write(lambda session: jobs.fail(session, job_id, body, now=utcnow()))
+    return write(lambda session: jobs.fail(session, job_id, body, now=utcnow(),
+                                           ended=loop.job_ended))

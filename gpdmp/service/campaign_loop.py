@@ -1,0 +1,307 @@
+"""The campaign loop: after each of a campaign's jobs ends, settle the step, judge the campaign
+(done, exhausted, failed) and queue its next steps, in the transaction that ended the job.
+
+Planning reads only the database: the campaign row, its steps and their jobs, the skill's
+current model version and the validity evaluations its validation jobs posted. So nothing is
+lost or queued twice under a restart: `advance` is idempotent (it counts the jobs still queued
+or running before it queues more), the campaign row is locked while it plans (PostgreSQL:
+``FOR UPDATE``; SQLite: the write transaction's database lock), and `reconcile` runs it for
+every running campaign at start-up and before each claim (a job that died by an expired lease,
+or a service that stopped between a job's end and its planning, is picked up there).
+
+One `advance`:
+
+1. every step whose job has ended and is not yet settled gets its rollouts by kind, its model
+   version, and (a validation that stored its evaluation) the coverage it measured
+   (gpdmp.campaign.coverage), which becomes the campaign's when it tests a newer version than
+   the campaign's coverage so far;
+2. ``done`` when the coverage contains the range (its queued and running jobs are cancelled);
+   ``failed`` when a job ended without spending a rollout (nothing to learn from: its retry
+   would loop); ``exhausted`` when the budget is spent (once its last job has ended) or when
+   the plan has nothing more to queue;
+3. else up to ``workers`` minus the jobs in flight new steps from the planner
+   (gpdmp.campaign.next_steps), each queued as a job: learn at the chosen task, starting from
+   the model's prediction (the demonstration while the skill has no model), exploration capped
+   at the campaign's ``max_rollouts`` and the budget left; or validate the current version at
+   the planner's validation tasks on held-out stream 0 of the worker's environment.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import hashlib
+import logging
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from gpdmp import campaign as planner
+from gpdmp.logfmt import event
+from gpdmp.service import jobs
+from gpdmp.service.campaigns import (
+    ENDED_JOBS,
+    MAX_BUDGET,
+    CampaignOut,
+    Suggestion,
+    campaign_out,
+    get_campaign,
+    job_rollouts,
+    parse_range,
+    range_query,
+    steps_of,
+    total,
+)
+from gpdmp.service.errors import Conflict
+from gpdmp.service.repository import get_skill, skill_by_id
+from gpdmp.service.skills import SkillSpec, SpecCache
+from gpdmp.service.tables import (
+    Campaign,
+    CampaignStep,
+    Job,
+    ModelVersion,
+    Skill,
+    ValidityEvaluation,
+)
+
+log = logging.getLogger(__name__)
+
+HELDOUT_STREAM = 0  # the environment's held-out stream every validation uses (as `validate`)
+VALIDATION_POINTS = 16  # validation tasks per range axis (ball-in-cup 0.30-0.45: 1 cm apart)
+SEED_SPACE = 2**32
+
+
+@dataclass(frozen=True)
+class Loop:
+    """What planning needs beyond the session: the skills' specs and the queue's settings."""
+
+    specs: SpecCache
+    max_attempts: int
+
+    # ---- the hooks --------------------------------------------------------------------------
+
+    def job_ended(self, session: Session, job: Job, now: dt.datetime) -> None:
+        """jobs.Ended: plan the campaign the job belongs to (if any), in its transaction."""
+        campaign_id = session.scalar(select(CampaignStep.campaign_id)
+                                     .where(CampaignStep.job_id == job.id))
+        if campaign_id is not None:
+            self.advance(session, get_campaign(session, campaign_id, lock=True), now)
+
+    def reconcile(self, session: Session, now: dt.datetime) -> int:
+        """Advance every running campaign (start-up, each claim); commit. -> how many. A
+        campaign another transaction is planning is skipped (PostgreSQL: SKIP LOCKED)."""
+        ids = list(session.scalars(select(Campaign.id).where(Campaign.status == "running")
+                                   .order_by(Campaign.id)))
+        if not ids:
+            session.rollback()
+            return 0
+        for campaign in session.scalars(select(Campaign).where(Campaign.id.in_(ids))
+                                        .order_by(Campaign.id)
+                                        .with_for_update(skip_locked=True)):
+            self.advance(session, campaign, now)
+        session.commit()
+        return len(ids)
+
+    # ---- the user's side ---------------------------------------------------------------------
+
+    def start(self, session: Session, campaign: Campaign, now: dt.datetime) -> CampaignOut:
+        """A new campaign's first planning (in its create transaction) -> its answer."""
+        self.advance(session, campaign, now)
+        return self.read(session, campaign, with_steps=True)
+
+    def read(self, session: Session, campaign: Campaign, *, with_steps: bool) -> CampaignOut:
+        return campaign_out(campaign, steps_of(session, campaign.id), with_steps=with_steps,
+                            covered=campaign.coverage is not None
+                            and planner.covers(campaign.coverage, campaign.task_range))
+
+    def cancel(self, session: Session, campaign_id: int, now: dt.datetime) -> CampaignOut:
+        """Cancel a running campaign and its queued and running jobs; commit. A cancelled one
+        is answered as it is; one that ended otherwise is a Conflict (409)."""
+        # The jobs first, then the campaign: the order a job's end takes its locks in.
+        session.scalars(
+            select(Job).join(CampaignStep, CampaignStep.job_id == Job.id)
+            .where(CampaignStep.campaign_id == campaign_id, Job.status.in_(("queued",
+                                                                            "running")))
+            .order_by(Job.id).with_for_update(of=Job)).all()
+        campaign = get_campaign(session, campaign_id, lock=True)
+        if campaign.status != "running":
+            if campaign.status != "cancelled":
+                raise Conflict(f"campaign {campaign_id} has already ended ({campaign.status})")
+            answer = self.read(session, campaign, with_steps=True)
+            session.rollback()
+            return answer
+        # Settle what ended before (its rollouts and coverage count), queue nothing more.
+        rows = self._settled(session, self.specs.of(skill_by_id(session, campaign.skill_id)),
+                             campaign, now)
+        self._end(session, campaign, "cancelled", "cancelled by request",
+                  [(s, j) for s, j, _ in rows if j.status not in ENDED_JOBS], now)
+        answer = self.read(session, campaign, with_steps=True)
+        session.commit()
+        return answer
+
+    def suggest(self, session: Session, name: str, query: dict[str, str]) -> Suggestion:
+        """The active plan's next step over the range in ``query`` for the skill as it is."""
+        skill = get_skill(session, name)
+        spec = self.specs.of(skill)
+        task_range = parse_range(spec, range_query(spec, query), ("query",))
+        latest = self._latest_evaluation(session, skill)
+        found = None if latest is None else coverage_of(spec, latest.results)
+        state = self._state(session, spec, skill, task_range, fixed=None, rows=[], spent=0,
+                            budget=MAX_BUDGET, latest=latest)
+        chosen = planner.next_steps("active", state, 1, np.random.default_rng(0))
+        step = chosen[0] if chosen else None
+        return Suggestion(
+            skill=skill.name, range=task_range, version=skill.current_version, coverage=found,
+            task=None if step is None or step.kind != "learn" else step.task,
+            kind="learn" if step is None else step.kind,
+            score=None if step is None or step.score is None else float(step.score),
+            reason="the range is covered: nothing to learn" if step is None else step.reason)
+
+    # ---- one round of planning --------------------------------------------------------------
+
+    def advance(self, session: Session, campaign: Campaign, now: dt.datetime) -> None:
+        """Settle ended steps, judge, queue; flush, do not commit (module docstring)."""
+        if campaign.status != "running":
+            return
+        skill = skill_by_id(session, campaign.skill_id)
+        spec = self.specs.of(skill)
+        rows = self._settled(session, spec, campaign, now)
+        spent = total([step.rollouts or job_rollouts(job, evaluation)
+                       for step, job, evaluation in rows])["total"]
+        in_flight = [(s, j) for s, j, _ in rows if j.status not in ENDED_JOBS]
+        if campaign.coverage is not None and planner.covers(campaign.coverage,
+                                                            campaign.task_range):
+            self._end(session, campaign, "done", None, in_flight, now)
+            return
+        barren = next((j for s, j, e in rows if s.kind == "learn" and j.status in
+                       ("failed", "dead") and job_rollouts(j, e)["exploration"] == 0), None)
+        if barren is not None:
+            self._end(session, campaign, "failed", f"job {barren.id} ended without a rollout: "
+                      f"{jobs._first_line(barren.error)}", in_flight, now)
+            return
+        if spent >= campaign.budget:
+            if not in_flight:
+                self._end(session, campaign, "exhausted", f"budget spent: {spent} of "
+                          f"{campaign.budget} rollouts", [], now)
+            return
+        free = campaign.workers - len(in_flight)
+        if free <= 0:
+            return
+        state = self._state(session, spec, skill, campaign.task_range, fixed=campaign.tasks,
+                            rows=rows, spent=spent, budget=campaign.budget,
+                            latest=self._validated(rows, campaign))
+        rng = np.random.default_rng([campaign.seed, len(rows)])
+        chosen = planner.next_steps(campaign.plan, state, free, rng)[:free]
+        for i, step in enumerate(chosen):
+            self._queue(session, spec, skill, campaign, step, len(rows) + i + 1, spent, now)
+        if not chosen and not in_flight:
+            self._end(session, campaign, "exhausted", "the plan has nothing more to try",
+                      [], now)
+            return
+        campaign.updated_at = now
+        session.flush()
+
+    def _settled(self, session: Session, spec: SkillSpec, campaign: Campaign,
+                 now: dt.datetime) -> list[tuple[CampaignStep, Job, ValidityEvaluation | None]]:
+        """The campaign's steps, each whose job has ended settled (rollouts, coverage)."""
+        rows = steps_of(session, campaign.id)
+        for step, job, evaluation in rows:
+            if job.status in ENDED_JOBS and step.finished_at is None:
+                self._settle(spec, campaign, step, job, evaluation, now)
+        return rows
+
+    def _settle(self, spec: SkillSpec, campaign: Campaign, step: CampaignStep, job: Job,
+                evaluation: ValidityEvaluation | None, now: dt.datetime) -> None:
+        step.rollouts = job_rollouts(job, evaluation)
+        step.version = job.version
+        step.finished_at = now
+        if evaluation is not None and job.status == "done":
+            found = coverage_of(spec, evaluation.results)
+            if campaign.coverage_version is None or evaluation.version >= campaign.coverage_version:
+                campaign.coverage, campaign.coverage_version = found, evaluation.version
+        step.coverage = campaign.coverage
+
+    def _end(self, session: Session, campaign: Campaign, status: str, why: str | None,
+             in_flight: list[tuple[CampaignStep, Job]], now: dt.datetime) -> None:
+        for _, job in in_flight:  # nothing of an ended campaign runs on
+            jobs.cancel_in(job, now, "cancelled: its campaign ended")
+        campaign.status = status  # type: ignore[assignment]
+        campaign.error = why
+        campaign.updated_at = campaign.finished_at = now
+        session.flush()
+        event(log, "campaign_end", campaign=campaign.id, status=status, why=why,
+              coverage=campaign.coverage)
+
+    def _queue(self, session: Session, spec: SkillSpec, skill: Skill, campaign: Campaign,
+               step: Any, position: int, spent: int, now: dt.datetime) -> None:
+        seed = _job_seed(campaign.seed, position)
+        if step.kind == "validate":
+            if skill.current_version == 0:  # the planner's error: nothing to validate yet
+                event(log, "campaign_step_skipped", logging.WARNING, campaign=campaign.id,
+                      why="validate without a model")
+                return
+            params = {"version": skill.current_version, "method": "model",
+                      "tasks": validation_tasks(spec, campaign.task_range),
+                      "trials": campaign.trials, "heldout": HELDOUT_STREAM}
+            job = jobs.queue(session, skill.id, {}, init="model", method="model", seed=seed,
+                             max_rollouts=1, max_attempts=self.max_attempts, now=now,
+                             kind="validate", params=params)
+            task = None
+        else:
+            task = spec.task_dict(np.asarray(spec.flatten(step.task), float))
+            left = max(1, campaign.budget - spent)
+            init = "model" if skill.current_version > 0 else "demonstration"
+            job = jobs.queue(session, skill.id, task, init=init, method="model", seed=seed,
+                             max_rollouts=min(campaign.max_rollouts, left),
+                             max_attempts=self.max_attempts, now=now)
+        session.add(CampaignStep(campaign_id=campaign.id, position=position, kind=step.kind,
+                                 task=task, job_id=job.id,
+                                 score=None if step.score is None else float(step.score),
+                                 reason=str(step.reason)[:500], created_at=now))
+        session.flush()
+        event(log, "campaign_step", campaign=campaign.id, step=position, kind=step.kind,
+              task=task, job=job.id, score=step.score, reason=step.reason)
+
+    # ---- the planner's view -----------------------------------------------------------------
+
+    @staticmethod
+    def _validated(rows: list[tuple[CampaignStep, Job, ValidityEvaluation | None]],
+                   campaign: Campaign) -> ValidityEvaluation | None:
+        """The campaign's evaluation its coverage came from (the newest version's)."""
+        done = [e for _, j, e in rows if e is not None and j.status == "done"]
+        return max(done, key=lambda e: (e.version, e.id), default=None)
+
+    @staticmethod
+    def _latest_evaluation(session: Session, skill: Skill) -> ValidityEvaluation | None:
+        """The skill's evaluation of its newest validated version (method model)."""
+        return session.scalar(
+            select(ValidityEvaluation)
+            .join(ModelVersion, ModelVersion.id == ValidityEvaluation.model_version_id)
+            .where(ModelVersion.skill_id == skill.id, ValidityEvaluation.method == "model")
+            .order_by(ModelVersion.version.desc(), ValidityEvaluation.id.desc()).limit(1))
+
+    def _state(self, session: Session, spec: SkillSpec, skill: Skill,
+               task_range: dict[str, Any], *, fixed: list[dict[str, Any]] | None,
+               rows: list[tuple[CampaignStep, Job, Any]], spent: int, budget: int,
+               latest: ValidityEvaluation | None) -> Any:
+        """gpdmp.campaign's state of a campaign, read from the database."""
+        raise NotImplementedError  # filled in against gpdmp.campaign's State
+
+
+def _job_seed(seed: int, position: int) -> int:
+    """A learning seed per (campaign seed, step): distinct steps learn with distinct noise."""
+    digest = hashlib.sha256(f"campaign {seed} step {position}".encode()).digest()
+    return int.from_bytes(digest[:8], "big") % SEED_SPACE
+
+
+def validation_tasks(spec: SkillSpec, task_range: dict[str, Any]) -> list[dict[str, Any]]:
+    """The tasks a validation tests: the planner's candidates over the range."""
+    return planner.candidates(task_range, VALIDATION_POINTS)
+
+
+def coverage_of(spec: SkillSpec, results: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """The coverage (gpdmp.campaign.coverage) of one evaluation's results."""
+    return planner.coverage([r["task"] for r in results], [r["successes"] for r in results],
+                            [r["trials"] for r in results])
