@@ -41,8 +41,8 @@ ENDED_STATUSES: tuple[JobStatus, ...] = ("done", "failed", "dead", "cancelled")
 # held-out draws (a campaign's step; gpdmp.service.campaigns).
 JobKind = Literal["learn", "validate"]
 JOB_KINDS: tuple[JobKind, ...] = get_args(JobKind)
-# A campaign's plans (gpdmp.campaign) and states; the last four are ended.
-Plan = Literal["active", "grid", "fixed"]
+# A campaign's plans (gpdmp.campaign.PLANS) and states; the last four are ended.
+Plan = Literal["active", "grid", "fixed", "random"]
 PLANS: tuple[Plan, ...] = get_args(Plan)
 CampaignStatus = Literal["running", "done", "exhausted", "cancelled", "failed"]
 CAMPAIGN_STATUSES: tuple[CampaignStatus, ...] = get_args(CampaignStatus)

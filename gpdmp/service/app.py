@@ -195,7 +195,8 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
             if created:
                 event(log, "skills_created", skills=created)
             # Campaigns whose planning a stop interrupted go on from the database.
-            planning = Loop(app.state.caches.specs, settings.job_max_attempts)
+            planning = Loop(app.state.caches.specs, app.state.caches.stacks,
+                            settings.job_max_attempts)
             with write_session(app.state.engine) as session:
                 running = planning.reconcile(session, utcnow())
             if running:

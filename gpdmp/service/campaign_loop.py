@@ -40,6 +40,7 @@ from sqlalchemy.orm import Session
 
 from gpdmp import campaign as planner
 from gpdmp.logfmt import event
+from gpdmp.model import PolynomialModel
 from gpdmp.service import jobs
 from gpdmp.service.campaigns import (
     ENDED_JOBS,
@@ -55,13 +56,15 @@ from gpdmp.service.campaigns import (
     total,
 )
 from gpdmp.service.errors import Conflict
-from gpdmp.service.repository import get_skill, skill_by_id
+from gpdmp.service.fitting import Stack, StackCache, members
+from gpdmp.service.repository import get_skill, skill_by_id, version_row
 from gpdmp.service.skills import SkillSpec, SpecCache
 from gpdmp.service.tables import (
     Campaign,
     CampaignStep,
     Job,
     ModelVersion,
+    Primitive,
     Skill,
     ValidityEvaluation,
 )
@@ -78,6 +81,7 @@ class Loop:
     """What planning needs beyond the session: the skills' specs and the queue's settings."""
 
     specs: SpecCache
+    stacks: StackCache
     max_attempts: int
 
     # ---- the hooks --------------------------------------------------------------------------
@@ -171,15 +175,17 @@ class Loop:
         spent = total([step.rollouts or job_rollouts(job, evaluation)
                        for step, job, evaluation in rows])["total"]
         in_flight = [(s, j) for s, j, _ in rows if j.status not in ENDED_JOBS]
-        if campaign.coverage is not None and planner.covers(campaign.coverage,
-                                                            campaign.task_range):
+        state = self._state(session, spec, skill, campaign.task_range, fixed=campaign.tasks,
+                            rows=rows, spent=spent, budget=campaign.budget,
+                            latest=self._validated(rows))
+        if planner.finished(state) == "done":
             self._end(session, campaign, "done", None, in_flight, now)
             return
         barren = next((j for s, j, e in rows if s.kind == "learn" and j.status in
                        ("failed", "dead") and job_rollouts(j, e)["exploration"] == 0), None)
         if barren is not None:
             self._end(session, campaign, "failed", f"job {barren.id} ended without a rollout: "
-                      f"{jobs._first_line(barren.error)}", in_flight, now)
+                      f"{(barren.error or '').partition(chr(10))[0][:200]}", in_flight, now)
             return
         if spent >= campaign.budget:
             if not in_flight:
@@ -189,9 +195,6 @@ class Loop:
         free = campaign.workers - len(in_flight)
         if free <= 0:
             return
-        state = self._state(session, spec, skill, campaign.task_range, fixed=campaign.tasks,
-                            rows=rows, spent=spent, budget=campaign.budget,
-                            latest=self._validated(rows, campaign))
         rng = np.random.default_rng([campaign.seed, len(rows)])
         chosen = planner.next_steps(campaign.plan, state, free, rng)[:free]
         for i, step in enumerate(chosen):
@@ -267,8 +270,8 @@ class Loop:
     # ---- the planner's view -----------------------------------------------------------------
 
     @staticmethod
-    def _validated(rows: list[tuple[CampaignStep, Job, ValidityEvaluation | None]],
-                   campaign: Campaign) -> ValidityEvaluation | None:
+    def _validated(rows: list[tuple[CampaignStep, Job, ValidityEvaluation | None]]
+                   ) -> ValidityEvaluation | None:
         """The campaign's evaluation its coverage came from (the newest version's)."""
         done = [e for _, j, e in rows if e is not None and j.status == "done"]
         return max(done, key=lambda e: (e.version, e.id), default=None)
@@ -286,8 +289,97 @@ class Loop:
                task_range: dict[str, Any], *, fixed: list[dict[str, Any]] | None,
                rows: list[tuple[CampaignStep, Job, Any]], spent: int, budget: int,
                latest: ValidityEvaluation | None) -> Any:
-        """gpdmp.campaign's state of a campaign, read from the database."""
-        raise NotImplementedError  # filled in against gpdmp.campaign's State
+        """gpdmp.campaign's state of a campaign, read from the database.
+
+        - learned: the tasks of the current model's learned primitives (their learning cost:
+          the job's exploration and stop-test rollouts, else the primitive's own count), and
+          the tasks of the campaign's learn jobs that ended without a primitive (so a task
+          whose learning failed is not chosen again; its rollouts count as its cost);
+          anchors: the model's other primitives (demonstrations, manual ones);
+        - pending: the tasks of its learn jobs in flight; validating: the version of its
+          validation in flight;
+        - variance: the current model's predictive variance at the candidates
+          (gpdmp.campaign.model_variance over its primitives), None without a model.
+        """
+        version = skill.current_version
+        stack, sources, costs = self._members(session, spec, skill)
+        learned, anchors = [], []
+        for task, source, cost in zip(self._dicts(spec, stack.tasks), sources, costs,
+                                      strict=True):
+            if source == "learned":
+                learned.append(planner.LearnedTask(task, cost))
+            else:
+                anchors.append(task)
+        pending, validating = [], None
+        for _, job, evaluation in rows:
+            if job.status not in ENDED_JOBS:
+                if job.kind == "validate":
+                    validating = int((job.params or {})["version"])
+                else:
+                    pending.append(self._scalar_task(spec, job.task))
+            elif job.kind == "learn" and job.status != "done":
+                spent_here = job_rollouts(job, evaluation)
+                learned.append(planner.LearnedTask(self._scalar_task(spec, job.task),
+                                                   spent_here["exploration"]
+                                                   + spent_here["stop_test"]))
+        state = planner.CampaignState(
+            task_range={k: tuple(v) for k, v in task_range.items()},
+            tasks=[self._scalar_task(spec, t) for t in fixed or ()], learned=learned,
+            anchors=anchors, pending=pending, validating=validating,
+            evaluation=None if latest is None else planner.Evaluation(
+                version=latest.version, tasks=[self._scalar_task(spec, r["task"])
+                                               for r in latest.results],
+                successes=[int(r["successes"]) for r in latest.results],
+                trials=[int(r["trials"]) for r in latest.results]),
+            model_version=version or None, budget=budget, spent=spent,
+            n_per_axis=VALIDATION_POINTS)
+        if version and len(stack.ids):
+            state.variance = self._variance(session, spec, skill, stack, state.candidates())
+        return state
+
+    def _members(self, session: Session, spec: SkillSpec, skill: Skill
+                 ) -> tuple[Stack, list[str], list[int]]:
+        """The current model's primitives (stacked), their sources and learning costs."""
+        ids = members(session, skill.id, skill.current_version)
+        stack = self.stacks.stack(session, spec, ids)
+        rows = {p.id: (p, j) for p, j in session.execute(
+            select(Primitive, Job).outerjoin(Job, Job.id == Primitive.job_id)
+            .where(Primitive.id.in_(ids)))} if ids else {}
+        sources, costs = [], []
+        for i in stack.ids:
+            primitive, job = rows[i]
+            sources.append(primitive.source)
+            spent = job_rollouts(job, None) if job is not None else None
+            costs.append(spent["exploration"] + spent["stop_test"] if spent
+                         else int(primitive.rollouts or 0))
+        return stack, sources, costs
+
+    @staticmethod
+    def _variance(session: Session, spec: SkillSpec, skill: Skill, stack: Stack,
+                  query: list[dict[str, float]]) -> np.ndarray | None:
+        """The model's predictive variance [M, D] at ``query``. gpdmp.campaign.model_variance
+        orders task dicts by sorted name; the model orders them as the skill declares its
+        parameters: so both go in keyed by their position (the order is then the same)."""
+        row = version_row(session, skill, skill.current_version)
+        if row.model is None:
+            return None
+        model = PolynomialModel.from_dict(row.model)
+        names = [p.name for p in spec.params]
+
+        def keyed(tasks: list[dict[str, float]]) -> list[dict[str, float]]:
+            return [{f"{i:03d}": float(t[n]) for i, n in enumerate(names)} for t in tasks]
+
+        fitted = keyed(Loop._dicts(spec, stack.tasks))
+        return planner.model_variance(model, fitted, stack.weights, keyed(query))
+
+    @staticmethod
+    def _dicts(spec: SkillSpec, tasks: np.ndarray) -> list[dict[str, float]]:
+        names = [p.name for p in spec.params]
+        return [{n: float(x) for n, x in zip(names, row, strict=True)} for row in tasks]
+
+    @staticmethod
+    def _scalar_task(spec: SkillSpec, task: dict[str, Any]) -> dict[str, float]:
+        return {p.name: float(task[p.name]) for p in spec.params}
 
 
 def _job_seed(seed: int, position: int) -> int:
@@ -297,8 +389,9 @@ def _job_seed(seed: int, position: int) -> int:
 
 
 def validation_tasks(spec: SkillSpec, task_range: dict[str, Any]) -> list[dict[str, Any]]:
-    """The tasks a validation tests: the planner's candidates over the range."""
-    return planner.candidates(task_range, VALIDATION_POINTS)
+    """The tasks a validation tests: the planner's candidates over the range (those the
+    active rule reads the held-out results of)."""
+    return [dict(t) for t in planner.candidates(task_range, VALIDATION_POINTS)]
 
 
 def coverage_of(spec: SkillSpec, results: list[dict[str, Any]]) -> dict[str, Any] | None:

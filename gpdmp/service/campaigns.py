@@ -53,10 +53,10 @@ TaskBody = dict[ParameterName, TaskValue | list[TaskValue]]
 class CampaignCreate(Strict):
     skill: SkillName | None = Field(default=None,
                                     description="default: the service's default skill")
-    range: dict[ParameterName, Bounds | list[Bounds]] = Field(
+    range: dict[ParameterName, Bounds] = Field(
         examples=[{"length": [0.30, 0.45]}], min_length=1, max_length=16,
-        description="per task parameter [lo, hi] to cover (a vector parameter: one [lo, hi] "
-        "per component); every parameter of the skill, inside its limits")
+        description="per task parameter [lo, hi] to cover: every (scalar) parameter of the "
+        "skill, inside its limits, lo < hi")
     plan: Plan = Field(default="active", description="how the next task is chosen")
     tasks: list[TaskBody] | None = Field(
         default=None, max_length=MAX_FIXED_TASKS,
@@ -149,37 +149,36 @@ class Suggestion(BaseModel):
 # ---- checking a request ------------------------------------------------------------------------
 
 def parse_range(spec: SkillSpec, raw: dict[str, Any], loc: tuple[str | int, ...]
-                ) -> dict[str, list[float] | list[list[float]]]:
-    """The range as stored ({name: [lo, hi]} or {name: [[lo, hi], ...]}): every parameter of
-    the skill given, each bound inside its limits, lo < hi; else Invalid naming the field."""
+                ) -> dict[str, list[float]]:
+    """The range as stored ({name: [lo, hi]}): every parameter of the skill given, each inside
+    its limits, lo < hi; else Invalid naming the field. Scalar task parameters only (the
+    planner's candidate grid is one axis per parameter, gpdmp.campaign)."""
     extra = sorted(set(raw) - {p.name for p in spec.params})
     if extra:
         raise Invalid((*loc, extra[0]), f"unknown task parameter of skill '{spec.name}'")
-    out: dict[str, Any] = {}
+    out: dict[str, list[float]] = {}
     for p in spec.params:
         if p.name not in raw:
             raise Invalid((*loc, p.name), "task parameter is required (the range to cover)")
         value = raw[p.name]
-        vector = bool(value) and isinstance(value[0], list)
-        pairs = value if vector else [value]
-        if vector != (p.size > 1) or len(pairs) != p.size:
-            expected = "[lo, hi]" if p.size == 1 else f"{p.size} pairs [lo, hi]"
-            raise Invalid((*loc, p.name), f"expected {expected}", value)
-        for lo, hi in pairs:
-            if not lo < hi:
-                raise Invalid((*loc, p.name), f"empty range: lo {lo} is not below hi {hi}",
-                              value)
-            if p.limits and not (p.limits[0] <= lo and hi <= p.limits[1]):
-                where = f"[{p.limits[0]}, {p.limits[1]}] {p.unit}".rstrip()
-                raise Invalid((*loc, p.name), f"outside the skill's limits {where}", value)
-        out[p.name] = [[float(a), float(b)] for a, b in pairs] if vector else [
-            float(pairs[0][0]), float(pairs[0][1])]
+        if p.size > 1:
+            raise Invalid((*loc, p.name), "campaigns cover scalar task parameters only; this "
+                          f"one has {p.size} components")
+        if len(value) != 2 or isinstance(value[0], list):
+            raise Invalid((*loc, p.name), "expected [lo, hi]", value)
+        lo, hi = (float(v) for v in value)
+        if not lo < hi:
+            raise Invalid((*loc, p.name), f"empty range: lo {lo} is not below hi {hi}", value)
+        if p.limits and not (p.limits[0] <= lo and hi <= p.limits[1]):
+            where = f"[{p.limits[0]}, {p.limits[1]}] {p.unit}".rstrip()
+            raise Invalid((*loc, p.name), f"outside the skill's limits {where}", value)
+        out[p.name] = [lo, hi]
     return out
 
 
 def range_query(spec: SkillSpec, query: dict[str, str]) -> dict[str, Any]:
-    """A range given as query parameters, ``{param}_min`` and ``{param}_max`` (a vector
-    parameter: comma lists), as the body's range; Invalid naming the parameter."""
+    """A range given as query parameters, ``{param}_min`` and ``{param}_max``, as the body's
+    range (checked by `parse_range`); Invalid naming the query parameter."""
     out: dict[str, Any] = {}
     names = {f"{p.name}_{end}" for p in spec.params for end in ("min", "max")}
     extra = sorted(set(query) - names)
@@ -193,26 +192,19 @@ def range_query(spec: SkillSpec, query: dict[str, str]) -> dict[str, Any]:
             if raw is None:
                 raise Invalid(("query", f"{p.name}_{end}"), "required (the range to cover)")
             try:
-                values = [float(x) for x in raw.split(",")]
+                value = float(raw)
             except ValueError:
-                raise Invalid(("query", f"{p.name}_{end}"), "must be a number "
-                              "(a comma list for a vector parameter)", raw) from None
-            if not all(math.isfinite(v) for v in values) or len(values) != p.size:
-                raise Invalid(("query", f"{p.name}_{end}"),
-                              f"expected {p.size} finite number(s)", raw)
-            ends.append(values)
-        pairs = [[lo, hi] for lo, hi in zip(*ends, strict=True)]
-        out[p.name] = pairs if p.size > 1 else pairs[0]
+                value = math.nan
+            if not math.isfinite(value):
+                raise Invalid(("query", f"{p.name}_{end}"), "must be a finite number", raw)
+            ends.append(value)
+        out[p.name] = ends
     return out
 
 
 def range_bounds(spec: SkillSpec, task_range: dict[str, Any]) -> list[tuple[float, float]]:
-    """The stored range per task component (flattened as spec.flatten orders the task)."""
-    out: list[tuple[float, float]] = []
-    for p in spec.params:
-        value = task_range[p.name]
-        out.extend((float(lo), float(hi)) for lo, hi in (value if p.size > 1 else [value]))
-    return out
+    """The stored range per task parameter, in the skill's order."""
+    return [(float(task_range[p.name][0]), float(task_range[p.name][1])) for p in spec.params]
 
 
 def _fixed_tasks(spec: SkillSpec, tasks: list[dict[str, Any]],
@@ -221,16 +213,13 @@ def _fixed_tasks(spec: SkillSpec, tasks: list[dict[str, Any]],
     for i, task in enumerate(tasks):
         loc = ("body", "tasks", i)
         vector = spec.parse_task(task, loc)
-        for x, (lo, hi), name in zip(vector, bounds, _component_names(spec), strict=True):
+        for x, (lo, hi), name in zip(vector, bounds, [p.name for p in spec.params],
+                                     strict=True):
             if not lo <= x <= hi:
                 raise Invalid((*loc, name), f"outside the campaign's range [{lo}, {hi}]",
                               float(x))
         out.append(spec.task_dict(vector))
     return out
-
-
-def _component_names(spec: SkillSpec) -> list[str]:
-    return [p.name for p in spec.params for _ in range(p.size)]
 
 
 # ---- reading -----------------------------------------------------------------------------------
@@ -259,7 +248,7 @@ def steps_of(session: Session, campaign_id: int
              .outerjoin(ValidityEvaluation, ValidityEvaluation.job_id == Job.id)
              .where(CampaignStep.campaign_id == campaign_id)
              .order_by(CampaignStep.position))
-    return [(s, j, e) for s, j, e in session.execute(query).tuples()]
+    return [(s, j, e) for s, j, e in session.execute(query)]
 
 
 def campaign_out(campaign: Campaign, rows: list[tuple[CampaignStep, Job, Any]], *,

@@ -26,7 +26,8 @@ _UNKNOWN = error(404, "unknown campaign")
 
 
 async def _planning(request: Request) -> Loop:
-    return Loop(request.app.state.caches.specs, request.app.state.settings.job_max_attempts)
+    caches = request.app.state.caches
+    return Loop(caches.specs, caches.stacks, request.app.state.settings.job_max_attempts)
 
 
 Planning = Annotated[Loop, Depends(_planning)]
