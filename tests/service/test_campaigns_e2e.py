@@ -1,0 +1,155 @@
+"""Campaigns end to end: a real uvicorn (SQLite file, or PostgreSQL), two real worker
+processes learning and validating in real MuJoCo, talking HTTP. One test per concern that
+needs processes, each checking several things, on a small range with quick learning."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import time
+
+import httpx
+
+from gpdmp import streams
+from gpdmp.worker.local import start_worker
+from tests.service.test_jobs_e2e import PLUGINS, SLOW, serve  # noqa: F401 (the fixture)
+
+# Real MuJoCo, each rollout 0.02 s longer: jobs last long enough to restart or kill around.
+DELAY = "0.02"
+RANGE = {"length": [0.36, 0.39]}
+
+
+class Pool:
+    """Worker processes of one test (SLOW environment), each logging to its own file."""
+
+    def __init__(self, tmp_path, url: str) -> None:
+        self.tmp_path, self.url, self.procs = tmp_path, url, {}
+
+    def start(self, name: str):
+        env = {"PYTHONPATH": os.pathsep.join([str(PLUGINS), *sys.path]),
+               "GPDMP_TEST_ROLLOUT_DELAY": DELAY}
+        self.procs[name] = start_worker(
+            self.url, name, self.tmp_path / f"worker-{name}.log", "--poll", "0.2",
+            "--heartbeat", "0.5", "--retry-for", "60", "--environment", SLOW, env=env)
+        return self.procs[name]
+
+    def log(self, name: str) -> str:
+        return (self.tmp_path / f"worker-{name}.log").read_text(errors="replace")
+
+    def stop(self) -> None:
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+
+
+def until(http: httpx.Client, campaign_id: int, predicate, timeout: float = 400.0) -> dict:
+    deadline = time.monotonic() + timeout
+    while True:
+        campaign = http.get(f"/campaigns/{campaign_id}").json()
+        if predicate(campaign):
+            return campaign
+        assert time.monotonic() < deadline, f"campaign {campaign_id} stuck: {campaign}"
+        time.sleep(0.3)
+
+
+def learning_job(http: httpx.Client, campaign: dict) -> dict | None:
+    """A learn job of the campaign that is running and has rolled out a few times."""
+    for step in campaign["steps"]:
+        if step["kind"] == "learn" and step["job_status"] == "running":
+            job = http.get(f"/jobs/{step['job_id']}").json()
+            if job["status"] == "running" and (job["progress"] or {}).get("rollouts", 0) >= 3:
+                return job
+    return None
+
+
+def test_campaign_with_two_workers_survives_a_killed_worker_and_a_restart(
+        serve, tmp_path):  # noqa: F811 (the fixture imported above)
+    """A campaign on two workers ends done or exhausted although a worker dies mid-job (its
+    job is reclaimed) and the service restarts (planning resumes from the database); its tasks
+    lie in the range, its rollouts add up to its jobs' own counts, its validations ran on
+    held-out draws. Then a second campaign is cancelled mid-job: its jobs end, nothing more is
+    queued."""
+    server = serve(job_lease_seconds=3)
+    pool = Pool(tmp_path, server.url)
+    try:
+        for name in ("w1", "w2"):
+            pool.start(name)
+        with httpx.Client(base_url=server.url, timeout=30) as http:
+            response = http.post("/campaigns", json={
+                "range": RANGE, "plan": "active", "budget": 3000, "workers": 2, "seed": 3,
+                "max_rollouts": 150, "trials": 10})
+            assert response.status_code == 202, response.text
+            cid = response.json()["id"]
+            job = learning_job(http, until(http, cid, lambda c: learning_job(http, c)
+                                           is not None))
+            assert job is not None
+            victim, killed = job["id"], job["worker"]
+            pool.procs[killed].send_signal(signal.SIGKILL)
+            pool.procs[killed].wait()
+            pool.start("rescuer")
+        # The service restarts while the dead worker's lease runs out.
+        server.stop()
+        time.sleep(1.0)
+        server.start()
+        with httpx.Client(base_url=server.url, timeout=30) as http:
+            final = until(http, cid, lambda c: c["status"] != "running")
+            assert final["status"] in ("done", "exhausted"), final
+            steps = final["steps"]
+            jobs = {s["job_id"]: http.get(f"/jobs/{s['job_id']}").json() for s in steps}
+            evaluations = http.get("/model/validity", params={"limit": 500}).json()["items"]
+            cancelled, stopped = _cancel_mid_campaign(http)
+
+        assert jobs[victim]["attempts"] == 2 and jobs[victim]["worker"] != killed
+        assert jobs[victim]["status"] == "done"
+        assert [s["position"] for s in steps] == list(range(1, len(steps) + 1))
+        learned = [s for s in steps if s["kind"] == "learn"]
+        assert learned and all(0.36 <= s["task"]["length"] <= 0.39 for s in learned)
+        assert all(s["reason"].startswith("active:") for s in learned)
+        assert len({j["worker"] for j in jobs.values()}) >= 2  # more than one worker took steps
+        # Rollouts add up to the jobs' own counts and the evaluations' trials.
+        exploration = sum((j["progress"] or {}).get("rollouts", 0) for j in jobs.values()
+                          if j["kind"] == "learn")
+        stop_test = sum((j["progress"] or {}).get("check_rollouts", 0) for j in jobs.values()
+                        if j["kind"] == "learn")
+        mine = [e for e in evaluations if e["job_id"] in jobs]
+        validation = sum(r["trials"] for e in mine for r in e["results"])
+        assert final["rollouts"] == {"exploration": exploration, "stop_test": stop_test,
+                                     "validation": validation,
+                                     "total": exploration + stop_test + validation}
+        # Validation draws are held out (never the learner's), one evaluation per validation.
+        validations = [s for s in steps if s["kind"] == "validate" and s["job_status"] == "done"]
+        assert validations and len(mine) == len(validations)
+        assert {streams.split(e["seed"])[0] for e in mine} == {streams.Purpose.HELDOUT}
+        assert all(e["version"] == jobs[e["job_id"]]["params"]["version"] for e in mine)
+        if final["status"] == "done":
+            assert final["covered"]
+            assert final["coverage_version"] == max(e["version"] for e in mine)
+        else:  # the budget spent, or nothing left that the plan would learn
+            assert (final["rollouts"]["total"] >= final["budget"]
+                    or final["error"] == "the plan has nothing more to try"), final
+        assert cancelled
+        assert any(f"event=job_stopped job={stopped} why=cancelled" in pool.log(name)
+                   for name in pool.procs)
+    finally:
+        pool.stop()
+
+
+def _cancel_mid_campaign(http: httpx.Client) -> tuple[bool, int]:
+    """A wide campaign cancelled while one of its jobs learns: every job of it ends
+    cancelled, nothing more is queued. -> (checked, the job that was learning)."""
+    cid = http.post("/campaigns", json={"range": {"length": [0.30, 0.45]}, "plan": "grid",
+                                        "budget": 3000, "workers": 2}).json()["id"]
+    job = learning_job(http, until(http, cid, lambda c: learning_job(http, c) is not None))
+    assert job is not None
+    answer = http.post(f"/campaigns/{cid}/cancel").json()
+    assert answer["status"] == "cancelled"
+    time.sleep(2.0)  # the workers hear of it at their next heartbeat
+    after = http.get(f"/campaigns/{cid}").json()
+    assert after["status"] == "cancelled"
+    assert {s["job_status"] for s in after["steps"]} == {"cancelled"}
+    assert len(after["steps"]) == len(answer["steps"])  # nothing more queued
+    assert http.get(f"/jobs/{job['id']}").json()["primitive_id"] is None
+    assert http.get("/jobs", params={"status": "queued"}).json()["items"] == []
+    return True, job["id"]
