@@ -1,6 +1,7 @@
-"""Run every benchmark area, or the areas named (core, sim, service, jobs, throw, growth, memory).
+"""Run every benchmark area, or the areas named (core, sim, service, jobs, throw, growth, memory,
+campaigns).
 
-``python -m benchmarks [core] [sim] [service] [jobs] [throw] [growth] [memory]``;
+``python -m benchmarks [core] [sim] [service] [jobs] [throw] [growth] [memory] [campaigns]``;
 ``make bench ARGS=jobs``.
 """
 
@@ -17,6 +18,7 @@ AREAS = {
     "throw": "benchmarks.bench_throw",
     "growth": "benchmarks.bench_growth",
     "memory": "benchmarks.bench_memory",
+    "campaigns": "benchmarks.bench_campaigns",
 }
 
 

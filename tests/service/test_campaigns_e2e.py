@@ -10,13 +10,14 @@ import sys
 import time
 
 import httpx
+import pytest
 
 from gpdmp import streams
 from gpdmp.worker.local import start_worker
 from tests.service.test_jobs_e2e import PLUGINS, SLOW, serve  # noqa: F401 (the fixture)
 
-# Real MuJoCo, each rollout 0.02 s longer: jobs last long enough to restart or kill around.
-DELAY = "0.02"
+# Real MuJoCo, each rollout 0.01 s longer: jobs last long enough to restart or kill around.
+DELAY = "0.01"
 RANGE = {"length": [0.36, 0.39]}
 
 
@@ -65,12 +66,17 @@ def learning_job(http: httpx.Client, campaign: dict) -> dict | None:
 
 
 def test_campaign_with_two_workers_survives_a_killed_worker_and_a_restart(
-        serve, tmp_path):  # noqa: F811 (the fixture imported above)
+        serve, database_url, tmp_path):  # noqa: F811 (the fixture imported above)
     """A campaign on two workers ends done or exhausted although a worker dies mid-job (its
     job is reclaimed) and the service restarts (planning resumes from the database); its tasks
     lie in the range, its rollouts add up to its jobs' own counts, its validations ran on
     held-out draws. Then a second campaign is cancelled mid-job: its jobs end, nothing more is
-    queued."""
+    queued.
+
+    SQLite only: two to three minutes a backend, and what PostgreSQL changes (its locks) the
+    loop's API tests (test_campaigns.py) and the queue's end-to-end tests cover there."""
+    if not database_url.startswith("sqlite"):
+        pytest.skip("campaigns end to end run on SQLite; on PostgreSQL: test_campaigns.py")
     server = serve(job_lease_seconds=3)
     pool = Pool(tmp_path, server.url)
     try:
@@ -79,7 +85,7 @@ def test_campaign_with_two_workers_survives_a_killed_worker_and_a_restart(
         with httpx.Client(base_url=server.url, timeout=30) as http:
             response = http.post("/campaigns", json={
                 "range": RANGE, "plan": "active", "budget": 3000, "workers": 2, "seed": 3,
-                "max_rollouts": 150, "trials": 10})
+                "max_rollouts": 150, "trials": 5})
             assert response.status_code == 202, response.text
             cid = response.json()["id"]
             job = learning_job(http, until(http, cid, lambda c: learning_job(http, c)

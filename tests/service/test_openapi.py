@@ -42,12 +42,17 @@ OPERATION_IDS = {
     "POST /jobs/{job_id}/heartbeat": "heartbeat_job",
     "POST /jobs/{job_id}/complete": "complete_job",
     "POST /jobs/{job_id}/fail": "fail_job",
+    "POST /campaigns": "start_campaign",
+    "GET /campaigns": "list_campaigns",
+    "GET /campaigns/{campaign_id}": "get_campaign",
+    "POST /campaigns/{campaign_id}/cancel": "cancel_campaign",
+    "GET /skills/{name}/suggest": "suggest_task",
 }
 SNAKE_CASE = re.compile(r"^[a-z][a-z0-9]*(_[a-z0-9]+)*$")
 # Operations without a parameter or body: nothing to refuse with 422 (or 400).
 NO_INPUT = {"health", "list_skills"}
 WITH_BODY = {"add_primitive", "add_validity", "add_skill", "submit_job", "claim_job",
-             "heartbeat_job", "complete_job", "fail_job"}
+             "heartbeat_job", "complete_job", "fail_job", "start_campaign"}
 FIELD_ERRORS = {"$ref": "#/components/schemas/FieldErrors"}
 ERROR_MESSAGE = {"$ref": "#/components/schemas/ErrorMessage"}
 
@@ -97,7 +102,8 @@ def test_every_answer_is_declared_with_its_real_body(tmp_path):
                 assert response["headers"]["Retry-After"]["required"], key
         success = sorted(c for c in codes if c.startswith("2"))
         expected = {"add_primitive": ["201"], "add_skill": ["201"], "add_validity": ["201"],
-                    "submit_job": ["202"], "delete_skill": ["204"], "claim_job": ["200", "204"]}
+                    "submit_job": ["202"], "delete_skill": ["204"], "claim_job": ["200", "204"],
+                    "start_campaign": ["202"]}
         assert success == expected.get(op_id, ["200"]), key
         if op_id != "delete_skill" and "204" not in codes:
             assert _body_schema(responses[success[0]]), key

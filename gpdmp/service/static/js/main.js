@@ -4,6 +4,7 @@
 // prediction methods and job options exist from the OpenAPI document. `?skill=NAME` opens that
 // skill.
 import { api, apiAll } from "./api.js";
+import * as campaigns from "./campaigns.js";
 import { $, h, setStatus } from "./dom.js";
 import * as jobs from "./jobs.js";
 import { fromOpenApi } from "./methods.js";
@@ -71,6 +72,7 @@ async function loadSkill(name) {
   });
   validity.configure(state);
   jobs.configure(state);
+  campaigns.configure(state);
   renderAll();
   await validity.load(state);
   setStatus(state.version ? `model version ${state.version}` : "no primitives yet", "ok");
@@ -96,6 +98,7 @@ async function start() {
   validity.init(state);
   // The jobs panel appears only where the service has the job queue (its OpenAPI says so).
   await jobs.init(state, "/jobs" in openapi.paths);
+  campaigns.init(state, "/campaigns" in openapi.paths);
   const select = $("#skill");
   select.replaceChildren(...skills.map((s) => h("option", { value: s.name }, s.name)));
   select.addEventListener("change", () => loadSkill(select.value).catch(fail));
