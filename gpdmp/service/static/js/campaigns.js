@@ -85,14 +85,17 @@ async function show() {
     axes: [{ label: name }, { label: "step", incrs: [1, 2, 5, 10, 20, 50] }],
     scales: { x: { range: [lo - pad, hi + pad] }, y: { range: [0.5, Math.max(1, c.steps.length) + 0.5] } },
   }, [null, [learned.map((s) => s.task[name]), learned.map((s) => s.position)]]);
+  // Stacked: each kind's bar drawn from 0 to its cumulative sum, the tallest first (behind).
+  const stacked = KINDS.map((_, k) => c.steps.map((s) => KINDS.slice(k).reduce((sum, [kind]) => sum + s.rollouts[kind], 0)));
   plot("campaign-rollouts", $("#plot-campaign-rollouts"), {
     key: "campaign-rollouts",
+    title: "rollouts per step by kind (stacked)",
     height: 180,
     series: [{ label: "step" }, ...KINDS.map(([kind, colour]) => ({
       label: kind.replace("_", "-"), fill: colour, stroke: colour, paths: bars(), points: { show: false } }))],
     axes: [{ label: "step" }, { label: "rollouts" }],
     scales: { x: { range: [0.5, Math.max(1, c.steps.length) + 0.5] } },
-  }, [c.steps.map((s) => s.position), ...KINDS.map(([kind]) => c.steps.map((s) => s.rollouts[kind]))]);
+  }, [c.steps.map((s) => s.position), ...stacked]);
   fill($("#campaign-steps tbody"), c.steps.map((s) => h("tr", {},
     h("td", {}, s.position), h("td", {}, s.kind),
     h("td", {}, s.kind === "learn" ? num(s.task[name]) : `v${s.version ?? "?"}`),
