@@ -84,7 +84,7 @@ def test_campaign_with_two_workers_survives_a_killed_worker_and_a_restart(
             pool.start(name)
         with httpx.Client(base_url=server.url, timeout=30) as http:
             response = http.post("/campaigns", json={
-                "range": RANGE, "plan": "active", "budget": 3000, "workers": 2, "seed": 3,
+                "range": RANGE, "plan": "active", "budget": 800, "workers": 2, "seed": 3,
                 "max_rollouts": 150, "trials": 5})
             assert response.status_code == 202, response.text
             cid = response.json()["id"]

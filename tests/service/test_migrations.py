@@ -367,3 +367,50 @@ def test_version_changes_migration_refuses_lists_the_changes_do_not_give(databas
         assert _lists(engine)[(1, 4)] == [1, 2, 3]
     finally:
         engine.dispose()
+
+
+def test_campaigns_migration_makes_old_jobs_learn_jobs_and_downgrades_only_without_validations(
+        database_url):
+    """0010 on a database with jobs from 0007: each is a learn job (server default) and keeps
+    its data; the database refuses another kind; downgraded, the columns and tables are gone
+    and the jobs stay, but not while a validation job exists (0007 cannot hold it)."""
+    engine = make_engine(database_url)
+    now = dt.datetime(2026, 12, 17, tzinfo=dt.UTC)
+    try:
+        upgrade(database_url, "0007")
+        old = sa.MetaData()
+        old.reflect(engine)
+        with engine.begin() as connection:
+            connection.execute(old.tables["skills"].insert().values(
+                id=1, name="s", description="", dmp={}, parameters=[], selection={},
+                max_abs_weight=1e6, current_version=0, created_at=now))
+            _insert_job(connection, old.tables["jobs"], 1, "done", now)
+        upgrade(database_url, "0010")
+        new = sa.MetaData()
+        new.reflect(engine)
+        jobs = new.tables["jobs"]
+        with engine.connect() as connection:
+            assert connection.execute(sa.select(jobs.c.kind, jobs.c.params, jobs.c.status)
+                                      ).all() == [("learn", None, "done")]
+        with pytest.raises(sa.exc.IntegrityError), engine.begin() as connection:
+            connection.execute(jobs.update().values(kind="sweep"))
+        with engine.begin() as connection:
+            _insert_job(connection, jobs, 2, "queued", now)
+            connection.execute(jobs.update().where(jobs.c.id == 2).values(
+                kind="validate", params={"version": 1}))
+        with pytest.raises(RuntimeError, match="validation jobs exist"):
+            downgrade(database_url, "0007")
+        assert current_revision(engine) == "0010"
+        assert {"campaigns", "campaign_steps"} <= _tables(engine)  # nothing changed
+        assert "job_id" in {c["name"] for c in
+                            sa.inspect(engine).get_columns("validity_evaluations")}
+        with engine.begin() as connection:
+            connection.execute(jobs.delete().where(jobs.c.id == 2))
+        downgrade(database_url, "0007")
+        assert {"campaigns", "campaign_steps"}.isdisjoint(_tables(engine))
+        with engine.connect() as connection:
+            assert connection.execute(sa.text("SELECT id, status FROM jobs")).all() == [
+                (1, "done")]
+        assert "kind" not in {c["name"] for c in sa.inspect(engine).get_columns("jobs")}
+    finally:
+        engine.dispose()

@@ -103,17 +103,18 @@ def upgrade() -> None:
 
 
 def downgrade() -> None:
-    with op.batch_alter_table("validity_evaluations") as batch:
-        batch.drop_constraint(op.f("uq_validity_evaluations_job_id"), type_="unique")
-        batch.drop_constraint(op.f("fk_validity_evaluations_job_id_jobs"), type_="foreignkey")
-        batch.drop_column("job_id")
-    op.drop_table("campaign_steps")
-    # Validation jobs exist only at this revision: the jobs of before never had them.
+    # Validation jobs exist only at this revision: the jobs of before never had them. Checked
+    # before anything changes.
     jobs = sa.table("jobs", sa.column("kind", sa.String()))
     if op.get_bind().execute(sa.select(sa.func.count()).select_from(jobs)
                              .where(jobs.c.kind != "learn")).scalar():
         raise RuntimeError("validation jobs exist: the revision before 0010 cannot hold them; "
                            "delete them first")
+    with op.batch_alter_table("validity_evaluations") as batch:
+        batch.drop_constraint(op.f("uq_validity_evaluations_job_id"), type_="unique")
+        batch.drop_constraint(op.f("fk_validity_evaluations_job_id_jobs"), type_="foreignkey")
+        batch.drop_column("job_id")
+    op.drop_table("campaign_steps")
     with op.batch_alter_table("jobs") as batch:
         batch.drop_constraint(op.f("ck_jobs_kind"), type_="check")
         batch.drop_column("params")
