@@ -35,7 +35,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from sqlalchemy import select
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from gpdmp import campaign as planner
@@ -171,10 +171,16 @@ class Loop:
             return
         skill = skill_by_id(session, campaign.skill_id)
         spec = self.specs.of(skill)
+        unsettled = session.scalar(
+            select(func.count()).select_from(CampaignStep).join(Job, Job.id == CampaignStep.job_id)
+            .where(CampaignStep.campaign_id == campaign.id, CampaignStep.finished_at.is_(None),
+                   Job.status.in_(ENDED_JOBS)))
         rows = self._settled(session, spec, campaign, now)
         spent = total([step.rollouts or job_rollouts(job, evaluation)
                        for step, job, evaluation in rows])["total"]
         in_flight = [(s, j) for s, j, _ in rows if j.status not in ENDED_JOBS]
+        if rows and not unsettled and len(in_flight) >= campaign.workers:
+            return  # nothing ended since the last round and no slot is free: nothing to decide
         state = self._state(session, spec, skill, campaign.task_range, fixed=campaign.tasks,
                             rows=rows, spent=spent, budget=campaign.budget,
                             latest=self._validated(rows))

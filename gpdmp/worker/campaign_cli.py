@@ -116,8 +116,8 @@ def run(args: argparse.Namespace) -> int:
 
 def _start(args) -> int:
     body = body_of(args)
-    with service_client(args, retry_for=30.0) as client:
-        # A key: a retried request after a lost answer starts nothing twice.
+    with service_client(args, retry_for=5.0) as client:
+        # A key: the client's retry of a request whose answer was lost starts nothing twice.
         campaign = client.start_campaign(body, idempotency_key=f"cli-{uuid.uuid4().hex}")
         print(f"campaign {campaign['id']} running: {campaign['plan']} over "
               f"{campaign['range']}, budget {campaign['budget']} rollouts")

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 import signal
+import subprocess
 import sys
 import time
 
@@ -25,7 +26,8 @@ class Pool:
     """Worker processes of one test (SLOW environment), each logging to its own file."""
 
     def __init__(self, tmp_path, url: str) -> None:
-        self.tmp_path, self.url, self.procs = tmp_path, url, {}
+        self.tmp_path, self.url = tmp_path, url
+        self.procs: dict[str, subprocess.Popen] = {}
 
     def start(self, name: str):
         env = {"PYTHONPATH": os.pathsep.join([str(PLUGINS), *sys.path]),
