@@ -223,9 +223,9 @@ def main(argv: list[str] | None = None) -> int:
         from gpdmp.worker import validate
 
         return validate.run(args)
-    from gpdmp.worker import jobs_cli
+    from gpdmp.worker import campaign_cli, jobs_cli
 
-    return jobs_cli.run(args)
+    return jobs_cli.run(args, campaign_cli.run if args.command == "campaign" else None)
 
 
 if __name__ == "__main__":

@@ -123,19 +123,18 @@ def service_client(args, **options):
                          token=args.token or settings.token, **options)
 
 
-def run(args: argparse.Namespace) -> int:
-    """Dispatch one of this module's commands; the exit code."""
+def run(args: argparse.Namespace, handler=None) -> int:
+    """Dispatch one of this module's commands (or ``handler``, e.g. gpdmp.worker.campaign_cli's
+    run), with their errors' messages and exit codes; the exit code."""
     import httpx
 
     from gpdmp.worker.client import ServiceError
 
     try:
-        if args.command == "campaign":
-            from gpdmp.worker import campaign_cli
-
-            return campaign_cli.run(args)
-        command = {"run": _run, "submit": _submit, "status": _status, "cancel": _cancel}
-        return command[args.command](args)
+        if handler is None:
+            handler = {"run": _run, "submit": _submit, "status": _status,
+                       "cancel": _cancel}[args.command]
+        return handler(args)
     except ValueError as exc:
         print(f"gpdmp-worker {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -295,7 +295,7 @@ class Worker:
         """Roll out the pinned version's predictions at the job's tasks on held-out draws and
         post them as a validity evaluation (which ends the job)."""
         from gpdmp.dmp import parse_weights
-        from gpdmp.worker.validate import measure
+        from gpdmp.worker.heldout import measure
 
         job_id, skill, params = job["id"], job["skill"], job["params"]
         environment = self.environments.get(skill)

@@ -26,10 +26,11 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from typing import Any
 
 from gpdmp.constants import DEFAULT_SKILL, METHODS, N_VALIDITY
+from gpdmp.worker.heldout import measure
 from gpdmp.worker.jobs_cli import environment_option, service_client, service_options
 from gpdmp.worker.tasks import check_task, grid_tasks, parse_grid, parse_values, task_text
 
@@ -64,28 +65,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     environment_option(parser)
     return parser
-
-
-def measure(env, config, weights_at: Callable[[dict], Any], tasks: list[dict[str, Any]],
-            trials: int, seed: int, quiet: bool = False) -> list[dict]:
-    """Per task: successes of ``trials`` perturbed rollouts of ``weights_at(task)`` [D, N].
-
-    One batched call per task: the policy repeated ``trials`` times, rollout i with
-    perturbation i of stream ``seed``. Returns the service's result items.
-    """
-    import numpy as np  # here, not at the top: --help builds this parser without numpy
-    from tqdm import tqdm
-
-    results = []
-    bar = tqdm(tasks, unit="task", disable=quiet, file=sys.stderr, desc="validity")
-    for task in bar:
-        weights = np.repeat(np.asarray(weights_at(task), dtype=float)[None], trials, axis=0)
-        outcome = env.evaluate(config, weights, task, seed=seed, indices=np.arange(trials))
-        successes = int(outcome.successes.sum())
-        results.append({"task": task, "trials": trials, "successes": successes,
-                        "mean_return": float(outcome.returns.mean())})
-        bar.set_postfix(task=task_text(task), successes=f"{successes}/{trials}")
-    return results
 
 
 def _fail(message: str) -> int:

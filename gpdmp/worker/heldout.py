@@ -1,0 +1,33 @@
+"""Held-out trials of predicted policies: what ``gpdmp-worker validate`` and a validation job
+(gpdmp.worker.run) both measure. Light at import (numpy and tqdm load when it runs), and free of
+the command lines, so the job loop and the CLI share it without importing each other."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+from typing import Any
+
+from gpdmp.worker.tasks import task_text
+
+
+def measure(env, config, weights_at: Callable[[dict], Any], tasks: list[dict[str, Any]],
+            trials: int, seed: int, quiet: bool = False) -> list[dict]:
+    """Per task: successes of ``trials`` perturbed rollouts of ``weights_at(task)`` [D, N].
+
+    One batched call per task: the policy repeated ``trials`` times, rollout i with
+    perturbation i of stream ``seed``. Returns the service's result items.
+    """
+    import numpy as np  # here, not at the top: --help builds this parser without numpy
+    from tqdm import tqdm
+
+    results = []
+    bar = tqdm(tasks, unit="task", disable=quiet, file=sys.stderr, desc="validity")
+    for task in bar:
+        weights = np.repeat(np.asarray(weights_at(task), dtype=float)[None], trials, axis=0)
+        outcome = env.evaluate(config, weights, task, seed=seed, indices=np.arange(trials))
+        successes = int(outcome.successes.sum())
+        results.append({"task": task, "trials": trials, "successes": successes,
+                        "mean_return": float(outcome.returns.mean())})
+        bar.set_postfix(task=task_text(task), successes=f"{successes}/{trials}")
+    return results
