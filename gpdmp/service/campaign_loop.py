@@ -55,7 +55,7 @@ from gpdmp.service.campaigns import (
     steps_of,
     total,
 )
-from gpdmp.service.errors import Conflict
+from gpdmp.service.errors import Conflict, NotFound
 from gpdmp.service.fitting import Stack, StackCache, members
 from gpdmp.service.repository import get_skill, skill_by_id, version_row
 from gpdmp.service.skills import SkillSpec, SpecCache
@@ -68,6 +68,7 @@ from gpdmp.service.tables import (
     Skill,
     ValidityEvaluation,
 )
+from gpdmp.service.types import in_db_range
 
 log = logging.getLogger(__name__)
 
@@ -123,6 +124,8 @@ class Loop:
     def cancel(self, session: Session, campaign_id: int, now: dt.datetime) -> CampaignOut:
         """Cancel a running campaign and its queued and running jobs; commit. A cancelled one
         is answered as it is; one that ended otherwise is a Conflict (409)."""
+        # An id no row can have is a 404 before any query (as every lookup by id).
+        campaign_id = in_db_range(campaign_id, NotFound(f"campaign {campaign_id}"))
         # The jobs first, then the campaign: the order a job's end takes its locks in.
         session.scalars(
             select(Job).join(CampaignStep, CampaignStep.job_id == Job.id)

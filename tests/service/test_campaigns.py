@@ -77,6 +77,8 @@ def test_unknown_skill_and_campaign_are_404(client):
                        ).status_code == 404
     assert client.get("/campaigns/7").status_code == 404
     assert client.post("/campaigns/7/cancel").status_code == 404
+    assert client.post(f"/campaigns/{2**36}/cancel").status_code == 404  # no row's id
+    assert client.get(f"/campaigns/{2**36}").status_code == 404
 
 
 def test_fixed_campaign_runs_the_loop_to_done_and_counts_every_rollout(client):
