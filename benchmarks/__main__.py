@@ -1,7 +1,8 @@
 """Run every benchmark area, or the areas named (core, sim, service, jobs, throw, growth, memory,
-availability).
+availability, campaigns).
 
-``python -m benchmarks [core] [sim] [service] [jobs] [throw] [growth] [memory] [availability]``;
+``python -m benchmarks [core] [sim] [service] [jobs] [throw] [growth] [memory] [availability]
+[campaigns]``;
 ``make bench ARGS=jobs``.
 """
 
@@ -19,6 +20,7 @@ AREAS = {
     "growth": "benchmarks.bench_growth",
     "memory": "benchmarks.bench_memory",
     "availability": "benchmarks.bench_availability",
+    "campaigns": "benchmarks.bench_campaigns",
 }
 
 

@@ -44,3 +44,12 @@ ENDED_STATUSES: tuple[JobStatus, ...] = ("done", "failed", "dead", "cancelled")
 # The scopes of an API token (what each grants: gpdmp.service.auth.GRANTS).
 TokenScope = Literal["read", "worker", "write", "admin"]
 SCOPES: tuple[TokenScope, ...] = get_args(TokenScope)
+# Kinds of job: learn a primitive at a task, or validate a model version at a set of tasks on
+# held-out draws (a campaign's step; gpdmp.service.campaigns).
+JobKind = Literal["learn", "validate"]
+JOB_KINDS: tuple[JobKind, ...] = get_args(JobKind)
+# A campaign's plans (gpdmp.campaign.PLANS) and states; the last four are ended.
+Plan = Literal["active", "grid", "fixed", "random"]
+PLANS: tuple[Plan, ...] = get_args(Plan)
+CampaignStatus = Literal["running", "done", "exhausted", "cancelled", "failed"]
+CAMPAIGN_STATUSES: tuple[CampaignStatus, ...] = get_args(CampaignStatus)

@@ -20,7 +20,7 @@ BOOTSTRAP = "bootstrap-s3cret"
 # Values for the path parameters of every operation (unknown ids answer 404, which is fine:
 # what is checked is only whether the middleware let the request through).
 PATH_VALUES = {"primitive_id": "1", "job_id": "1", "evaluation_id": "1", "name": "ball-in-cup",
-               "alias": "production"}
+               "alias": "production", "campaign_id": "1"}
 
 
 def _operations(document: dict) -> list[tuple[str, str, dict]]:
@@ -208,11 +208,11 @@ def test_token_store(migrated_url):
 def test_token_migration_up_and_down(database_url):
     engine = make_engine(database_url)
     try:
-        upgrade(database_url)
+        upgrade(database_url, "0009")
         assert current_revision(engine) == "0009"
         assert "api_tokens" in sa.inspect(engine).get_table_names()
         downgrade(database_url, "-1")  # 0009's own downgrade, whatever precedes it
-        assert current_revision(engine) != "0009"
+        assert current_revision(engine) == "0008"
         assert "api_tokens" not in sa.inspect(engine).get_table_names()
         upgrade(database_url)
         assert "api_tokens" in sa.inspect(engine).get_table_names()

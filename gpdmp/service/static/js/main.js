@@ -5,6 +5,7 @@
 // skill.
 import * as access from "./access.js";
 import { api, apiAll } from "./api.js";
+import * as campaigns from "./campaigns.js";
 import { $, h, setStatus } from "./dom.js";
 import * as jobs from "./jobs.js";
 import { fromOpenApi } from "./methods.js";
@@ -79,6 +80,7 @@ async function loadSkill(name) {
   });
   validity.configure(state);
   jobs.configure(state);
+  campaigns.configure(state);
   renderAll();
   await validity.load(state);
   setStatus(state.version ? `model version ${state.version}` : "no primitives yet", "ok");
@@ -121,6 +123,7 @@ async function start() {
   // The jobs panel appears only where the service has the job queue (its OpenAPI says so).
   await jobs.init(state, "/jobs" in openapi.paths);
   permit(me);
+  campaigns.init(state, "/campaigns" in openapi.paths);
   const select = $("#skill");
   select.replaceChildren(...skills.map((s) => h("option", { value: s.name }, s.name)));
   select.addEventListener("change", () => loadSkill(select.value).catch(fail));
