@@ -18,6 +18,7 @@ import uuid
 from typing import Any
 
 from gpdmp.constants import CAMPAIGN_STATUSES, MAX_ROLLOUTS, N_VALIDITY, PLANS
+from gpdmp.version import add_version
 from gpdmp.worker.jobs_cli import service_client, service_options
 from gpdmp.worker.tasks import parse_number, parse_task
 
@@ -30,6 +31,7 @@ def add_parser(sub) -> None:
     campaign = sub.add_parser(
         "campaign", help="cover a task range: the service chooses what to learn next",
         description=__doc__.split("\n\n")[1])
+    add_version(campaign)
     commands = campaign.add_subparsers(dest="campaign_command", required=True)
     start = commands.add_parser("start", help="start a campaign (and follow it with --wait)")
     service_options(start)
@@ -44,7 +46,8 @@ def add_parser(sub) -> None:
     start.add_argument("--skill", help="skill (default: the service's default skill)")
     start.add_argument("--budget", type=int, default=None,
                        help="rollouts of every kind it may spend (default: the service's)")
-    start.add_argument("--seed", type=int, default=0)
+    start.add_argument("--seed", type=int, default=0,
+                       help="seed of its plan's choices and its jobs (default %(default)s)")
     start.add_argument("--workers", type=int, default=1, help="its jobs at once (default 1)")
     start.add_argument("--max-rollouts", type=int, default=MAX_ROLLOUTS,
                        help="exploration cap of each learn job (default %(default)s)")
@@ -56,7 +59,9 @@ def add_parser(sub) -> None:
     status.add_argument("campaign", nargs="?", type=int, help="a campaign id")
     cancel = commands.add_parser("cancel", help="cancel a campaign and its jobs")
     service_options(cancel)
-    cancel.add_argument("campaign", type=int)
+    cancel.add_argument("campaign", type=int, help="the campaign's id")
+    for parser in (start, status, cancel):
+        add_version(parser)
 
 
 def parse_range(items: list[str]) -> dict[str, Any]:

@@ -88,7 +88,8 @@ def test_bearer_token_everywhere_but_health(make_client, primitive_body, stored_
     # fails here.
     endpoints = sorted((method, path) for path, methods in client.app.openapi()["paths"].items()
                        if path != "/health" for method in methods)
-    assert len(endpoints) == 27, endpoints  # 19 + validity evaluations (3) + /auth/me + aliases (4)
+    # 19 + validity evaluations (3) + /auth/me + aliases (4) + campaigns (4) + suggest
+    assert len(endpoints) == 32, endpoints
     for method, path in endpoints:
         url = (path.replace("{primitive_id}", "1").replace("{name}", "ball-in-cup")
                .replace("{job_id}", "1"))
