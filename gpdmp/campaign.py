@@ -28,8 +28,9 @@ beside it. `covers` says whether the coverage contains a range.
 
 The loop (`next_steps`)
 -----------------------
-1. Nothing once the range is covered by a validation of the current model version, or once the
-   rollouts spent reach the budget (`finished` says which).
+1. Nothing once the range is covered by the latest validation (of the version it tested, which
+   may be older than the current one while other workers' learning goes on: that version is
+   the campaign's result), or once the rollouts spent reach the budget (`finished` says which).
 2. Validate when the current model version is newer than the latest validation's and no
    validation of it is pending (one step, ``task`` None).
 3. Learn on the remaining free slots, by plan:
@@ -398,12 +399,18 @@ def grid_tasks(task_range: Range, budget: int | None, cost: float = 50.0,
 
 
 def finished(state: CampaignState) -> Literal["done", "exhausted"] | None:
-    """``done`` when a validation of the current model version covers the range, ``exhausted``
-    when the rollouts spent reach the budget first, None while the campaign runs. (A plan that
-    has no task left returns no step from `next_steps`; its caller ends it as exhausted.)"""
+    """``done`` when the latest validation covers the range, ``exhausted`` when the rollouts
+    spent reach the budget first, None while the campaign runs. (A plan that has no task left
+    returns no step from `next_steps`; its caller ends it as exhausted.)
+
+    The validation need not be of the current version: with several workers, learning at other
+    tasks goes on while a version is validated, and waiting for a validation of the newest one
+    chased versions (with 2 workers one campaign took 2-4x the wall time and 2.7-3.5x the
+    rollouts of 1 worker, ``benchmarks/results/campaigns.md``). The version that covered the
+    range is the result (``evaluation.version``); with one worker it is always the current one.
+    """
     ev = state.evaluation
-    if (ev is not None and state.model_version is not None and ev.version == state.model_version
-            and covers(ev.coverage(state.threshold), state.task_range)):
+    if ev is not None and covers(ev.coverage(state.threshold), state.task_range):
         return "done"
     if state.budget is not None and state.spent >= state.budget:
         return "exhausted"

@@ -126,7 +126,9 @@ def test_finished_done_and_exhausted():
     c = candidates(RANGE, 4)
     state = CampaignState(RANGE, model_version=2, evaluation=evaluation(2, c, [1.0] * 4))
     assert finished(state) == "done" and next_steps("active", state, 3) == []
-    state.model_version = 3                                   # judged an older version
+    state.model_version = 3      # learning went on meanwhile: the validated version 2 covers
+    assert finished(state) == "done"
+    state.evaluation = evaluation(2, c, [1.0, 1.0, 0.5, 1.0])  # a hole: not covered
     assert finished(state) is None
     state.evaluation, state.budget, state.spent = evaluation(3, c, [0.5] * 4), 100, 100
     assert finished(state) == "exhausted" and next_steps("grid", state, 1) == []
