@@ -41,6 +41,7 @@ from sqlalchemy.orm import Session
 from gpdmp import campaign as planner
 from gpdmp.logfmt import event
 from gpdmp.model import PolynomialModel
+from gpdmp.safety import peaks
 from gpdmp.service import jobs
 from gpdmp.service.campaigns import (
     ENDED_JOBS,
@@ -268,6 +269,16 @@ class Loop:
             task = spec.task_dict(np.asarray(spec.flatten(step.task), float))
             left = max(1, campaign.budget - spent)
             init = "model" if skill.current_version > 0 else "demonstration"
+            unsafe = self._unsafe_prediction(session, spec, skill, task) if init == "model" else []
+            if unsafe:
+                # The worker would refuse this start before any rollout (the safety gate) and
+                # the campaign would end failed; the nearest stored primitive is a policy the
+                # robot has run. Extrapolating to the range's ends is where this happens (the
+                # paper's Fig. 7).
+                init = "nearest"
+                step = planner.Step(step.kind, step.task, step.score, f"{step.reason}; the "
+                                    f"model's prediction there is outside the robot's limits "
+                                    f"({unsafe[0]}): starts from the nearest primitive")
             job = jobs.queue(session, skill.id, task, init=init, method="model", seed=seed,
                              max_rollouts=min(campaign.max_rollouts, left),
                              max_attempts=self.max_attempts, now=now)
@@ -383,6 +394,21 @@ class Loop:
 
         fitted = keyed(Loop._dicts(spec, stack.tasks))
         return planner.model_variance(model, fitted, stack.weights, keyed(query))
+
+    @staticmethod
+    def _unsafe_prediction(session: Session, spec: SkillSpec, skill: Skill,
+                           task: dict[str, Any]) -> list[str]:
+        """What the current model's prediction at ``task`` exceeds of the robot's limits
+        (gpdmp.safety; empty: within them, or the skill declares none)."""
+        if spec.limits is None:
+            return []
+        row = version_row(session, skill, skill.current_version)
+        if row.model is None:
+            return []
+        model = PolynomialModel.from_dict(row.model)
+        with np.errstate(over="ignore", invalid="ignore"):
+            weights = model.predict(np.asarray(spec.flatten(task), float)[None])[0]  # [D, N]
+        return peaks(spec.config, weights[None]).violations(spec.limits)
 
     @staticmethod
     def _dicts(spec: SkillSpec, tasks: np.ndarray) -> list[dict[str, float]]:

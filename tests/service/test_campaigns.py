@@ -199,3 +199,25 @@ def test_suggest_gives_the_active_plans_next_task(client):
         response = client.get("/skills/ball-in-cup/suggest", params=params)
         assert response.status_code == 422, (params, response.text)
         assert response.json()["detail"][0]["loc"][-1] == loc
+
+
+def test_a_learn_step_whose_predicted_start_is_unsafe_starts_from_the_nearest_primitive(client):
+    """The model fitted on the steep database extrapolates to a policy outside ball-in-cup's
+    robot limits at 0.45 m (the paper's Fig. 7); a worker would refuse that start and the
+    campaign would end failed, so the step starts from the nearest stored primitive and says
+    why. Inside the range the model's prediction is the start as usual."""
+    from tests.service.conftest import UNSAFE_AT, UNSAFE_DATABASE, steep_weights
+
+    for length in UNSAFE_DATABASE:
+        body = {"task": {"length": length}, "weights": steep_weights(length), "source": "learned"}
+        assert client.post("/primitives", json=body).status_code == 201
+    assert client.get("/predict", params={"length": UNSAFE_AT}).json()["within_limits"] is False
+    campaign = start(client, range={"length": [0.30, UNSAFE_AT]}, plan="fixed", workers=3,
+                     tasks=[{"length": UNSAFE_AT}, {"length": 0.35}])
+    learn = {s["task"]["length"]: s for s in campaign["steps"] if s["kind"] == "learn"}
+    assert set(learn) == {UNSAFE_AT, 0.35}
+    init = {length: client.get(f"/jobs/{s['job_id']}").json()["init"]
+            for length, s in learn.items()}
+    assert init == {UNSAFE_AT: "nearest", 0.35: "model"}
+    assert "outside the robot's limits" in learn[UNSAFE_AT]["reason"]
+    assert "outside" not in learn[0.35]["reason"]

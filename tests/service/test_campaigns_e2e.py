@@ -138,8 +138,14 @@ def test_campaign_with_two_workers_survives_a_killed_worker_and_a_restart(
             assert (final["rollouts"]["total"] >= final["budget"]
                     or final["error"] == "the plan has nothing more to try"), final
         assert cancelled
-        assert any(f"event=job_stopped job={stopped} why=cancelled" in pool.log(name)
-                   for name in pool.procs)
+        # The worker hears of it: stopped at a heartbeat, or (learning already over) its
+        # complete refused; bounded, it beats every few seconds.
+        heard = (f"event=job_stopped job={stopped} why=cancelled",
+                 f"event=job_refused job={stopped} status=409")
+        deadline = time.monotonic() + 30
+        while not any(h in pool.log(name) for h in heard for name in pool.procs):
+            assert time.monotonic() < deadline, "no worker heard of the cancellation"
+            time.sleep(0.5)
     finally:
         pool.stop()
 
