@@ -296,16 +296,26 @@ def rollout_batch(config: DMPConfig, weights: np.ndarray, n_steps: int | None = 
     n_steps = config.n_steps if n_steps is None else int(n_steps)
     if n_steps < 1:
         raise ValueError(f"n_steps must be >= 1, got {n_steps}")
-    resp = _response_map(config, n_steps)                                  # [3, T, N + 2]
-    n_p, n_d, n_k = w.shape
-    inputs = np.empty((n_p, n_d, n_k + 2))                 # [x0_d, g_d, a_d w_d] per rollout
-    inputs[:, :, 0], inputs[:, :, 1] = config.start, config.goal
-    np.multiply(w, config.amplitude[None, :, None], out=inputs[:, :, 2:])
-    # One BLAS product [3T, N + 2] @ [N + 2, P*D]: the whole batch, free response included.
-    states = (resp.reshape(-1, n_k + 2) @ inputs.reshape(-1, n_k + 2).T
-              ).reshape(3, n_steps, n_p, n_d).transpose(0, 2, 1, 3)
+    states = rollout_states(config, w, n_steps).transpose(0, 2, 1, 3)
     t = np.arange(n_steps) * config.dt
     return BatchTrajectory(t=t, pos=states[0], vel=states[1], acc=states[2])
+
+
+def rollout_states(config: DMPConfig, weights: np.ndarray, n_steps: int) -> np.ndarray:
+    """The states of P rollouts, [3 (pos, vel, acc), T, P, D], contiguous in that order.
+
+    ``weights`` [P, D, N], checked by the caller. The layout is the matrix product's own: a
+    reduction over time (a peak, gpdmp.safety) reads it contiguously, where the [P, T, D] views
+    of `rollout_batch` are strided.
+    """
+    resp = _response_map(config, n_steps)                                  # [3, T, N + 2]
+    n_p, n_d, n_k = weights.shape
+    inputs = np.empty((n_p, n_d, n_k + 2))                 # [x0_d, g_d, a_d w_d] per rollout
+    inputs[:, :, 0], inputs[:, :, 1] = config.start, config.goal
+    np.multiply(weights, config.amplitude[None, :, None], out=inputs[:, :, 2:])
+    # One BLAS product [3T, N + 2] @ [N + 2, P*D]: the whole batch, free response included.
+    return (resp.reshape(-1, n_k + 2) @ inputs.reshape(-1, n_k + 2).T
+            ).reshape(3, n_steps, n_p, n_d)
 
 
 def integrate(config: DMPConfig, weights: np.ndarray, n_steps: int | None = None) -> Trajectory:
