@@ -286,6 +286,18 @@ def rollout_batch(config: DMPConfig, weights: np.ndarray, n_steps: int | None = 
     out [3, T, P, D] (the matrix product's own output), not contiguous per rollout for P > 1:
     transposing it into [P, T, D] order would cost more than the product (core.md).
     """
+    w = batch_weights(config, weights)
+    n_steps = config.n_steps if n_steps is None else int(n_steps)
+    if n_steps < 1:
+        raise ValueError(f"n_steps must be >= 1, got {n_steps}")
+    states = rollout_states(config, w, n_steps).transpose(0, 2, 1, 3)
+    t = np.arange(n_steps) * config.dt
+    return BatchTrajectory(t=t, pos=states[0], vel=states[1], acc=states[2])
+
+
+def batch_weights(config: DMPConfig, weights: np.ndarray) -> np.ndarray:
+    """``weights`` [P, D, N] (or [D, N]: P = 1) as a float array [P, D, N]; ValueError naming
+    the expected shape otherwise."""
     w = np.asarray(weights, dtype=float)
     if w.ndim == 2:
         w = w[None]
@@ -293,12 +305,7 @@ def rollout_batch(config: DMPConfig, weights: np.ndarray, n_steps: int | None = 
     if w.ndim != 3 or w.shape[1:] != expected:
         raise ValueError(f"weights must have shape [P, {expected[0]}, {expected[1]}], "
                          f"got {list(np.shape(weights))}")
-    n_steps = config.n_steps if n_steps is None else int(n_steps)
-    if n_steps < 1:
-        raise ValueError(f"n_steps must be >= 1, got {n_steps}")
-    states = rollout_states(config, w, n_steps).transpose(0, 2, 1, 3)
-    t = np.arange(n_steps) * config.dt
-    return BatchTrajectory(t=t, pos=states[0], vel=states[1], acc=states[2])
+    return w
 
 
 def rollout_states(config: DMPConfig, weights: np.ndarray, n_steps: int) -> np.ndarray:

@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from gpdmp.dmp import DMPConfig, rollout_states
+from gpdmp.dmp import DMPConfig, batch_weights, rollout_states
 
 __all__ = ["QUANTITIES", "Peaks", "RobotLimits", "peaks", "within_limits"]
 
@@ -151,13 +151,7 @@ def peaks(config: DMPConfig, weights: np.ndarray) -> Peaks:
     is (a_{t+1} - a_t) / dt, [T - 1, P, D] (module docstring). Non-finite weights or
     trajectories give infinite peaks (never within).
     """
-    w = np.asarray(weights, dtype=float)
-    if w.ndim == 2:
-        w = w[None]
-    expected = (config.n_dims, config.n_kernels)
-    if w.ndim != 3 or w.shape[1:] != expected:
-        raise ValueError(f"weights must have shape [P, {expected[0]}, {expected[1]}], "
-                         f"got {list(np.shape(weights))}")
+    w = batch_weights(config, weights)
     with np.errstate(over="ignore", invalid="ignore"):
         # [3, T, P, D] as the product lays it out: every reduction over T reads it
         # contiguously (on the strided [P, T, D] views of rollout_batch the peaks took 2.5x
