@@ -154,8 +154,8 @@ def peaks(config: DMPConfig, weights: np.ndarray) -> Peaks:
     w = batch_weights(config, weights)
     with np.errstate(over="ignore", invalid="ignore"):
         # [3, T, P, D] as the product lays it out: every reduction over T reads it
-        # contiguously (on the strided [P, T, D] views of rollout_batch the peaks took 2.5x
-        # the rollout, and a third of /predict's time; measured).
+        # contiguously. On the strided [P, T, D] views of rollout_batch one prediction's peaks
+        # took 670 us against the product's 265 us; 476 us so (measured, one core).
         pos, vel, acc = rollout_states(config, w, config.n_steps)
         jerk = (np.diff(acc, axis=0) / config.dt if acc.shape[0] > 1
                 else np.zeros((1, *acc.shape[1:])))
