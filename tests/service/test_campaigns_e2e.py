@@ -4,47 +4,18 @@ needs processes, each checking several things, on a small range with quick learn
 
 from __future__ import annotations
 
-import os
 import signal
-import subprocess
-import sys
 import time
 
 import httpx
 import pytest
 
 from gpdmp import streams
-from gpdmp.worker.local import start_worker
-from tests.service.test_jobs_e2e import PLUGINS, SLOW, serve  # noqa: F401 (the fixture)
+from tests.service.test_jobs_e2e import SLOW, Workers, serve  # noqa: F401 (the fixture)
 
 # Real MuJoCo, each rollout 0.01 s longer: jobs last long enough to restart or kill around.
 DELAY = "0.01"
 RANGE = {"length": [0.36, 0.39]}
-
-
-class Pool:
-    """Worker processes of one test (SLOW environment), each logging to its own file."""
-
-    def __init__(self, tmp_path, url: str) -> None:
-        self.tmp_path, self.url = tmp_path, url
-        self.procs: dict[str, subprocess.Popen] = {}
-
-    def start(self, name: str):
-        env = {"PYTHONPATH": os.pathsep.join([str(PLUGINS), *sys.path]),
-               "GPDMP_TEST_ROLLOUT_DELAY": DELAY}
-        self.procs[name] = start_worker(
-            self.url, name, self.tmp_path / f"worker-{name}.log", "--poll", "0.2",
-            "--heartbeat", "0.5", "--retry-for", "60", "--environment", SLOW, env=env)
-        return self.procs[name]
-
-    def log(self, name: str) -> str:
-        return (self.tmp_path / f"worker-{name}.log").read_text(errors="replace")
-
-    def stop(self) -> None:
-        for proc in self.procs.values():
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
 
 
 def until(http: httpx.Client, campaign_id: int, predicate, timeout: float = 400.0) -> dict:
@@ -80,10 +51,12 @@ def test_campaign_with_two_workers_survives_a_killed_worker_and_a_restart(
     if not database_url.startswith("sqlite"):
         pytest.skip("campaigns end to end run on SQLite; on PostgreSQL: test_campaigns.py")
     server = serve(job_lease_seconds=3)
-    pool = Pool(tmp_path, server.url)
+    pool = Workers(tmp_path)
+    slow = ("--environment", SLOW)
+    delay = {"GPDMP_TEST_ROLLOUT_DELAY": DELAY}
     try:
         for name in ("w1", "w2"):
-            pool.start(name)
+            pool.start(server.url, name, *slow, env=delay)
         with httpx.Client(base_url=server.url, timeout=30) as http:
             response = http.post("/campaigns", json={
                 "range": RANGE, "plan": "active", "budget": 800, "workers": 2, "seed": 3,
@@ -96,7 +69,7 @@ def test_campaign_with_two_workers_survives_a_killed_worker_and_a_restart(
             victim, killed = job["id"], job["worker"]
             pool.procs[killed].send_signal(signal.SIGKILL)
             pool.procs[killed].wait()
-            pool.start("rescuer")
+            pool.start(server.url, "rescuer", *slow, env=delay)
         # The service restarts while the dead worker's lease runs out.
         server.stop()
         time.sleep(1.0)

@@ -37,10 +37,10 @@ class Workers:
         self.tmp_path = tmp_path
         self.procs: dict[str, subprocess.Popen] = {}
 
-    def start(self, url: str, name: str, *extra: str, token: str | None = None
-              ) -> subprocess.Popen:
+    def start(self, url: str, name: str, *extra: str, token: str | None = None,
+              env: dict[str, str] | None = None) -> subprocess.Popen:
         env = {"PYTHONPATH": os.pathsep.join([str(PLUGINS), *sys.path]),
-               **({"GPDMP_API_TOKEN": token} if token else {})}
+               **({"GPDMP_API_TOKEN": token} if token else {}), **(env or {})}
         proc = start_worker(url, name, self.tmp_path / f"worker-{name}.log", "--poll", "0.2",
                             "--heartbeat", "0.5", "--retry-for", "60", *extra, env=env)
         self.procs[name] = proc
