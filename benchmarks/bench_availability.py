@@ -17,6 +17,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections import Counter
 from pathlib import Path
 
 import httpx
@@ -77,6 +78,7 @@ async def _mixed(host: str, port: int, pid: int) -> dict:
     latencies: list[float] = []
     health: list[float | None] = []
     rss: list[float] = []
+    by_request: Counter[str] = Counter()  # the non-baseline 5xx, by request and status
 
     async def client(i: int) -> None:
         reader, writer = await asyncio.open_connection(host, port)
@@ -101,6 +103,9 @@ async def _mixed(host: str, port: int, pid: int) -> dict:
             if status >= 500:
                 baseline = not insert and any(f"method={m}" in path for m in BASELINES)
                 counts["baseline_503" if baseline and status == 503 else "5xx"] += 1
+                if not (baseline and status == 503):
+                    what = "POST /primitives" if insert else f"GET {path}"
+                    by_request[f"{what}: {status}"] += 1
         writer.close()
 
     async def sampler() -> None:
@@ -116,7 +121,8 @@ async def _mixed(host: str, port: int, pid: int) -> dict:
     return {**counts, "rps": counts["requests"] / elapsed,
             "p50": float(np.percentile(latencies, 50)), "p99": float(np.percentile(latencies, 99)),
             "max": max(latencies), "health_p99": float(np.percentile(ok, 99)) if ok else None,
-            "health_failed": len(health) - len(ok), "rss_peak": max(rss)}
+            "health_failed": len(health) - len(ok), "rss_peak": max(rss),
+            "5xx_by_request": dict(by_request.most_common())}
 
 
 async def _attack(host: str, port: int) -> dict:
@@ -237,6 +243,8 @@ def main() -> None:
         f"{verdict(mixed['over'] == 0 and mixed['errors'] == 0)}; /health p99 < 250 ms: "
         f"{verdict(hp99 is not None and hp99 < 0.25 and mixed['health_failed'] == 0)}; "
         f"RSS after <= 1.5x before: {verdict(after <= 1.5 * before)} ({after / before:.2f}x).",
+        "- the 5xx beside the baselines, by request: "
+        + (", ".join(f"{k} x {n}" for k, n in mixed["5xx_by_request"].items()) or "none") + ".",
         "",
         f"## Slow-body attack: {ATTACKERS} sockets, a body byte every {BYTE_EVERY_S:g} s, "
         f"{ATTACK_SECONDS} s", "",

@@ -113,16 +113,37 @@ class LWR(_Base):
         elif x.shape[0] < 3:
             self.bandwidth_ = 0.5
         else:
-            errors = []
-            for h in self.bandwidth_grid:
-                err = 0.0
-                for k in range(x.shape[0]):
-                    keep = np.arange(x.shape[0]) != k
-                    err += float(np.sum((self._predict_at(x[k:k + 1], x[keep], y[keep], h)
-                                         - y[k]) ** 2))
-                errors.append(err)
+            errors = [self._loo_error(x, y, h) for h in self.bandwidth_grid]
             self.bandwidth_ = float(self.bandwidth_grid[int(np.argmin(errors))])
         return self
+
+    LOO_BLOCK = 512  # held-out rows per batch: memory [LOO_BLOCK, K] per step
+
+    def _loo_error(self, x: np.ndarray, y: np.ndarray, h: float) -> float:
+        """Leave-one-out squared error of bandwidth ``h``: sum_k ||f_{-k}(x_k) - y_k||^2, with
+        f_{-k} the prediction of `_predict_at` from every sample but k.
+
+        All held-out samples at once (the same fit as `_predict_at`, batched; tested against
+        it): with r_kj = exp(-||x_j - x_k||^2 / (2 h^2)) / max_{j != k}(...) for j != k and
+        r_kk = 0, the affine fit of row k solves (A^T R_k A + ridge I) beta_k = A^T R_k Y,
+        A = [1, x] [K, 1 + P]. A Python loop over k took most of a baseline fit's time.
+        """
+        a = np.hstack([np.ones((x.shape[0], 1)), x])                      # [K, 1 + P]
+        ridge = self.ridge * np.eye(a.shape[1])
+        total = 0.0
+        for lo in range(0, x.shape[0], self.LOO_BLOCK):
+            rows = np.arange(lo, min(lo + self.LOO_BLOCK, x.shape[0]))
+            r = np.exp(-np.sum((x[None, :, :] - x[rows, None, :]) ** 2, axis=2)
+                       / (2 * h * h))                                      # [B, K]
+            r[np.arange(rows.size), rows] = 0.0
+            r /= r.max(axis=1, keepdims=True)
+            outer = (a[:, :, None] * a[:, None, :]).reshape(a.shape[0], -1)  # [K, (1+P)^2]
+            gram = (r @ outer).reshape(rows.size, *ridge.shape) + ridge     # [B, 1+P, 1+P]
+            rhs = np.stack([(r * a[:, i]) @ y for i in range(a.shape[1])], axis=1)  # [B, 1+P, M]
+            beta = np.linalg.solve(gram, rhs)
+            pred = np.einsum("ka,kam->km", a[rows], beta)                  # [B, D*N]
+            total += float(np.sum((pred - y[rows]) ** 2))
+        return total
 
     def predict(self, tasks: ArrayLike) -> NDArray[np.float64]:
         return self._shape(self._predict_at(self._query(tasks), self.x_, self.y_,

@@ -146,27 +146,34 @@ class Peaks:
 def peaks(config: DMPConfig, weights: np.ndarray) -> Peaks:
     """Peaks of the rollouts of ``weights`` [P, D, N] (or [D, N]: P = 1) over [0, T].
 
-    Positions x, velocities v and accelerations a [T, P, D] come from
-    ``gpdmp.dmp.rollout_states`` (the rollout of ``rollout_batch``) at ``config.dt``; the jerk
-    is (a_{t+1} - a_t) / dt, [T - 1, P, D] (module docstring). Non-finite weights or
-    trajectories give infinite peaks (never within).
+    Positions x, velocities v and accelerations a come from ``gpdmp.dmp.rollout_states`` (the
+    rollout of ``rollout_batch``) at ``config.dt``; the jerk is (a_{t+1} - a_t) / dt
+    (module docstring). Non-finite weights or trajectories give infinite peaks (never within).
     """
     w = batch_weights(config, weights)
     with np.errstate(over="ignore", invalid="ignore"):
-        # [3, T, P, D] as the product lays it out: every reduction over T reads it
-        # contiguously. On the strided [P, T, D] views of rollout_batch one prediction's peaks
-        # took 670 us against the product's 265 us; 476 us so (measured, one core).
-        pos, vel, acc = rollout_states(config, w, config.n_steps)
-        jerk = (np.diff(acc, axis=0) / config.dt if acc.shape[0] > 1
-                else np.zeros((1, *acc.shape[1:])))
+        states = rollout_states(config, w, config.n_steps)                   # [3, T, P, D]
+    # Reduced with time last and contiguous: one copy, then every reduction reads rows. Over
+    # time as the product lays it out ([T, P, D], axis 0) the five reductions of one
+    # prediction took 207 us against 31 us so (P = 1, T = 1201; equal at P = 100; measured).
+    return _peaks_of_states(config, np.ascontiguousarray(states.transpose(2, 3, 0, 1)))
 
-        def peak(x: np.ndarray) -> np.ndarray:
-            out = np.abs(x).max(axis=0)
-            return np.where(np.isfinite(out), out, np.inf)
 
-        low, high = pos.min(axis=0), pos.max(axis=0)
+def _peaks_of_states(config: DMPConfig, states: np.ndarray) -> Peaks:
+    """`Peaks` of states [P, D, 3 (pos, vel, acc), T], time last and contiguous."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        pos, acc = states[:, :, 0], states[:, :, 2]
+        derivs = np.abs(states[:, :, 1:]).max(axis=-1)                       # [P, D, 2]
+        jerk = (np.abs(np.diff(acc, axis=-1)).max(axis=-1) / config.dt if acc.shape[-1] > 1
+                else np.zeros(acc.shape[:-1]))
+        low, high = pos.min(axis=-1), pos.max(axis=-1)
+
+    def peak(x: np.ndarray) -> np.ndarray:
+        return np.where(np.isfinite(x), x, np.inf)
+
     bad = ~(np.isfinite(low) & np.isfinite(high))
-    return Peaks(dims=config.dims, velocity=peak(vel), acceleration=peak(acc), jerk=peak(jerk),
+    return Peaks(dims=config.dims, velocity=peak(derivs[..., 0]),
+                 acceleration=peak(derivs[..., 1]), jerk=peak(jerk),
                  low=np.where(bad, -np.inf, low), high=np.where(bad, np.inf, high))
 
 

@@ -49,8 +49,11 @@ def make_engine(url: str, *, busy_timeout_ms: int = 10_000, max_connections: int
     1,113 of 1,200 concurrent read-then-write transactions failed that way; 0 with IMMEDIATE).
     pysqlite's own implicit BEGIN is switched off so that we can emit the right BEGIN ourselves.
     """
-    pool = {"pool_size": min(10, max_connections),
-            "max_overflow": max(0, max_connections - 10), "pool_timeout": pool_timeout_s}
+    # Every connection the pool may hand out is kept once opened (no overflow): an overflow
+    # connection is closed on return, so under 32 concurrent requests most of them opened a
+    # connection (and ran the pragmas below) per request. The number open is bounded by
+    # max_connections either way; they are opened lazily.
+    pool = {"pool_size": max_connections, "max_overflow": 0, "pool_timeout": pool_timeout_s}
     if not is_sqlite(url):
         # connect_timeout bounds how long a worker thread waits for an unreachable server.
         return create_engine(url, pool_pre_ping=True, connect_args={"connect_timeout": 5},

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import math
 import threading
+import time
 from collections import OrderedDict
 from collections.abc import Callable, Iterable
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -64,16 +66,21 @@ class PredictorCache:
     whole budget is used for its request and not kept. The baselines are fitted on ``stacks``
     (the stack cache of the same database).
 
-    A baseline is fitted off the request path, once per version, in FIT_THREADS threads of its
-    own (`_fit_later`): a request waits for it at most ``wait_s`` and then gets Overloaded
-    (503, Retry-After) while the fit goes on for the next one. A GPR fit on a new version took
-    7.8 s at K = 218, and every write makes a version: under writes, requests holding worker
-    threads for such fits timed out (issue 19). At most FIT_QUEUE fits wait to start (more are
-    refused at once), and a queued fit of an older version that nobody waits for any more is
-    skipped once a newer version of the same skill and method is asked for.
+    A baseline is fitted off the request path, once per version, in a thread of its method's
+    own (`_fitted`; so a cheap nearest or LWR fit never queues behind a GPR fit of seconds): a
+    request waits for it at most ``wait_s`` and then gets Overloaded (503, Retry-After) while
+    the fit goes on for the next one. A GPR fit on a new version took 7.8 s at K = 218, and
+    every write makes a version: under writes, requests holding worker threads for such fits
+    timed out (issue 19). A request does not wait at all when the fit cannot end in time by
+    the last fit of that skill and method (it took longer than ``wait_s``): it is answered
+    Overloaded at once, with that duration as Retry-After, instead of holding a worker thread
+    and a place (gpdmp.service.limits.Admission) for nothing (measured: under 200 clients
+    with writes, such waits held most of the places and other requests were shed). At most
+    FIT_QUEUE fits wait to start (more are refused at once), and a queued fit of an older
+    version that nobody waits for any more is skipped once a newer version of the same skill
+    and method is asked for.
     """
 
-    FIT_THREADS = 2
     FIT_QUEUE = 8
 
     def __init__(self, stacks: StackCache, max_bytes: int = 256 * 2**20) -> None:
@@ -85,7 +92,9 @@ class PredictorCache:
         self._building: dict[tuple[int, int, str], threading.Lock] = {}
         self._fits: dict[tuple[int, int, str], Future[Predictor | None]] = {}
         self._waiting: dict[tuple[int, int, str], int] = {}
-        self._executor: ThreadPoolExecutor | None = None
+        self._executors: dict[str, ThreadPoolExecutor] = {}  # one thread per baseline method
+        self._durations: dict[tuple[int, str], float] = {}  # the last fit's seconds
+        self._started: dict[tuple[int, int, str], float] = {}  # fits running, since when
 
     @property
     def nbytes(self) -> int:
@@ -135,12 +144,18 @@ class PredictorCache:
                 queued = sum(1 for f in self._fits.values() if not f.running())
                 if queued >= self.FIT_QUEUE:
                     raise Overloaded(f"{queued} baseline fits are queued already")
-                if self._executor is None:
-                    self._executor = ThreadPoolExecutor(self.FIT_THREADS,
-                                                        thread_name_prefix="baseline-fit")
-                future = self._executor.submit(self._fit, key, skill, max_gpr, open_session)
+                executor = self._executors.get(key[2])
+                if executor is None:
+                    executor = self._executors[key[2]] = ThreadPoolExecutor(
+                        1, thread_name_prefix=f"baseline-fit-{key[2]}")
+                future = executor.submit(self._fit, key, skill, max_gpr, open_session)
                 self._fits[key] = future
                 future.add_done_callback(lambda _f: self._fit_done(key))
+            left = self._expected_left(key)
+            if not future.done() and wait_s is not None and left is not None and left > wait_s:
+                raise Overloaded(f"the {key[2]} baseline of model version {key[1]} is being "
+                                 f"fitted (about {left:.1f} s more, by the last fit)",
+                                 retry_after_s=max(1, math.ceil(left)))
             self._waiting[key] = self._waiting.get(key, 0) + 1
         try:
             predictor = future.result(timeout=wait_s)
@@ -156,9 +171,19 @@ class PredictorCache:
             return self._fitted(key, skill, max_gpr, wait_s, open_session)
         return predictor
 
+    def _expected_left(self, key: tuple[int, int, str]) -> float | None:
+        """Seconds until the fit of ``key`` ends, by the last fit of its skill and method (None:
+        none yet): that duration less the time it has run (a queued fit has not started)."""
+        last = self._durations.get((key[0], key[2]))
+        if last is None:
+            return None
+        started = self._started.get(key)
+        return last if started is None else max(0.0, last - (time.monotonic() - started))
+
     def _fit_done(self, key: tuple[int, int, str]) -> None:
         with self._lock:
             self._fits.pop(key, None)
+            self._started.pop(key, None)
 
     def _fit(self, key: tuple[int, int, str], skill: SkillSpec, max_gpr: int,
              open_session: Callable[[], Session]) -> Predictor | None:
@@ -170,15 +195,20 @@ class PredictorCache:
         hit = self._lookup(key)
         if hit is not None:
             return hit
+        began = time.monotonic()
+        with self._lock:
+            self._started[key] = began
         with open_session() as session:
             predictor = self._build(session, skill, key[1], key[2], max_gpr)
+        with self._lock:
+            self._durations[(key[0], key[2])] = time.monotonic() - began
         self._put(key, predictor)
         return predictor
 
     def close(self) -> None:
         """Stop the fitting threads (fits in progress finish; queued ones are dropped)."""
-        if self._executor is not None:
-            self._executor.shutdown(wait=False, cancel_futures=True)
+        for executor in self._executors.values():
+            executor.shutdown(wait=False, cancel_futures=True)
 
     def _put(self, key: tuple[int, int, str], predictor: Predictor) -> None:
         size = approx_nbytes(predictor)

@@ -67,3 +67,22 @@ def test_single_primitive_everywhere_for_every_method():
 def test_unknown_method():
     with pytest.raises(ValueError, match="unknown method"):
         make_estimator("svm")
+
+
+@pytest.mark.parametrize(("k", "p"), [(3, 1), (40, 1), (25, 2)])
+def test_lwr_leave_one_out_error_is_the_one_fit_per_held_out_sample(k, p, monkeypatch):
+    # The batched leave-one-out (LWR._loo_error) against its definition: for each k, the fit of
+    # _predict_at on every other sample, evaluated at x_k. Blocks smaller than K are exercised.
+    rng = np.random.default_rng(k)
+    tasks = rng.uniform(0.3, 0.45, (k, p))
+    weights = rng.normal(size=(k, 2, 7)) + 5.0 * tasks[:, :1, None] ** 2
+    model = LWR().fit(tasks, weights)
+    x, y = model.x_, model.y_
+    monkeypatch.setattr(LWR, "LOO_BLOCK", 7)
+    for h in model.bandwidth_grid:
+        expected = 0.0
+        for i in range(k):
+            keep = np.arange(k) != i
+            expected += float(np.sum((model._predict_at(x[i:i + 1], x[keep], y[keep], h)
+                                      - y[i]) ** 2))
+        assert model._loo_error(x, y, h) == pytest.approx(expected, rel=1e-9)

@@ -194,3 +194,39 @@ def test_a_baseline_being_fitted_answers_503_promptly_and_serves_once_fitted(
     assert len(fitting_threads) == 1  # fitted once, for every request that asked meanwhile
     # The global model is not a baseline: it is built in the request, never a 503.
     assert client.get("/predict", params={"length": 0.36}).status_code == 200
+
+
+def test_a_request_does_not_wait_for_a_fit_that_cannot_end_within_its_bound(
+        make_client, primitive_body, monkeypatch):
+    # Once a fit of a skill's baseline took longer than the overload bound, the next version's
+    # request for it is answered at once (Retry-After: that duration) instead of holding a
+    # worker thread and an admission place for the whole bound; the fit still runs.
+    client = make_client(overload_wait_s=0.3)
+    rng = np.random.default_rng(4)
+    for length in (0.31, 0.35, 0.40):
+        assert client.post("/primitives", json=primitive_body(length, rng)).status_code == 201
+    build = PredictorCache._build
+    fitted: list[int] = []
+
+    def slow(self, session, skill, version, method, max_gpr):
+        time.sleep(1.5)
+        fitted.append(version)
+        return build(self, session, skill, version, method, max_gpr)
+
+    monkeypatch.setattr(PredictorCache, "_build", slow)
+    params = {"length": 0.36, "method": "lwr"}
+    began = time.monotonic()
+    assert client.get("/predict", params=params).status_code == 503  # no fit measured yet
+    assert time.monotonic() - began >= 0.3  # so it waited its bound
+    deadline = time.monotonic() + 30
+    while client.get("/predict", params=params).status_code == 503:
+        assert time.monotonic() < deadline
+        time.sleep(0.2)
+    assert client.post("/primitives", json=primitive_body(0.42, rng)).status_code == 201
+    answer = client.get("/predict", params=params)  # the message says it did not wait
+    assert answer.status_code == 503 and answer.headers["Retry-After"] == "2", answer.text
+    assert "by the last fit" in answer.json()["detail"]
+    while (answer := client.get("/predict", params=params)).status_code == 503:
+        assert time.monotonic() < deadline
+        time.sleep(0.2)
+    assert answer.json()["version"] == 4 and fitted == [3, 4]

@@ -40,6 +40,14 @@ def test_list_filters_and_keyset_pagination(client, primitive_body):
         if after is None:
             break
     assert seen == lengths
+    # The page is built without validation: every item must be what the validated read of
+    # the same primitive answers (retracted ones included).
+    retracted = page["items"][-1]["id"]  # 0.41, outside the window below
+    client.delete(f"/primitives/{retracted}", params={"reason": "a test"})
+    listed = client.get("/primitives", params={"include_retracted": True}).json()["items"]
+    assert listed == [client.get(f"/primitives/{p['id']}").json() for p in listed]
+    (gone,) = [p for p in listed if p["retracted"]]
+    assert gone["id"] == retracted and gone["retracted_at"].endswith("Z")
     window = client.get("/primitives", params={"length_min": 0.34, "length_max": 0.40}).json()
     assert [p["task"]["length"] for p in window["items"]] == [0.35, 0.37, 0.39]
     for bad, field, reason in [({"lenght_min": 0.3}, "lenght_min", "unknown parameter"),

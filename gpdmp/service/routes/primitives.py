@@ -5,7 +5,7 @@ from __future__ import annotations
 import re
 from typing import Annotated
 
-from fastapi import APIRouter, Header, Query, Request
+from fastapi import APIRouter, Header, Query, Request, Response
 from fastapi.responses import JSONResponse
 from sqlalchemy import select
 
@@ -77,7 +77,7 @@ def list_primitives(
     skill: SkillName | None = None,
     source: Source | None = None,
     include_retracted: bool = False,
-) -> PrimitivePage:
+) -> Response:
     """Primitives in id order, one page at a time (keyset: stable under concurrent inserts).
 
     Task filters: ``?<parameter>_min=..&<parameter>_max=..``, e.g. ``length_min=0.3``.
@@ -108,8 +108,13 @@ def list_primitives(
     if not include_retracted:
         query = query.where(Primitive.retracted_at.is_(None))
     rows, next_after = keyset(session, query, Primitive.id, page)
-    return PrimitivePage(items=[PrimitiveOut.model_validate(p, from_attributes=True)
-                                for p in rows], next_after=next_after)
+    # Built without validation and serialised by pydantic-core directly (as /predict): the
+    # rows were validated when they were stored, and validating 50 x 110 weights on the way
+    # out, twice (here and as the response model), cost most of this route's time (measured).
+    fields = PrimitiveOut.model_fields
+    items = [PrimitiveOut.model_construct(**{f: getattr(p, f) for f in fields}) for p in rows]
+    return Response(content=PrimitivePage.model_construct(items=items, next_after=next_after)
+                    .model_dump_json(), media_type="application/json")
 
 
 @router.get("/{primitive_id}", response_model=PrimitiveOut, operation_id="get_primitive",
