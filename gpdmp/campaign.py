@@ -18,13 +18,27 @@ Vocabulary and shapes
 Coverage (`coverage`, one definition, shared with the experiments)
 ------------------------------------------------------------------
 A candidate is *valid* when its held-out success rate successes / trials >= ``threshold``
-(``VALID_RATE`` = 0.9, the reproduction's rule). For one task parameter the coverage is the widest
-contiguous run of valid candidates (widest = largest hi - lo; ties: the lowest), ``{"length":
-[lo, hi]}``, or None when no candidate is valid. For P > 1 parameters the candidates must form a
-grid and the coverage is the largest axis-aligned box of grid cells that are all valid (largest =
-volume prod_i (hi_i - lo_i), then number of cells, then the first in grid order); in one dimension
-a box is a run, so both are the same rule. `valid_fraction` gives the fraction of valid candidates
-beside it. `covers` says whether the coverage contains a range.
+(``VALID_RATE`` = 0.9, the reproduction's rule). A candidate with trials = 0 was not run: the
+model's predicted policy there is outside the robot's limits (gpdmp.safety), so it is *not valid* (a
+policy the robot may not run does not work there) and no rollout counts for it. For one task
+parameter the coverage is the widest contiguous run of valid candidates (widest = largest hi - lo;
+ties: the lowest), ``{"length": [lo, hi]}``, or None when no candidate is valid. For P > 1
+parameters the candidates must form a grid and the coverage is the largest axis-aligned box of grid
+cells that are all valid (largest = volume prod_i (hi_i - lo_i), then number of cells, then the
+first in grid order); in one dimension a box is a run, so both are the same rule. `valid_fraction`
+gives the fraction of valid candidates beside it. `covers` says whether the coverage contains a
+range.
+
+Curtailed validation (`curtail_at`, `decided`)
+----------------------------------------------
+With n draws per candidate and a threshold t, the candidate is valid iff successes >= k =
+ceil(t n). So its decision is fixed once s >= k (valid whatever follows) or f > n - k (invalid),
+s and f the successes and failures of the trials run so far in draw order. A validation that
+stops each candidate's trials as soon as the decision is fixed at *every* threshold it serves
+gives, at each of them, exactly the decision of the n draws (the stored s / (s + f) is >= t iff
+the full s_n / n is), with fewer trials. The stored successes and trials are then those of the
+trials run: the rate is no longer an unbiased estimate of the success probability (it is biased
+towards the decision), only the decision at those thresholds is the full one.
 
 The loop (`next_steps`)
 -----------------------
@@ -54,16 +68,27 @@ phi_d(c)):
     V(c) = (1/D) sum_d v_d(c) / max_c' v_d(c')       where the model is uncertain (1 if no model)
     F(c) = 1 if q(c) is None; 1 - q(c) if q(c) < threshold; 0 if c is valid   (still to gain)
     A(c) = exp(-dist(u, B)^2 / (2 h^2))              next to the covered box B (1 if none)
-    C(c) = r_bar * (1 + dist(u, L) / rho)            expected rollouts to learn at c
+    C(c) = r_bar * (1 + dist(u, L) / rho) * (1 + n(c))   expected rollouts to learn at c
 
-with dist(u, B) the distance from u to the covered box (0 inside), L the learned tasks, r_bar the
-mean rollouts of the learned tasks so far (``prior_cost`` before any), h = ``frontier_width``,
-rho = ``cost_scale`` (the anchors, e.g. the demonstration's task, count in L). So the score is
-the expected gain per robot trial: uncertain, not yet valid, next to what already works, and
-cheap (learning starts from the model's prediction, and a task far from every learned one costs
-PoWER more). Candidates within ``min_distance / 2`` of a
-learned task are never chosen (a learned task is not re-learned), nor valid ones (F = 0), nor
-those with score 0. The chosen step's ``score`` is score(c) and its ``reason`` names the factors.
+with q(c) None also where the candidate was not run (trials 0: its prediction is outside the
+robot's limits, so F = 1 there), dist(u, B) the distance from u to the covered box (0 inside), L
+the learned tasks, r_bar the mean rollouts of the learned tasks so far (``prior_cost`` before
+any), h = ``frontier_width``, rho = ``cost_scale`` (the anchors, e.g. the demonstration's task,
+count in L), and n(c) the number of learned tasks within ``min_distance / 2`` of c (the times c
+was learned already: 0 except for a re-learn, below). So the score is the expected gain per
+robot trial: uncertain, not yet valid, next to what already works, and cheap (learning starts
+from the model's prediction, and a task far from every learned one costs PoWER more).
+
+Re-learning. Let N(c) be the learned tasks within ``min_distance / 2`` of c, each with the model
+version v_l its primitive first entered (None: its learning gave no primitive). c is excluded
+(score 0) when some l in N(c) has v_l None or no validation since it was learned (the latest
+evaluation's version < v_l): the model has not been judged with it yet. Otherwise (every l in
+N(c) validated, and q(c) < threshold) c may be chosen again: learning there again, from the
+model's prediction, adds another primitive at c; its cost C(c) counts the (1 + n(c)) learning
+runs the task has taken so far, so a task that keeps failing gives way to new ground. A learned
+task validated valid has F = 0 and is not chosen. Valid candidates (F = 0) and those with score
+0 are never chosen. The chosen step's ``score`` is score(c) and its ``reason`` names the
+factors (and says when it re-learns).
 """
 
 from __future__ import annotations
@@ -79,8 +104,9 @@ from numpy.typing import ArrayLike, NDArray
 from gpdmp.model import PolynomialModel, design_matrix
 
 __all__ = ["PLANS", "VALID_RATE", "CampaignState", "Evaluation", "LearnedTask", "Step",
-           "active_scores", "candidates", "coverage", "covers", "finished", "grid_tasks",
-           "model_variance", "next_steps", "predictive_variance", "valid_fraction", "valid_runs"]
+           "active_scores", "candidates", "coverage", "covers", "curtail_at", "decided",
+           "finished", "grid_tasks", "model_variance", "next_steps", "predictive_variance",
+           "valid_fraction", "valid_runs"]
 
 Task = dict[str, float]
 Range = Mapping[str, tuple[float, float] | Sequence[float]]
@@ -136,11 +162,38 @@ def valid_runs(values: Sequence[float], valid: Sequence[bool]) -> list[tuple[flo
 
 
 def _is_valid(successes: Sequence[int], trials: Sequence[int], threshold: float) -> list[bool]:
+    """Per task: valid (module docstring); trials 0 (not run: unsafe) is not valid."""
     if len(successes) != len(trials):
         raise ValueError("one successes and one trials count per task")
-    if any(int(t) <= 0 for t in trials):
-        raise ValueError("trials must be >= 1")
-    return [int(s) / int(t) >= threshold for s, t in zip(successes, trials, strict=True)]
+    if any(int(t) < 0 or not 0 <= int(s) <= int(t) for s, t in zip(successes, trials,
+                                                                   strict=True)):
+        raise ValueError("each task needs 0 <= successes <= trials")
+    return [int(t) > 0 and int(s) / int(t) >= threshold
+            for s, t in zip(successes, trials, strict=True)]
+
+
+def _needed(threshold: float, n: int) -> int:
+    """k = ceil(t n): the successes of n draws a valid task needs (1e-9: 0.9 * 20 is 18)."""
+    return int(np.ceil(float(threshold) * int(n) - 1e-9))
+
+
+def decided(successes: int, trials: int, n: int, thresholds: Sequence[float]) -> bool:
+    """Whether ``successes`` of the first ``trials`` of n draws fix the valid / not valid
+    decision of the n draws at every threshold (module docstring, "Curtailed validation")."""
+    failures = int(trials) - int(successes)
+    return all(int(successes) >= _needed(t, n) or failures > int(n) - _needed(t, n)
+               for t in thresholds)
+
+
+def curtail_at(outcomes: Sequence[bool], thresholds: Sequence[float]) -> int:
+    """The trials a curtailed validation runs of n = len(outcomes) draws [n] (in draw order):
+    the first m after which `decided` holds at every threshold (n if never earlier)."""
+    n, s = len(outcomes), 0
+    for m, ok in enumerate(outcomes, start=1):
+        s += bool(ok)
+        if decided(s, m, n, thresholds):
+            return m
+    return n
 
 
 def coverage(tasks: Sequence[Mapping[str, float]], successes: Sequence[int],
@@ -150,7 +203,7 @@ def coverage(tasks: Sequence[Mapping[str, float]], successes: Sequence[int],
     parameter, or None when no task is valid.
 
     tasks [M] (for P > 1 they must be a full grid: every combination of the values present),
-    successes [M], trials [M] (>= 1) per task."""
+    successes [M], trials [M] (>= 0; 0: not run, its prediction is unsafe: not valid) per task."""
     if not tasks:
         return None
     axes = sorted(tasks[0])
@@ -294,16 +347,20 @@ class Step:
 
 @dataclass(frozen=True)
 class LearnedTask:
-    """A task learned so far and the rollouts its learning cost (exploration + stop tests)."""
+    """A task learned so far and the rollouts its learning cost (exploration + stop tests);
+    ``version``: the model version its primitive first entered (None: its learning gave no
+    primitive, e.g. it did not converge). The active rule may re-learn it once a validation of
+    that version or a later one found it not valid (module docstring)."""
 
     task: Task
     rollouts: int
+    version: int | None = None
 
 
 @dataclass(frozen=True)
 class Evaluation:
     """A validity evaluation of model ``version``: ``successes`` of ``trials`` held-out rollouts
-    at each of ``tasks`` [M]."""
+    at each of ``tasks`` [M] (trials 0: not run, the prediction there is unsafe)."""
 
     version: int
     tasks: list[Task]
@@ -521,7 +578,8 @@ def _random(state: CampaignState, n: int, rng: np.random.Generator) -> list[Step
 
 def active_scores(state: CampaignState) -> tuple[list[Task], dict[str, NDArray[np.float64]]]:
     """The active rule's factors at every candidate (module docstring): the candidates [M] and
-    ``{"score", "V", "F", "A", "C"}`` each [M]; excluded candidates score 0. Before any learning
+    ``{"score", "V", "F", "A", "C", "relearn"}`` each [M] (relearn: n(c)); excluded
+    candidates score 0. Before any learning
     C counts the distance to the anchors (none: C = r_bar)."""
     cands = state.candidates()
     u = _unit(state.task_range, cands)
@@ -533,13 +591,13 @@ def active_scores(state: CampaignState) -> tuple[list[Task], dict[str, NDArray[n
         var = np.asarray(state.variance, dtype=float).reshape(m, -1)
         top = var.max(axis=0)
         v = np.mean(np.where(top > 0, var / np.where(top > 0, top, 1.0), 1.0), axis=1)
-    # F: still to gain, from the latest evaluation at the same task.
+    # F: still to gain, from the latest evaluation at the same task (not run: q None, F = 1).
     f = np.ones(m)
     ev = state.evaluation
     if ev is not None:
         for t, s, n in zip(ev.tasks, ev.successes, ev.trials, strict=True):
             for k, cand in enumerate(cands):
-                if _same(t, cand):
+                if _same(t, cand) and int(n) > 0:
                     q = int(s) / int(n)
                     f[k] = 0.0 if q >= state.threshold else 1.0 - q
     # A: next to the covered box.
@@ -556,11 +614,21 @@ def active_scores(state: CampaignState) -> tuple[list[Task], dict[str, NDArray[n
     r_bar = (float(np.mean([lt.rollouts for lt in state.learned])) if state.learned
              else state.prior_cost)
     d_learned = _min_dist(u, learned_u)
-    c = r_bar * (1.0 + np.where(np.isfinite(d_learned), d_learned, 0.0) / state.cost_scale)
-    score = v * f * a / c
-    relearn = _min_dist(u, _unit(state.task_range, [lt.task for lt in state.learned]))
-    score = np.where(relearn < state.min_distance / 2, 0.0, score)  # no re-learning
-    return cands, {"score": score, "V": v, "F": f, "A": a, "C": c}
+    # Re-learning: n(c) learned tasks near c; c is out while any of them is not yet judged.
+    near = np.zeros((m, len(state.learned)), dtype=bool)
+    if state.learned:
+        lu = _unit(state.task_range, [lt.task for lt in state.learned])
+        near = np.sqrt(((u[:, None, :] - lu[None, :, :]) ** 2).sum(axis=2)) < (
+            state.min_distance / 2)
+    judged = np.array([lt.version is not None and ev is not None and ev.version >= lt.version
+                       for lt in state.learned], dtype=bool)
+    n_near = near.sum(axis=1)
+    blocked = (near & ~judged[None, :]).any(axis=1)
+    c = (r_bar * (1.0 + np.where(np.isfinite(d_learned), d_learned, 0.0) / state.cost_scale)
+         * (1.0 + n_near))
+    score = np.where(blocked, 0.0, v * f * a / c)
+    return cands, {"score": score, "V": v, "F": f, "A": a, "C": c,
+                   "relearn": n_near.astype(float)}
 
 
 def _active(state: CampaignState, n: int) -> list[Step]:
@@ -574,8 +642,11 @@ def _active(state: CampaignState, n: int) -> list[Step]:
         k = int(np.argmax(score))  # ties: the first candidate in grid order
         if score[k] <= 0:
             break
+        again = int(parts["relearn"][k])
         reason = (f"active: variance {parts['V'][k]:.2f}, to gain {parts['F'][k]:.2f}, "
-                  f"frontier {parts['A'][k]:.2f}, expected cost {parts['C'][k]:.0f} rollouts")
+                  f"frontier {parts['A'][k]:.2f}, expected cost {parts['C'][k]:.0f} rollouts"
+                  + (f"; re-learns a task that failed validation (learned {again}x)"
+                     if again else ""))
         out.append(Step("learn", dict(cands[k]), float(score[k]), reason))
         score = np.where(_min_dist(u, u[k][None]) < state.min_distance, 0.0, score)
     return out

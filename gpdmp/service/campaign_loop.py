@@ -23,7 +23,9 @@ One `advance`:
    (gpdmp.campaign.next_steps), each queued as a job: learn at the chosen task, starting from
    the model's prediction (the demonstration while the skill has no model), exploration capped
    at the campaign's ``max_rollouts`` and the budget left; or validate the current version at
-   the planner's validation tasks on held-out stream 0 of the worker's environment.
+   the planner's validation tasks on held-out stream 0 of the worker's environment, curtailed
+   at the coverage threshold (a task's trials stop once its decision is fixed); a task whose
+   prediction is outside the robot's limits is not run and counts as not valid.
 """
 
 from __future__ import annotations
@@ -191,8 +193,9 @@ class Loop:
         if planner.finished(state) == "done":
             self._end(session, campaign, "done", None, in_flight, now)
             return
-        # A learn job without an exploration rollout, or a validation without a trial (e.g. a
-        # predicted policy outside the robot's limits): planning again would only repeat it.
+        # A learn job without an exploration rollout, or a validation that failed without a
+        # trial: planning again would only repeat it. (A validation whose predictions are all
+        # outside the robot's limits ends done, every task not run and not valid.)
         barren = next((j for s, j, e in rows if j.status in ("failed", "dead")
                        and job_rollouts(j, e)["validation" if s.kind == "validate"
                                               else "exploration"] == 0), None)
@@ -258,9 +261,12 @@ class Loop:
                 event(log, "campaign_step_skipped", logging.WARNING, campaign=campaign.id,
                       why="validate without a model")
                 return
+            # Curtailed at the campaign's threshold: the coverage is the one of every trial,
+            # with fewer robot trials (gpdmp.campaign, "Curtailed validation").
             params = {"version": skill.current_version, "method": "model",
                       "tasks": validation_tasks(spec, campaign.task_range),
-                      "trials": campaign.trials, "heldout": HELDOUT_STREAM}
+                      "trials": campaign.trials, "heldout": HELDOUT_STREAM,
+                      "curtail": [planner.VALID_RATE]}
             job = jobs.queue(session, skill.id, {}, init="model", method="model", seed=seed,
                              max_rollouts=1, max_attempts=self.max_attempts, now=now,
                              kind="validate", params=params)
@@ -317,7 +323,9 @@ class Loop:
         - learned: the tasks of the current model's learned primitives (their learning cost:
           the job's exploration and stop-test rollouts, else the primitive's own count), and
           the tasks of the campaign's learn jobs that ended without a primitive (so a task
-          whose learning failed is not chosen again; its rollouts count as its cost);
+          whose learning failed is not chosen again; its rollouts count as its cost), each
+          learned primitive with the version that inserted it (the active rule re-learns it
+          once a validation since found it not valid; a failed job's task has none);
           anchors: the model's other primitives (demonstrations, manual ones);
         - pending: the tasks of its learn jobs in flight; validating: the version of its
           validation in flight;
@@ -327,10 +335,11 @@ class Loop:
         version = skill.current_version
         stack, sources, costs = self._members(session, spec, skill)
         learned, anchors = [], []
-        for task, source, cost in zip(self._dicts(spec, stack.tasks), sources, costs,
-                                      strict=True):
+        for task, source, cost, since in zip(self._dicts(spec, stack.tasks), sources, costs,
+                                             self._inserted(session, skill, stack.ids),
+                                             strict=True):
             if source == "learned":
-                learned.append(planner.LearnedTask(task, cost))
+                learned.append(planner.LearnedTask(task, cost, since))
             else:
                 anchors.append(task)
         pending, validating = [], None
@@ -376,6 +385,16 @@ class Loop:
             costs.append(spent["exploration"] + spent["stop_test"] if spent
                          else int(primitive.rollouts or 0))
         return stack, sources, costs
+
+    @staticmethod
+    def _inserted(session: Session, skill: Skill, ids: Any) -> list[int | None]:
+        """The model version that inserted each primitive of ``ids`` (in that order)."""
+        ids = [int(i) for i in ids]
+        found = {int(p): int(v) for p, v in session.execute(
+            select(ModelVersion.primitive_id, ModelVersion.version)
+            .where(ModelVersion.skill_id == skill.id, ModelVersion.cause == "insert",
+                   ModelVersion.primitive_id.in_(ids)))} if ids else {}
+        return [found.get(i) for i in ids]
 
     @staticmethod
     def _variance(session: Session, spec: SkillSpec, skill: Skill, stack: Stack,

@@ -3,6 +3,13 @@
 A worker tests a model version's predictions in its simulation (or on its robot): at each task
 tried, ``trials`` perturbed rollouts of the predicted policy, ``successes`` of them succeeded.
 The paper's validity test passes where every trial succeeds (``valid``).
+
+A task whose predicted policy is outside the robot's limits (gpdmp.safety) is not run: its
+result has ``trials`` 0, ``successes`` 0 and ``unsafe`` (why); it is not valid (no coverage,
+gpdmp.campaign.coverage) and spends no rollout. A validation job may curtail its trials (its
+``params.curtail``: thresholds; gpdmp.campaign.decided): a result then holds the trials run,
+fewer than the job's where the decision at every threshold was fixed at the last of them.
+Evaluations stored before either have neither field; they read the same (``unsafe`` null).
 """
 
 from __future__ import annotations
@@ -15,6 +22,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from gpdmp import streams
+from gpdmp.campaign import decided
 from gpdmp.service.errors import Invalid, NotFound
 from gpdmp.service.pages import Page, keyset
 from gpdmp.service.repository import get_skill, row_by_id, version_row
@@ -33,15 +41,24 @@ class ValidityResult(Strict):
 
     task: dict[ParameterName, TaskValue | list[TaskValue]] = Field(
         examples=[{"length": 0.40}], max_length=8)
-    trials: int = Field(ge=1, le=MAX_TRIALS, strict=True,
-                        description="perturbed rollouts tried (perturbations 0..trials-1)")
+    trials: int = Field(ge=0, le=MAX_TRIALS, strict=True,
+                        description="perturbed rollouts tried (perturbations 0..trials-1); 0 "
+                        "only for a task not run (unsafe)")
     successes: int = Field(ge=0, strict=True)
     mean_return: Finite | None = Field(default=None, description="mean return of the trials")
+    unsafe: str | None = Field(
+        default=None, min_length=1, max_length=500,
+        description="not run: why the predicted policy is outside the robot's limits (then "
+        "trials and successes are 0 and the task is not valid)")
 
     @model_validator(mode="after")
     def _at_most_trials(self) -> ValidityResult:
         if self.successes > self.trials:
             raise ValueError("successes cannot exceed trials")
+        if (self.trials == 0) != (self.unsafe is not None):
+            raise ValueError("trials is 0 exactly when the task was not run (unsafe, with why)")
+        if self.unsafe is not None and self.mean_return is not None:
+            raise ValueError("a task not run (unsafe) has no mean_return")
         return self
 
 
@@ -71,14 +88,18 @@ class ValidityResultOut(BaseModel):
     trials: int
     successes: int
     mean_return: float | None
-    valid: bool = Field(description="every trial succeeded (the paper's validity test)")
+    unsafe: str | None = Field(default=None, description="not run: the predicted policy is "
+                               "outside the robot's limits (why); null: run")
+    valid: bool = Field(description="every trial succeeded (the paper's validity test); "
+                        "false for a task not run")
 
     @model_validator(mode="before")
     @classmethod
     def _valid(cls, stored: Any) -> Any:
-        # Stored without it: it follows from the counts.
+        # Stored without it: it follows from the counts (a task not run is not valid).
         if isinstance(stored, dict) and "valid" not in stored:
-            return {**stored, "valid": stored["successes"] == stored["trials"]}
+            return {**stored, "valid": stored["trials"] > 0
+                    and stored["successes"] == stored["trials"]}
         return stored
 
 
@@ -122,7 +143,10 @@ def stage_evaluation(session: Session, specs: SpecCache, body: ValidityCreate,
         if key in seen:
             raise Invalid(loc, "task tried twice in one evaluation")
         seen.add(key)
-        results.append({**result.model_dump(), "task": task})
+        # "unsafe" only where a task was not run: stored results of run tasks keep the shape
+        # they always had.
+        dumped = result.model_dump(exclude=set() if result.unsafe is not None else {"unsafe"})
+        results.append({**dumped, "task": task})
     if job is not None:
         _matches_job(spec, job, skill.id, body, results)
     row = ValidityEvaluation(model_version_id=version.id, method=body.method, seed=body.seed,
@@ -153,9 +177,27 @@ def _matches_job(spec: SkillSpec, job: Job, skill_id: int, body: ValidityCreate,
     asked = sorted(tuple(spec.flatten(t)) for t in params.get("tasks", []))
     if sorted(tuple(spec.flatten(r["task"])) for r in results) != asked:
         raise Invalid(("body", "results"), "must hold exactly the job's tasks")
-    if any(r["trials"] != params.get("trials") for r in results):
-        raise Invalid(("body", "results"), f"each task needs the job's {params.get('trials')} "
-                      "trials")
+    n, curtail = params.get("trials"), params.get("curtail")
+    for i, r in enumerate(results):
+        if r["trials"] == n or r.get("unsafe") is not None:
+            continue
+        # Curtailed: fewer trials only where the decision was fixed at the last of them.
+        if (curtail and isinstance(n, int) and 0 < r["trials"] < n
+                and _curtailed_here(r["successes"], r["trials"], n, curtail)):
+            continue
+        raise Invalid(("body", "results", i, "trials"), f"must be the job's {n} trials"
+                      + (" or where its decision at the thresholds "
+                         f"{', '.join(map(str, curtail))} was fixed" if curtail else "")
+                      + " (0 only for a task not run: unsafe)", r["trials"])
+
+
+def _curtailed_here(successes: int, trials: int, n: int, thresholds: list[float]) -> bool:
+    """Decided after ``trials`` and not after the one before (whichever its outcome was)."""
+    before = [(successes - 1, trials - 1)] if successes > 0 else []
+    if trials - successes > 0:
+        before.append((successes, trials - 1))
+    return (decided(successes, trials, n, thresholds)
+            and any(not decided(s, t, n, thresholds) for s, t in before))
 
 
 def list_evaluations(session: Session, skill_name: str | None, version: int | None,

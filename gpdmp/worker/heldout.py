@@ -5,7 +5,7 @@ the command lines, so the job loop and the CLI share it without importing each o
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from gpdmp.worker.tasks import task_text
@@ -13,18 +13,27 @@ from gpdmp.worker.tasks import task_text
 
 def measure(env, config, weights_at: Callable[[dict], Any], tasks: list[dict[str, Any]],
             trials: int, seed: int, quiet: bool = False, limits=None,
-            unsafe: list[tuple[dict, str]] | None = None) -> list[dict]:
+            unsafe: list[tuple[dict, str]] | None = None,
+            curtail: Sequence[float] | None = None) -> list[dict]:
     """Per task: successes of ``trials`` perturbed rollouts of ``weights_at(task)`` [D, N].
 
     One batched call per task: the policy repeated ``trials`` times, rollout i with
-    perturbation i of stream ``seed``. Returns the service's result items. The safety gate:
-    a policy outside ``limits`` (gpdmp.safety.RobotLimits; None: none declared) is never
-    executed; its task is left out of the results and appended to ``unsafe`` with the reason
-    (it was not tested, so it is no evidence either way).
+    perturbation i of stream ``seed``. Returns the service's result items, one per task in
+    order. The safety gate: a policy outside ``limits`` (gpdmp.safety.RobotLimits; None: none
+    declared) is never executed; its result is ``{"task", "trials": 0, "successes": 0,
+    "unsafe": reason}`` (not valid: the robot may not run it; no rollout), and it is also
+    appended to ``unsafe`` with the reason.
+
+    ``curtail`` (thresholds; None: off): each task's trials stop once its valid / not valid
+    decision at every threshold is fixed (gpdmp.campaign.curtail_at), and the result holds the
+    trials up to there: ``trials`` is then how many a robot running them in draw order runs
+    (the simulator rolls the batch out at once and counts that prefix; the rate is not an
+    unbiased estimate, the decision at those thresholds is the full one).
     """
     import numpy as np  # here, not at the top: --help builds this parser without numpy
     from tqdm import tqdm
 
+    from gpdmp.campaign import curtail_at
     from gpdmp.worker.learn import UnsafePolicy, check_policy
 
     results = []
@@ -36,11 +45,16 @@ def measure(env, config, weights_at: Callable[[dict], Any], tasks: list[dict[str
         except UnsafePolicy as exc:
             if unsafe is not None:
                 unsafe.append((task, str(exc)))
+            results.append({"task": task, "trials": 0, "successes": 0, "mean_return": None,
+                            "unsafe": str(exc)[:500]})
+            bar.set_postfix(task=task_text(task), successes="unsafe")
             continue
         weights = np.repeat(policy[None], trials, axis=0)
         outcome = env.evaluate(config, weights, task, seed=seed, indices=np.arange(trials))
-        successes = int(outcome.successes.sum())
-        results.append({"task": task, "trials": trials, "successes": successes,
-                        "mean_return": float(outcome.returns.mean())})
-        bar.set_postfix(task=task_text(task), successes=f"{successes}/{trials}")
+        ran = trials if curtail is None else curtail_at(
+            [bool(x) for x in outcome.successes], curtail)
+        successes = int(np.asarray(outcome.successes)[:ran].sum())
+        results.append({"task": task, "trials": ran, "successes": successes,
+                        "mean_return": float(np.asarray(outcome.returns)[:ran].mean())})
+        bar.set_postfix(task=task_text(task), successes=f"{successes}/{ran}")
     return results

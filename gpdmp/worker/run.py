@@ -364,17 +364,16 @@ class Worker:
             return parse_weights(config, pred["weights"])
 
         # The safety gate before any validation rollout: a predicted policy outside the
-        # robot's limits is never executed, and an evaluation with that task left out would not
-        # be the one the job asked for, so the job fails (the campaign then ends failed).
+        # robot's limits is never executed; its task is in the evaluation as not run (trials 0,
+        # ``unsafe``: not valid), so the campaign goes on learning (issue 17).
         unsafe: list[tuple[dict, str]] = []
         results = measure(environment, config, weights_at, params["tasks"],
                           int(params["trials"]), seed, quiet=True,
                           limits=self._limits(skill, self.environments.plugin(skill)),
-                          unsafe=unsafe)
-        if unsafe:
-            self._fail(job_id, token, "; ".join(f"{task_text(task)}: not tested: {why}"
-                                                for task, why in unsafe), retryable=False)
-            return "failed"
+                          unsafe=unsafe, curtail=params.get("curtail"))
+        for task, why in unsafe:
+            event(log, "validation_unsafe", logging.WARNING, job=job_id, task=task_text(task),
+                  why=why.splitlines()[0][:200])
         try:
             stored = self.client.post_validity({
                 "skill": skill, "version": params["version"], "method": params["method"],

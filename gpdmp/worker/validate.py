@@ -10,7 +10,8 @@ tasks being every combination; a parameter without ``--grid`` takes 16 evenly sp
 over its nominal range (ball-in-cup: 0.30 to 0.45 m in 1 cm steps). ``--lengths SPEC`` is
 ball-in-cup's shorthand for ``--grid length=SPEC``. Tasks are checked against the skill's
 limits before anything runs. The safety gate: a predicted policy outside the robot's limits
-(the plugin's, else the skill's) is not executed; its task is named on stderr and left out.
+(the plugin's, else the skill's) is not executed; its task is named on stderr and stored as not
+run (``trials`` 0, ``unsafe``: why; not valid), as a campaign's validation job stores it.
 
 Held-out perturbations: the environment's held-out stream 0 (``streams.heldout(0)``;
 for ball-in-cup the first held-out stream of ``gpdmp.streams``). Learning never draws from it.
@@ -134,16 +135,16 @@ def run(args: argparse.Namespace) -> int:
             finally:
                 env.close()
             for task, why in unsafe:
-                print(f"{task_text(task)}: not tested: {why}", file=sys.stderr)
-            if not results:
-                raise ValueError("every predicted policy is outside the robot's limits: "
-                                 "nothing was tested, nothing is stored")
+                print(f"{task_text(task)}: not run: {why}", file=sys.stderr)
             stored = client.post_validity({
                 "skill": args.skill, "version": version, "method": args.method,
                 "seed": seed, "results": results})
         except (ServiceError, ValueError) as exc:
             return _fail(str(exc))
     for item in stored["results"]:
+        if item.get("unsafe"):
+            print(f"{task_text(item['task'])}: not run (unsafe), not valid")
+            continue
         mark = "valid" if item["valid"] else ""
         print(f"{task_text(item['task'])}: {item['successes']:>3}/{item['trials']} {mark}")
     print(f"stored validity evaluation {stored['id']} of model v{version} "

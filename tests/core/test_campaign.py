@@ -14,6 +14,8 @@ from gpdmp.campaign import (
     candidates,
     coverage,
     covers,
+    curtail_at,
+    decided,
     finished,
     grid_tasks,
     model_variance,
@@ -58,6 +60,46 @@ def test_coverage_edge_cases_one_parameter():
     assert coverage(shuffled, [0, 0, 0, 0, 10], [10] * 5) == {"length": [0.32, 0.32]}
     assert coverage(tasks, [18] * 5, [20] * 5, threshold=0.95) is None
     assert valid_fraction([9, 0, 10, 9, 10], [10] * 5) == 0.8
+
+
+def test_coverage_counts_a_task_not_run_as_not_valid():
+    """trials 0: the prediction there is outside the robot's limits, not run, not valid; it
+    breaks a run as a failing task does."""
+    tasks = [{"length": x} for x in (0.30, 0.31, 0.32, 0.33, 0.34)]
+    assert coverage(tasks, [10, 10, 0, 10, 10], [10, 10, 0, 10, 10]) == {"length": [0.30, 0.31]}
+    assert coverage(tasks, [0] * 5, [0] * 5) is None
+    assert coverage(tasks[:1], [0], [0], threshold=0.0) is None  # not even at threshold 0
+    assert valid_fraction([10, 0, 10, 0, 10], [10, 0, 10, 10, 10]) == 0.6
+    ev = Evaluation(1, tasks, [10, 10, 0, 10, 10], [10, 10, 0, 10, 10])
+    assert ev.coverage() == {"length": [0.30, 0.31]}
+    for succ, trials in (([1], [0]), ([-1], [10]), ([11], [10]), ([0], [-1])):
+        with pytest.raises(ValueError, match="successes <= trials"):
+            coverage(tasks[:1], succ, trials)
+
+
+def test_curtailed_validation_gives_the_full_decision_at_every_threshold():
+    """Every outcome sequence of n = 10 draws: the prefix curtail_at keeps decides valid / not
+    valid exactly as the 10 draws do at 0.9 and at 0.7, with at most 10 trials."""
+    import itertools
+
+    thresholds = (0.9, 0.7)
+    saved = 0
+    for outcomes in itertools.product((False, True), repeat=10):
+        m = curtail_at(outcomes, thresholds)
+        assert 1 <= m <= 10 and decided(sum(outcomes[:m]), m, 10, thresholds)
+        s = sum(outcomes[:m])
+        for t in thresholds:
+            full = coverage([{"length": 0.3}], [sum(outcomes)], [10], t) is not None
+            assert (coverage([{"length": 0.3}], [s], [m], t) is not None) == full
+        saved += 10 - m
+    assert saved > 0
+    # n = 20 at (0.9, 0.7): valid at both after 18 successes in a row, not valid at both after
+    # 7 failures, valid at 0.7 only once 14 successes and 3 failures are in
+    assert curtail_at([True] * 20, thresholds) == 18
+    assert curtail_at([False] * 20, thresholds) == 7
+    assert curtail_at([False] * 3 + [True] * 17, thresholds) == 17
+    assert curtail_at([True] * 19 + [False], (0.9,)) == 18
+    assert not decided(17, 19, 20, thresholds) and decided(18, 18, 20, thresholds)
 
 
 def test_coverage_vector_tasks_is_the_largest_all_valid_box():
@@ -186,6 +228,11 @@ def test_active_picks_the_high_variance_end(peak):
     assert step.kind == "learn" and step.task is not None
     assert step.task["length"] == pytest.approx(peak)
     assert step.score > 0 and "variance 1.00" in step.reason
+    # with re-learning open (0.37 validated and failing everywhere), still the high-variance end
+    state.learned = [LearnedTask({"length": 0.37}, 40, 1)]
+    state.evaluation = evaluation(1, candidates(RANGE, 16), [0.5] * 16)
+    (step,) = next_steps("active", state, 1)
+    assert step.task is not None and step.task["length"] == pytest.approx(peak)
 
 
 def test_active_does_not_relearn_or_pick_covered_tasks():
@@ -203,6 +250,50 @@ def test_active_does_not_relearn_or_pick_covered_tasks():
     assert parts["score"][k41] == 0                               # learned, not re-learned
     (step,) = next_steps("active", state, 1)
     assert step.task is not None and step.task["length"] == pytest.approx(0.42)  # next to B
+
+
+def relearn_state(tested_version: int, rate_at_41: float) -> CampaignState:
+    """Valid everywhere but 0.41 m (held-out rate ``rate_at_41``), learned 0.37 (version 1) and
+    0.41 (version 2), the evaluation of ``tested_version``; the variance peaks at 0.30."""
+    c = candidates(RANGE, 16)
+    rates = [rate_at_41 if abs(t["length"] - 0.41) < 1e-9 else 1.0 for t in c]
+    return CampaignState(RANGE, learned=[LearnedTask({"length": 0.37}, 40, 1),
+                                         LearnedTask({"length": 0.41}, 60, 2)],
+                         model_version=2, validating=2,
+                         evaluation=evaluation(tested_version, c, rates),
+                         variance=synthetic_variance(0.30))
+
+
+def test_active_relearns_a_learned_task_that_failed_validation():
+    state = relearn_state(tested_version=2, rate_at_41=0.5)
+    (step,) = next_steps("active", state, 1)
+    assert step.task is not None and step.task["length"] == pytest.approx(0.41)
+    assert "re-learns a task that failed validation (learned 1x)" in step.reason
+    cands, parts = active_scores(state)
+    k = lengths(cands).index(0.41)
+    assert parts["relearn"][k] == 1 and parts["F"][k] == pytest.approx(0.5)
+    assert parts["C"][k] == pytest.approx(2 * 50.0)  # r_bar = 50, learned once: (1 + 1)
+    # learned a second time and failing again: cost (1 + 2) r_bar, still the only choice
+    again = relearn_state(tested_version=3, rate_at_41=0.5)
+    again.learned.append(LearnedTask({"length": 0.41}, 50, 3))
+    again.model_version = 3
+    _, parts3 = active_scores(again)
+    assert parts3["relearn"][k] == 2 and parts3["score"][k] < parts["score"][k]
+
+
+def test_active_does_not_relearn_before_validation_or_a_valid_task():
+    # 0.41 learned in version 2, the latest evaluation is of version 1: not judged yet
+    cands, parts = active_scores(relearn_state(tested_version=1, rate_at_41=0.5))
+    assert parts["score"][lengths(cands).index(0.41)] == 0
+    assert next_steps("active", relearn_state(tested_version=1, rate_at_41=0.5), 1) == []
+    # validated valid: nothing to gain (F = 0), the range is covered
+    covered = relearn_state(tested_version=2, rate_at_41=1.0)
+    assert next_steps("active", covered, 1) == []
+    # a task whose learning gave no primitive (version None) is never re-learned
+    failed = relearn_state(tested_version=2, rate_at_41=0.5)
+    failed.learned[1] = LearnedTask({"length": 0.41}, 200, None)
+    _, parts = active_scores(failed)
+    assert parts["score"][lengths(cands).index(0.41)] == 0
 
 
 def test_active_batch_picks_distinct_neighbourhoods():

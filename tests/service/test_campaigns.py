@@ -140,6 +140,55 @@ def test_fixed_campaign_runs_the_loop_to_done_and_counts_every_rollout(client):
     assert client.post(f"/campaigns/{campaign['id']}/cancel").status_code == 409
 
 
+def test_a_validation_with_unsafe_and_curtailed_tasks_goes_on_learning(client):
+    """A task whose prediction is outside the robot's limits is posted not run (trials 0,
+    unsafe): not valid, no rollout, the campaign goes on. The job's trials are curtailed at
+    the coverage threshold: a task may stop where its decision is fixed, nowhere else."""
+    campaign = start(client, plan="fixed", tasks=[{"length": 0.37}, {"length": 0.36}],
+                     workers=1, trials=10)
+    complete_learn(client, claim(client), rollouts=30, checks=11)
+    lease = claim(client)
+    params = lease["job"]["params"]
+    assert params["curtail"] == [0.9] and params["trials"] == 10
+    top = max(t["length"] for t in params["tasks"])
+    why = "the predicted policy is outside the robot's limits: peak speed 2.4 > 2 m/s"
+
+    def body(results) -> dict:
+        out = validation_body(lease, lambda t: 0)
+        out["results"] = [{"task": t, **results(t)} for t in params["tasks"]]
+        return out
+
+    def result(t) -> dict:
+        if t["length"] == top:
+            return {"trials": 0, "successes": 0, "unsafe": why}
+        # 9 successes in 9 trials: valid at 0.9 whatever follows; 2 failures: not valid
+        return ({"trials": 9, "successes": 9} if t["length"] <= 0.37
+                else {"trials": 2, "successes": 0})
+
+    # Malformed: fewer trials where the decision is not yet fixed (or was fixed earlier), or
+    # trials 0 without the reason.
+    for bad in ({"trials": 4, "successes": 4}, {"trials": 3, "successes": 0},
+                {"trials": 10, "successes": 9, "unsafe": why}):
+        response = client.post("/model/validity",
+                               json=body(lambda t, bad=bad: bad if t == params["tasks"][0]
+                                         else result(t)))
+        assert response.status_code == 422, (bad, response.text)
+        assert response.json()["detail"][0]["loc"][:2] == ["body", "results"]
+    response = client.post("/model/validity", json=body(result))
+    assert response.status_code == 201, response.text
+    assert response.json()["results"][-1]["unsafe"] == why
+    campaign = client.get(f"/campaigns/{campaign['id']}").json()
+    assert campaign["status"] == "running", campaign
+    below = max(t["length"] for t in params["tasks"] if t["length"] <= 0.37)
+    assert campaign["coverage"] == {"length": [0.36, below]}
+    n_valid = sum(t["length"] <= 0.37 for t in params["tasks"])
+    n_invalid = len(params["tasks"]) - n_valid - 1
+    assert campaign["steps"][1]["rollouts"]["validation"] == 9 * n_valid + 2 * n_invalid
+    assert campaign["rollouts"]["total"] == 41 + 9 * n_valid + 2 * n_invalid
+    assert [s["kind"] for s in campaign["steps"]] == ["learn", "validate", "learn"]
+    assert campaign["steps"][2]["task"] == {"length": 0.36}
+
+
 def test_budget_spent_ends_exhausted_with_the_coverage_reached(client):
     campaign = start(client, plan="grid", budget=50, trials=2)
     lease = claim(client)

@@ -52,6 +52,32 @@ def test_store_list_and_read(client, primitive_body):
     assert [e["id"] for e in rest["items"]] == [later["id"]] and rest["next_after"] is None
 
 
+def test_a_task_not_run_is_stored_as_unsafe_and_not_valid(client, primitive_body, migrated_url):
+    """A predicted policy outside the robot's limits is not run: trials 0 with the reason; it
+    reads back not valid; a run task's stored result keeps its old shape (no "unsafe" key)."""
+    from gpdmp.service.tables import ValidityEvaluation
+
+    version = _store(client, primitive_body)
+    why = "the predicted policy is outside the robot's limits: peak speed 2.4 > 2 m/s"
+    body = _body(version)
+    body["results"].append({"task": {"length": 0.45}, "trials": 0, "successes": 0,
+                            "unsafe": why})
+    answer = client.post("/model/validity", json=body)
+    assert answer.status_code == 201, answer.text
+    stored = answer.json()
+    assert [(r["trials"], r["successes"], r["unsafe"], r["valid"]) for r in stored["results"]] == [
+        (10, 10, None, True), (10, 3, None, False), (0, 0, why, False)]
+    assert client.get(f"/model/validity/{stored['id']}").json() == stored
+    engine = make_engine(migrated_url)
+    try:
+        with sa.orm.Session(engine) as session:
+            row = session.get(ValidityEvaluation, stored["id"])
+            assert row is not None
+            assert ["unsafe" in r for r in row.results] == [False, False, True]
+    finally:
+        engine.dispose()
+
+
 @pytest.mark.parametrize("change, loc", [
     ({"version": 0}, ["body", "version"]),
     ({"method": "magic"}, ["body", "method"]),
@@ -65,6 +91,16 @@ def test_store_list_and_read(client, primitive_body):
     ({"results": [{"task": {"length": 0.3}, "trials": 10, "successes": 11}]},
      ["body", "results", 0]),
     ({"results": [{"task": {"length": 0.3}, "trials": 0, "successes": 0}]},
+     ["body", "results", 0]),  # trials 0 only for a task not run (unsafe, with why)
+    ({"results": [{"task": {"length": 0.3}, "trials": 10, "successes": 0, "unsafe": "fast"}]},
+     ["body", "results", 0]),
+    ({"results": [{"task": {"length": 0.3}, "trials": 0, "successes": 0, "unsafe": ""}]},
+     ["body", "results", 0, "unsafe"]),
+    ({"results": [{"task": {"length": 0.3}, "trials": 0, "successes": 0, "unsafe": 1}]},
+     ["body", "results", 0, "unsafe"]),
+    ({"results": [{"task": {"length": 0.3}, "trials": 0, "successes": 0, "unsafe": "fast",
+                   "mean_return": 0.5}]}, ["body", "results", 0]),
+    ({"results": [{"task": {"length": 0.3}, "trials": -1, "successes": 0}]},
      ["body", "results", 0, "trials"]),
     ({"results": [{"task": {"length": 0.3}, "trials": "10", "successes": 1}]},
      ["body", "results", 0, "trials"]),

@@ -88,8 +88,9 @@ def test_exploration_outside_the_limits_is_skipped_never_executed_and_counted(en
 
 
 def test_validation_never_executes_a_predicted_policy_outside_the_limits(env):
-    """`gpdmp-worker validate`'s measure: the unsafe extrapolation is named and left out, the
-    safe tasks are tested."""
+    """`gpdmp-worker validate`'s measure (and a validation job's): the unsafe extrapolation is
+    named and not run (a result with trials 0 and the reason: not valid), the safe tasks are
+    tested; curtailed, a task's trials stop where its decision is fixed."""
     from gpdmp.worker.validate import measure
 
     demo = imitate_demonstration()
@@ -101,6 +102,21 @@ def test_validation_never_executes_a_predicted_policy_outside_the_limits(env):
     results = measure(guard, demo.config, lambda task: model.predict([[task["length"]]])[0],
                       [{"length": 0.37}, {"length": 0.45}], trials=2, seed=0, quiet=True,
                       limits=LIMITS, unsafe=unsafe)
-    assert [r["task"] for r in results] == [{"length": 0.37}] and guard.executed == 2
+    assert [r["task"] for r in results] == [{"length": 0.37}, {"length": 0.45}]
+    assert guard.executed == 2 and results[0]["trials"] == 2 and "unsafe" not in results[0]
     assert [task for task, _ in unsafe] == [{"length": 0.45}]
     assert "predicted policy is outside the robot's limits" in unsafe[0][1]
+    assert results[1] == {"task": {"length": 0.45}, "trials": 0, "successes": 0,
+                          "mean_return": None, "unsafe": unsafe[0][1]}
+    # Curtailed at 0.9 of 10 draws: the trials kept are the prefix up to the decision.
+    from gpdmp.campaign import curtail_at
+
+    full = measure(env, demo.config, lambda task: demo.weights, [{"length": 0.37}], trials=10,
+                   seed=0, quiet=True)
+    curt = measure(env, demo.config, lambda task: demo.weights, [{"length": 0.37}], trials=10,
+                   seed=0, quiet=True, curtail=[0.9])
+    outcomes = env.evaluate(demo.config, np.repeat(demo.weights[None], 10, axis=0),
+                            {"length": 0.37}, seed=0, indices=np.arange(10)).successes
+    ran = curtail_at([bool(x) for x in outcomes], [0.9])
+    assert curt[0]["trials"] == ran and curt[0]["successes"] == int(outcomes[:ran].sum())
+    assert (curt[0]["successes"] / ran >= 0.9) == (full[0]["successes"] / 10 >= 0.9)

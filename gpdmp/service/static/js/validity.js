@@ -56,7 +56,9 @@ export async function show(state) {
   }
   const results = chosen ? [...chosen.results].sort((a, b) => at(a) - at(b)) : [];
   const modelOut = chosen ? await modelOf(state, chosen.version) : null;
-  const fraction = (keep) => results.map((r) => (keep(r) ? r.successes / r.trials : null));
+  // A task not run (unsafe: trials 0) is not valid: drawn at 0, not as 0 / 0.
+  const rate = (r) => (r.trials > 0 ? r.successes / r.trials : 0);
+  const fraction = (keep) => results.map((r) => (keep(r) ? rate(r) : null));
   const label = task.withUnit(along);
   plot("validity", $("#plot-validity"), {
     key: `validity-${along.key}`,
@@ -93,7 +95,7 @@ function plane(state, results) {
   const ys = results.map((r) => task.valueOf(r.task, cy));
   const w = spacing(xs, state.axes[cx.key]);
   const height = spacing(ys, state.axes[cy.key]);
-  const cells = results.map((r, i) => ({ x: xs[i], y: ys[i], w, h: height, value: r.successes / r.trials }));
+  const cells = results.map((r, i) => ({ x: xs[i], y: ys[i], w, h: height, value: r.trials > 0 ? r.successes / r.trials : 0 }));
   const facets = [{ scale: "x", auto: false }, { scale: "y", auto: false }];
   plot("validity-plane", $("#plot-validity-plane"), {
     key: `plane-${cx.key}-${cy.key}`,
