@@ -43,8 +43,11 @@ from gpdmp.environments.ball_in_cup.experiments.campaigns_report import (
 
 if TYPE_CHECKING:
     from gpdmp.model import PolynomialModel
+    from gpdmp.worker.learn import Learned
 
-PROTOCOL = Path(__file__).with_name("campaigns_protocol.json")
+# The protocol the code runs: campaigns-2 (campaigns-1, ``campaigns_protocol.json``, is kept as
+# the record of the first run; its results are benchmarks/results/campaigns/campaigns-1/).
+PROTOCOL = Path(__file__).with_name("campaigns_2_protocol.json")
 EXIT_BAD_INPUT = 2
 ANCHOR = 0.37           # the demonstration's task (m)
 PAPER_SEQUENCE = (0.37, 0.34, 0.33, 0.40)
@@ -83,6 +86,8 @@ class Settings:
     n_candidates: int
     draws: int
     thresholds: tuple[float, float]   # primary, secondary
+    curtail: bool = False             # validation trials stop once both decisions are fixed
+    safety: bool = False              # the robot's limits gate learning and validation
     quick: bool = False
 
     @classmethod
@@ -92,7 +97,9 @@ class Settings:
         base = cls(seeds=tuple(p["seeds"]), plans=tuple(p["plans"]), lo=lo, hi=hi,
                    budget=p["budget"], cap=p["cap"], n_candidates=p["candidates_per_axis"],
                    draws=p["validation"]["draws"],
-                   thresholds=(p["threshold"]["primary"], p["threshold"]["secondary"]))
+                   thresholds=(p["threshold"]["primary"], p["threshold"]["secondary"]),
+                   curtail=bool(p["validation"].get("curtail", False)),
+                   safety=bool(p.get("safety", {}).get("gate", False)))
         if quick:
             base = dataclasses.replace(base, seeds=(0, 1), budget=400, cap=100, quick=True)
         if seeds is not None:
@@ -146,6 +153,11 @@ class _Skill:
         self.weights: list[np.ndarray] = []
         self.model: PolynomialModel | None = None
         self.orders: tuple[int, ...] | None = None
+        self.limits = None
+        if settings.safety:  # the robot's limits as the bundled skill declares them
+            from gpdmp.worker.environment import robot_limits
+
+            self.limits = robot_limits(spec)
 
     def add(self, task: dict[str, float], weights: np.ndarray) -> None:
         from gpdmp.selection import fit_global_model
@@ -162,9 +174,44 @@ class _Skill:
         assert self.model is not None
         return self.model.predict(np.array([[t["length"]] for t in tasks]))
 
+    def nearest(self, task: dict[str, float]) -> np.ndarray:
+        """[D, N] weights of the stored primitive nearest ``task`` (ties: the first stored)."""
+        k = int(np.argmin([abs(t["length"] - task["length"]) for t in self.tasks]))
+        return self.weights[k]
+
+    def unsafe(self, weights: np.ndarray) -> str | None:
+        """Why ``weights`` [D, N] are outside the robot's limits (None: within, or no gate)."""
+        from gpdmp.worker.learn import UnsafePolicy, check_policy
+
+        try:
+            check_policy(self.config, weights, self.limits, "the predicted policy")
+        except UnsafePolicy as exc:
+            return str(exc)
+        return None
+
     def variance(self, cands: Sequence[dict[str, float]]) -> np.ndarray:
         assert self.model is not None
         return core.model_variance(self.model, self.tasks, np.stack(self.weights), cands)
+
+
+def _note(seen: dict[str, int], record: dict) -> None:
+    """learn's progress callback: the rollouts spent so far."""
+    seen.update(rollouts=int(record["rollouts"]), check=int(record["check_rollouts"]))
+
+
+@dataclasses.dataclass(frozen=True)
+class _Unconverged:
+    """A learning run that ended without a primitive, with the rollouts it spent."""
+
+    rollouts: int
+    check_rollouts: int
+    converged: bool = False
+    skipped: int = 0
+    weights: Any = None
+
+    @property
+    def total_rollouts(self) -> int:
+        return self.rollouts + self.check_rollouts
 
 
 def _fraction(cov: dict | None, cands: Sequence[dict[str, float]]) -> float:
@@ -181,7 +228,7 @@ def run_campaign(plan: str, seed: int, settings: Settings, env, demo,
     the rollouts by kind and the coverage curve [(total rollouts, fraction at each threshold)]."""
     from gpdmp.dmp import DMP
     from gpdmp.environments.ball_in_cup.environment import STREAMS
-    from gpdmp.worker.learn import learn
+    from gpdmp.worker.learn import UnsafePolicy, learn
 
     t0 = time.perf_counter()
     primary, secondary = settings.thresholds
@@ -206,28 +253,50 @@ def run_campaign(plan: str, seed: int, settings: Settings, env, demo,
                                "reason": step.reason}
         if step.kind == "validate":
             preds = skill.predict(cands)
-            succ = [int(env.heldout_successes(demo.config, w, c["length"], 1, settings.draws,
-                                              lambda _k: stream).sum())
-                    for c, w in zip(cands, preds, strict=True)]
-            trials = [settings.draws] * len(cands)
+            succ, trials, unsafe = [], [], []
+            for c, w in zip(cands, preds, strict=True):
+                why = skill.unsafe(w)
+                if why is not None:  # not run: not valid, no rollout (the worker's gate)
+                    succ.append(0)
+                    trials.append(0)
+                    unsafe.append(c["length"])
+                    continue
+                outcomes = env.heldout_successes(demo.config, w, c["length"], 1,
+                                                 settings.draws, lambda _k: stream)[0]
+                ran = (core.curtail_at([bool(x) for x in outcomes], settings.thresholds)
+                       if settings.curtail else settings.draws)
+                succ.append(int(outcomes[:ran].sum()))
+                trials.append(int(ran))
             state.evaluation = core.Evaluation(int(state.model_version or 0), cands, succ, trials)
-            spent["validation"] += settings.validation_cost
-            row.update(version=state.model_version, successes=succ,
-                       rollouts={"validation": settings.validation_cost})
+            spent["validation"] += sum(trials)
+            row.update(version=state.model_version, successes=succ, trials=trials,
+                       unsafe=unsafe, rollouts={"validation": sum(trials)})
         else:
             assert step.task is not None
-            start = demo if skill.model is None else DMP(demo.config, skill.predict([step.task])[0])
-            out = learn(env, start, step.task, seed=1000 * seed + n_learn,
-                        max_rollouts=settings.cap)
+            start, init = demo, "demonstration"
+            if skill.model is not None:
+                start, init = DMP(demo.config, skill.predict([step.task])[0]), "model"
+                if skill.unsafe(start.weights) is not None:  # as the service's loop queues it
+                    start, init = DMP(demo.config, skill.nearest(step.task)), "nearest"
+            seen: dict[str, int] = {}
+            out: Learned | _Unconverged
+            try:
+                out = learn(env, start, step.task, seed=1000 * seed + n_learn,
+                            max_rollouts=settings.cap, limits=skill.limits,
+                            progress=functools.partial(_note, seen))
+            except UnsafePolicy:  # the learned mean left the limits: a worker's job fails
+                out = _Unconverged(seen.get("rollouts", 0), seen.get("check", 0))
             n_learn += 1
             spent["exploration"] += out.rollouts
             spent["stop_test"] += out.check_rollouts
-            state.learned.append(core.LearnedTask(dict(step.task), out.total_rollouts))
+            version = None
             if out.converged:
                 skill.add(step.task, out.weights)
-                state.model_version = len(skill.tasks)
+                state.model_version = version = len(skill.tasks)
                 state.variance = skill.variance(cands)
-            row.update(converged=out.converged, orders=skill.orders,
+            state.learned.append(core.LearnedTask(dict(step.task), out.total_rollouts, version))
+            row.update(converged=out.converged, orders=skill.orders, init=init,
+                       skipped=out.skipped,
                        rollouts={"exploration": out.rollouts, "stop_test": out.check_rollouts})
         total = sum(spent.values())
         state.spent = total

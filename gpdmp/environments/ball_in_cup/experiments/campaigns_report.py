@@ -1,6 +1,7 @@
 """The statistics, verdicts, report and figure of ``gpdmp-worker experiment campaigns``
-(``campaigns``), by the rules of the protocol ``campaigns_protocol.json``: medians with paired
-bootstrap intervals, per-seed ratios against the paper's sequence, the verdict words."""
+(``campaigns``), by the rules of its protocol (``campaigns_2_protocol.json``; campaigns-1's
+``campaigns_protocol.json`` has the same ones): medians with paired bootstrap intervals,
+per-seed ratios against the paper's sequence, the verdict words."""
 
 from __future__ import annotations
 
@@ -126,8 +127,11 @@ def markdown(doc: dict) -> str:
              f"{doc['protocol']['commit'] or 'unknown'}); level {doc['level']}; seeds "
              f"{', '.join(map(str, s['seeds']))}; budget {s['budget']} rollouts per campaign "
              f"(every kind); {s['n_candidates']} candidates x {s['draws']} held-out draws per "
-             f"validation; PoWER cap {s['cap']}." + (" **Quick smoke run, not the protocol's "
-                                                     "settings.**" if s["quick"] else ""),
+             f"validation" + ("" if not s.get("curtail") else
+                              " (curtailed once the decision at both thresholds is fixed)")
+             + ("" if not s.get("safety") else "; the robot's limits gate learning and "
+                "validation") + f"; PoWER cap {s['cap']}."
+             + (" **Quick smoke run, not the protocol's settings.**" if s["quick"] else ""),
              "",
              "Medians over seeds with bootstrap 95 % intervals (paired, 10000 resamples).",
              "",
