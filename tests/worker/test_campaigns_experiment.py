@@ -9,6 +9,7 @@ import json
 import numpy as np
 import pytest
 
+from gpdmp.campaign import decided
 from gpdmp.environments.ball_in_cup.experiments import campaigns as exp
 from gpdmp.environments.ball_in_cup.experiments import campaigns_report as rep
 from gpdmp.worker.cli import main
@@ -21,6 +22,13 @@ def test_fixed_plan_is_the_protocols_sequence():
                                                                  listed.split(", ")]
     grid = exp.plan_tasks("grid", settings)
     assert [t["length"] for t in grid] == [0.30, 0.33, 0.36, 0.39, 0.42, 0.45]
+
+
+def test_the_protocol_is_campaigns_2_with_the_shipped_validation():
+    settings = exp.Settings.make()
+    assert exp.load_protocol()["name"] == "campaigns-2"
+    assert settings.curtail and settings.safety and settings.thresholds == (0.9, 0.7)
+    assert (settings.seeds, settings.budget, settings.draws) == (tuple(range(8)), 1200, 20)
 
 
 def test_coverage_per_trial_integrates_the_latest_validation():
@@ -74,7 +82,14 @@ def test_tiny_run_adds_up_and_writes_the_report(tmp_path):
         for kind in ("exploration", "stop_test", "validation"):
             assert sum(s["rollouts"].get(kind, 0) for s in r["steps"]) == kinds[kind]
         validations = [s for s in r["steps"] if s["kind"] == "validate"]
-        assert kinds["validation"] == len(validations) * 3 * 4
+        # curtailed: each candidate's trials stop where its decision at both thresholds is
+        # fixed (at most the 4 draws); an unsafe candidate is not run (0 trials)
+        assert kinds["validation"] == sum(sum(v["trials"]) for v in validations)
+        for v in validations:
+            for succ, trials in zip(v["successes"], v["trials"], strict=True):
+                assert 0 <= succ <= trials <= 4
+                assert trials in (0, 4) or decided(succ, trials, 4, settings.thresholds)
+            assert sum(t == 0 for t in v["trials"]) == len(v["unsafe"])
         # a validation judges a version no earlier validation judged
         assert [v["version"] for v in validations] == sorted({v["version"] for v in validations})
         for s in r["steps"]:

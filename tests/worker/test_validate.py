@@ -84,3 +84,27 @@ def test_unknown_version_exits_2_with_the_service_message(live_server, capsys):
     url = live_server()
     assert main(["validate", "--service", url, "--version", "3", "--quiet"]) == 2
     assert "model version 3" in capsys.readouterr().err
+
+
+def test_an_unsafe_prediction_is_stored_not_run_and_not_valid(live_server, capsys):
+    """The steep database's model predicts a policy outside ball-in-cup's limits at 0.45 m:
+    validate does not run it, stores it as not run (trials 0, unsafe) and says so; the safe
+    tasks are measured as usual."""
+    from tests.service.conftest import UNSAFE_AT, UNSAFE_DATABASE, steep_weights
+
+    url = live_server()
+    for length in UNSAFE_DATABASE:
+        body = {"task": {"length": length}, "weights": steep_weights(length), "source": "learned"}
+        assert httpx.post(f"{url}/primitives", json=body).status_code == 201
+    args = ["validate", "--service", url, "--lengths", f"0.37,{UNSAFE_AT}", "--trials", "3",
+            "--quiet"]
+    assert main(args) == 0
+    out, err = capsys.readouterr()
+    assert f"length = {UNSAFE_AT:g}: not run: the predicted policy is outside" in err
+    assert "not run (unsafe), not valid" in out
+    (stored,) = httpx.get(f"{url}/model/validity").json()["items"]
+    safe, unsafe = stored["results"]
+    assert safe["task"] == {"length": 0.37} and safe["trials"] == 3 and safe["unsafe"] is None
+    assert unsafe["task"] == {"length": UNSAFE_AT} and (unsafe["trials"], unsafe["valid"]) == (
+        0, False)
+    assert "outside the robot's limits" in unsafe["unsafe"]
