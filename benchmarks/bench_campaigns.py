@@ -78,7 +78,9 @@ def report(runs: list[dict]) -> str:
         "",
         f"One campaign (plan {PLAN}, range {RANGE['length'][0]}-{RANGE['length'][1]} m, seed "
         f"{SEED}, budget {BUDGET} rollouts, at most {MAX_ROLLOUTS} exploration rollouts per "
-        f"learn job, {TRIALS} held-out trials per validated task, 16 tasks per validation) on "
+        f"learn job, at most {TRIALS} held-out trials per validated task (curtailed once its "
+        "decision at 0.9 is fixed; none where the prediction is outside the robot's limits), "
+        "16 tasks per validation) on "
         "a real `gpdmp-service serve` over a fresh SQLite file with real `gpdmp-worker run` "
         "processes (MuJoCo), the campaign's `workers` equal to the worker processes; wall time "
         "from its creation to its end by the service's clock. Workers, server and benchmark "

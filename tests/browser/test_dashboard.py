@@ -164,20 +164,22 @@ def test_switching_method_changes_the_plotted_prediction(dashboard):
 def test_validity_evaluations_show_as_bars_along_the_task_axis(seeded, open_page):
     url, _ = seeded
     version = httpx.get(f"{url}/model").json()["version"]
+    # 0.40: not run (its prediction outside the robot's limits): not valid, drawn at 0
     results = [{"task": {"length": 0.36}, "trials": 10, "successes": 10},
-               {"task": {"length": 0.38}, "trials": 10, "successes": 4}]
+               {"task": {"length": 0.38}, "trials": 10, "successes": 4},
+               {"task": {"length": 0.40}, "trials": 0, "successes": 0, "unsafe": "too fast"}]
     answer = httpx.post(f"{url}/model/validity", json={
         "version": version, "method": "model", "seed": 2**40 + 2000, "results": results})
     assert answer.status_code == 201, answer.text
     page, console = open_page(url + UI)
     wait_ready(page)
-    page.wait_for_function("() => gpdmp.plotData('validity')?.data[0].length === 2")
+    page.wait_for_function("() => gpdmp.plotData('validity')?.data[0].length === 3")
     plotted = page.evaluate("gpdmp.plotData('validity')")
     assert plotted["labels"][1:] == ["valid", "not valid"]
-    assert plotted["data"] == [[0.36, 0.38], [1.0, None], [None, 0.4]]
+    assert plotted["data"] == [[0.36, 0.38, 0.40], [1.0, None, None], [None, 0.4, 0.0]]
     assert "valid (every trial succeeded) at 0.360" in page.inner_text("#validity-note")
     overview = page.evaluate("gpdmp.plotData('validity-versions')")  # (task, version) dots
-    assert overview["data"][1:] == [[[0.36], [version]], [[0.38], [version]]]
+    assert overview["data"][1:] == [[[0.36], [version]], [[0.38, 0.40], [version, version]]]
     # Its version axis labels the versions shown, not round numbers around them.
     assert [label for _, label, _ in overview["ticks"][1]] == [f"v{version}"]
     assert console.errors == []
