@@ -104,9 +104,9 @@ def report(runs: list[dict]) -> str:
     lines += ["", "Wall time with 1 worker over wall time with 2, run by run: "
               + ", ".join(f"{x:.2f}" for x in ratios)
               + f"; median **{statistics.median(ratios):.2f}x** (above 1: 2 workers faster). "
-              "Two workers learn two tasks at once, but the campaign then takes other steps "
-              "(the batch rule keeps them apart) and validates each new model version: compare "
-              "the rollouts beside the times."]
+              "Learning and validation take turns in rounds (gpdmp.campaign, the loop): two "
+              "workers learn two tasks at once (the batch rule keeps them apart), then one "
+              "validation judges the round; compare the rollouts beside the times."]
     return "\n".join(lines)
 
 

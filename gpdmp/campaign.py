@@ -45,8 +45,17 @@ The loop (`next_steps`)
 1. Nothing once the range is covered by the latest validation (of the version it tested, which
    may be older than the current one while other workers' learning goes on: that version is
    the campaign's result), or once the rollouts spent reach the budget (`finished` says which).
-2. Validate when the current model version is newer than the latest validation's and no
-   validation of it is pending (one step, ``task`` None).
+2. Rounds: learning and validation take turns, and each waits for the other to end.
+   - A validation is pending: nothing (the next choice waits for its result).
+   - The current model version is newer than the latest validation's: validate it (one step,
+     ``task`` None) once no learn step is pending; while one is, nothing (the version is about
+     to change again: the round's learning is validated once, as a whole).
+   - Otherwise (validated, or nothing learned yet): learn on every free slot (3.).
+   With one worker this is learn, validate, learn, ...; with N, up to N tasks are learned at
+   once, each chosen on validated information. Measured before (benchmarks/results/
+   campaigns.md): with 2 workers validating whenever a version was new, one at a time or
+   not, spent 3.7-4.5x the rollouts of one worker and took 3-4x its wall time, learning
+   tasks chosen on validations that were out of date.
 3. Learn on the remaining free slots, by plan:
    - ``fixed``: the given tasks in order, each once;
    - ``grid``: `grid_tasks` (evenly spaced, their number from the budget), the one farthest
@@ -482,16 +491,17 @@ def next_steps(plan: str, state: CampaignState, n_free: int,
         raise ValueError(f"plan must be one of {', '.join(PLANS)}, got '{plan}'")
     if n_free <= 0 or finished(state) is not None:
         return []
-    steps: list[Step] = []
+    if state.validating is not None:
+        return []  # its result decides what comes next
     ev = state.evaluation
-    if (state.model_version is not None and state.validating != state.model_version
-            and (ev is None or ev.version < state.model_version)):
+    if state.model_version is not None and (ev is None or ev.version < state.model_version):
+        if state.pending:
+            return []  # the round's learning goes on: validated once it has ended
         last = "none" if ev is None else f"version {ev.version}"
-        steps.append(Step("validate", None, 0.0,
-                          f"model version {state.model_version} not validated yet (last: {last})"))
-    n_learn = n_free - len(steps)
-    if n_learn <= 0:
-        return steps
+        return [Step("validate", None, 0.0,
+                     f"model version {state.model_version} not validated yet (last: {last})")]
+    steps: list[Step] = []
+    n_learn = n_free
     if plan == "fixed":
         steps += _ordered(state, state.tasks, n_learn, "fixed plan task")
     elif plan == "grid":

@@ -156,12 +156,12 @@ def test_loop_validates_a_newer_version_once_then_learns():
     steps = next_steps("fixed", state, 1)
     assert [s.kind for s in steps] == ["validate"] and steps[0].task is None
     state.validating = 1
-    steps = next_steps("fixed", state, 1)
-    assert [(s.kind, s.task) for s in steps] == [("learn", {"length": 0.34})]
+    assert next_steps("fixed", state, 1) == []              # its result decides what is next
     state.validating, state.evaluation = None, evaluation(1, candidates(RANGE, 4), [0.5] * 4)
-    assert next_steps("fixed", state, 2)[0].kind == "learn"
+    steps = next_steps("fixed", state, 2)
+    assert [(s.kind, s.task) for s in steps] == [("learn", {"length": 0.34})]
     state.model_version = 2                                  # the last validation is older
-    assert [s.kind for s in next_steps("fixed", state, 2)] == ["validate", "learn"]
+    assert [s.kind for s in next_steps("fixed", state, 2)] == ["validate"]
 
 
 def test_finished_done_and_exhausted():
@@ -179,7 +179,8 @@ def test_finished_done_and_exhausted():
 def test_fixed_plan_in_order_each_once():
     tasks = [{"length": x} for x in (0.37, 0.34, 0.33, 0.40)]
     state = CampaignState(RANGE, tasks=tasks, learned=[LearnedTask(tasks[0], 30)],
-                          pending=[tasks[1]], model_version=1, validating=1)
+                          pending=[tasks[1]], model_version=1,
+                          evaluation=evaluation(1, candidates(RANGE, 4), [0.5] * 4))
     steps = next_steps("fixed", state, 2)
     # 0.33 is within min_distance (1.5 cm) of the pending 0.34: skipped for now
     assert lengths([s.task for s in steps]) == [0.40]
@@ -195,7 +196,7 @@ def test_grid_plan_spreads_its_evenly_spaced_tasks():
     steps = next_steps("grid", state, 2)
     assert lengths([s.task for s in steps]) == [0.30, 0.45]
     state.learned = [LearnedTask({"length": 0.30}, 30), LearnedTask({"length": 0.45}, 30)]
-    state.model_version, state.validating = 2, 2
+    state.model_version, state.evaluation = 2, evaluation(2, candidates(RANGE, 4), [0.5] * 4)
     assert lengths([s.task for s in next_steps("grid", state, 1)]) == [0.35]
     assert len(grid_tasks(RANGE, budget=None)) == 16
 
@@ -222,14 +223,15 @@ def synthetic_variance(peak: float) -> np.ndarray:
 
 @pytest.mark.parametrize("peak", [0.30, 0.45])
 def test_active_picks_the_high_variance_end(peak):
-    state = CampaignState(RANGE, learned=[LearnedTask({"length": 0.37}, 40)], model_version=1,
-                          validating=1, variance=synthetic_variance(peak))
+    # nothing validated yet: every candidate untested (0.37 as an anchor, before any version)
+    state = CampaignState(RANGE, learned=[LearnedTask({"length": 0.37}, 40)],
+                          variance=synthetic_variance(peak))
     (step,) = next_steps("active", state, 1)
     assert step.kind == "learn" and step.task is not None
     assert step.task["length"] == pytest.approx(peak)
     assert step.score > 0 and "variance 1.00" in step.reason
     # with re-learning open (0.37 validated and failing everywhere), still the high-variance end
-    state.learned = [LearnedTask({"length": 0.37}, 40, 1)]
+    state.learned, state.model_version = [LearnedTask({"length": 0.37}, 40, 1)], 1
     state.evaluation = evaluation(1, candidates(RANGE, 16), [0.5] * 16)
     (step,) = next_steps("active", state, 1)
     assert step.task is not None and step.task["length"] == pytest.approx(peak)
@@ -259,7 +261,7 @@ def relearn_state(tested_version: int, rate_at_41: float) -> CampaignState:
     rates = [rate_at_41 if abs(t["length"] - 0.41) < 1e-9 else 1.0 for t in c]
     return CampaignState(RANGE, learned=[LearnedTask({"length": 0.37}, 40, 1),
                                          LearnedTask({"length": 0.41}, 60, 2)],
-                         model_version=2, validating=2,
+                         model_version=2,
                          evaluation=evaluation(tested_version, c, rates),
                          variance=synthetic_variance(0.30))
 
@@ -285,7 +287,8 @@ def test_active_does_not_relearn_before_validation_or_a_valid_task():
     # 0.41 learned in version 2, the latest evaluation is of version 1: not judged yet
     cands, parts = active_scores(relearn_state(tested_version=1, rate_at_41=0.5))
     assert parts["score"][lengths(cands).index(0.41)] == 0
-    assert next_steps("active", relearn_state(tested_version=1, rate_at_41=0.5), 1) == []
+    steps = next_steps("active", relearn_state(tested_version=1, rate_at_41=0.5), 1)
+    assert [s.kind for s in steps] == ["validate"]              # version 2 is judged first
     # validated valid: nothing to gain (F = 0), the range is covered
     covered = relearn_state(tested_version=2, rate_at_41=1.0)
     assert next_steps("active", covered, 1) == []
@@ -297,8 +300,8 @@ def test_active_does_not_relearn_before_validation_or_a_valid_task():
 
 
 def test_active_batch_picks_distinct_neighbourhoods():
-    state = CampaignState(RANGE, learned=[LearnedTask({"length": 0.37}, 40)], model_version=1,
-                          validating=1, variance=synthetic_variance(0.45),
+    state = CampaignState(RANGE, learned=[LearnedTask({"length": 0.37}, 40)],
+                          variance=synthetic_variance(0.45),
                           pending=[{"length": 0.30}], min_distance=0.2)
     steps = next_steps("active", state, 4)
     xs = lengths([s.task for s in steps]) + [0.30]
@@ -312,3 +315,24 @@ def test_active_batch_picks_distinct_neighbourhoods():
 def test_bad_plan_refused():
     with pytest.raises(ValueError, match="plan must be one of"):
         next_steps("greedy", CampaignState(RANGE), 1)
+
+
+def test_rounds_learn_on_every_free_slot_then_validate_the_round_once():
+    # Two workers: two tasks learned at once; when one ends the other is waited for (no
+    # validation of a version about to change, no learning on out-of-date validity); the
+    # round's newest version is validated once, and learning resumes on its result.
+    c = candidates(RANGE, 4)
+    state = CampaignState(RANGE, variance=synthetic_variance(0.45))
+    first = next_steps("active", state, 2)
+    assert [s.kind for s in first] == ["learn", "learn"]
+    state.learned = [LearnedTask(first[0].task, 30, version=1)]
+    state.pending, state.model_version = [first[1].task], 1
+    assert next_steps("active", state, 1) == []
+    state.learned.append(LearnedTask(first[1].task, 30, version=2))
+    state.pending, state.model_version = [], 2
+    steps = next_steps("active", state, 2)
+    assert [s.kind for s in steps] == ["validate"] and "version 2" in steps[0].reason
+    state.validating = 2
+    assert next_steps("active", state, 1) == []
+    state.validating, state.evaluation = None, evaluation(2, c, [0.5] * 4)
+    assert [s.kind for s in next_steps("active", state, 2)] == ["learn", "learn"]

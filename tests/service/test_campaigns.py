@@ -263,6 +263,11 @@ def test_a_learn_step_whose_predicted_start_is_unsafe_starts_from_the_nearest_pr
     assert client.get("/predict", params={"length": UNSAFE_AT}).json()["within_limits"] is False
     campaign = start(client, range={"length": [0.30, UNSAFE_AT]}, plan="fixed", workers=3,
                      tasks=[{"length": UNSAFE_AT}, {"length": 0.35}])
+    lease = claim(client)  # the stored model version is judged first, then the round learns
+    assert lease["job"]["kind"] == "validate"
+    response = client.post("/model/validity", json=validation_body(lease, lambda t: 0))
+    assert response.status_code == 201, response.text
+    campaign = client.get(f"/campaigns/{campaign['id']}").json()
     learn = {s["task"]["length"]: s for s in campaign["steps"] if s["kind"] == "learn"}
     assert set(learn) == {UNSAFE_AT, 0.35}
     init = {length: client.get(f"/jobs/{s['job_id']}").json()["init"]

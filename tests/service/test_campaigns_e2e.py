@@ -135,7 +135,11 @@ def _cancel_mid_campaign(http: httpx.Client) -> tuple[bool, int]:
     time.sleep(2.0)  # the workers hear of it at their next heartbeat
     after = http.get(f"/campaigns/{cid}").json()
     assert after["status"] == "cancelled"
-    assert {s["job_status"] for s in after["steps"]} == {"cancelled"}
+    # Its jobs still in flight end cancelled; a step that had ended (the validation of the
+    # skill's current version, which a campaign judges before it learns) keeps its end.
+    ended = {s["job_id"] for s in answer["steps"] if s["job_status"] in ("done", "failed")}
+    assert {s["job_status"] for s in after["steps"] if s["job_id"] not in ended} == {"cancelled"}
+    assert job["id"] not in ended
     assert len(after["steps"]) == len(answer["steps"])  # nothing more queued
     assert http.get(f"/jobs/{job['id']}").json()["primitive_id"] is None
     assert http.get("/jobs", params={"status": "queued"}).json()["items"] == []
