@@ -325,10 +325,12 @@ def test_rounds_learn_on_every_free_slot_then_validate_the_round_once():
     state = CampaignState(RANGE, variance=synthetic_variance(0.45))
     first = next_steps("active", state, 2)
     assert [s.kind for s in first] == ["learn", "learn"]
-    state.learned = [LearnedTask(first[0].task, 30, version=1)]
-    state.pending, state.model_version = [first[1].task], 1
+    a, b = (s.task for s in first)
+    assert a is not None and b is not None
+    state.learned = [LearnedTask(a, 30, version=1)]
+    state.pending, state.model_version = [b], 1
     assert next_steps("active", state, 1) == []
-    state.learned.append(LearnedTask(first[1].task, 30, version=2))
+    state.learned.append(LearnedTask(b, 30, version=2))
     state.pending, state.model_version = [], 2
     steps = next_steps("active", state, 2)
     assert [s.kind for s in steps] == ["validate"] and "version 2" in steps[0].reason
