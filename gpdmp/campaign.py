@@ -114,8 +114,8 @@ from gpdmp.model import PolynomialModel, design_matrix
 
 __all__ = ["PLANS", "VALID_RATE", "CampaignState", "Evaluation", "LearnedTask", "Step",
            "active_scores", "candidates", "coverage", "covers", "curtail_at", "decided",
-           "finished", "grid_tasks", "model_variance", "next_steps", "predictive_variance",
-           "valid_fraction", "valid_runs"]
+           "fewest_to_decide", "finished", "grid_tasks", "model_variance", "next_steps",
+           "predictive_variance", "valid_fraction", "valid_runs"]
 
 Task = dict[str, float]
 Range = Mapping[str, tuple[float, float] | Sequence[float]]
@@ -192,6 +192,22 @@ def decided(successes: int, trials: int, n: int, thresholds: Sequence[float]) ->
     failures = int(trials) - int(successes)
     return all(int(successes) >= _needed(t, n) or failures > int(n) - _needed(t, n)
                for t in thresholds)
+
+
+def fewest_to_decide(successes: int, trials: int, n: int, thresholds: Sequence[float]) -> int:
+    """The fewest further draws after which `decided` can hold (0: it holds already).
+
+    Per threshold t (k = ceil(t n), f the failures so far): 0 when decided, else
+    min(k - s, (n - k + 1) - f), all successes or all failures from here; every threshold
+    must be decided, so the most of those. A robot can run that many draws as one batch and
+    never run a draw the curtailed count (`curtail_at`) leaves out (tested)."""
+    failures = int(trials) - int(successes)
+    need = 0
+    for t in thresholds:
+        k = _needed(t, n)
+        if not (successes >= k or failures > int(n) - k):
+            need = max(need, min(k - int(successes), int(n) - k + 1 - failures))
+    return min(need, int(n) - int(trials))
 
 
 def curtail_at(outcomes: Sequence[bool], thresholds: Sequence[float]) -> int:

@@ -25,15 +25,15 @@ def measure(env, config, weights_at: Callable[[dict], Any], tasks: list[dict[str
     appended to ``unsafe`` with the reason.
 
     ``curtail`` (thresholds; None: off): each task's trials stop once its valid / not valid
-    decision at every threshold is fixed (gpdmp.campaign.curtail_at), and the result holds the
-    trials up to there: ``trials`` is then how many a robot running them in draw order runs
-    (the simulator rolls the batch out at once and counts that prefix; the rate is not an
-    unbiased estimate, the decision at those thresholds is the full one).
+    decision at every threshold is fixed (gpdmp.campaign.curtail_at). They run in batches of
+    `gpdmp.campaign.fewest_to_decide` draws (in draw order), so the environment, a simulator
+    or a robot, executes exactly the trials the result counts; the rate is then not an
+    unbiased estimate, the decision at those thresholds is the full one.
     """
     import numpy as np  # here, not at the top: --help builds this parser without numpy
     from tqdm import tqdm
 
-    from gpdmp.campaign import curtail_at
+    from gpdmp.campaign import fewest_to_decide
     from gpdmp.worker.learn import UnsafePolicy, check_policy
 
     results = []
@@ -49,12 +49,20 @@ def measure(env, config, weights_at: Callable[[dict], Any], tasks: list[dict[str
                             "unsafe": str(exc)[:500]})
             bar.set_postfix(task=task_text(task), successes="unsafe")
             continue
-        weights = np.repeat(policy[None], trials, axis=0)
-        outcome = env.evaluate(config, weights, task, seed=seed, indices=np.arange(trials))
-        ran = trials if curtail is None else curtail_at(
-            [bool(x) for x in outcome.successes], curtail)
-        successes = int(np.asarray(outcome.successes)[:ran].sum())
-        results.append({"task": task, "trials": ran, "successes": successes,
-                        "mean_return": float(np.asarray(outcome.returns)[:ran].mean())})
-        bar.set_postfix(task=task_text(task), successes=f"{successes}/{ran}")
+        outcomes: list[bool] = []
+        returns: list[float] = []
+        while len(outcomes) < trials:
+            batch = (trials - len(outcomes) if curtail is None else
+                     fewest_to_decide(sum(outcomes), len(outcomes), trials, curtail))
+            if batch == 0:
+                break
+            drawn = np.arange(len(outcomes), len(outcomes) + batch)
+            outcome = env.evaluate(config, np.repeat(policy[None], batch, axis=0), task,
+                                   seed=seed, indices=drawn)
+            outcomes += [bool(x) for x in outcome.successes]
+            returns += [float(x) for x in outcome.returns]
+        successes = sum(outcomes)
+        results.append({"task": task, "trials": len(outcomes), "successes": successes,
+                        "mean_return": float(np.mean(returns))})
+        bar.set_postfix(task=task_text(task), successes=f"{successes}/{len(outcomes)}")
     return results

@@ -16,6 +16,7 @@ from gpdmp.campaign import (
     covers,
     curtail_at,
     decided,
+    fewest_to_decide,
     finished,
     grid_tasks,
     model_variance,
@@ -100,6 +101,23 @@ def test_curtailed_validation_gives_the_full_decision_at_every_threshold():
     assert curtail_at([False] * 3 + [True] * 17, thresholds) == 17
     assert curtail_at([True] * 19 + [False], (0.9,)) == 18
     assert not decided(17, 19, 20, thresholds) and decided(18, 18, 20, thresholds)
+
+
+@pytest.mark.parametrize("thresholds", [(0.9,), (0.9, 0.7), (0.5,)])
+def test_batches_of_the_fewest_draws_to_decide_run_exactly_the_curtailed_trials(thresholds):
+    # A robot runs validation draws in batches of fewest_to_decide: it never runs a draw the
+    # curtailed count leaves out, and stops where curtail_at does (every sequence of 10).
+    import itertools
+
+    calls = draws = 0
+    for outcomes in itertools.product((False, True), repeat=10):
+        ran: list[bool] = []
+        while batch := fewest_to_decide(sum(ran), len(ran), 10, thresholds):
+            ran += outcomes[len(ran):len(ran) + batch]
+            calls += 1
+        assert len(ran) == curtail_at(outcomes, thresholds)
+        draws += len(ran)
+    assert calls < draws  # some batches hold several draws
 
 
 def test_coverage_vector_tasks_is_the_largest_all_valid_box():
