@@ -225,13 +225,18 @@ def _fixed_tasks(spec: SkillSpec, tasks: list[dict[str, Any]],
 # ---- reading -----------------------------------------------------------------------------------
 
 def job_rollouts(job: Job, evaluation: ValidityEvaluation | None) -> dict[str, int]:
-    """What one job spent, by kind: a learn job's reported progress, a validation's trials."""
+    """What one job spent, by kind: a learn job's reported progress over all its attempts, a
+    validation's trials (those of the attempt that posted them: a validation reports its trials
+    only at its end, so an attempt that died before is not counted)."""
     if job.kind == "validate":
         trials = sum(int(r["trials"]) for r in evaluation.results) if evaluation else 0
         return {"exploration": 0, "stop_test": 0, "validation": trials}
     progress = job.progress or {}
-    return {"exploration": int(progress.get("rollouts") or 0),
-            "stop_test": int(progress.get("check_rollouts") or 0), "validation": 0}
+    # Every attempt's: a reclaimed job's earlier attempts ran on the robot too.
+    return {"exploration": int(progress.get("rollouts") or 0) + (job.earlier_rollouts or 0),
+            "stop_test": (int(progress.get("check_rollouts") or 0)
+                          + (job.earlier_check_rollouts or 0)),
+            "validation": 0}
 
 
 def total(parts: list[dict[str, int]]) -> dict[str, int]:

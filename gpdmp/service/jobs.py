@@ -427,7 +427,13 @@ def claim(session: Session, worker: str, skills: list[str] | None, *, lease_seco
     job.lease_token_hash = token_hash(token)
     job.lease_expires_at = now + dt.timedelta(seconds=lease_seconds)
     job.error = None
-    job.progress = None  # a new attempt learns from scratch
+    # A new attempt learns from scratch; what the last one rolled out still counts (a robot ran
+    # it), up to its last report: rollouts after its last heartbeat are not known here.
+    earlier = job.progress or {}
+    job.earlier_rollouts = (job.earlier_rollouts or 0) + int(earlier.get("rollouts") or 0)
+    job.earlier_check_rollouts = ((job.earlier_check_rollouts or 0)
+                                  + int(earlier.get("check_rollouts") or 0))
+    job.progress = None
     job.start_version = None
     answer = job_out(job)
     session.commit()

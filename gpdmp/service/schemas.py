@@ -532,6 +532,11 @@ class JobOut(BaseModel):
     lease_expires_at: dt.datetime | None
     progress: dict[str, Any] | None
     start_version: int | None = Field(description="model version the starting policy came from")
+    earlier_rollouts: int = Field(default=0, description="exploration rollouts of the attempts "
+                                  "before this one (reclaimed or released), by their last "
+                                  "report; `progress` is this attempt's")
+    earlier_check_rollouts: int = Field(default=0, description="stop-test rollouts of the "
+                                        "attempts before this one, by their last report")
     primitive_id: int | None = Field(description="the primitive stored when done")
     version: int | None = Field(description="the model version its primitive produced")
     error: str | None

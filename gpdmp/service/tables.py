@@ -242,6 +242,10 @@ class Job(Base):
     # {"rollouts", "check_rollouts", "return", "best", "curve": [{"rollout", "return", "best"}]}
     progress: Mapped[dict[str, Any] | None] = mapped_column(JSONType, nullable=True)
     start_version: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    # What the attempts before this one rolled out by their last report (0011): a reclaimed or
+    # released job learns again from scratch, but its robot ran those trials.
+    earlier_rollouts: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
+    earlier_check_rollouts: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
     # use_alter: primitives.job_id points back here (only matters for metadata.create_all).
     primitive_id: Mapped[int | None] = mapped_column(
         ForeignKey("primitives.id", ondelete="RESTRICT", use_alter=True), nullable=True)

@@ -84,16 +84,19 @@ def test_campaign_with_two_workers_survives_a_killed_worker_and_a_restart(
 
         assert jobs[victim]["attempts"] == 2 and jobs[victim]["worker"] != killed
         assert jobs[victim]["status"] == "done"
+        assert jobs[victim]["earlier_rollouts"] >= 3  # reported before the kill, counted
         assert [s["position"] for s in steps] == list(range(1, len(steps) + 1))
         learned = [s for s in steps if s["kind"] == "learn"]
         assert learned and all(0.36 <= s["task"]["length"] <= 0.39 for s in learned)
         assert all(s["reason"].startswith("active:") for s in learned)
         assert len({j["worker"] for j in jobs.values()}) >= 2  # more than one worker took steps
         # Rollouts add up to the jobs' own counts and the evaluations' trials.
-        exploration = sum((j["progress"] or {}).get("rollouts", 0) for j in jobs.values()
-                          if j["kind"] == "learn")
-        stop_test = sum((j["progress"] or {}).get("check_rollouts", 0) for j in jobs.values()
-                        if j["kind"] == "learn")
+        # (a reclaimed job's earlier attempt too: the killed worker's robot ran its rollouts)
+        exploration = sum((j["progress"] or {}).get("rollouts", 0) + j["earlier_rollouts"]
+                          for j in jobs.values() if j["kind"] == "learn")
+        stop_test = sum((j["progress"] or {}).get("check_rollouts", 0)
+                        + j["earlier_check_rollouts"]
+                        for j in jobs.values() if j["kind"] == "learn")
         mine = [e for e in evaluations if e["job_id"] in jobs]
         validation = sum(r["trials"] for e in mine for r in e["results"])
         assert final["rollouts"] == {"exploration": exploration, "stop_test": stop_test,

@@ -269,5 +269,16 @@ def test_list_thins_long_curves_and_a_new_attempt_starts_clean(client):
     assert [p["rollout"] for p in listed] == sorted({p["rollout"] for p in listed})
     client.post(f"/jobs/{job['id']}/fail", json={"lease_token": lease["lease_token"],
                                                   "error": "robot stopped"})
-    again = claim(client)["job"]
+    lease = claim(client)
+    again = lease["job"]
     assert (again["attempts"], again["progress"], again["start_version"]) == (2, None, None)
+    # ... and the rollouts the first attempt reported still count, with every later one's
+    assert (again["earlier_rollouts"], again["earlier_check_rollouts"]) == (1000, 0)
+    client.post(f"/jobs/{job['id']}/heartbeat", json={
+        "lease_token": lease["lease_token"], "start_version": 0,
+        "progress": {"rollouts": 20, "check_rollouts": 11}})
+    released = client.post(f"/jobs/{job['id']}/fail", json={
+        "lease_token": lease["lease_token"], "error": "worker stopping", "release": True})
+    assert released.json()["status"] == "queued"
+    third = claim(client)["job"]
+    assert (third["earlier_rollouts"], third["earlier_check_rollouts"]) == (1020, 11)
