@@ -163,23 +163,32 @@ def test_two_apps_in_one_process_keep_their_own_caches(tmp_path, test_client_cla
             np.testing.assert_array_equal(predictions[2], predictions[0])
 
 
-def test_a_baseline_being_fitted_answers_503_promptly_and_serves_once_fitted(
-        make_client, primitive_body, monkeypatch):
-    # A GPR fit taking 1.5 s (7.8 s at K = 218 in issue 19) never holds the request longer than
-    # the overload bound: 503 with Retry-After, the fit going on in its own thread.
+def _slow_baselines(make_client, primitive_body, monkeypatch, seed: int, fitting):
+    """A client (overload bound 0.3 s) over 3 primitives whose every predictor build takes
+    1.5 s more; ``fitting(version)`` is called in the building thread as it starts."""
     client = make_client(overload_wait_s=0.3)
-    rng = np.random.default_rng(3)
+    rng = np.random.default_rng(seed)
     for length in (0.31, 0.35, 0.40):
         assert client.post("/primitives", json=primitive_body(length, rng)).status_code == 201
     build = PredictorCache._build
-    fitting_threads = []
 
     def slow(self, session, skill, version, method, max_gpr):
-        fitting_threads.append(threading.current_thread().name)
+        fitting(version)
         time.sleep(1.5)
         return build(self, session, skill, version, method, max_gpr)
 
     monkeypatch.setattr(PredictorCache, "_build", slow)
+    return client
+
+
+def test_a_baseline_being_fitted_answers_503_promptly_and_serves_once_fitted(
+        make_client, primitive_body, monkeypatch):
+    # A GPR fit taking 1.5 s (7.8 s at K = 218 in issue 19) never holds the request longer than
+    # the overload bound: 503 with Retry-After, the fit going on in its own thread.
+    fitting_threads: list[str] = []
+    client = _slow_baselines(make_client, primitive_body, monkeypatch, 3,
+                             lambda version: fitting_threads.append(
+                                 threading.current_thread().name))
     began = time.monotonic()
     first = client.get("/predict", params={"length": 0.36, "method": "gpr"})
     assert time.monotonic() - began < 1.2
@@ -201,19 +210,9 @@ def test_a_request_does_not_wait_for_a_fit_that_cannot_end_within_its_bound(
     # Once a fit of a skill's baseline took longer than the overload bound, the next version's
     # request for it is answered at once (Retry-After: that duration) instead of holding a
     # worker thread and an admission place for the whole bound; the fit still runs.
-    client = make_client(overload_wait_s=0.3)
-    rng = np.random.default_rng(4)
-    for length in (0.31, 0.35, 0.40):
-        assert client.post("/primitives", json=primitive_body(length, rng)).status_code == 201
-    build = PredictorCache._build
     fitted: list[int] = []
-
-    def slow(self, session, skill, version, method, max_gpr):
-        time.sleep(1.5)
-        fitted.append(version)
-        return build(self, session, skill, version, method, max_gpr)
-
-    monkeypatch.setattr(PredictorCache, "_build", slow)
+    client = _slow_baselines(make_client, primitive_body, monkeypatch, 4, fitted.append)
+    rng = np.random.default_rng(4)
     params = {"length": 0.36, "method": "lwr"}
     began = time.monotonic()
     assert client.get("/predict", params=params).status_code == 503  # no fit measured yet
