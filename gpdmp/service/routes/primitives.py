@@ -110,7 +110,9 @@ def list_primitives(
     rows, next_after = keyset(session, query, Primitive.id, page)
     # Built without validation and serialised by pydantic-core directly (as /predict): the
     # rows were validated when they were stored, and validating 50 x 110 weights on the way
-    # out, twice (here and as the response model), cost most of this route's time (measured).
+    # out, twice (here and as the response model), held about a fifth of the route's profile;
+    # measured end to end it gained 1.05x (decoding the stored JSON and loading the rows
+    # remain). The list equals the validated reads of the same primitives (tested).
     fields = PrimitiveOut.model_fields
     items = [PrimitiveOut.model_construct(**{f: getattr(p, f) for f in fields}) for p in rows]
     return Response(content=PrimitivePage.model_construct(items=items, next_after=next_after)
