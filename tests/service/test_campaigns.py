@@ -275,3 +275,37 @@ def test_a_learn_step_whose_predicted_start_is_unsafe_starts_from_the_nearest_pr
     assert init == {UNSAFE_AT: "nearest", 0.35: "model"}
     assert "outside the robot's limits" in learn[UNSAFE_AT]["reason"]
     assert "outside" not in learn[0.35]["reason"]
+
+
+def test_a_campaign_over_two_task_parameters_covers_a_box(client):
+    """throw's task has two parameters (distance, height): the range is a box, the learn
+    steps lie in it and keep apart, a validation tries the candidate grid (16 x 16), and the
+    coverage is the largest all-valid box of it (gpdmp.campaign.coverage)."""
+    box = {"distance": [1.0, 1.4], "height": [0.0, 0.3]}
+    campaign = start(client, skill="throw", range=box, workers=2, trials=3)
+    learn = [s for s in campaign["steps"] if s["kind"] == "learn"]
+    assert len(learn) == 2
+    for s in learn:
+        assert set(s["task"]) == {"distance", "height"}
+        assert all(box[p][0] <= s["task"][p] <= box[p][1] for p in box)
+    a, b = (s["task"] for s in learn)
+    assert (a["distance"], a["height"]) != (b["distance"], b["height"])
+    for _ in learn:
+        lease = claim(client)
+        d = lease["job"]["task"]["distance"]
+        response = client.post(f"/jobs/{lease['job']['id']}/complete", json={
+            "lease_token": lease["lease_token"], "reward": 0.9,
+            "weights": {"x": [5.0 * d] * 30, "z": [1.0] * 30},
+            "progress": {"rollouts": 20, "check_rollouts": 11}})
+        assert response.status_code == 200, response.text
+    lease = claim(client)
+    params = lease["job"]["params"]
+    assert lease["job"]["kind"] == "validate" and len(params["tasks"]) == 16 * 16
+    # valid where height <= 0.2: the largest valid box is the whole distance range, 0-0.2 m
+    response = client.post("/model/validity", json=validation_body(
+        lease, lambda t: params["trials"] if t["height"] <= 0.2 + 1e-9 else 0))
+    assert response.status_code == 201, response.text
+    campaign = client.get(f"/campaigns/{campaign['id']}").json()
+    assert campaign["coverage"] == {"distance": [1.0, 1.4], "height": [0.0, 0.2]}
+    assert not campaign["covered"] and campaign["status"] == "running"
+    assert [s["kind"] for s in campaign["steps"][3:]] == ["learn", "learn"]  # the next round

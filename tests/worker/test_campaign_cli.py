@@ -45,6 +45,15 @@ def test_start_status_cancel_against_a_real_service(live_server, capsys):
     assert "campaign 1 cancelled, 0 rollouts" in capsys.readouterr().out
     assert main(["campaign", "status", "--service", url]) == 0
     assert "cancelled" in capsys.readouterr().out
+    # a task of two parameters: --range once per parameter
+    assert main(["campaign", "start", "--service", url, "--skill", "throw",
+                 "--range", "distance=1.0:1.4", "--range", "height=0.0:0.3",
+                 "--budget", "500"]) == 0
+    assert "campaign 2 running: active" in capsys.readouterr().out
+    assert main(["campaign", "status", "--service", url, "2"]) == 0
+    shown = capsys.readouterr().out
+    assert "distance" in shown and "height" in shown, shown
+    assert main(["campaign", "cancel", "--service", url, "2"]) == 0
 
 
 @pytest.mark.parametrize("status, code", [("done", 0), ("exhausted", 3), ("cancelled", 3),
