@@ -1,11 +1,19 @@
 # The scaled-out system: PostgreSQL, a one-shot migration, N API replicas behind one nginx, and M
 # workers that reach the API through nginx with a URL and a token (never database credentials).
 #
-#   echo "GPDMP_API_TOKEN=$(python3 -c 'import secrets; print(secrets.token_urlsafe(32))')" > .env
+#   new() { python3 -c 'import secrets; print("gpdmp_" + secrets.token_urlsafe(32))'; }
+#   printf 'GPDMP_API_TOKEN=%s\nGPDMP_WORKER_TOKEN=%s\n' "$(new)" "$(new)" > .env
 #   docker compose up -d --build --scale api=3 --scale worker=2
 #   gpdmp-worker submit --service http://127.0.0.1:8000 --token "$TOKEN" --length 0.40 --wait
 #
-# Start order: db healthy -> migrate exits 0 -> api healthy -> proxy healthy -> workers.
+# GPDMP_API_TOKEN is the bootstrap admin token (yours); the workers get GPDMP_WORKER_TOKEN,
+# which worker-token stores with scope `worker` (the job protocol and reads: a worker cannot
+# retract primitives, cancel jobs or change skills). Revoke it with
+# `docker compose run --rm migrate gpdmp-service token revoke compose-workers` (then choose a
+# new name and token: names are never reused).
+#
+# Start order: db healthy -> migrate exits 0 -> worker-token exits 0, api healthy -> proxy
+# healthy -> workers.
 # Not run on the build machine (it has no Docker engine); tests/test_compose.py checks this file
 # against the real command-line parsers, settings and deploy/nginx.conf.
 
@@ -40,6 +48,17 @@ services:
       GPDMP_DATABASE_URL: *database-url
     depends_on:
       db: {condition: service_healthy}
+    restart: "no"
+
+  worker-token:  # one-shot: .env's GPDMP_WORKER_TOKEN as a worker-scoped token (a no-op rerun)
+    <<: *service-image
+    command: ["gpdmp-service", "token", "create", "--name", "compose-workers", "--scope",
+              "worker", "--from-env", "WORKER_TOKEN"]
+    environment:
+      GPDMP_DATABASE_URL: *database-url
+      WORKER_TOKEN: ${GPDMP_WORKER_TOKEN:?set GPDMP_WORKER_TOKEN in .env}
+    depends_on:
+      migrate: {condition: service_completed_successfully}
     restart: "no"
 
   api:
@@ -89,9 +108,11 @@ services:
     command: ["gpdmp-worker", "run", "--retry-for", "300"]
     environment:
       GPDMP_SERVICE_URL: http://proxy:8080
-      GPDMP_API_TOKEN: ${GPDMP_API_TOKEN:?set GPDMP_API_TOKEN in .env}
+      # Least privilege: the worker-scoped token, never the admin one.
+      GPDMP_API_TOKEN: ${GPDMP_WORKER_TOKEN:?set GPDMP_WORKER_TOKEN in .env}
     depends_on:
       proxy: {condition: service_healthy}
+      worker-token: {condition: service_completed_successfully}
     # SIGTERM hands the running job back at the next rollout (a fraction of a second); the
     # grace period only matters if a final complete is still in flight.
     stop_grace_period: 30s

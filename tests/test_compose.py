@@ -28,7 +28,8 @@ import yaml
 
 REPO = Path(__file__).resolve().parents[1]
 TOKEN = "compose-test-token"
-HOST_ENV = {"GPDMP_API_TOKEN": TOKEN}  # what .env holds in a deployment
+WORKER_TOKEN = "gpdmp_" + "w" * 43  # the form gpdmp.service.tokens.register accepts
+HOST_ENV = {"GPDMP_API_TOKEN": TOKEN, "GPDMP_WORKER_TOKEN": WORKER_TOKEN}  # what .env holds
 FIRST_PARTY = {"gpdmp"}  # the one import name of the distribution (service, worker inside)
 NGINX_RESOLVE_SINCE = (1, 27, 3)  # `server ... resolve` in open-source nginx
 
@@ -135,7 +136,10 @@ def run_service_cli(argv: list[str], env: dict[str, str]) -> dict:
         with (mock.patch.object(cli, "_migrate", lambda s: seen.update(command="migrate",
                                                                         settings=s)),
               mock.patch.object(cli, "_serve", lambda s, w, *_: seen.update(
-                  command="serve", settings=s, workers=w) or 0)):
+                  command="serve", settings=s, workers=w) or 0),
+              mock.patch.object(cli, "_token", lambda s, a: seen.update(
+                  command="token", settings=s, args=a,
+                  secret=os.environ.get(a.from_env or "")) or 0)):
             code = cli.main(argv)
     finally:
         patch.stop()
@@ -264,7 +268,7 @@ def problems(compose: dict, nginx_text: str, dockerfile_text: str) -> list[str]:
     try:
         resolved = interpolate(services, HOST_ENV)
     except MissingVariable as exc:
-        return [f"needs a variable beyond GPDMP_API_TOKEN in .env: {exc}"]
+        return [f"needs a variable beyond {' and '.join(HOST_ENV)} in .env: {exc}"]
     stages = dockerfile_stages(dockerfile_text)
     ran: dict[str, dict] = {}
 
@@ -359,8 +363,29 @@ def problems(compose: dict, nginx_text: str, dockerfile_text: str) -> list[str]:
     if service_url.hostname != "proxy" or _port_of(worker["url"]) not in nginx["listen"]:
         found.append(f"the workers' service URL {worker['url']} is not the proxy "
                      f"(http://proxy on one of {nginx['listen']})")
-    if worker["authorization"] != f"Bearer {TOKEN}":
-        found.append("the workers do not send the API token")
+    # Least privilege: the workers send a worker-scoped token that a one-shot step stores
+    # before they start, never the admin (bootstrap) token.
+    stores = {name: r for name, r in ran.items() if r.get("command") == "token"
+              and r["args"].token_command == "create" and r["args"].from_env}
+    if worker["authorization"] == f"Bearer {TOKEN}":
+        found.append("the workers send the admin token (GPDMP_API_TOKEN): give them a "
+                     "worker-scoped one")
+    elif not any(worker["authorization"] == f"Bearer {r['secret']}" for r in stores.values()):
+        found.append("the workers send a token no service stores (token create --from-env)")
+    for name, stored in stores.items():
+        if f"Bearer {stored['secret']}" != worker["authorization"]:
+            continue
+        if stored["args"].scope != "worker":
+            found.append(f"{name} stores the workers' token with scope {stored['args'].scope}, "
+                         "not worker")
+        if _condition(compose, "worker", name) != "service_completed_successfully":
+            found.append(f"worker must depend on {name} with service_completed_successfully")
+        if _condition(compose, name, "migrate") != "service_completed_successfully":
+            found.append(f"{name} must depend on migrate with service_completed_successfully")
+        if stored["settings"].resolved_database_url != api["settings"].resolved_database_url:
+            found.append(f"{name} stores the token in another database than the api's")
+        if services[name].get("restart", "no") != "no":
+            found.append(f"{name} is one-shot: it must not be restarted")
 
     # Start order: db healthy -> migrate done -> api healthy -> proxy healthy -> workers.
     order = [("migrate", "db", "service_healthy"),
@@ -433,6 +458,16 @@ BREAKAGES = {
     "a worker option that does not exist": (
         _set("services.worker.command", ["gpdmp-worker", "run", "--servce", "x"]), "refuses"),
     "api without a token": (_set("services.api.environment.GPDMP_API_TOKEN", None), "token"),
+    "workers with the admin token": (
+        _set("services.worker.environment.GPDMP_API_TOKEN", "${GPDMP_API_TOKEN}"), "admin"),
+    "the workers' token stored with the admin scope": (
+        _set("services.worker-token.command",
+             ["gpdmp-service", "token", "create", "--name", "compose-workers", "--scope", "admin",
+              "--from-env", "WORKER_TOKEN"]), "not worker"),
+    "workers before their token is stored": (
+        _set("services.worker.depends_on.worker-token", None), "worker-token"),
+    "the workers' token stored before the migration": (
+        _set("services.worker-token.depends_on", None), "migrate"),
     "a setting that does not exist": (
         _set("services.api.environment.GPDMP_LEASE_SECONDS", "60"), "not a setting"),
     "a setting that does not validate": (

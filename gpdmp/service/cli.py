@@ -97,7 +97,16 @@ def _token(settings: Settings, args: argparse.Namespace) -> int:
     engine = make_engine(url, sqlite_synchronous=settings.sqlite_synchronous)
     try:
         check_schema(engine)
-        if args.token_command == "create":
+        if args.token_command == "create" and args.from_env:
+            secret = os.environ.get(args.from_env)
+            if not secret:
+                raise tokens.TokenError(f"--from-env {args.from_env}: the variable is not set "
+                                        "(or empty)")
+            with write_session(engine) as session:
+                stored = tokens.register(session, args.name, args.scope, secret)
+            print(f"token '{args.name}' with scope {args.scope} from ${args.from_env}: "
+                  + ("stored" if stored else "stored already, nothing to do"))
+        elif args.token_command == "create":
             with write_session(engine) as session:
                 token = tokens.create(session, args.name, args.scope)
             grants = ", ".join(s for s in SCOPES if s in GRANTS[args.scope])
@@ -273,6 +282,12 @@ def _parser() -> argparse.ArgumentParser:
     create.add_argument("--scope", required=True, choices=SCOPES,
                         help="read: GETs; worker: the job protocol and validity posts; write: "
                         "primitives and jobs; admin: everything (skills, retractions, tokens)")
+    create.add_argument("--from-env", metavar="VAR",
+                        help="store the token held in environment variable VAR (made outside, "
+                        "e.g. in a deployment's .env, in the form gpdmp makes: gpdmp_ + "
+                        "secrets.token_urlsafe(32)) instead of making one; nothing is "
+                        "printed, and a rerun with the same token, name and scope changes "
+                        "nothing (a start-up step may run it every time)")
     add_version(token_sub.add_parser("list", help="every token: name, scope, created, revoked"))
     revoke = token_sub.add_parser("revoke", help="revoke a token by name")
     add_version(revoke)

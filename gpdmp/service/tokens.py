@@ -17,7 +17,7 @@ from sqlalchemy import Engine, func, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from gpdmp.service.auth import SCOPES, Identity, digest
+from gpdmp.service.auth import SCOPES, TOKEN_FORMAT, Identity, digest
 from gpdmp.service.db import read_session
 from gpdmp.service.tables import ApiToken, utcnow
 
@@ -36,9 +36,10 @@ def new_token() -> str:
     return PREFIX + secrets.token_urlsafe(32)
 
 
-def create(session: Session, name: str, scope: str, *, now: dt.datetime | None = None) -> str:
+def create(session: Session, name: str, scope: str, *, now: dt.datetime | None = None,
+           token: str | None = None) -> str:
     """Store a new token named ``name`` with ``scope``; return the token (the only time it is
-    seen: only its hash is stored)."""
+    seen: only its hash is stored). ``token``: that one instead of a new one (`register`)."""
     if not NAME.match(name):
         raise TokenError(f"bad token name {name!r}: {NAME_RULE}")
     if scope not in SCOPES:
@@ -48,7 +49,7 @@ def create(session: Session, name: str, scope: str, *, now: dt.datetime | None =
         state = "revoked" if existing.revoked_at else "active"
         raise TokenError(f"a token named '{name}' exists ({state}); names are never reused: "
                          "choose another")
-    token = new_token()
+    token = token or new_token()
     session.add(ApiToken(name=name, scope=scope, token_hash=digest(token),
                          created_at=now or utcnow()))
     try:
@@ -57,6 +58,26 @@ def create(session: Session, name: str, scope: str, *, now: dt.datetime | None =
         session.rollback()
         raise TokenError(f"a token named '{name}' exists; choose another") from None
     return token
+
+
+def register(session: Session, name: str, scope: str, token: str, *,
+             now: dt.datetime | None = None) -> bool:
+    """Store ``token`` (a secret chosen outside, e.g. a deployment's .env) as the token named
+    ``name`` with ``scope``; True if stored now, False if exactly this token is stored under
+    that name and scope already (so a deployment's start-up step may run it every time).
+    TokenError for a token not of the form `new_token` makes (the service looks up no other:
+    gpdmp.service.auth.TOKEN_FORMAT), a bad name or scope, or a name taken by another token,
+    another scope or a revoked one (names are never reused)."""
+    if not TOKEN_FORMAT.fullmatch(token.encode()):
+        raise TokenError(f"a registered token must look like the ones gpdmp makes: {PREFIX} and "
+                         "43 URL-safe characters, e.g. python3 -c 'import secrets; "
+                         f"print(\"{PREFIX}\" + secrets.token_urlsafe(32))'")
+    existing = session.scalar(select(ApiToken).where(ApiToken.name == name))
+    if existing is not None and existing.revoked_at is None and existing.scope == scope \
+            and secrets.compare_digest(existing.token_hash, digest(token)):
+        return False
+    create(session, name, scope, now=now, token=token)
+    return True
 
 
 def revoke(session: Session, name: str, *, now: dt.datetime | None = None) -> ApiToken:

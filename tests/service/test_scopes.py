@@ -279,3 +279,31 @@ def test_security_headers(make_client):
         assert headers["x-content-type-options"] == "nosniff", path
         assert headers["x-frame-options"] == "DENY", path
     assert "frame-ancestors 'none'" in PAGE_POLICY and "'unsafe-inline'" not in PAGE_POLICY
+
+
+def test_token_cli_registers_a_token_from_the_environment(migrated_url, monkeypatch, capsys):
+    # A deployment's start-up step (docker-compose.yml's worker-token) stores the workers'
+    # token from .env: once, then a no-op on every restart; anything else is refused.
+    monkeypatch.setenv("GPDMP_DATABASE_URL", migrated_url)
+    secret = tokens.new_token()
+    monkeypatch.setenv("WORKER_TOKEN", secret)
+    argv = ["token", "create", "--scope", "worker", "--name", "workers", "--from-env",
+            "WORKER_TOKEN"]
+    assert cli_main(argv) == 0
+    out = capsys.readouterr().out
+    assert "stored" in out and secret not in out
+    assert cli_main(argv) == 0
+    assert "stored already, nothing to do" in capsys.readouterr().out
+    engine = make_engine(migrated_url)
+    try:
+        assert tokens.lookup(engine, tokens.digest(secret)) == Identity("workers", "worker")
+    finally:
+        engine.dispose()
+    for value, why in [(tokens.new_token(), "exists"), ("short", "must look like"),
+                       ("", "not set")]:
+        monkeypatch.setenv("WORKER_TOKEN", value)
+        assert cli_main(argv) == 1, value
+        assert why in capsys.readouterr().err
+    monkeypatch.setenv("WORKER_TOKEN", secret)  # the same token under another scope
+    assert cli_main([*argv[:3], "read", *argv[4:]]) == 1
+    assert "exists" in capsys.readouterr().err
