@@ -8,7 +8,6 @@ import signal
 import time
 
 import httpx
-import pytest
 
 from gpdmp import streams
 from tests.service.test_jobs_e2e import SLOW, Workers, serve  # noqa: F401 (the fixture)
@@ -44,12 +43,8 @@ def test_campaign_with_two_workers_survives_a_killed_worker_and_a_restart(
     job is reclaimed) and the service restarts (planning resumes from the database); its tasks
     lie in the range, its rollouts add up to its jobs' own counts, its validations ran on
     held-out draws. Then a second campaign is cancelled mid-job: its jobs end, nothing more is
-    queued.
-
-    SQLite only: two to three minutes a backend, and what PostgreSQL changes (its locks) the
-    loop's API tests (test_campaigns.py) and the queue's end-to-end tests cover there."""
-    if not database_url.startswith("sqlite"):
-        pytest.skip("campaigns end to end run on SQLite; on PostgreSQL: test_campaigns.py")
+    queued. Both backends: PostgreSQL is the scale-out path (its row locks order the loop's
+    writes where SQLite has one writer)."""
     server = serve(job_lease_seconds=3)
     pool = Workers(tmp_path)
     slow = ("--environment", SLOW)
