@@ -8,6 +8,7 @@ availability, campaigns).
 
 from __future__ import annotations
 
+import argparse
 import importlib
 import sys
 
@@ -25,13 +26,18 @@ AREAS = {
 
 
 def main(argv: list[str]) -> int:
-    names = argv or list(AREAS)
-    unknown = [n for n in names if n not in AREAS]
+    parser = argparse.ArgumentParser(
+        prog="python -m benchmarks", description="Run every benchmark area, or the areas "
+        "named; each writes its results file under benchmarks/results/ with the machine and "
+        "versions (make bench ARGS=... does the same).")
+    parser.add_argument("areas", nargs="*", metavar="AREA",
+                        help=f"one of: {', '.join(AREAS)} (default: all, in that order)")
+    args = parser.parse_args(argv)
+    unknown = [n for n in args.areas if n not in AREAS]
     if unknown:
-        print(f"unknown benchmark area(s): {', '.join(unknown)}; choose from {', '.join(AREAS)}",
-              file=sys.stderr)
-        return 2
-    for name in names:
+        parser.error(f"unknown benchmark area(s): {', '.join(unknown)}; choose from "
+                     f"{', '.join(AREAS)}")
+    for name in args.areas or list(AREAS):
         print(f"== benchmark: {name}", flush=True)
         importlib.import_module(AREAS[name]).main()
     return 0

@@ -81,3 +81,17 @@ def test_serve_help_lists_every_setting_from_the_model(capsys, monkeypatch):
         assert f"GPDMP_{name.upper()} (default" in out
         assert field.description is not None
         assert field.description.split()[0] in out
+
+
+def test_benchmarks_help_and_a_bad_area(capsys):
+    from benchmarks.__main__ import AREAS
+    from benchmarks.__main__ import main as bench_main
+
+    with pytest.raises(SystemExit) as done:
+        bench_main(["--help"])
+    assert done.value.code == 0
+    out = capsys.readouterr().out
+    assert all(area in out for area in AREAS)
+    with pytest.raises(SystemExit) as bad:
+        bench_main(["nope"])
+    assert bad.value.code == 2 and "unknown benchmark area(s): nope" in capsys.readouterr().err
