@@ -83,15 +83,15 @@ def test_serve_help_lists_every_setting_from_the_model(capsys, monkeypatch):
         assert field.description.split()[0] in out
 
 
-def test_benchmarks_help_and_a_bad_area(capsys):
-    from benchmarks.__main__ import AREAS
-    from benchmarks.__main__ import main as bench_main
+def test_benchmarks_help_and_a_bad_area():
+    # benchmarks/ is not part of the package: run it as its README says, from the repo's root
+    import subprocess
+    from pathlib import Path
 
-    with pytest.raises(SystemExit) as done:
-        bench_main(["--help"])
-    assert done.value.code == 0
-    out = capsys.readouterr().out
-    assert all(area in out for area in AREAS)
-    with pytest.raises(SystemExit) as bad:
-        bench_main(["nope"])
-    assert bad.value.code == 2 and "unknown benchmark area(s): nope" in capsys.readouterr().err
+    root = Path(__file__).resolve().parents[1]
+    run = [sys.executable, "-m", "benchmarks"]
+    shown = subprocess.run([*run, "--help"], cwd=root, capture_output=True, text=True)
+    assert shown.returncode == 0
+    assert all(area in shown.stdout for area in ("core", "availability", "campaigns"))
+    bad = subprocess.run([*run, "nope"], cwd=root, capture_output=True, text=True)
+    assert bad.returncode == 2 and "unknown benchmark area(s): nope" in bad.stderr
