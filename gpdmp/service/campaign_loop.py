@@ -390,10 +390,12 @@ class Loop:
     def _inserted(session: Session, skill: Skill, ids: Any) -> list[int | None]:
         """The model version that inserted each primitive of ``ids`` (in that order)."""
         ids = [int(i) for i in ids]
+        # Every insert of the skill, not an IN list of the ids: the members are nearly all of
+        # them, and a list of 100,000 ids is past SQLite's limit of bound parameters.
         found = {int(p): int(v) for p, v in session.execute(
             select(ModelVersion.primitive_id, ModelVersion.version)
-            .where(ModelVersion.skill_id == skill.id, ModelVersion.cause == "insert",
-                   ModelVersion.primitive_id.in_(ids)))} if ids else {}
+            .where(ModelVersion.skill_id == skill.id, ModelVersion.cause == "insert"))
+            } if ids else {}
         return [found.get(i) for i in ids]
 
     @staticmethod
