@@ -26,11 +26,14 @@ from gpdmp.service.tables import ModelAlias, Primitive, Skill, utcnow
 
 def retracted_members(session: Session, skill_id: int, version: int) -> list[int]:
     """Ids of the primitives model version ``version`` was fitted on that are retracted now."""
-    ids = members(session, skill_id, version)
+    ids = set(members(session, skill_id, version))
     if not ids:
         return []
-    return list(session.scalars(select(Primitive.id).where(
-        Primitive.id.in_(ids), Primitive.retracted_at.is_not(None)).order_by(Primitive.id)))
+    # The skill's retracted primitives, then the version's among them: an IN list of every
+    # member would pass the databases' bound-parameter limits at 100,000 primitives.
+    return [i for i in session.scalars(select(Primitive.id).where(
+        Primitive.skill_id == skill_id, Primitive.retracted_at.is_not(None))
+        .order_by(Primitive.id)) if i in ids]
 
 
 def alias_out(session: Session, row: ModelAlias) -> AliasOut:

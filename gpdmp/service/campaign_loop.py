@@ -374,9 +374,11 @@ class Loop:
         """The current model's primitives (stacked), their sources and learning costs."""
         ids = members(session, skill.id, skill.current_version)
         stack = self.stacks.stack(session, spec, ids)
+        # The skill's primitives, not an IN list of the ids (past the bound-parameter limits
+        # of SQLite and PostgreSQL at 100,000 primitives); the stack keeps the members.
         rows = {p.id: (p, j) for p, j in session.execute(
             select(Primitive, Job).outerjoin(Job, Job.id == Primitive.job_id)
-            .where(Primitive.id.in_(ids)))} if ids else {}
+            .where(Primitive.skill_id == skill.id))} if ids else {}
         sources, costs = [], []
         for i in stack.ids:
             primitive, job = rows[i]
@@ -390,8 +392,7 @@ class Loop:
     def _inserted(session: Session, skill: Skill, ids: Any) -> list[int | None]:
         """The model version that inserted each primitive of ``ids`` (in that order)."""
         ids = [int(i) for i in ids]
-        # Every insert of the skill, not an IN list of the ids: the members are nearly all of
-        # them, and a list of 100,000 ids is past SQLite's limit of bound parameters.
+        # Every insert of the skill, not an IN list of the ids (as in _members).
         found = {int(p): int(v) for p, v in session.execute(
             select(ModelVersion.primitive_id, ModelVersion.version)
             .where(ModelVersion.skill_id == skill.id, ModelVersion.cause == "insert"))
