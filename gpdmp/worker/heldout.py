@@ -17,7 +17,7 @@ def measure(env, config, weights_at: Callable[[dict], Any], tasks: list[dict[str
             curtail: Sequence[float] | None = None) -> list[dict]:
     """Per task: successes of ``trials`` perturbed rollouts of ``weights_at(task)`` [D, N].
 
-    One batched call per task: the policy repeated ``trials`` times, rollout i with
+    One batched call per task (a few with ``curtail``): the policy repeated, rollout i with
     perturbation i of stream ``seed``. Returns the service's result items, one per task in
     order. The safety gate: a policy outside ``limits`` (gpdmp.safety.RobotLimits; None: none
     declared) is never executed; its result is ``{"task", "trials": 0, "successes": 0,
@@ -63,6 +63,6 @@ def measure(env, config, weights_at: Callable[[dict], Any], tasks: list[dict[str
             returns += [float(x) for x in outcome.returns]
         successes = sum(outcomes)
         results.append({"task": task, "trials": len(outcomes), "successes": successes,
-                        "mean_return": float(np.mean(returns))})
+                        "mean_return": float(np.mean(returns)) if returns else None})
         bar.set_postfix(task=task_text(task), successes=f"{successes}/{len(outcomes)}")
     return results
