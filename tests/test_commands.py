@@ -83,6 +83,7 @@ def test_serve_help_lists_every_setting_from_the_model(capsys, monkeypatch):
         assert field.description.split()[0] in out
 
 
+@pytest.mark.slow  # a process of its own
 def test_benchmarks_help_and_a_bad_area():
     # benchmarks/ is not part of the package: run it as its README says, from the repo's root
     import subprocess
