@@ -189,9 +189,7 @@ def _needed(threshold: float, n: int) -> int:
 def decided(successes: int, trials: int, n: int, thresholds: Sequence[float]) -> bool:
     """Whether ``successes`` of the first ``trials`` of n draws fix the valid / not valid
     decision of the n draws at every threshold (module docstring, "Curtailed validation")."""
-    failures = int(trials) - int(successes)
-    return all(int(successes) >= _needed(t, n) or failures > int(n) - _needed(t, n)
-               for t in thresholds)
+    return fewest_to_decide(successes, trials, n, thresholds) == 0
 
 
 def fewest_to_decide(successes: int, trials: int, n: int, thresholds: Sequence[float]) -> int:
@@ -199,8 +197,9 @@ def fewest_to_decide(successes: int, trials: int, n: int, thresholds: Sequence[f
 
     Per threshold t (k = ceil(t n), f the failures so far): 0 when decided, else
     min(k - s, (n - k + 1) - f), all successes or all failures from here; every threshold
-    must be decided, so the most of those. A robot can run that many draws as one batch and
-    never run a draw the curtailed count (`curtail_at`) leaves out (tested)."""
+    must be decided, so the most of those (0 exactly when `decided`: undecided means s < k
+    and f <= n - k, so a draw is left). A robot can run that many draws as one batch and never
+    run a draw the curtailed count (`curtail_at`) leaves out (tested)."""
     failures = int(trials) - int(successes)
     need = 0
     for t in thresholds:
@@ -516,17 +515,13 @@ def next_steps(plan: str, state: CampaignState, n_free: int,
         last = "none" if ev is None else f"version {ev.version}"
         return [Step("validate", None, 0.0,
                      f"model version {state.model_version} not validated yet (last: {last})")]
-    steps: list[Step] = []
-    n_learn = n_free
     if plan == "fixed":
-        steps += _ordered(state, state.tasks, n_learn, "fixed plan task")
-    elif plan == "grid":
-        steps += _grid(state, n_learn)
-    elif plan == "random":
-        steps += _random(state, n_learn, rng if rng is not None else np.random.default_rng())
-    else:
-        steps += _active(state, n_learn)
-    return steps
+        return _ordered(state, state.tasks, n_free, "fixed plan task")
+    if plan == "grid":
+        return _grid(state, n_free)
+    if plan == "random":
+        return _random(state, n_free, rng if rng is not None else np.random.default_rng())
+    return _active(state, n_free)
 
 
 def _same(a: Mapping[str, float], b: Mapping[str, float]) -> bool:
