@@ -201,7 +201,8 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
             if created:
                 event(log, "skills_created", skills=created)
             # Campaigns whose planning a stop interrupted go on from the database.
-            planning = Loop(app.state.caches.specs, app.state.caches.stacks,
+            caches = app.state.caches
+            planning = Loop(caches.specs, caches.stacks, caches.predictors,
                             settings.job_max_attempts)
             with write_session(app.state.engine) as session:
                 running = planning.reconcile(session, utcnow())

@@ -34,7 +34,7 @@ import datetime as dt
 import hashlib
 import logging
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from sqlalchemy import func, select
@@ -60,7 +60,8 @@ from gpdmp.service.campaigns import (
 )
 from gpdmp.service.errors import Conflict, NotFound
 from gpdmp.service.fitting import Stack, StackCache, members
-from gpdmp.service.repository import get_skill, skill_by_id, version_row
+from gpdmp.service.prediction import PredictorCache
+from gpdmp.service.repository import get_skill, skill_by_id
 from gpdmp.service.skills import SkillSpec, SpecCache
 from gpdmp.service.tables import (
     Campaign,
@@ -82,10 +83,12 @@ SEED_SPACE = 2**32
 
 @dataclass(frozen=True)
 class Loop:
-    """What planning needs beyond the session: the skills' specs and the queue's settings."""
+    """What planning needs beyond the session: the skills' specs, stacks and fitted models
+    (the caches /predict uses) and the queue's settings."""
 
     specs: SpecCache
     stacks: StackCache
+    predictors: PredictorCache
     max_attempts: int
 
     # ---- the hooks --------------------------------------------------------------------------
@@ -399,16 +402,23 @@ class Loop:
             } if ids else {}
         return [found.get(i) for i in ids]
 
-    @staticmethod
-    def _variance(session: Session, spec: SkillSpec, skill: Skill, stack: Stack,
+    def _model(self, session: Session, spec: SkillSpec, skill: Skill) -> PolynomialModel | None:
+        """The current version's global model, from the predictor cache (None: no model)."""
+        try:
+            predictor = self.predictors.get(session, spec, skill.current_version, "model",
+                                            max_gpr=0)  # max_gpr: for the gpr baseline only
+        except Conflict:  # version 0, or every primitive retracted
+            return None
+        return cast(PolynomialModel, predictor.estimator)
+
+    def _variance(self, session: Session, spec: SkillSpec, skill: Skill, stack: Stack,
                   query: list[dict[str, float]]) -> np.ndarray | None:
         """The model's predictive variance [M, D] at ``query``. gpdmp.campaign.model_variance
         orders task dicts by sorted name; the model orders them as the skill declares its
         parameters: so both go in keyed by their position (the order is then the same)."""
-        row = version_row(session, skill, skill.current_version)
-        if row.model is None:
+        model = self._model(session, spec, skill)
+        if model is None:
             return None
-        model = PolynomialModel.from_dict(row.model)
         names = [p.name for p in spec.params]
 
         def keyed(tasks: list[dict[str, float]]) -> list[dict[str, float]]:
@@ -417,17 +427,15 @@ class Loop:
         fitted = keyed(Loop._dicts(spec, stack.tasks))
         return planner.model_variance(model, fitted, stack.weights, keyed(query))
 
-    @staticmethod
-    def _unsafe_prediction(session: Session, spec: SkillSpec, skill: Skill,
+    def _unsafe_prediction(self, session: Session, spec: SkillSpec, skill: Skill,
                            task: dict[str, Any]) -> list[str]:
         """What the current model's prediction at ``task`` exceeds of the robot's limits
         (gpdmp.safety; empty: within them, or the skill declares none)."""
         if spec.limits is None:
             return []
-        row = version_row(session, skill, skill.current_version)
-        if row.model is None:
+        model = self._model(session, spec, skill)
+        if model is None:
             return []
-        model = PolynomialModel.from_dict(row.model)
         with np.errstate(over="ignore", invalid="ignore"):
             weights = model.predict(np.asarray(spec.flatten(task), float)[None])[0]  # [D, N]
         return peaks(spec.config, weights[None]).violations(spec.limits)

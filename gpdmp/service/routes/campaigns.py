@@ -28,7 +28,8 @@ _UNKNOWN = error(404, "unknown campaign")
 
 async def _planning(request: Request) -> Loop:
     caches = request.app.state.caches
-    return Loop(caches.specs, caches.stacks, request.app.state.settings.job_max_attempts)
+    return Loop(caches.specs, caches.stacks, caches.predictors,
+                request.app.state.settings.job_max_attempts)
 
 
 Planning = Annotated[Loop, Depends(_planning)]
