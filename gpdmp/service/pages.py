@@ -26,11 +26,13 @@ class Page:
 
 
 def keyset(session: Session, query: Select[T], key: InstrumentedAttribute[Any],
-           page: Page) -> tuple[list[T], int | None]:
-    """(the page's rows of ``query`` (one entity per row), ``next_after``), ordered by ``key``."""
+           page: Page, *, columns: bool = False) -> tuple[list[T], int | None]:
+    """(the page's rows of ``query``, ``next_after``), ordered by ``key``: one entity per row,
+    or with ``columns`` the selected columns as a row (``key`` among them)."""
     if page.after is not None:
         query = query.where(key > page.after)
-    rows = list(session.scalars(query.order_by(key).limit(page.limit + 1)))
+    query = query.order_by(key).limit(page.limit + 1)
+    rows: list[Any] = list(session.execute(query) if columns else session.scalars(query))
     more = len(rows) > page.limit
     rows = rows[:page.limit]
     return rows, getattr(rows[-1], key.key) if more else None

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Query
+from fastapi import APIRouter, Query, Response
 from sqlalchemy import select
-from sqlalchemy.orm import load_only
 
 from gpdmp.selection import SelectionResult
 from gpdmp.service.auth import READ, needs
@@ -27,8 +26,7 @@ from gpdmp.service.tables import ModelVersion
 from gpdmp.service.types import SkillName, VersionNumber
 
 router = APIRouter(prefix="/model", tags=["model"])
-SUMMARY_COLUMNS = ("version", "cause", "primitive_id", "n_primitives", "orders", "created_at",
-                   "skill")
+SUMMARY_COLUMNS = ("version", "cause", "primitive_id", "n_primitives", "orders", "created_at")
 
 
 @router.get("", response_model=ModelOut, operation_id="get_model",
@@ -69,13 +67,16 @@ def read_model(
             openapi_extra=needs(READ),
             responses={**INVALID, **error(404, "unknown skill")})
 def model_history(session: ReadSession, page: PagedVersions,
-                  skill: SkillName | None = None) -> ModelHistory:
+                  skill: SkillName | None = None) -> Response:
     row_skill = get_skill(session, skill)
     # Only the summary's columns: a full row holds the fitted model and the criterion table
     # (before migration 0007 also K primitive ids: loading 1000 rows took 544 ms, their summary
-    # columns 30 ms, measured).
-    query = (select(ModelVersion).where(ModelVersion.skill_id == row_skill.id)
-             .options(load_only(*(getattr(ModelVersion, c) for c in SUMMARY_COLUMNS))))
-    rows, next_after = keyset(session, query, ModelVersion.version, page)
-    return ModelHistory(items=[ModelVersionSummary.model_validate(r, from_attributes=True)
-                               for r in rows], next_after=next_after)
+    # columns 30 ms, measured). As plain rows, validated in one call and serialised by
+    # pydantic-core: an ORM entity per version and a validation from its attributes were most
+    # of the route's time (12.5 ms for 300 versions).
+    query = (select(*(getattr(ModelVersion, c) for c in SUMMARY_COLUMNS))
+             .where(ModelVersion.skill_id == row_skill.id))
+    rows, next_after = keyset(session, query, ModelVersion.version, page, columns=True)
+    items = [{"skill": row_skill.name, **r._mapping} for r in rows]
+    return Response(content=ModelHistory.model_validate({"items": items, "next_after": next_after})
+                    .model_dump_json(), media_type="application/json")
