@@ -37,6 +37,7 @@ from gpdmp.service.headers import SecurityHeaders
 from gpdmp.service.limits import Admission, BodySizeLimit
 from gpdmp.service.migrate import check_schema
 from gpdmp.service.request_id import RequestId
+from gpdmp.service.responses import ResponseCache, ResponseStore
 from gpdmp.service.routes import (
     RETRY_AFTER,
     campaigns,
@@ -245,6 +246,10 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
     # once its body is received, and a refused body never queues.
     app.add_middleware(Admission, capacity=settings.threads, wait_s=settings.overload_wait_s)
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
+    # Outside the admission queue (a cached answer needs no place), inside the token check (a
+    # request reaches a cached answer only with a token that may read it).
+    app.state.responses = ResponseStore(settings.response_cache_bytes)
+    app.add_middleware(ResponseCache, fastapi_app=app, store=app.state.responses)
     static_paths = ui.install(app)
     if settings.token is not None:
         # Added last, so it runs first: no body of an unauthenticated request is read. The docs

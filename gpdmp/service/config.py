@@ -48,6 +48,14 @@ class Settings(BaseSettings):
     predictor_cache_bytes: int = Field(
         default=256 * 2**20, ge=0, description="Per process: fitted predictors (the model's V; "
         "a baseline's training data) kept for /predict (least recently used evicted first).")
+    baseline_fit_share: float = Field(
+        default=0.25, gt=0, le=1, description="Per baseline method (nearest, lwr, gpr): the "
+        "share of time its fitting thread may fit; after a fit of d s the next starts no "
+        "sooner than d (1 / share - 1) s later (requests meanwhile: 503 with Retry-After).")
+    response_cache_bytes: int = Field(
+        default=32 * 2**20, ge=0, description="Per process, SQLite only: answers of reads "
+        "(/predict, /primitives, /model, /skills) kept until the database next changes, "
+        "served without recomputing (gpdmp.service.responses); 0 turns it off.")
     sqlite_busy_timeout_ms: int = Field(
         default=10_000, ge=0, description="SQLite: how long a write waits for the database "
         "lock before it fails (503).")

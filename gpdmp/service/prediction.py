@@ -79,13 +79,28 @@ class PredictorCache:
     FIT_QUEUE fits wait to start (more are refused at once), and a queued fit of an older
     version that nobody waits for any more is skipped once a newer version of the same skill
     and method is asked for.
+
+    Each method's thread fits at most ``fit_share`` of the time: after a fit of d seconds it
+    rests d (1 / fit_share - 1) before the next one starts (a wait that `_expected_left` and
+    so Retry-After include). Under writes a baseline is asked for on a new version all the
+    time, and fitting without rest kept the GPR thread busy for good: 19 % of the process's
+    samples under the 200-client mix (py-spy), the largest share after the requests, for fits
+    that a newer version superseded before most requests could use them. Without writes
+    nothing changes: each version is fitted once, and a fit long after the last one starts at
+    once.
     """
 
     FIT_QUEUE = 8
 
-    def __init__(self, stacks: StackCache, max_bytes: int = 256 * 2**20) -> None:
+    def __init__(self, stacks: StackCache, max_bytes: int = 256 * 2**20,
+                 fit_share: float = 1.0) -> None:
+        if not 0.0 < fit_share <= 1.0:
+            raise ValueError(f"fit_share must be in (0, 1], got {fit_share}")
         self.stacks = stacks
         self.max_bytes = max_bytes
+        self.fit_share = fit_share
+        self._closed = threading.Event()
+        self._rest_until: dict[str, float] = {}  # per method: its thread's next fit not before
         self._lock = threading.Lock()
         self._entries: OrderedDict[tuple[int, int, str], tuple[Predictor, int]] = OrderedDict()
         self._bytes = 0
@@ -178,7 +193,9 @@ class PredictorCache:
         if last is None:
             return None
         started = self._started.get(key)
-        return last if started is None else max(0.0, last - (time.monotonic() - started))
+        if started is None:  # not started: the thread's rest first
+            return last + max(0.0, self._rest_until.get(key[2], 0.0) - time.monotonic())
+        return max(0.0, last - (time.monotonic() - started))
 
     def _fit_done(self, key: tuple[int, int, str]) -> None:
         with self._lock:
@@ -187,6 +204,9 @@ class PredictorCache:
 
     def _fit(self, key: tuple[int, int, str], skill: SkillSpec, max_gpr: int,
              open_session: Callable[[], Session]) -> Predictor | None:
+        rest = self._rest_until.get(key[2], 0.0) - time.monotonic()
+        if rest > 0 and self._closed.wait(rest):
+            return None  # closing
         with self._lock:
             superseded = any(k[0] == key[0] and k[2] == key[2] and k[1] > key[1]
                              for k in self._fits)
@@ -198,15 +218,20 @@ class PredictorCache:
         began = time.monotonic()
         with self._lock:
             self._started[key] = began
-        with open_session() as session:
-            predictor = self._build(session, skill, key[1], key[2], max_gpr)
+        try:
+            with open_session() as session:
+                predictor = self._build(session, skill, key[1], key[2], max_gpr)
+        finally:
+            ended = time.monotonic()
+            self._rest_until[key[2]] = ended + (ended - began) * (1.0 / self.fit_share - 1.0)
         with self._lock:
-            self._durations[(key[0], key[2])] = time.monotonic() - began
+            self._durations[(key[0], key[2])] = ended - began
         self._put(key, predictor)
         return predictor
 
     def close(self) -> None:
         """Stop the fitting threads (fits in progress finish; queued ones are dropped)."""
+        self._closed.set()
         for executor in self._executors.values():
             executor.shutdown(wait=False, cancel_futures=True)
 

@@ -163,10 +163,12 @@ def test_two_apps_in_one_process_keep_their_own_caches(tmp_path, test_client_cla
             np.testing.assert_array_equal(predictions[2], predictions[0])
 
 
-def _slow_baselines(make_client, primitive_body, monkeypatch, seed: int, fitting):
+def _slow_baselines(make_client, primitive_body, monkeypatch, seed: int, fitting,
+                    fit_share: float = 1.0):
     """A client (overload bound 0.3 s) over 3 primitives whose every predictor build takes
-    1.5 s more; ``fitting(version)`` is called in the building thread as it starts."""
-    client = make_client(overload_wait_s=0.3)
+    1.5 s more; ``fitting(version)`` is called in the building thread as it starts. Its
+    baseline threads rest ``fit_share`` (default: never; the rest has its own test)."""
+    client = make_client(overload_wait_s=0.3, baseline_fit_share=fit_share)
     rng = np.random.default_rng(seed)
     for length in (0.31, 0.35, 0.40):
         assert client.post("/primitives", json=primitive_body(length, rng)).status_code == 201
@@ -229,3 +231,46 @@ def test_a_request_does_not_wait_for_a_fit_that_cannot_end_within_its_bound(
         assert time.monotonic() < deadline
         time.sleep(0.2)
     assert answer.json()["version"] == 4 and fitted == [3, 4]
+
+
+def test_a_baseline_thread_rests_after_each_fit(make_client, primitive_body, monkeypatch):
+    """With fit_share 0.5 the next fit starts no sooner than the last one's duration (1.5 s)
+    after it ended, and a request meanwhile hears both in Retry-After."""
+    starts: list[tuple[int, float]] = []
+    client = _slow_baselines(make_client, primitive_body, monkeypatch, 5,
+                             lambda version: starts.append((version, time.monotonic())),
+                             fit_share=0.5)
+    params = {"length": 0.36, "method": "lwr"}
+    deadline = time.monotonic() + 30
+    while (answer := client.get("/predict", params=params)).status_code == 503:
+        assert time.monotonic() < deadline
+        time.sleep(0.1)
+    ended = time.monotonic()  # the fit of version 3 ended before this
+    assert client.post("/primitives", json=primitive_body(0.42)).status_code == 201
+    resting = client.get("/predict", params=params)
+    assert resting.status_code == 503 and int(resting.headers["Retry-After"]) >= 2
+    while (answer := client.get("/predict", params=params)).status_code == 503:
+        assert time.monotonic() < deadline
+        time.sleep(0.1)
+    assert answer.json()["version"] == 4
+    (first, began), (second, rested) = starts
+    assert (first, second) == (3, 4)
+    assert rested - began >= 2 * 1.5  # the fit, then as long again at rest
+    assert rested - ended < 3.0  # and no longer than that
+
+
+def test_the_rest_is_in_the_expected_wait():
+    cache = PredictorCache(None, fit_share=0.25)  # type: ignore[arg-type]
+    cache._durations[(1, "lwr")] = 1.0
+    def left() -> float:
+        expected = cache._expected_left((1, 7, "lwr"))
+        assert expected is not None
+        return expected
+
+    assert left() == 1.0  # no rest pending: the fit alone
+    cache._rest_until["lwr"] = time.monotonic() + 3.0
+    assert 3.9 < left() <= 4.0  # queued: the rest, then the fit
+    cache._started[(1, 7, "lwr")] = time.monotonic()
+    assert 0.9 < left() <= 1.0  # started: what is left of it
+    with pytest.raises(ValueError, match="fit_share"):
+        PredictorCache(None, fit_share=0.0)  # type: ignore[arg-type]

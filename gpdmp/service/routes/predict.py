@@ -13,6 +13,7 @@ from gpdmp.service.errors import Invalid
 from gpdmp.service.limits import remaining_s
 from gpdmp.service.prediction import predict
 from gpdmp.service.repository import current_skill
+from gpdmp.service.responses import GENERATION
 from gpdmp.service.routes import INVALID, RETRY_AFTER, error
 from gpdmp.service.schemas import PREDICT_OPTIONS, TASK_ABS_MAX, Prediction
 from gpdmp.service.types import DB_INT_MAX, AliasName, SkillName, VersionNumber, query_number
@@ -105,9 +106,17 @@ def predict_weights(request: Request) -> Response:
     # The session is opened here rather than through the ReadSession dependency: resolving a
     # generator dependency cost ~12 % of /predict's throughput under load (measured), and this
     # is the hot path. /health does the same.
+    # A session connects at its first query: one whose model predictor is cached and whose
+    # skill was read under this generation (gpdmp.service.caches.CurrentVersions) never does.
+    generation = request.scope.get("state", {}).get(GENERATION)
     with read_session(request.app.state.engine) as session:
         caches = request.app.state.caches  # not a dependency either, for the same reason
-        spec, current = current_skill(session, caches.specs, skill)
+        found = None if generation is None else caches.currents.get(generation, skill)
+        if found is None:
+            found = current_skill(session, caches.specs, skill)
+            if generation is not None:
+                caches.currents.put(generation, skill, found)
+        spec, current = found
         vector = spec.parse_task(_task(query), ("query",))
         if alias is not None:
             number = get_alias(session, spec, alias).version
