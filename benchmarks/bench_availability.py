@@ -2,9 +2,14 @@
 benchmarks/results/availability_protocol.md): a mixed 200-client load, a slow-body attack
 beside a /health probe, and /predict and /primitives?limit=50 against a bare FastAPI app.
 
-Run: ``python -m benchmarks availability`` (about 3 minutes; ``GPDMP_BENCH_MIX_SECONDS=15`` on
+Run: ``python -m benchmarks availability`` (about 4 minutes; ``GPDMP_BENCH_MIX_SECONDS=15`` on
 a loaded machine). A real server (``gpdmp-service serve``, one process) on a temporary SQLite
 file with 30 primitives. Results: benchmarks/results/availability.md.
+
+``GPDMP_BENCH_AGAINST=<git revision>`` adds the mixed load side by side with that revision's
+service (its ``gpdmp`` package from ``git archive``, first on the server's PYTHONPATH, in this
+environment): SIDE_ROUNDS alternating rounds each, in one run, since this shared machine's
+absolute rates vary about 2x from run to run.
 """
 
 from __future__ import annotations
@@ -37,6 +42,17 @@ ATTACKERS, ATTACK_SECONDS, BYTE_EVERY_S = 300, 30, 3.0
 PROBE_TIMEOUT_S = 2.0
 ROUND_SECONDS, ROUNDS = 5, 2
 TARGET_RATIO = 0.8
+AGAINST = os.environ.get("GPDMP_BENCH_AGAINST")
+SIDE_ROUNDS, SIDE_SECONDS = 2, 20
+
+
+def _ratio_runs(cached: str, uncached: str) -> list[tuple[str, str, str]]:
+    """(path, response cache, server) of the side-by-side runs: the protocol's two ("on"),
+    then each path computed on every request."""
+    return [("/predict?length=0.4", "on", cached),
+            ("/predict?length=0.4{n}", "on, never a repeat", cached),
+            ("/primitives?limit=50", "on", cached),
+            ("/primitives?limit=50", "off", uncached)]
 BASELINES = ("nearest", "lwr", "gpr")
 GETS = ("/model/history?limit=1000", "/predict?length=0.4",
         "/predict?length=0.35&include=trajectory", "/primitives?limit=50", "/model", "/skills",
@@ -70,9 +86,9 @@ async def _health_probe(host: str, port: int, until: float, out: list[float | No
     writer.close()
 
 
-async def _mixed(host: str, port: int, pid: int) -> dict:
+async def _mixed(host: str, port: int, pid: int, seconds: float = MIX_SECONDS) -> dict:
     rng = np.random.default_rng(0)
-    until = time.perf_counter() + MIX_SECONDS
+    until = time.perf_counter() + seconds
     counts = {"requests": 0, "inserts": 0, "5xx": 0, "baseline_503": 0, "over": 0,
               "errors": 0}
     latencies: list[float] = []
@@ -184,30 +200,77 @@ def _side_by_side(service: str, bare: str, path: str) -> tuple[float, float]:
     for _ in range(ROUNDS):
         ours.append(run_load(None, service, path, ROUND_SECONDS))
         theirs.append(run_load(None, bare, path, ROUND_SECONDS))
+    bad = [r["bad"] for r in ours if r["bad"]]
+    if bad:  # an error answer is no throughput
+        raise RuntimeError(f"{path}: {sum(bad):.0f} answers of the service were not 2xx")
     return (float(np.median([r["rps"] for r in ours])),
             float(np.median([r["rps"] for r in theirs])))
 
 
+def _filled(env: dict[str, str], tmp: str) -> LocalService:
+    """A started server on a fresh SQLite file in ``tmp`` holding 30 primitives."""
+    server = LocalService({"GPDMP_DATABASE_URL": f"sqlite:///{tmp}/avail.sqlite3", **env})
+    server.start()
+    try:
+        rng = np.random.default_rng(1)
+        with httpx.Client(base_url=server.url, timeout=60) as http:
+            for _ in range(30):
+                http.post("/primitives", json=body(rng)).raise_for_status()
+    except BaseException:
+        server.close()
+        raise
+    return server
+
+
+def _side_by_side_mix(revision: str) -> list[str]:
+    """The mixed load on this tree's service and on ``revision``'s, alternating rounds."""
+    with tempfile.TemporaryDirectory() as code:
+        archive = subprocess.run(["git", "archive", revision, "gpdmp"], check=True,
+                                 capture_output=True, cwd=Path(__file__).resolve().parents[1])
+        subprocess.run(["tar", "-x", "-C", code], input=archive.stdout, check=True)
+        rows = []
+        for round_ in range(SIDE_ROUNDS):
+            for name, env in ((revision, {"PYTHONPATH": code}), ("this tree", {})):
+                print(f"availability: mix side by side, round {round_ + 1}, {name} ...",
+                      flush=True)
+                with tempfile.TemporaryDirectory() as tmp, _filled(env, tmp) as server:
+                    assert server.proc is not None
+                    host, port = server.url.removeprefix("http://").split(":")
+                    m = asyncio.run(_mixed(host, int(port), server.proc.pid, SIDE_SECONDS))
+                hp99 = m["health_p99"]
+                rows.append(f"| {round_ + 1} | {name} | {m['rps']:.0f} | {m['5xx']} | "
+                            f"{m['baseline_503']} | {m['p50'] * 1e3:.0f} | "
+                            f"{'-' if hp99 is None else f'{hp99 * 1e3:.0f}'} |")
+    return ["", f"## The mixed load side by side with {revision}", "",
+            f"{CLIENTS} clients for {SIDE_SECONDS} s per round, each round on a fresh database "
+            "of 30 primitives, the two services alternating (`GPDMP_BENCH_AGAINST`).", "",
+            "| round | service | req/s | 5xx (not baselines) | baseline 503 | p50 ms | "
+            "/health p99 ms |", "|---|---|---|---|---|---|---|", *rows]
+
+
 def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
-        with LocalService({"GPDMP_DATABASE_URL": f"sqlite:///{tmp}/avail.sqlite3"}) as server:
+        with _filled({}, tmp) as server:
             assert server.proc is not None
             pid = server.proc.pid
             host, port = server.url.removeprefix("http://").split(":")
-            rng = np.random.default_rng(1)
             with httpx.Client(base_url=server.url, timeout=60) as http:
-                for _ in range(30):
-                    http.post("/primitives", json=body(rng)).raise_for_status()
                 payloads = {"/predict": http.get("/predict?length=0.4").json(),
                             "/primitives": http.get("/primitives?limit=50").json()}
             path = Path(tmp) / "payloads.json"
             path.write_text(json.dumps(payloads))
             print("availability: /predict and /primitives against a bare app ...", flush=True)
             bare, bare_url = _bare_server(path)
+            # The same database served again with the response cache off: every request
+            # computed, as for a client whose queries never repeat.
+            uncached = LocalService({"GPDMP_DATABASE_URL": f"sqlite:///{tmp}/avail.sqlite3",
+                                     "GPDMP_RESPONSE_CACHE_BYTES": "0"})
             try:
-                ratios = {p: _side_by_side(server.url, bare_url, p)
-                          for p in ("/predict?length=0.4", "/primitives?limit=50")}
+                uncached.start()
+                ratios = {(p, how): _side_by_side(url, bare_url, p)
+                          for p, how, url in _ratio_runs(server.url, uncached.url)}
             finally:
+                uncached.stop()
                 bare.kill()
                 bare.wait()
             print(f"availability: slow-body attack, {ATTACKERS} sockets ...", flush=True)
@@ -257,12 +320,22 @@ def main() -> None:
         "## Against a bare FastAPI app returning the same JSON", "",
         f"32 keep-alive connections, {ROUNDS} alternating rounds of {ROUND_SECONDS} s each "
         "(median req/s), the same uvicorn protocol class; the bare app's `async def` "
-        "endpoint returns the parsed answer through FastAPI's default serialization.", "",
-        "| path | service req/s | bare req/s | ratio | >= 0.8x |", "|---|---|---|---|---|",
+        "endpoint returns the parsed answer through FastAPI's default serialization. The "
+        "protocol repeats one request, which the service answers from its response cache "
+        "(gpdmp.service.responses) after the first. Beside the protocol's rows, not judged by "
+        "it: `/predict` at a task no request asked before (`{n}`: a number counted up per "
+        "request, so every one is computed, as for a robot asking new task parameters), and "
+        "`/primitives` from a second server on the same database with "
+        "`GPDMP_RESPONSE_CACHE_BYTES=0` (every request computed).", "",
+        "| path | response cache | service req/s | bare req/s | ratio | >= 0.8x |",
+        "|---|---|---|---|---|---|",
     ]
-    for p, (ours, theirs) in ratios.items():
-        lines.append(f"| `{p}` | {ours:.0f} | {theirs:.0f} | {ours / theirs:.2f}x | "
-                     f"{verdict(ours / theirs >= TARGET_RATIO)} |")
+    for (p, how), (ours, theirs) in ratios.items():
+        judged = verdict(ours / theirs >= TARGET_RATIO) if how == "on" else "(not judged)"
+        lines.append(f"| `{p}` | {how} | {ours:.0f} | {theirs:.0f} | "
+                     f"{ours / theirs:.2f}x | {judged} |")
+    if AGAINST:
+        lines += _side_by_side_mix(AGAINST)
     out = write_results("availability.md", "Availability benchmark", "\n".join(lines))
     print(f"wrote {out}")
 

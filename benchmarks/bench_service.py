@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import itertools
 import math
 import os
 import re
@@ -98,18 +99,21 @@ def run_wrk(wrk: str, url: str, seconds: int) -> Load:
 
 
 async def _load_async(host: str, port: int, path: str, seconds: float) -> Load:
-    """Minimal HTTP/1.1 keep-alive load: CONNECTIONS connections, one request in flight each."""
-    request = f"GET {path} HTTP/1.1\r\nHost: {host}:{port}\r\n\r\n".encode()
+    """Minimal HTTP/1.1 keep-alive load: CONNECTIONS connections, one request in flight each.
+    A ``{n}`` in ``path`` becomes a number counted up per request (no two requests alike)."""
+    request = f"GET {path} HTTP/1.1\r\nHost: {host}:{port}\r\n\r\n"
     latencies: list[float] = []
     bad = 0
     deadline = time.perf_counter() + seconds
+    numbers = itertools.count()
+    fixed = None if "{n}" in path else request.encode()
 
     async def connection() -> None:
         nonlocal bad
         reader, writer = await asyncio.open_connection(host, port)
         while time.perf_counter() < deadline:
             start = time.perf_counter()
-            writer.write(request)
+            writer.write(fixed or request.replace("{n}", f"{next(numbers):07d}").encode())
             head = await reader.readuntil(b"\r\n\r\n")
             length = int(_found(re.search(rb"(?i)content-length:\s*(\d+)", head)).group(1))
             await reader.readexactly(length)
@@ -126,7 +130,7 @@ async def _load_async(host: str, port: int, path: str, seconds: float) -> Load:
 
 
 def run_load(wrk: str | None, base: str, path: str, seconds: int) -> Load:
-    if wrk:
+    if wrk and "{n}" not in path:
         return run_wrk(wrk, base + path, seconds)
     host, port = base.removeprefix("http://").split(":")
     return asyncio.run(_load_async(host, int(port), path, seconds))
