@@ -1,4 +1,4 @@
-"""Availability benchmark (issue 19, protocol availability-1 in
+"""Availability benchmark (issue 19, protocol availability-2 in
 benchmarks/results/availability_protocol.md): a mixed 200-client load, a slow-body attack
 beside a /health probe, and /predict and /primitives?limit=50 against a bare FastAPI app.
 
@@ -98,9 +98,11 @@ async def _mixed(host: str, port: int, pid: int, seconds: float = MIX_SECONDS) -
 
     async def client(i: int) -> None:
         reader, writer = await asyncio.open_connection(host, port)
+        reads = i  # clients start at different reads
         while time.perf_counter() < until:
             insert = i % 10 == 0
-            path = GETS[i % len(GETS)]
+            path = GETS[reads % len(GETS)]  # every read in turn (protocol availability-2)
+            reads += not insert
             request = (_request(host, port, "POST", "/primitives",
                                 json.dumps(body(rng)).encode())
                        if insert else _request(host, port, "GET", path))
@@ -287,7 +289,7 @@ def main() -> None:
 
     hp99, ap99 = mixed["health_p99"], attack["health_p99"]
     lines = [
-        "Protocol availability-1 (benchmarks/results/availability_protocol.md); one server "
+        "Protocol availability-2 (benchmarks/results/availability_protocol.md); one server "
         "process, SQLite, default settings, 30 primitives stored first; run once with `nice` on "
         "the shared machine.", "",
         f"## Mixed load: {CLIENTS} clients for {MIX_SECONDS} s", "",

@@ -170,7 +170,9 @@ class ResponseCache:
         entry = self.store.get(key)
         if entry is not None:
             status, headers, body = entry
-            await send({"type": "http.response.start", "status": status, "headers": headers})
+            # A copy: a middleware outside that appended to the list would change the entry.
+            await send({"type": "http.response.start", "status": status,
+                        "headers": list(headers)})
             await send({"type": "http.response.body", "body": body})
             return
         start: dict | None = None
