@@ -235,7 +235,8 @@ def test_a_request_does_not_wait_for_a_fit_that_cannot_end_within_its_bound(
 
 def test_a_baseline_thread_rests_after_each_fit(make_client, primitive_body, monkeypatch):
     """With fit_share 0.5 the next fit starts no sooner than the last one's duration (1.5 s)
-    after it ended, and a request meanwhile hears both in Retry-After."""
+    after it ended, and a request meanwhile is answered 503 at once (the wait it is told, the
+    rest and the fit: test_the_rest_is_in_the_expected_wait)."""
     starts: list[tuple[int, float]] = []
     client = _slow_baselines(make_client, primitive_body, monkeypatch, 5,
                              lambda version: starts.append((version, time.monotonic())),
@@ -262,6 +263,7 @@ def test_a_baseline_thread_rests_after_each_fit(make_client, primitive_body, mon
 def test_the_rest_is_in_the_expected_wait():
     cache = PredictorCache(None, fit_share=0.25)  # type: ignore[arg-type]
     cache._durations[(1, "lwr")] = 1.0
+
     def left() -> float:
         expected = cache._expected_left((1, 7, "lwr"))
         assert expected is not None
