@@ -244,7 +244,8 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
     app.state.caches = Caches.from_settings(settings)
     # Inside the body limit (added first, runs after it): a request queues for a place only
     # once its body is received, and a refused body never queues.
-    app.add_middleware(Admission, capacity=settings.threads, wait_s=settings.overload_wait_s)
+    app.add_middleware(Admission, capacity=settings.threads, wait_s=settings.overload_wait_s,
+                       reads_beside_writes=settings.reads_beside_writes)
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
     # Outside the admission queue (a cached answer needs no place), inside the token check (a
     # request reaches a cached answer only with a token that may read it).

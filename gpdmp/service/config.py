@@ -86,6 +86,11 @@ class Settings(BaseSettings):
         default=16, ge=1, le=1000, description="Read sessions alive at once per process; more "
         "requests queue. The connection pool holds threads + read_sessions + 2 (/health) "
         "connections, 10 of them kept open when idle.")
+    reads_beside_writes: int = Field(
+        default=2, ge=1, le=1000, description="While a write (any method but GET, HEAD, "
+        "OPTIONS) is in progress, at most this many reads start beside it; writes are admitted "
+        "before waiting reads. Under saturation this gives writes the CPU they need (SQLite "
+        "runs one at a time) without starving reads.")
     pool_timeout_s: float = Field(
         default=10.0, gt=0, description="A request waiting this long for a database connection "
         "gets 503 with Retry-After instead of hanging.")

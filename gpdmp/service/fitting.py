@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from sqlalchemy import case, func, select
+from sqlalchemy import case, func, select, update
 from sqlalchemy.orm import Session
 
 from gpdmp.logfmt import event
@@ -205,13 +205,17 @@ def load_stats(session: Session, stacks: StackCache, spec: SkillSpec, domain: np
 
 
 def save_stats(session: Session, spec: SkillSpec, version: int, stats: SufficientStats) -> None:
-    """Store the statistics as those of model version ``version`` (one row per skill)."""
-    row = session.get(SufficientStatsRow, spec.id)
-    if row is None:
-        session.add(SufficientStatsRow(skill_id=spec.id, version=version,
-                                       data=stats.to_bytes()))
-    else:
-        row.version, row.data, row.updated_at = version, stats.to_bytes(), utcnow()
+    """Store the statistics as those of model version ``version`` (one row per skill).
+
+    One UPDATE, not a load and a change: `load_stats`'s row is gone from the identity map by
+    now (it holds its rows weakly), so the ORM read it again, a query and a flush per write."""
+    data = stats.to_bytes()
+    updated = session.execute(
+        update(SufficientStatsRow).where(SufficientStatsRow.skill_id == spec.id)
+        .values(version=version, data=data, updated_at=utcnow())
+        .execution_options(synchronize_session=False))
+    if updated.rowcount == 0:
+        session.add(SufficientStatsRow(skill_id=spec.id, version=version, data=data))
 
 
 def refit_stats(spec: SkillSpec, stats: SufficientStats,

@@ -4,6 +4,8 @@ and bodies, and /health beside uvicorn's concurrency limit (uvicorn's h11 protoc
 from __future__ import annotations
 
 import asyncio
+import collections
+import contextlib
 import json
 import logging
 import time
@@ -254,10 +256,83 @@ def remaining_s(state: dict) -> float | None:
 OVERLOADED = "overloaded: no capacity within GPDMP_OVERLOAD_WAIT_S; retry"
 
 
+READ_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
+
+
+class Places:
+    """At most ``capacity`` requests in the application, writes first, and while a write is in
+    it at most ``reads_beside_writes`` reads: the admission queue of `Admission` (event loop
+    only, so no lock).
+
+    Why writes first: the service is one Python process, and under saturation its threads share
+    the GIL about equally. SQLite serialises writers, so the writer holding the lock got a fifth
+    of the CPU (an insert: 17 ms of CPU held the lock 97 ms, with 30 threads of reads beside it)
+    while the inserts of a mix of one in ten needed a quarter: they queued on the lock and were
+    shed (issue 19). Admitted first, and with the reads' threads drained while a write runs, a
+    write gets the CPU it needs; reads go on beside it (``reads_beside_writes``), so a stream of
+    writes cannot starve them. Both queues are FIFO.
+    """
+
+    def __init__(self, capacity: int, reads_beside_writes: int) -> None:
+        self.capacity, self.reads_beside_writes = capacity, reads_beside_writes
+        self.reads = self.writes = 0  # in the application
+        self._waiting: dict[bool, collections.deque[asyncio.Future]] = {
+            True: collections.deque(), False: collections.deque()}
+
+    def _free(self, write: bool) -> bool:
+        if self.reads + self.writes >= self.capacity:
+            return False
+        return write or self.writes == 0 or self.reads < self.reads_beside_writes
+
+    def _take(self, write: bool) -> None:
+        if write:
+            self.writes += 1
+        else:
+            self.reads += 1
+
+    async def acquire(self, write: bool, wait_s: float) -> None:
+        """A place for a write (or a read) within ``wait_s``; TimeoutError when none came."""
+        queue = self._waiting[write]
+        ahead = queue or (not write and self._waiting[True])
+        if not ahead and self._free(write):
+            self._take(write)
+            return
+        granted = asyncio.get_running_loop().create_future()
+        queue.append(granted)
+        try:
+            with anyio.fail_after(wait_s):
+                await granted
+        except BaseException:
+            if granted.done() and not granted.cancelled():
+                self.release(write)  # granted as the wait ended: give it on
+            else:
+                granted.cancel()
+                with contextlib.suppress(ValueError):
+                    queue.remove(granted)
+            raise
+
+    def release(self, write: bool) -> None:
+        if write:
+            self.writes -= 1
+        else:
+            self.reads -= 1
+        self._dispatch()
+
+    def _dispatch(self) -> None:
+        for write in (True, False):
+            queue = self._waiting[write]
+            while queue and self._free(write):
+                granted = queue.popleft()
+                if not granted.done():
+                    self._take(write)
+                    granted.set_result(None)
+
+
 class Admission:
     """At most ``capacity`` requests in the application at once; the next wait at most
     ``wait_s`` for a place, then get 503 with ``Retry-After`` (overload sheds, never queues
-    without bound). /health is never held here (it has threads of its own).
+    without bound). /health is never held here (it has threads of its own). Writes (every
+    method but GET, HEAD, OPTIONS) are admitted first (`Places`).
 
     Under 200 clients requests had queued for threads and read sessions 11-14 s (issue 19). A
     request's body is received before it queues (bounded by the body timeout of
@@ -268,10 +343,10 @@ class Admission:
     no request waits more than ``wait_s`` in all, beside its own work.
     """
 
-    def __init__(self, app, capacity: int, wait_s: float) -> None:
+    def __init__(self, app, capacity: int, wait_s: float, reads_beside_writes: int = 2) -> None:
         self.app = app
         self.capacity, self.wait_s = capacity, wait_s
-        self._places: anyio.Semaphore | None = None
+        self.places = Places(capacity, reads_beside_writes)
 
     async def __call__(self, scope, receive, send) -> None:
         if scope["type"] != "http" or scope["path"] == HEALTH_PATH:
@@ -288,11 +363,9 @@ class Admission:
             return
         arrived = time.monotonic()
         scope.setdefault("state", {})[DEADLINE] = arrived + self.wait_s
-        if self._places is None:
-            self._places = anyio.Semaphore(self.capacity)
+        write = scope["method"] not in READ_METHODS
         try:
-            with anyio.fail_after(self.wait_s):
-                await self._places.acquire()
+            await self.places.acquire(write, self.wait_s)
         except TimeoutError:
             event(log, "overloaded", logging.WARNING, method=scope["method"], path=scope["path"],
                   waited_s=self.wait_s)
@@ -315,4 +388,4 @@ class Admission:
         try:
             await self.app(scope, replay, send)
         finally:
-            self._places.release()
+            self.places.release(write)

@@ -12,6 +12,7 @@ from typing import Any, TypeVar
 import numpy as np
 from sqlalchemy import select, text
 from sqlalchemy.orm import Session
+from sqlalchemy.orm.attributes import set_committed_value
 
 from gpdmp.constants import DEFAULT_SKILL
 from gpdmp.logfmt import event
@@ -113,6 +114,13 @@ def _answer(primitive: Primitive, version: ModelVersion | None) -> PrimitiveWrit
         primitive=PrimitiveOut.model_validate(primitive, from_attributes=True),
         model_version=(None if version is None
                        else ModelVersionSummary.model_validate(version, from_attributes=True)))
+
+
+def _named(skill: Skill, *rows: Primitive | ModelVersion) -> None:
+    """Give flushed rows their skill's name (a column_property, expired by every flush) as
+    loaded: the answer reads it, and loading it was a query per row (2 of an insert's 13)."""
+    for row in rows:
+        set_committed_value(row, "skill", skill.name)
 
 
 def _change(session: Session, stacks: StackCache, spec: SkillSpec, skill: Skill, cause: str,
@@ -257,6 +265,7 @@ def add_primitive(session: Session, stacks: StackCache, spec: SkillSpec, skill: 
     version, fit_ms, stack = _change(session, stacks, spec, skill, "insert", primitive.id,
                                      vector, matrix)
     session.flush()
+    _named(skill, primitive, version)
     return Added(primitive, version, spec, stack, (vector, matrix), fit_ms)
 
 
@@ -324,6 +333,7 @@ def retract_primitive(session: Session, specs: SpecCache, stacks: StackCache,
         np.asarray(spec.flatten(primitive.task), float),
         np.asarray([primitive.weights[d] for d in spec.dims], float))
     session.flush()
+    _named(skill, version)
     answer = _answer(primitive, version)
     session.commit()
     if stack is not None:
