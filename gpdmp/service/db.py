@@ -3,15 +3,17 @@
 from __future__ import annotations
 
 import contextlib
+import json
 import sqlite3
 import threading
 import time
 import weakref
 from collections.abc import AsyncIterator, Callable
 from pathlib import Path
-from typing import Annotated, Literal, TypeVar
+from typing import Annotated, Any, Literal, TypeVar
 
 import anyio
+import orjson
 from fastapi import Depends, Request
 from sqlalchemy import Engine, create_engine, event
 from sqlalchemy.engine import make_url
@@ -24,6 +26,16 @@ from gpdmp.service.limits import DEADLINE, remaining_s
 # Execution option that marks a connection as a writer; on SQLite it begins IMMEDIATE.
 WRITE_OPTION = "gpdmp_write"
 T = TypeVar("T")
+
+
+def json_loads(text: str | bytes) -> Any:
+    """A stored JSON value: orjson's parser (a page of 50 primitives' weights: 2.2 ms with
+    json.loads), or json.loads for what only it reads: the NaN and Infinity that json.dumps
+    writes (SQLAlchemy's serializer) and orjson refuses."""
+    try:
+        return orjson.loads(text)
+    except orjson.JSONDecodeError:
+        return json.loads(text)
 
 
 def is_sqlite(engine_or_url: Engine | str) -> bool:
@@ -53,7 +65,8 @@ def make_engine(url: str, *, busy_timeout_ms: int = 10_000, max_connections: int
     # connection is closed on return, so under 32 concurrent requests most of them opened a
     # connection (and ran the pragmas below) per request. The number open is bounded by
     # max_connections either way; they are opened lazily.
-    pool = {"pool_size": max_connections, "max_overflow": 0, "pool_timeout": pool_timeout_s}
+    pool = {"pool_size": max_connections, "max_overflow": 0, "pool_timeout": pool_timeout_s,
+            "json_deserializer": json_loads}
     if not is_sqlite(url):
         # connect_timeout bounds how long a worker thread waits for an unreachable server.
         return create_engine(url, pool_pre_ping=True, connect_args={"connect_timeout": 5},
@@ -113,8 +126,9 @@ async def _get_read_session(request: Request) -> AsyncIterator[Session]:
     40 threads and 40 connections that froze the server (issue 8). Hence at most
     ``app.state.read_sessions`` sessions live at once (requests beyond wait here, on the event
     loop, without a thread), and the pool holds that many connections plus one per thread
-    (gpdmp.service.app): a thread never waits for a connection. Closing (a rollback: I/O) runs in a
-    thread that waits for no thread-pool token. Nothing touches the pool on the event loop.
+    (gpdmp.service.app): a thread never waits for a connection. Closing (a rollback: I/O on
+    PostgreSQL) runs in a thread that waits for no thread-pool token, except on SQLite, where it
+    only ends a snapshot. A connection is never checked out on the event loop.
     """
     sessions = request.app.state.read_sessions
     # At most until the request's deadline (gpdmp.service.limits.Admission): overload sheds.
@@ -128,12 +142,19 @@ async def _get_read_session(request: Request) -> AsyncIterator[Session]:
         except TimeoutError:
             raise Overloaded("no read session within GPDMP_OVERLOAD_WAIT_S") from None
     try:
-        session = read_session(request.app.state.engine)
+        engine = request.app.state.engine
+        session = read_session(engine)
         try:
             yield session
         finally:
-            with anyio.CancelScope(shield=True):
-                await anyio.to_thread.run_sync(session.close, limiter=anyio.CapacityLimiter(1))
+            if is_sqlite(engine):
+                # Ending a read transaction on SQLite only releases its snapshot: no I/O, no
+                # wait, so here rather than in one more thread-pool hop per request.
+                session.close()
+            else:
+                with anyio.CancelScope(shield=True):
+                    await anyio.to_thread.run_sync(session.close,
+                                                   limiter=anyio.CapacityLimiter(1))
     finally:
         sessions.release()
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from sqlalchemy import case, func, select, update
+from sqlalchemy import CursorResult, case, func, select, update
 from sqlalchemy.orm import Session
 
 from gpdmp.logfmt import event
@@ -210,7 +210,7 @@ def save_stats(session: Session, spec: SkillSpec, version: int, stats: Sufficien
     One UPDATE, not a load and a change: `load_stats`'s row is gone from the identity map by
     now (it holds its rows weakly), so the ORM read it again, a query and a flush per write."""
     data = stats.to_bytes()
-    updated = session.execute(
+    updated: CursorResult[Any] = session.execute(  # type: ignore[assignment]
         update(SufficientStatsRow).where(SufficientStatsRow.skill_id == spec.id)
         .values(version=version, data=data, updated_at=utcnow())
         .execution_options(synchronize_session=False))

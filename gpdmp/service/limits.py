@@ -11,7 +11,6 @@ import logging
 import time
 from functools import cache
 
-import anyio
 import h11
 from fastapi import HTTPException
 from starlette.requests import ClientDisconnect
@@ -300,7 +299,8 @@ class Places:
         granted = asyncio.get_running_loop().create_future()
         queue.append(granted)
         try:
-            with anyio.fail_after(wait_s):
+            # asyncio's own timeout: anyio's cancel scope was 6 % of a loaded loop's samples.
+            async with asyncio.timeout(wait_s):
                 await granted
         except BaseException:
             if granted.done() and not granted.cancelled():

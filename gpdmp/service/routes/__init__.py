@@ -4,8 +4,9 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import Depends, Query
+from fastapi import Depends, Query, Response
 from fastapi.responses import JSONResponse
+from pydantic import BaseModel, TypeAdapter
 
 from gpdmp.service.pages import Page
 from gpdmp.service.repository import Keyed
@@ -20,6 +21,17 @@ def created(status_code: int, answer: Keyed, location: str) -> JSONResponse:
     if answer.replayed:
         headers["Idempotent-Replayed"] = "true"
     return JSONResponse(status_code=status_code, content=answer.content, headers=headers)
+
+
+def validated(answer: BaseModel | list[BaseModel], adapter: TypeAdapter | None = None
+              ) -> Response:
+    """``answer`` (built by the route from validated models) serialised as it is, by
+    pydantic-core: returned as a model, a sync route's answer is validated again against its
+    ``response_model`` in one more thread-pool hop (a place in the queue of every thread under
+    load) and serialised through FastAPI's encoder. ``adapter`` serialises a list."""
+    content = (adapter.dump_json(answer) if adapter is not None
+               else answer.model_dump_json())  # type: ignore[union-attr]
+    return Response(content=content, media_type="application/json")
 
 
 # Keyset pagination (gpdmp.service.pages), the query of every list: ``?after=&limit=``. Async

@@ -15,7 +15,7 @@ from gpdmp.service.errors import Conflict
 from gpdmp.service.fitting import members
 from gpdmp.service.pages import keyset
 from gpdmp.service.repository import get_skill, get_version
-from gpdmp.service.routes import INVALID, PagedVersions, error
+from gpdmp.service.routes import INVALID, PagedVersions, error, validated
 from gpdmp.service.schemas import (
     ModelHistory,
     ModelOut,
@@ -39,7 +39,7 @@ def read_model(
     caches: AppCaches,
     skill: SkillName | None = None,
     version: Annotated[VersionNumber | None, Query(description="default: current version")] = None,
-) -> ModelOut:
+) -> Response:
     """Per dimension the chosen order and every criterion's value for every admissible order
     and its choice, K, the noise scale, and the primitives the version was fitted on."""
     row_skill = get_skill(session, skill)
@@ -52,7 +52,7 @@ def read_model(
     # "choices") is answered in today's form too.
     result = ({} if row.selection_result is None else
               SelectionResult.from_dict(row.selection_result, spec.dims).to_dict(spec.dims))
-    return ModelOut.model_validate({
+    return validated(ModelOut.model_validate({
         **ModelVersionSummary.model_validate(row, from_attributes=True).model_dump(),
         **{name: None for name in SelectionResultOut.model_fields}, **result,
         "primitive_ids": members(session, row_skill.id, row.version),
@@ -60,7 +60,7 @@ def read_model(
         "task_bounds": spec.unflatten(row.task_bounds) if row.task_bounds else None,
         "selection": row.selection,
         "model": row.model,
-    })
+    }))
 
 
 @router.get("/history", response_model=ModelHistory, operation_id="get_model_history",

@@ -20,7 +20,15 @@ from gpdmp.service.repository import (
     retract_primitive,
     row_by_id,
 )
-from gpdmp.service.routes import INVALID, WITH_BODY, Paged, created, error, location
+from gpdmp.service.routes import (
+    INVALID,
+    WITH_BODY,
+    Paged,
+    created,
+    error,
+    location,
+    validated,
+)
 from gpdmp.service.schemas import (
     PrimitiveCreate,
     PrimitiveOut,
@@ -122,9 +130,9 @@ def list_primitives(
 @router.get("/{primitive_id}", response_model=PrimitiveOut, operation_id="get_primitive",
             openapi_extra=needs(READ),
             responses={**INVALID, **error(404, "unknown primitive")})
-def read_primitive(primitive_id: RowId, session: ReadSession) -> PrimitiveOut:
+def read_primitive(primitive_id: RowId, session: ReadSession) -> Response:
     row = row_by_id(session, Primitive, primitive_id, NotFound(f"primitive {primitive_id}"))
-    return PrimitiveOut.model_validate(row, from_attributes=True)
+    return validated(PrimitiveOut.model_validate(row, from_attributes=True))
 
 
 @router.delete("/{primitive_id}", response_model=PrimitiveWrite,

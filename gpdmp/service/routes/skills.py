@@ -7,6 +7,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Path, Response
 from fastapi.responses import JSONResponse
+from pydantic import TypeAdapter
 from sqlalchemy import exists, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
@@ -16,7 +17,7 @@ from gpdmp.service.auth import ADMIN, READ, needs
 from gpdmp.service.db import ReadSession, WriteTransaction
 from gpdmp.service.errors import Conflict
 from gpdmp.service.repository import get_skill
-from gpdmp.service.routes import INVALID, WITH_BODY, error
+from gpdmp.service.routes import INVALID, WITH_BODY, error, validated
 from gpdmp.service.schemas import AliasOut, AliasSet, SkillCreate, SkillOut
 from gpdmp.service.skills import create_skill
 from gpdmp.service.tables import Job, Primitive, Skill
@@ -25,19 +26,20 @@ from gpdmp.service.types import AliasName, SkillName
 router = APIRouter(prefix="/skills", tags=["skills"])
 NameInPath = Annotated[SkillName, Path(description="the skill's name")]
 AliasInPath = Annotated[AliasName, Path(description="the alias, e.g. production")]
+_SKILLS = TypeAdapter(list[SkillOut])
 
 
 @router.get("", response_model=list[SkillOut], operation_id="list_skills",
             openapi_extra=needs(READ))
-def list_skills(session: ReadSession) -> list[SkillOut]:
-    return [SkillOut.model_validate(s, from_attributes=True)
-            for s in session.scalars(select(Skill).order_by(Skill.name))]
+def list_skills(session: ReadSession) -> Response:
+    return validated([SkillOut.model_validate(s, from_attributes=True)
+                      for s in session.scalars(select(Skill).order_by(Skill.name))], _SKILLS)
 
 
 @router.get("/{name}", response_model=SkillOut, operation_id="get_skill", openapi_extra=needs(READ),
             responses={**INVALID, **error(404, "unknown skill")})
-def read_skill(name: NameInPath, session: ReadSession) -> SkillOut:
-    return SkillOut.model_validate(get_skill(session, name), from_attributes=True)
+def read_skill(name: NameInPath, session: ReadSession) -> Response:
+    return validated(SkillOut.model_validate(get_skill(session, name), from_attributes=True))
 
 
 _SKILL = "#/paths/~1skills~1{name}"
