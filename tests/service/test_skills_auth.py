@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import sqlite3
 
 import numpy as np
 import pytest
@@ -140,3 +141,41 @@ def test_health_reports_an_unreachable_database(make_client):
     client.app.state.engine = make_engine("postgresql+psycopg://nobody@127.0.0.1:1/none")
     response = client.get("/health")
     assert response.status_code == 503 and response.json()["status"] == "error"
+
+
+def test_health_on_sqlite_reads_the_file_on_the_event_loop(make_client, monkeypatch):
+    from gpdmp.service.routes import health
+
+    client = make_client()
+    if not client.app.state.engine.url.get_backend_name() == "sqlite":
+        pytest.skip("SQLite's path (PostgreSQL's check runs in a thread)")
+
+    def no_thread(engine):
+        raise AssertionError("the thread path ran")
+
+    monkeypatch.setattr(health, "_check", no_thread)
+    response = client.get("/health")
+    assert response.status_code == 200 and response.json() == {"status": "ok", "database": "ok"}
+    probe = client.app.state.health_probe[1]
+    assert isinstance(probe, health.SqliteProbe) and probe._connection is not None
+    # Its connection is read-only: the check cannot write to the database.
+    with pytest.raises(sqlite3.OperationalError, match="readonly"):
+        probe._connection.execute("CREATE TABLE scratch (x)")
+
+
+def test_health_goes_to_the_thread_path_when_the_file_cannot_be_read_at_once(make_client,
+                                                                             monkeypatch):
+    from gpdmp.service.routes import health
+
+    client = make_client()
+    calls = []
+    real = health._check
+
+    def counted(engine):
+        calls.append(engine)
+        return real(engine)
+
+    monkeypatch.setattr(health.SqliteProbe, "__call__", lambda self: False)  # busy, unreadable
+    monkeypatch.setattr(health, "_check", counted)
+    assert client.get("/health").status_code == 200
+    assert calls == [client.app.state.engine]
