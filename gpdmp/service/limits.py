@@ -331,7 +331,7 @@ class Places:
 class Admission:
     """At most ``capacity`` requests in the application at once; the next wait at most
     ``wait_s`` for a place, then get 503 with ``Retry-After`` (overload sheds, never queues
-    without bound). /health is never held here (it has threads of its own). Writes (every
+    without bound). /health is never held here (it has a check of its own). Writes (every
     method but GET, HEAD, OPTIONS) are admitted first (`Places`).
 
     Under 200 clients requests had queued for threads and read sessions 11-14 s (issue 19). A
