@@ -269,7 +269,9 @@ class Places:
     while the inserts of a mix of one in ten needed a quarter: they queued on the lock and were
     shed (issue 19). Admitted first, and with the reads' threads drained while a write runs, a
     write gets the CPU it needs; reads go on beside it (``reads_beside_writes``), so a stream of
-    writes cannot starve them. Both queues are FIFO.
+    writes cannot starve them. Both queues are FIFO. Measured side by side (200 clients, 15 s,
+    two rounds each, the lock's hold instrumented): 2 reads beside writes held it p50 34 / 43 ms
+    and shed no insert; without the limit (writes still first) 58 / 74 ms, 4 / 22 inserts shed.
     """
 
     def __init__(self, capacity: int, reads_beside_writes: int) -> None:
