@@ -43,6 +43,48 @@ def is_sqlite(engine_or_url: Engine | str) -> bool:
     return url.get_backend_name() == "sqlite"
 
 
+def sqlite_file(engine: Engine) -> str | None:
+    """The SQLite database's file; None for PostgreSQL, an in-memory database or a URI."""
+    database = engine.url.database if is_sqlite(engine) else None
+    if not database or database == ":memory:" or database.startswith("file:"):
+        return None
+    return database
+
+
+class LoopConnection:
+    """A connection of its own to a SQLite file, for reads on the event loop: read-only (it
+    can never write), busy timeout 0 (it never waits: a busy or unreadable database reads as
+    None), opened at the first read and again after an error; ``opened`` counts the openings.
+
+    In WAL mode a reader never waits for a writer, so such a read costs microseconds. A file on
+    local disk only: a hung network file system would hold the event loop."""
+
+    def __init__(self, database: str) -> None:
+        self.database = database
+        self.opened = 0
+        self._connection: sqlite3.Connection | None = None
+
+    def read(self, sql: str) -> tuple[Any, ...] | None:
+        """The first row of ``sql``, or None when it could not be read now."""
+        try:
+            if self._connection is None:
+                # A URI for mode=ro, so the path percent-encoded.
+                self._connection = sqlite3.connect(
+                    Path(self.database).resolve().as_uri() + "?mode=ro", uri=True, timeout=0,
+                    isolation_level=None, check_same_thread=False)
+                self.opened += 1
+            return self._connection.execute(sql).fetchone()
+        except sqlite3.Error:
+            self.close()
+            return None
+
+    def close(self) -> None:
+        if self._connection is not None:
+            with contextlib.suppress(sqlite3.Error):
+                self._connection.close()
+            self._connection = None
+
+
 SqliteSynchronous = Literal["FULL", "NORMAL"]
 
 

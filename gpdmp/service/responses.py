@@ -22,14 +22,12 @@ bytes, least recently used evicted first. Everything here runs on the event loop
 
 from __future__ import annotations
 
-import contextlib
-import sqlite3
 from collections import OrderedDict
 from collections.abc import Callable, Hashable
 
 from sqlalchemy import Engine
 
-from gpdmp.service.db import is_sqlite
+from gpdmp.service.db import LoopConnection, sqlite_file
 
 # Read answers that depend on nothing but the database (no clock, no token, no randomness).
 # /skills/{name}/suggest is not one (it plans), nor are /jobs and /campaigns (leases and the
@@ -45,39 +43,24 @@ ENTRY_OVERHEAD = 256  # bytes counted per entry beside its body (key, headers, b
 
 class DataVersion:
     """The database's generation: (connection epoch, ``PRAGMA data_version``) of a connection of
-    its own that never writes; None when it cannot be read (then nothing is served from the
+    its own (`LoopConnection`); None when it cannot be read (then nothing is served from the
     cache). A reopened connection counts data_version from scratch, hence the epoch."""
 
     def __init__(self, database: str) -> None:
-        self.database = database
-        self._connection: sqlite3.Connection | None = None
-        self._epoch = 0
+        self.connection = LoopConnection(database)
 
     def __call__(self) -> tuple[int, int] | None:
-        try:
-            if self._connection is None:
-                # timeout 0: never wait on the event loop (a busy database: compute instead).
-                self._connection = sqlite3.connect(self.database, timeout=0,
-                                                   isolation_level=None, check_same_thread=False)
-                self._epoch += 1
-            return self._epoch, self._connection.execute("PRAGMA data_version").fetchone()[0]
-        except sqlite3.Error:
-            self.close()
-            return None
+        row = self.connection.read("PRAGMA data_version")
+        return None if row is None else (self.connection.opened, row[0])
 
     def close(self) -> None:
-        if self._connection is not None:
-            with contextlib.suppress(sqlite3.Error):
-                self._connection.close()
-            self._connection = None
+        self.connection.close()
 
 
 def generation_of(engine: Engine) -> Callable[[], Hashable | None] | None:
     """The generation source of a database, or None when there is none (PostgreSQL, memory)."""
-    database = engine.url.database if is_sqlite(engine) else None
-    if not database or database == ":memory:" or database.startswith("file:"):
-        return None
-    return DataVersion(database)
+    database = sqlite_file(engine)
+    return None if database is None else DataVersion(database)
 
 
 Entry = tuple[int, list[tuple[bytes, bytes]], bytes]  # status, headers, body

@@ -11,7 +11,7 @@ import pytest
 from gpdmp.service.app import InsecureBind, check_bind, create_app
 from gpdmp.service.cli import main as cli_main
 from gpdmp.service.config import Settings, is_loopback
-from gpdmp.service.db import make_engine
+from gpdmp.service.db import LoopConnection, make_engine
 
 PLANAR = {
     "name": "planar-reach",
@@ -157,7 +157,7 @@ def test_health_on_sqlite_reads_the_file_on_the_event_loop(make_client, monkeypa
     response = client.get("/health")
     assert response.status_code == 200 and response.json() == {"status": "ok", "database": "ok"}
     probe = client.app.state.health_probe[1]
-    assert isinstance(probe, health.SqliteProbe) and probe._connection is not None
+    assert isinstance(probe, LoopConnection) and probe._connection is not None
     # Its connection is read-only: the check cannot write to the database.
     with pytest.raises(sqlite3.OperationalError, match="readonly"):
         probe._connection.execute("CREATE TABLE scratch (x)")
@@ -175,7 +175,7 @@ def test_health_goes_to_the_thread_path_when_the_file_cannot_be_read_at_once(mak
         calls.append(engine)
         return real(engine)
 
-    monkeypatch.setattr(health.SqliteProbe, "__call__", lambda self: False)  # busy, unreadable
+    monkeypatch.setattr(LoopConnection, "read", lambda self, sql: None)  # busy, unreadable
     monkeypatch.setattr(health, "_check", counted)
     assert client.get("/health").status_code == 200
     assert calls == [client.app.state.engine]

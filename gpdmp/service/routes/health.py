@@ -2,10 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
-import sqlite3
-from pathlib import Path
-
 import anyio
 from fastapi import APIRouter, Request
 from fastapi.responses import JSONResponse
@@ -13,7 +9,7 @@ from sqlalchemy import text
 from sqlalchemy.exc import SQLAlchemyError
 
 from gpdmp.service.auth import PUBLIC, needs
-from gpdmp.service.db import is_sqlite, read_session
+from gpdmp.service.db import LoopConnection, read_session, sqlite_file
 from gpdmp.service.routes import RETRY_AFTER
 from gpdmp.service.schemas import Health
 
@@ -28,50 +24,15 @@ _OK = {"status": "ok", "database": "ok"}
 THREADS = 2
 
 
-class SqliteProbe:
-    """/health's own connection to a SQLite file, read on the event loop: one read transaction
-    of the schema (``sqlite_master``, the database's first page) with busy timeout 0.
-
-    In WAL mode a reader never waits for a writer, so the check costs microseconds and needs
-    no thread: under 200 clients its thread-pool hop, each end waiting for the GIL behind the
-    busy loop, put /health's p99 near 250 ms (issue 19). Where SQLite does answer busy (a
-    checkpoint truncating the log, recovery), or the file cannot be read, the check goes to
-    the thread path, which waits with the pool's busy timeout. A file on local disk only: a
-    hung network file system would hold the event loop (SQLite on one is not supported).
-    """
-
-    def __init__(self, database: str) -> None:
-        self.database = database
-        self._connection: sqlite3.Connection | None = None
-
-    def __call__(self) -> bool:
-        """True if the schema was read; False: ask the thread path."""
-        try:
-            if self._connection is None:
-                # Read-only: the check can never write. A URI, so percent-encoded.
-                self._connection = sqlite3.connect(
-                    Path(self.database).resolve().as_uri() + "?mode=ro", uri=True, timeout=0,
-                    isolation_level=None, check_same_thread=False)
-            self._connection.execute("SELECT count(*) FROM sqlite_master").fetchone()
-            return True
-        except sqlite3.Error:
-            if self._connection is not None:
-                with contextlib.suppress(sqlite3.Error):
-                    self._connection.close()
-            self._connection = None
-            return False
-
-
-def _probe(app) -> SqliteProbe | None:
-    """The app's probe of its engine's file (made again when the engine changes); None for
-    PostgreSQL or an in-memory database."""
+def _probe(app) -> LoopConnection | None:
+    """The app's own connection to its engine's SQLite file (made again when the engine
+    changes); None for PostgreSQL or an in-memory database."""
     engine = app.state.engine
     cached = getattr(app.state, "health_probe", None)
     if cached is not None and cached[0] is engine:
         return cached[1]
-    database = engine.url.database if is_sqlite(engine) else None
-    probe = (None if not database or database == ":memory:" or database.startswith("file:")
-             else SqliteProbe(database))
+    database = sqlite_file(engine)
+    probe = None if database is None else LoopConnection(database)
     app.state.health_probe = (engine, probe)
     return probe
 
@@ -90,8 +51,12 @@ def _check(engine) -> JSONResponse:
             responses={503: {"model": Health, "description": "the database is unreachable",
                              "headers": RETRY_AFTER}})
 async def health(request: Request):
+    # On SQLite a read of the schema (sqlite_master, the first page) on the event loop: under
+    # 200 clients the thread-pool hop, each end waiting for the GIL behind the busy loop, put
+    # /health's p99 near 250 ms (issue 19). Busy (a checkpoint truncating the log, recovery)
+    # or unreadable: the thread path, which waits with the pool's busy timeout.
     probe = _probe(request.app)
-    if probe is not None and probe():
+    if probe is not None and probe.read("SELECT count(*) FROM sqlite_master") is not None:
         return JSONResponse(_OK)
     # In a thread: a pool checkout must never block the event loop.
     return await anyio.to_thread.run_sync(_check, request.app.state.engine,
