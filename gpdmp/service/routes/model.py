@@ -78,5 +78,4 @@ def model_history(session: ReadSession, page: PagedVersions,
              .where(ModelVersion.skill_id == row_skill.id))
     rows, next_after = keyset(session, query, ModelVersion.version, page, columns=True)
     items = [{"skill": row_skill.name, **r._mapping} for r in rows]
-    return Response(content=ModelHistory.model_validate({"items": items, "next_after": next_after})
-                    .model_dump_json(), media_type="application/json")
+    return validated(ModelHistory.model_validate({"items": items, "next_after": next_after}))

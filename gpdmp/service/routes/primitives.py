@@ -123,8 +123,7 @@ def list_primitives(
     # remain). The list equals the validated reads of the same primitives (tested).
     fields = PrimitiveOut.model_fields
     items = [PrimitiveOut.model_construct(**{f: getattr(p, f) for f in fields}) for p in rows]
-    return Response(content=PrimitivePage.model_construct(items=items, next_after=next_after)
-                    .model_dump_json(), media_type="application/json")
+    return validated(PrimitivePage.model_construct(items=items, next_after=next_after))
 
 
 @router.get("/{primitive_id}", response_model=PrimitiveOut, operation_id="get_primitive",
